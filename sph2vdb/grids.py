@@ -1,0 +1,74 @@
+"""Sparse voxel grids as dense 8^3 tiles, the hand-off from the splatter to the VDB writer.
+
+Every grid of a conversion lives on one world-anchored lattice: voxel ``(i, j, k)``
+sits at world position ``(i, j, k) * voxel_size`` (OpenVDB's linear transform
+convention), so the lattice never moves between frames.  Tiles match OpenVDB leaf
+nodes: a tile's origin is a multiple of :data:`TILE` on every axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+TILE = 8
+
+LEVEL_SET = "level_set"
+FOG_VOLUME = "fog_volume"
+UNKNOWN = "unknown"
+
+
+@dataclass
+class SparseGrid:
+    """A sparse scalar or vector grid.
+
+    Attributes
+    ----------
+    name : str
+        Grid name in the VDB file (``surface``, ``density``, ``velocity`` ...).
+    voxel_size : float
+        Edge of a voxel in world units.
+    origins : ndarray of int64, shape (T, 3)
+        Index-space minimum corner of each tile (multiples of ``TILE``).
+    values : ndarray of float32, shape (T, 8, 8, 8) or (T, 8, 8, 8, 3)
+        Voxel values of each tile, indexed ``[t, i, j, k]`` (x fastest last).
+    background : float
+        Value of every voxel outside the tiles; voxels inside a tile equal to
+        it (within ``tolerance``) are inactive.
+    grid_class : str
+        :data:`LEVEL_SET`, :data:`FOG_VOLUME` or :data:`UNKNOWN`.
+    tolerance : float
+        Values within this of the background are stored as inactive.
+    metadata : dict
+        Extra per-grid metadata (units, ...).
+    """
+
+    name: str
+    voxel_size: float
+    origins: np.ndarray
+    values: np.ndarray
+    background: float = 0.0
+    grid_class: str = UNKNOWN
+    tolerance: float = 0.0
+    metadata: dict = field(default_factory=dict)
+
+    @property
+    def is_vector(self) -> bool:
+        return self.values.ndim == 5
+
+    def __len__(self) -> int:
+        return len(self.origins)
+
+    def to_dense(self):
+        """Return ``(array, ijk_min)``: a dense copy covering every tile (for tests and small grids)."""
+        shape_tail = (3,) if self.is_vector else ()
+        if len(self.origins) == 0:
+            return np.full((0, 0, 0) + shape_tail, self.background, np.float32), np.zeros(3, int)
+        lo = self.origins.min(axis=0)
+        hi = self.origins.max(axis=0) + TILE
+        dense = np.full(tuple(hi - lo) + shape_tail, self.background, np.float32)
+        for origin, tile in zip(self.origins - lo, self.values, strict=True):
+            i, j, k = origin
+            dense[i : i + TILE, j : j + TILE, k : k + TILE] = tile
+        return dense, lo

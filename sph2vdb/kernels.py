@@ -1,0 +1,89 @@
+"""SPH smoothing kernels in 3-D as Numba device functions.
+
+Both kernels have compact support of radius ``2 h`` (q = r / h <= 2), so a
+uniform grid with cells of edge ``2 h`` finds every neighbour in the 27 cells
+around a point.  Kernels are chosen inside compiled code by an integer id.
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+WENDLAND = 0
+CUBIC_SPLINE = 1
+KERNELS = {"wendland": WENDLAND, "cubic": CUBIC_SPLINE}
+
+SUPPORT = 2.0  # support radius in units of h, for every kernel here
+
+
+def kernel_id(name: str) -> int:
+    """Return the integer id of a kernel name (``"wendland"`` or ``"cubic"``)."""
+    try:
+        return KERNELS[name]
+    except KeyError:
+        raise ValueError(f"unknown kernel {name!r}; choose one of {sorted(KERNELS)}") from None
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def wendland_c2(r, h):
+    """Wendland C2 kernel, seed eq. (4): 21/(16 pi h^3) (1 - q/2)^4 (2q + 1)."""
+    q = r / h
+    if q >= 2.0:
+        return 0.0
+    t = 1.0 - 0.5 * q
+    return 21.0 / (16.0 * math.pi * h * h * h) * t * t * t * t * (2.0 * q + 1.0)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def wendland_c2_dw(r, h):
+    """Radial derivative dW/dr of :func:`wendland_c2` (<= 0)."""
+    q = r / h
+    if q >= 2.0:
+        return 0.0
+    t = 1.0 - 0.5 * q
+    # d/dq [(1 - q/2)^4 (2q + 1)] = -5 q (1 - q/2)^3
+    return 21.0 / (16.0 * math.pi * h * h * h * h) * (-5.0 * q * t * t * t)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def cubic_spline(r, h):
+    """Cubic B-spline (M4) kernel with support 2 h, normalised in 3-D by 1/(pi h^3)."""
+    q = r / h
+    sigma = 1.0 / (math.pi * h * h * h)
+    if q < 1.0:
+        return sigma * (1.0 - 1.5 * q * q + 0.75 * q * q * q)
+    if q < 2.0:
+        t = 2.0 - q
+        return sigma * 0.25 * t * t * t
+    return 0.0
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def cubic_spline_dw(r, h):
+    """Radial derivative dW/dr of :func:`cubic_spline` (<= 0)."""
+    q = r / h
+    sigma = 1.0 / (math.pi * h * h * h * h)
+    if q < 1.0:
+        return sigma * (-3.0 * q + 2.25 * q * q)
+    if q < 2.0:
+        t = 2.0 - q
+        return -sigma * 0.75 * t * t
+    return 0.0
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def kernel(kind, r, h):
+    """Kernel value W(r, h) for the kernel with integer id ``kind``."""
+    if kind == CUBIC_SPLINE:
+        return cubic_spline(r, h)
+    return wendland_c2(r, h)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def kernel_dw(kind, r, h):
+    """Radial derivative dW/dr for the kernel with integer id ``kind``."""
+    if kind == CUBIC_SPLINE:
+        return cubic_spline_dw(r, h)
+    return wendland_c2_dw(r, h)
