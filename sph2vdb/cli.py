@@ -1,0 +1,177 @@
+"""The ``sph2vdb`` command: a thin layer over the library.
+
+Every failure the user can fix prints one line (``sph2vdb: FILE: problem``)
+and exits with status 1; usage errors exit with 2 (argparse's convention).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import warnings
+
+from . import __version__
+from .errors import Sph2VdbError
+
+
+def _positive_float(text: str) -> float:
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be positive, not {text}")
+    return value
+
+
+def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``sph2vdb convert`` (also used by ``sph2vdb demo``)."""
+    parser.add_argument(
+        "input",
+        help="particle file, folder, glob ('PartFluid_*.vtk'), printf ('PartFluid_%%04d.vtk') "
+        "or {} pattern",
+    )
+    parser.add_argument("-o", "--output", required=True, help="output folder (created if missing)")
+    grid = parser.add_argument_group("grids")
+    grid.add_argument("--dp", type=_positive_float,
+                      help="particle spacing in m (default: case XML, else (Mass/rho0)^(1/3), "
+                      "else nearest-neighbour distance of the first frame)")
+    grid.add_argument("--voxel-size", type=_positive_float,
+                      help="voxel edge in m (default: dp/2)")
+    grid.add_argument("--smoothing-length", "--h", dest="smoothing_length", type=_positive_float,
+                      help="splatting kernel h in m, support 2h (default: dp)")
+    grid.add_argument("--radius", dest="particle_radius", type=_positive_float,
+                      help="particle radius in m for the surface (default: the method's own, "
+                      "about dp)")
+    grid.add_argument("--kernel", choices=("wendland", "cubic"),
+                      help="SPH kernel (default: wendland, the seed's eq. 4)")
+    grid.add_argument("--surface", choices=("zhu-bridson", "spheres", "colour-field"),
+                      help="level-set method (default: zhu-bridson)")
+    grid.add_argument("--half-width", type=int,
+                      help="narrow-band half width of the level set in voxels (default: 3)")
+    grid.add_argument("--smooth", dest="smoothing", type=int,
+                      help="smoothing passes on the level set (default: 0)")
+    grid.add_argument("--attribute", dest="attributes", action="append", metavar="NAME",
+                      help="also write particle array NAME (e.g. Press) as a float grid; repeatable")
+    grid.add_argument("--velocity", choices=("auto", "require", "off"),
+                      help="velocity grid: auto writes it when the files have velocities "
+                      "(default: auto)")
+    grid.add_argument("--particles",
+                      choices=("fluid", "boundary", "fixed", "moving", "floating", "all"),
+                      help="DualSPHysics particles to convert (default: fluid)")
+    grid.add_argument("--half", action="store_true", default=None,
+                      help="store floats as 16-bit halves (smaller files)")
+    grid.add_argument("--name", help="output file prefix: NAME_0000.vdb (default: fluid)")
+    run = parser.add_argument_group("run")
+    run.add_argument("--frames", metavar="START:STOP[:STEP]",
+                     help="source frame numbers to convert, STOP excluded (default: all)")
+    run.add_argument("--jobs", "-j", type=int, default=1,
+                     help="frames converted at once in separate processes (default: 1)")
+    run.add_argument("--scheduler", metavar="ADDRESS",
+                     help="run frames on Dask: 'local' for a local cluster or a scheduler address "
+                     "such as tcp://host:8786 (default: no Dask)")
+    run.add_argument("--overwrite", action="store_true",
+                     help="replace frames already written and earlier settings")
+    run.add_argument("--keep-going", action="store_true",
+                     help="convert the other frames when one fails; list failures at the end")
+    run.add_argument("--config", metavar="FILE.toml",
+                     help="read settings from a TOML file ([convert] table); options given here win")
+
+
+_SETTING_OPTIONS = (
+    "dp", "voxel_size", "smoothing_length", "particle_radius", "kernel", "surface", "half_width",
+    "smoothing", "attributes", "velocity", "particles", "half", "name",
+)
+
+
+def settings_from_args(args):
+    """ConvertSettings from a TOML config (if any) overridden by the options given."""
+    from .settings import ConvertSettings, load_config
+
+    values = load_config(args.config) if args.config else {}
+    for key in _SETTING_OPTIONS:
+        value = getattr(args, key, None)
+        if value is not None:
+            values[key] = value
+    try:
+        return ConvertSettings.from_dict(values)
+    except (TypeError, ValueError) as exc:
+        raise Sph2VdbError(f"{args.config or 'options'}: {exc}") from None
+
+
+def run_convert(args) -> int:
+    from .pipeline import convert, print_summary
+    from .progress import FrameProgress
+    from .sequence import find_frames
+
+    settings = settings_from_args(args)
+    total = len(find_frames(args.input, args.frames))
+    summary = convert(
+        args.input,
+        args.output,
+        frames=args.frames,
+        settings=settings,
+        jobs=args.jobs,
+        scheduler=args.scheduler,
+        overwrite=args.overwrite,
+        keep_going=args.keep_going,
+        progress=FrameProgress(total),
+    )
+    print_summary(summary)
+    return 1 if summary.failures else 0
+
+
+def run_info(args) -> int:
+    from .info import describe
+
+    for path in args.paths:
+        print(describe(path))
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="sph2vdb",
+        description="SPH particle sequences to OpenVDB volumes, foam and Blender renders.",
+    )
+    parser.add_argument("--version", action="version", version=f"sph2vdb {__version__}")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    convert = commands.add_parser(
+        "convert", help="particle files -> per-frame .vdb (surface, density, velocity)",
+        description="Convert a particle sequence into one .vdb per frame: a narrow-band level "
+        "set 'surface', a fog 'density' and a 'velocity' grid.",
+    )
+    add_convert_arguments(convert)
+    convert.set_defaults(run=run_convert)
+
+    info = commands.add_parser(
+        "info", help="describe particle, diffuse or .vdb files",
+        description="Print a particle file's count, arrays, bounds and spacing, or a VDB file's "
+        "grids.",
+    )
+    info.add_argument("paths", nargs="+", help="files to describe")
+    info.set_defaults(run=run_info)
+    return parser
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``sph2vdb`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    warnings.simplefilter("always")
+    warnings.showwarning = _show_warning
+    try:
+        return args.run(args)
+    except Sph2VdbError as exc:
+        print(f"sph2vdb: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("sph2vdb: interrupted", file=sys.stderr)
+        return 130
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"sph2vdb: warning: {message}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

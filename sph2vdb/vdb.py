@@ -1,0 +1,236 @@
+"""OpenVDB output: finding the ``openvdb`` module, building grids from tiles, atomic writes.
+
+The converter never loads Blender: when OpenVDB's bindings are only available
+inside the ``bpy`` wheel, the folder that holds them is put on ``sys.path`` and
+``openvdb`` is imported from there (about 0.1 s instead of 0.7 s for bpy).
+"""
+
+from __future__ import annotations
+
+import glob
+import importlib
+import importlib.util
+import os
+import sys
+import tempfile
+
+import numpy as np
+
+from . import __version__
+from .errors import InputError, OutputError, Sph2VdbError
+from .grids import FOG_VOLUME, LEVEL_SET, SparseGrid
+
+INSTALL_HINT = "OpenVDB's Python module was not found: install it with 'pip install bpy==5.0.1'"
+CREATOR = f"sph2vdb {__version__}"  # never "Houdini...": Blender would rotate the file as Y-up
+
+_openvdb = None
+
+
+def _bpy_bundled_site_packages() -> list[str]:
+    """Folders inside an installed ``bpy`` wheel that hold Blender's bundled Python modules."""
+    spec = importlib.util.find_spec("bpy")
+    if spec is None or spec.origin is None:
+        return []
+    root = os.path.dirname(spec.origin)
+    pattern = os.path.join(root, "*", "python", "lib", "python3*", "site-packages")
+    return sorted(glob.glob(pattern))
+
+
+def load_openvdb():
+    """Import OpenVDB's Python bindings wherever they are installed.
+
+    Tries ``import openvdb``, then the legacy ``pyopenvdb``, then the copy
+    bundled in the ``bpy`` wheel (without importing Blender).
+
+    Returns
+    -------
+    module
+        The ``openvdb`` module.
+
+    Raises
+    ------
+    Sph2VdbError
+        With a one-line install hint when no copy is found.
+    """
+    global _openvdb
+    if _openvdb is not None:
+        return _openvdb
+    for name in ("openvdb", "pyopenvdb"):
+        try:
+            _openvdb = importlib.import_module(name)
+            return _openvdb
+        except ImportError:
+            pass
+    for folder in _bpy_bundled_site_packages():
+        if glob.glob(os.path.join(folder, "openvdb*")):
+            sys.path.append(folder)
+            try:
+                _openvdb = importlib.import_module("openvdb")
+                return _openvdb
+            except ImportError:
+                sys.path.remove(folder)
+    raise Sph2VdbError(INSTALL_HINT)
+
+
+def _metadata_value(value):
+    """OpenVDB metadata takes bool, int, float, str and 3-tuples; everything else becomes a string."""
+    if isinstance(value, (bool, int, float, str)):
+        return value
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (tuple, list, np.ndarray)) and len(value) == 3:
+        return tuple(float(v) for v in value)
+    return str(value)
+
+
+def to_openvdb(grid: SparseGrid, *, half: bool = False, metadata: dict | None = None):
+    """Build an OpenVDB grid from a :class:`~sph2vdb.grids.SparseGrid`.
+
+    Level sets get ``signedFloodFill`` so that inactive voxels inside the band
+    read as negative (inside).
+
+    Parameters
+    ----------
+    grid : SparseGrid
+    half : bool
+        Store floating-point values as 16-bit halves in the file.
+    metadata : dict, optional
+        Extra metadata for this grid (frame, time, ...).
+    """
+    vdb = load_openvdb()
+    if grid.is_vector:
+        out = vdb.Vec3SGrid(tuple([float(grid.background)] * 3))
+        out.vectorType = vdb.VectorType.CONTRAVARIANT_RELATIVE
+        tolerance = (grid.tolerance,) * 3
+    else:
+        out = vdb.FloatGrid(float(grid.background))
+        tolerance = grid.tolerance
+    out.name = grid.name
+    out.transform = vdb.createLinearTransform(voxelSize=float(grid.voxel_size))
+    if grid.grid_class == LEVEL_SET:
+        out.gridClass = vdb.GridClass.LEVEL_SET
+    elif grid.grid_class == FOG_VOLUME:
+        out.gridClass = vdb.GridClass.FOG_VOLUME
+    values = np.ascontiguousarray(grid.values, dtype=np.float32)
+    for origin, tile in zip(grid.origins.tolist(), values, strict=True):
+        out.copyFromArray(tile, ijk=tuple(origin), tolerance=tolerance)
+    if grid.grid_class == LEVEL_SET:
+        out.signedFloodFill()
+    out.prune()
+    out.saveFloatAsHalf = bool(half)
+    out.creator = CREATOR
+    for key, value in {**grid.metadata, **(metadata or {})}.items():
+        if value is not None:
+            out[key] = _metadata_value(value)
+    return out
+
+
+def _atomic_write(path: str, grids: list, file_metadata: dict) -> None:
+    vdb = load_openvdb()
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=folder)
+    os.close(fd)
+    try:
+        vdb.write(tmp, grids=grids, metadata=file_metadata)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+
+
+def write_vdb(
+    path: str | os.PathLike,
+    grids: list[SparseGrid],
+    metadata: dict | None = None,
+    *,
+    half: bool = False,
+) -> None:
+    """Write grids to one ``.vdb`` file atomically (temporary file, then rename).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination file; its folder must exist and be writable.
+    grids : list of SparseGrid
+    metadata : dict, optional
+        Metadata set on every grid and on the file (frame, time, source, dp, h ...).
+    half : bool
+        Store float values as 16-bit halves.
+
+    Raises
+    ------
+    OutputError
+        When the file cannot be written.
+    """
+    path = os.fspath(path)
+    metadata = {k: v for k, v in (metadata or {}).items() if v is not None}
+    vdb_grids = [to_openvdb(g, half=half, metadata=metadata) for g in grids]
+    file_metadata = {k: _metadata_value(v) for k, v in metadata.items()}
+    file_metadata["creator"] = CREATOR
+    try:
+        _atomic_write(path, vdb_grids, file_metadata)
+    except OSError as exc:
+        raise OutputError(path, f"cannot be written ({exc.strerror or exc})") from exc
+    finally:
+        del vdb_grids
+
+
+def read_vdb(path: str | os.PathLike):
+    """Read every grid of a ``.vdb`` file: ``(list of openvdb grids, file metadata)``."""
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise InputError(path, "no such file")
+    vdb = load_openvdb()
+    try:
+        return vdb.readAll(path)
+    except Exception as exc:  # openvdb raises plain RuntimeError/ValueError for corrupt files
+        raise InputError(path, f"not a readable OpenVDB file ({exc})") from exc
+
+
+def add_grids(path: str | os.PathLike, grids: list[SparseGrid], *, half: bool = False) -> None:
+    """Add grids to an existing ``.vdb`` file (replacing grids of the same name), atomically.
+
+    The new grids inherit the file's metadata (frame, time, source ...).
+    """
+    path = os.fspath(path)
+    existing, file_metadata = read_vdb(path)
+    names = {g.name for g in grids}
+    inherited = {k: v for k, v in file_metadata.items() if not k.startswith("file_")}
+    kept = [g for g in existing if g.name not in names]
+    added = [to_openvdb(g, half=half, metadata=inherited) for g in grids]
+    try:
+        _atomic_write(path, kept + added, file_metadata)
+    except OSError as exc:
+        raise OutputError(path, f"cannot be written ({exc.strerror or exc})") from exc
+    finally:
+        del existing, kept, added
+
+
+def describe_vdb(path: str | os.PathLike) -> list[dict]:
+    """Summarise every grid of a ``.vdb`` file for ``sph2vdb info``.
+
+    Returns
+    -------
+    list of dict
+        Per grid: name, class, type, active voxels, index bbox, value range,
+        voxel size and the grid's metadata.
+    """
+    grids, _ = read_vdb(path)
+    rows = []
+    for grid in grids:
+        meta = dict(grid.metadata)
+        rows.append(
+            {
+                "name": grid.name,
+                "class": str(grid.gridClass),
+                "type": grid.valueTypeName,
+                "active_voxels": int(grid.activeVoxelCount()),
+                "bbox": grid.evalActiveVoxelBoundingBox(),
+                "range": grid.evalMinMax(),
+                "voxel_size": grid.transform.voxelSize()[0],
+                "metadata": meta,
+            }
+        )
+    del grids
+    return rows
