@@ -1,0 +1,141 @@
+"""Child side of ``sph2vdb export-usd``: the imported scene as USD, the surface as Alembic.
+
+Run as ``python -m blender_addon.export_scene JOB.json`` by
+:func:`sph2vdb.export.export_usd`. Blender's own exporters do the writing:
+``wm.usd_export`` stores the surface mesh with its ``velocities``, the fluid
+Volume as OpenVDB asset prims whose file path follows the ``.vdb`` sequence,
+foam as points and the bodies with their motion; ``wm.alembic_export`` stores
+the surface mesh sequence (its vertex count changes every frame). Files are
+written under a ``.partial-`` name and renamed when complete.
+"""
+
+from __future__ import annotations
+
+import os
+
+import bpy
+
+from . import job_scene
+from .headless import JobError, check_vdb_files, exit_now, progress, run_main
+
+
+def _tree_meshes_grid(tree, seen=None) -> bool:
+    """Whether a node tree (or a group inside it) turns a grid into a mesh."""
+    seen = set() if seen is None else seen
+    if tree is None or tree.name in seen:
+        return False
+    seen.add(tree.name)
+    for node in tree.nodes:
+        if node.bl_idname in ("GeometryNodeGridToMesh", "GeometryNodeVolumeToMesh"):
+            return True
+        if node.bl_idname == "GeometryNodeGroup" and _tree_meshes_grid(node.node_tree, seen):
+            return True
+    return False
+
+
+def surface_objects(scene: bpy.types.Scene) -> list[bpy.types.Object]:
+    """Mesh objects whose geometry is meshed from a grid: the fluid surface."""
+    found = []
+    for obj in scene.objects:
+        if obj.type != "MESH":
+            continue
+        for mod in obj.modifiers:
+            if mod.type == "VOLUME_TO_MESH" or (
+                mod.type == "NODES" and _tree_meshes_grid(mod.node_group)
+            ):
+                found.append(obj)
+                break
+    return found
+
+
+def _partial(path: str) -> str:
+    folder, name = os.path.split(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    return os.path.join(folder, ".partial-" + name)
+
+
+def _finish(partial: str, path: str, what: str) -> None:
+    if not os.path.isfile(partial) or os.path.getsize(partial) == 0:
+        raise JobError(f"{path}: Blender's {what} exporter wrote nothing")
+    os.replace(partial, path)
+
+
+def frame_range(prepared, job: dict) -> tuple[int, int]:
+    """Scene frames of the job's first and last frame."""
+    numbers = [f["number"] for f in job["frames"]]
+    return prepared.scene_frame(min(numbers)), prepared.scene_frame(max(numbers))
+
+
+def export_usd(prepared, path: str, start: int, end: int) -> None:
+    """Write the whole scene, animated from ``start`` to ``end``, as USD."""
+    scene = prepared.scene
+    # The Volume usually only feeds the surface and is hidden from render; the hand-off
+    # wants its grids, so make it visible to the exporter's render evaluation.
+    for obj in job_scene.fluid_volumes():
+        obj.hide_render = False
+    scene.frame_start, scene.frame_end = start, end
+    scene.frame_set(start)
+    partial = _partial(path)
+    try:
+        bpy.ops.wm.usd_export(
+            filepath=partial,
+            export_animation=True,
+            export_meshes=True,
+            export_volumes=True,
+            export_points=True,
+            export_materials=True,
+            export_cameras=True,
+            export_lights=True,
+            relative_paths=True,  # written beside the final name, so relative paths stay right
+            evaluation_mode="RENDER",
+        )
+        _finish(partial, path, "USD")
+    finally:
+        if os.path.exists(partial):
+            os.remove(partial)
+
+
+def export_alembic(prepared, path: str, start: int, end: int) -> None:
+    """Write the fluid surface mesh sequence from ``start`` to ``end`` as Alembic."""
+    scene = prepared.scene
+    surfaces = surface_objects(scene)
+    if not surfaces:
+        raise JobError("the scene has no surface mesh to export as Alembic")
+    for obj in scene.objects:
+        obj.select_set(obj in surfaces)
+    bpy.context.view_layer.objects.active = surfaces[0]
+    scene.frame_start, scene.frame_end = start, end
+    partial = _partial(path)
+    try:
+        bpy.ops.wm.alembic_export(
+            filepath=partial,
+            start=start,
+            end=end,
+            selected=True,
+            init_scene_frame_range=False,
+            evaluation_mode="RENDER",
+            normals=True,
+            uvs=False,
+        )
+        _finish(partial, path, "Alembic")
+    finally:
+        if os.path.exists(partial):
+            os.remove(partial)
+
+
+def run_export(job: dict) -> None:
+    """Carry out an export job (see :func:`sph2vdb.export.export_job`)."""
+    check_vdb_files(job["frames"])
+    prepared = job_scene.prepare(job)
+    start, end = frame_range(prepared, job)
+    output = job["output"]
+    if output.get("usd"):
+        export_usd(prepared, output["usd"], start, end)
+        progress(f"USD {output['usd']} (frames {start}-{end})")
+    if output.get("alembic"):
+        export_alembic(prepared, output["alembic"], start, end)
+        progress(f"Alembic {output['alembic']} (frames {start}-{end})")
+
+
+if __name__ == "__main__":
+    exit_now(run_main(run_export))

@@ -1,0 +1,135 @@
+"""Preparing the scene of a headless job: import the sequence, or open a .blend and swap it in.
+
+Used by :mod:`blender_addon.render_setup` and :mod:`blender_addon.export_scene`.
+Whatever the route, the result tells which scene frame shows which source
+frame, read back from the fluid Volume's own sequence settings, so the
+frame mapping chosen by the importer (or saved in a user's .blend) is the
+one that is rendered.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+from dataclasses import dataclass
+
+import bpy
+
+from .headless import JobError, progress
+
+_FLUID_FILE = re.compile(r"fluid_(\d+)\.vdb$")
+
+
+@dataclass
+class PreparedScene:
+    """A scene ready to render or export, and its fluid Volume object."""
+
+    scene: bpy.types.Scene
+    volume_object: bpy.types.Object
+
+    def scene_frame(self, number: int) -> int:
+        """The scene frame at which the Volume sequence shows file ``number``.
+
+        Inverts Blender's mapping ``file = frame - frame_start + 1 + frame_offset``.
+        """
+        vol = self.volume_object.data
+        return int(number) + vol.frame_start - 1 - vol.frame_offset
+
+
+def fluid_volumes() -> list[bpy.types.Object]:
+    """Volume objects in the current file whose sequence reads ``fluid_NNNN.vdb`` files."""
+    found = []
+    for obj in bpy.data.objects:
+        if obj.type == "VOLUME" and _FLUID_FILE.search(bpy.path.abspath(obj.data.filepath)):
+            found.append(obj)
+    return found
+
+
+def sequence_span(job: dict) -> tuple[int, int]:
+    """First and last file number of the whole sequence in the job's folder."""
+    numbers = job.get("sequence") or [f["number"] for f in job["frames"]]
+    return min(numbers), max(numbers)
+
+
+def swap_sequence(job: dict) -> PreparedScene:
+    """Open ``job["scene"]["blend"]`` and point its fluid Volumes at the job's folder.
+
+    The Volume keeps the .blend's timing (``frame_start``, ``frame_offset``),
+    only its files and length change, so a scene laid out for one run renders
+    the next run of the same case unchanged.
+    """
+    blend = job["scene"]["blend"]
+    try:
+        bpy.ops.wm.open_mainfile(filepath=blend, load_ui=False)
+    except RuntimeError as exc:
+        raise JobError(f"{blend}: cannot open ({exc})") from None
+    volumes = fluid_volumes()
+    if not volumes:
+        raise JobError(f"{blend}: no Volume object reading fluid_NNNN.vdb files to swap")
+    first, last = sequence_span(job)
+    first_file = os.path.join(job["vdb_dir"], f"fluid_{first:04d}.vdb")
+    for obj in volumes:
+        vol = obj.data
+        vol.filepath = first_file
+        vol.is_sequence = True
+        # Keep the saved start frame; the offset makes that frame show file ``first``.
+        vol.frame_offset = first - 1
+        vol.frame_duration = last - first + 1
+        vol.grids.load()
+    progress(f"opened {os.path.basename(blend)}, {len(volumes)} volume(s) swapped to the new run")
+    return PreparedScene(bpy.context.scene, volumes[0])
+
+
+def import_sequence(job: dict, **options) -> PreparedScene:
+    """Import the job's folder into an empty scene with the add-on's importer."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    importer = _importer()
+    settings = job["scene"]
+    before = set(bpy.data.objects)
+    if importer is None:
+        from ._standin_scene import build
+
+        build(job)
+    else:
+        importer(
+            job["vdb_dir"],
+            material=settings.get("preset", "clear"),
+            foam=settings.get("foam", True),
+            hdri=settings.get("hdri"),
+            **options,
+        )
+    created = [o for o in bpy.data.objects if o not in before]
+    volumes = [o for o in fluid_volumes() if o in created] or fluid_volumes()
+    if not volumes:
+        raise JobError(f"{job['vdb_dir']}: the importer made no fluid Volume object")
+    return PreparedScene(bpy.context.scene, volumes[0])
+
+
+def _importer():
+    """The add-on's ``import_simulation``, or None while it is not there."""
+    try:
+        from .importer import import_simulation
+    except ImportError:
+        return None
+    return import_simulation
+
+
+def prepare(job: dict, **options) -> PreparedScene:
+    """Set up the job's scene by the route its settings ask for."""
+    if job["scene"].get("blend"):
+        prepared = swap_sequence(job)
+    else:
+        prepared = import_sequence(job, **options)
+    use_camera(prepared.scene, job["scene"].get("camera"))
+    return prepared
+
+
+def use_camera(scene: bpy.types.Scene, name: str | None) -> None:
+    """Make the camera object called ``name`` the scene's camera."""
+    if not name:
+        return
+    obj = bpy.data.objects.get(name)
+    if obj is None or obj.type != "CAMERA":
+        cameras = ", ".join(o.name for o in bpy.data.objects if o.type == "CAMERA") or "none"
+        raise JobError(f"no camera object named {name!r} (cameras: {cameras})")
+    scene.camera = obj

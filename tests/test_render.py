@@ -1,0 +1,301 @@
+"""``sph2vdb render``: options, bad input, and small Cycles renders through the child process.
+
+Renders are 64x48 with a few samples; each child process loads Blender, so the
+Blender tests share module-scoped renders where they can.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+from blender_fixtures import make_sequence
+
+from sph2vdb import render as rn
+from sph2vdb.blender_job import ERROR_TAG, PROGRESS_TAG, run_job
+from sph2vdb.errors import InputError, Sph2VdbError
+
+SIZE = (64, 48)
+
+
+def read_png(path) -> np.ndarray:
+    """An RGB(A) PNG as floats in 0..1, row 0 at the top."""
+    from matplotlib.image import imread
+
+    return np.asarray(imread(str(path)), dtype=np.float64)
+
+
+def cli(argv: list[str]) -> int:
+    """Run ``sph2vdb render`` through its own argument parser and ``run``."""
+    parser = argparse.ArgumentParser(prog="sph2vdb render")
+    rn.add_arguments(parser)
+    return rn.run(parser.parse_args(argv))
+
+
+def leftovers(folder: Path) -> list[str]:
+    """Temporary files a run may have left: none are allowed."""
+    return sorted(p.name for p in folder.rglob("*") if p.name.startswith(".partial-"))
+
+
+@pytest.fixture(scope="module")
+def sphere_seq(tmp_path_factory):
+    """A sphere moving 0.5 m a frame in +x at 24 fps (12 m/s), frames 1..5."""
+    folder = tmp_path_factory.mktemp("sphere")
+    return make_sequence(folder, frames=range(1, 6), radius=0.5, step=(0.5, 0.0, 0.0),
+                         start=(-1.5, 0.0, 0.6))
+
+
+@pytest.fixture(scope="module")
+def blurred(sphere_seq, tmp_path_factory):
+    """Frame 3, motion blur on, its scene saved for the mask test."""
+    out = tmp_path_factory.mktemp("blurred")
+    blend = out / "scene.blend"
+    assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "3", "--resolution", "64x48",
+                "--samples", "4", "--save-blend", str(blend), "--preset", "murky"]) == 0
+    return out, blend
+
+
+# --- options, without Blender ------------------------------------------------------------------
+
+
+def test_parse_frames():
+    assert rn.parse_frames("4:12:4") == (4, 12, 4)
+    assert rn.parse_frames("7") == (7, 7, 1)
+    assert rn.parse_frames(":20") == (-1, 20, 1)
+    assert rn.parse_frames("10:") == (10, -1, 1)
+    for bad in ("a:b", "1:2:0", "1:2:3:4"):
+        with pytest.raises(ValueError):
+            rn.parse_frames(bad)
+
+
+def test_select_frames_keeps_source_numbers():
+    frames = [{"number": n, "file": f"f{n}", "time": None} for n in (0, 10, 20, 30, 40)]
+    assert [f["number"] for f in rn.select_frames(frames, "10:30")] == [10, 20, 30]
+    assert [f["number"] for f in rn.select_frames(frames, "0:40:20")] == [0, 20, 40]
+    assert [f["number"] for f in rn.select_frames(frames, "::20")] == [0, 20, 40]
+    assert rn.select_frames(frames, "41:50") == []
+
+
+def test_parse_resolution():
+    assert rn.parse_resolution("64x48") == {"size": [64, 48]}
+    assert rn.parse_resolution("1920X1080") == {"size": [1920, 1080]}
+    assert rn.parse_resolution("25%") == {"percentage": 25}
+    for bad in ("64", "x48", "0%", "2x2"):
+        with pytest.raises(ValueError):
+            rn.parse_resolution(bad)
+
+
+def test_fps_follows_simulation_time():
+    frames = [{"number": n, "file": "", "time": 0.04 * n} for n in range(5)]
+    assert rn.frames_per_second(frames) == pytest.approx(25.0)
+    assert rn.frames_per_second([{"number": 0, "file": "", "time": None}]) == 24.0
+
+
+def test_frames_from_manifest_and_names(tmp_path):
+    info = make_sequence(tmp_path / "m", frames=[3, 5, 9], radius=0.2, diffuse=False)
+    listed = rn.list_vdb_frames(info.folder)
+    assert [f["number"] for f in listed] == [3, 5, 9]
+    assert listed[0]["time"] == pytest.approx(3 / 24)
+    (info.folder / "manifest.json").unlink()
+    assert [f["number"] for f in rn.list_vdb_frames(info.folder)] == [3, 5, 9]
+
+
+def test_job_holds_what_the_child_needs(sphere_seq, tmp_path):
+    job = rn.render_job(sphere_seq.folder, tmp_path, frames="2:4", resolution="50%", video=True)
+    assert [f["number"] for f in job["frames"]] == [2, 3, 4]
+    assert job["sequence"] == [1, 2, 3, 4, 5]
+    assert job["render"]["resolution"] == {"percentage": 50}
+    assert job["output"]["video"].endswith("animation.mp4")
+    assert job["output"]["fps"] == pytest.approx(24.0)
+
+
+@pytest.mark.parametrize(
+    "case",
+    ["empty folder", "missing folder", "missing blend", "missing hdri", "no frame in range"],
+)
+def test_bad_input_fails_before_blender(case, sphere_seq, tmp_path, capsys):
+    folder, extra = str(sphere_seq.folder), []
+    if case == "empty folder":
+        folder = str(tmp_path)
+    elif case == "missing folder":
+        folder = str(tmp_path / "nowhere")
+    elif case == "missing blend":
+        extra = ["--blend", str(tmp_path / "scene.blend")]
+    elif case == "missing hdri":
+        extra = ["--hdri", str(tmp_path / "sky.hdr")]
+    else:
+        extra = ["--frames", "100:200"]
+    out = tmp_path / "frames"
+    assert cli([folder, "-o", str(out), *extra]) != 0
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("sph2vdb render: ") and "\n" not in err
+    assert not out.exists()
+
+
+def test_folder_with_other_vdb_names_is_refused(tmp_path):
+    (tmp_path / "something.vdb").write_bytes(b"")
+    with pytest.raises(InputError, match="no fluid_NNNN.vdb"):
+        rn.list_vdb_frames(tmp_path)
+
+
+# --- renders through the child process ---------------------------------------------------------
+
+
+def test_fluid_pixels_match_projected_geometry(sphere_seq, blurred):
+    """Water where the sphere projects through the scene camera, background elsewhere."""
+    import bpy
+    from bpy_extras.object_utils import world_to_camera_view
+    from mathutils import Vector
+
+    out, blend = blurred
+    image = read_png(out / "frame_0003.png")[..., :3]
+    assert image.shape == (SIZE[1], SIZE[0], 3)
+    bpy.ops.wm.open_mainfile(filepath=str(blend), load_ui=False)
+    try:
+        scene = bpy.context.scene
+        # Points over the sphere's silhouette: its surface, sampled densely.
+        rng = np.random.default_rng(1)
+        dirs = rng.normal(size=(20000, 3))
+        dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
+        points = sphere_seq.center(3) + dirs * sphere_seq.radius
+        hits = np.zeros(SIZE[::-1], dtype=bool)
+        for p in points:
+            ndc = world_to_camera_view(scene, scene.camera, Vector(p))
+            col, row = int(ndc.x * SIZE[0]), int((1.0 - ndc.y) * SIZE[1])
+            if 0 <= col < SIZE[0] and 0 <= row < SIZE[1] and ndc.z > 0:
+                hits[row, col] = True
+    finally:
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+    mask = _fill_rows(hits)
+    core = _erode(mask, 2)
+    background = ~_dilate(mask, 3)
+    assert core.sum() > 40 and background.sum() > 400
+    sky = np.median(image[background], axis=0)
+    distance = np.linalg.norm(image - sky, axis=-1)
+    assert np.mean(distance[core] > 0.08) > 0.9, "fluid pixels look like background"
+    assert np.mean(distance[background] < 0.08) > 0.95, "background pixels look like fluid"
+
+
+def _fill_rows(hits: np.ndarray) -> np.ndarray:
+    """Fill each row between its first and last hit (the silhouette of a convex body)."""
+    mask = np.zeros_like(hits)
+    for row in range(hits.shape[0]):
+        cols = np.flatnonzero(hits[row])
+        if len(cols):
+            mask[row, cols[0] : cols[-1] + 1] = True
+    return mask
+
+
+def _dilate(mask: np.ndarray, steps: int) -> np.ndarray:
+    grown = mask.copy()
+    for _ in range(steps):
+        shifted = grown.copy()
+        shifted[1:] |= grown[:-1]
+        shifted[:-1] |= grown[1:]
+        shifted[:, 1:] |= grown[:, :-1]
+        shifted[:, :-1] |= grown[:, 1:]
+        grown = shifted
+    return grown
+
+
+def _erode(mask: np.ndarray, steps: int) -> np.ndarray:
+    return ~_dilate(~mask, steps)
+
+
+def test_motion_blur_changes_the_image(sphere_seq, blurred, tmp_path):
+    out = tmp_path / "sharp"
+    assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "3", "--resolution", "64x48",
+                "--samples", "4", "--preset", "murky", "--no-motion-blur"]) == 0
+    sharp = silhouette(read_png(out / "frame_0003.png"))
+    blur = silhouette(read_png(blurred[0] / "frame_0003.png"))
+    # 12 m/s over half a frame at 24 fps smears the sphere by 0.25 m along x (a few pixels)
+    # and not at all along z.
+    assert blur.sum(axis=1).max() >= sharp.sum(axis=1).max() + 2  # widest row
+    assert abs(blur.sum(axis=0).max() - sharp.sum(axis=0).max()) <= 1  # tallest column
+
+
+def silhouette(image: np.ndarray) -> np.ndarray:
+    """Pixels that differ from the sky, taken as the median colour of the top rows."""
+    rgb = image[..., :3]
+    sky = np.median(rgb[:4].reshape(-1, 3), axis=0)
+    return np.linalg.norm(rgb - sky, axis=-1) > 0.03
+
+
+def test_frames_option_renders_only_those_and_video(sphere_seq, tmp_path):
+    out = tmp_path / "frames"
+    assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "1:5:2", "--resolution",
+                "64x48", "--samples", "1", "--no-denoise", "--video"]) == 0
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["animation.mp4", "frame_0001.png", "frame_0003.png", "frame_0005.png"]
+    assert leftovers(out) == []
+    video = out / "animation.mp4"
+    assert video.stat().st_size > 0
+    import bpy
+
+    clip = bpy.data.movieclips.load(str(video))
+    try:
+        assert clip.frame_duration == 3
+        assert tuple(clip.size) == SIZE
+    finally:
+        bpy.data.movieclips.remove(clip)
+
+
+def test_video_refuses_odd_size(sphere_seq, tmp_path, capsys):
+    out = tmp_path / "odd"
+    assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "1", "--resolution", "65x48",
+                "--samples", "1", "--video"]) != 0
+    assert "even width and height" in capsys.readouterr().err
+    assert not list(out.glob("frame_*")) and leftovers(out) == []
+
+
+def test_vdb_without_surface_fails_in_one_line(tmp_path, capsys):
+    info = make_sequence(tmp_path / "nosurf", frames=[1, 2], radius=0.2, surface=False,
+                         diffuse=False)
+    out = tmp_path / "frames"
+    assert cli([str(info.folder), "-o", str(out), "--resolution", "64x48", "--samples", "1"]) != 0
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "no 'surface' grid" in err and "fluid_0001.vdb" in err
+    assert not list(out.glob("frame_*")) if out.exists() else True
+
+
+def test_blend_scene_gets_the_new_sequence(sphere_seq, blurred, tmp_path):
+    """A saved scene renders another run: its Volume is pointed at the new folder."""
+    other = make_sequence(tmp_path / "other", frames=range(1, 6), radius=0.3, diffuse=False)
+    out, resaved = tmp_path / "frames", tmp_path / "again.blend"
+    assert cli([str(other.folder), "-o", str(out), "--blend", str(blurred[1]), "--frames", "2",
+                "--resolution", "64x48", "--samples", "1", "--save-blend", str(resaved)]) == 0
+    assert (out / "frame_0002.png").is_file()
+    import bpy
+
+    bpy.ops.wm.open_mainfile(filepath=str(resaved), load_ui=False)
+    try:
+        paths = {Path(bpy.path.abspath(v.filepath)).parent for v in bpy.data.volumes}
+    finally:
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+    assert paths == {other.folder.resolve()}
+
+
+def test_preview_and_quiet_child(sphere_seq, tmp_path):
+    png = rn.render_preview(sphere_seq.folder, tmp_path / "p" / "preview.png", resolution=SIZE,
+                            samples=1)
+    assert read_png(png).shape[:2] == (SIZE[1], SIZE[0])
+    assert sorted(p.name for p in png.parent.iterdir()) == ["preview.png"]
+
+
+def test_child_output_has_no_leak_warnings(sphere_seq, tmp_path):
+    lines = []
+    job = rn.render_job(sphere_seq.folder, tmp_path, frames="1", resolution=SIZE, samples=1)
+    run_job(rn.CHILD_MODULE, job, progress=lines.append, verbose=True)
+    text = "\n".join(lines).lower()
+    assert "leaked" not in text and "nanobind" not in text
+    assert not any(line.startswith((PROGRESS_TAG, ERROR_TAG)) for line in lines)
+
+
+def test_child_crash_reports_status(tmp_path):
+    # A job the child cannot read: it must exit non-zero with its one-line reason.
+    with pytest.raises(Sph2VdbError, match="job version"):
+        run_job(rn.CHILD_MODULE, {"version": None, "task": "render"}, progress=None)
+    assert os.listdir(tmp_path) == []
