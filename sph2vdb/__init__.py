@@ -10,8 +10,13 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 from .errors import InputError, OutputError, Sph2VdbError
 from .frame import ParticleFrame
 from .io import read_particles
+from .pipeline import ConvertSummary, convert
+from .settings import ConvertSettings
 
 __all__ = [
+    "ConvertSettings",
+    "ConvertSummary",
+    "convert",
     "InputError",
     "OutputError",
     "ParticleFrame",

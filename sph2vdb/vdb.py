@@ -116,7 +116,7 @@ def to_openvdb(grid: SparseGrid, *, half: bool = False, metadata: dict | None = 
         out.copyFromArray(tile, ijk=tuple(origin), tolerance=tolerance)
     if grid.grid_class == LEVEL_SET:
         out.signedFloodFill()
-    out.prune()
+    out.prune(tolerance)
     out.saveFloatAsHalf = bool(half)
     out.creator = CREATOR
     for key, value in {**grid.metadata, **(metadata or {})}.items():

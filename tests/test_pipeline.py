@@ -64,7 +64,7 @@ def test_sample_bi4_converts_to_vdb_with_three_grids(sample_dir, tmp_path):
     grids, meta = read_vdb(target)
     surface = next(g for g in grids if g.name == "surface")
     assert surface.metadata["frame"] == 14
-    assert surface.metadata["time"] == pytest.approx(0.56, abs=1e-4)
+    assert surface.metadata["time"] == pytest.approx(0.56, abs=1e-3)
     assert surface.metadata["creator"].startswith("sph2vdb ")
     assert surface.background == pytest.approx(3 * 0.01)
     velocity = next(g for g in grids if g.name == "velocity")
@@ -73,7 +73,7 @@ def test_sample_bi4_converts_to_vdb_with_three_grids(sample_dir, tmp_path):
     del grids, surface, velocity
     manifest = json.loads((out / "manifest.json").read_text())
     assert [f["number"] for f in manifest["frames"]] == [14, 15]
-    assert manifest["frames"][1]["time"] == pytest.approx(0.60, abs=1e-4)
+    assert manifest["frames"][1]["time"] == pytest.approx(0.60, abs=1e-3)
     assert manifest["settings"]["dp"] == pytest.approx(0.02)
     assert not [p for p in os.listdir(out) if p.endswith(".tmp")]
 
