@@ -24,6 +24,8 @@ INSTALL_HINT = "OpenVDB's Python module was not found: install it with 'pip inst
 CREATOR = f"sph2vdb {__version__}"  # never "Houdini...": Blender would rotate the file as Y-up
 
 _openvdb = None
+_UMASK = os.umask(0)
+os.umask(_UMASK)
 
 
 def _bpy_bundled_site_packages() -> list[str]:
@@ -132,6 +134,7 @@ def _atomic_write(path: str, grids: list, file_metadata: dict) -> None:
     os.close(fd)
     try:
         vdb.write(tmp, grids=grids, metadata=file_metadata)
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes files private; output is ordinary data
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
