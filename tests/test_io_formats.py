@@ -150,6 +150,30 @@ def test_vtk_xml_velocity_names(tmp_path, name):
     assert name not in frame.arrays
 
 
+def test_vtk_xml_several_pieces_join_like_vtk(tmp_path):
+    dataset, columns = _vtk_dataset("vtp", 90)
+    verts = vtk.vtkCellArray()
+    for i in range(90):
+        verts.InsertNextCell(1)
+        verts.InsertCellPoint(i)
+    dataset.SetVerts(verts)
+    path = tmp_path / "pieces.vtp"
+    writer = vtk.vtkXMLPolyDataWriter()
+    writer.SetFileName(str(path))
+    writer.SetInputData(dataset)
+    writer.SetNumberOfPieces(3)
+    writer.Write()
+    reader = vtk.vtkXMLPolyDataReader()
+    reader.SetFileName(str(path))
+    reader.Update()
+    expected = reader.GetOutput()
+    frame = vtk_xml.read(path)
+    assert len(frame) == expected.GetNumberOfPoints()
+    np.testing.assert_array_equal(
+        frame.arrays["Idp"], vtk_to_numpy(expected.GetPointData().GetArray("Idp"))
+    )
+
+
 def _damaged_copies(data: bytes, points: int):
     """Truncations at many places, and header counts off by one either way."""
     for cut in np.linspace(60, len(data) - 5, 25).astype(int):

@@ -141,7 +141,10 @@ def _parse_header(path, data):
         elif words[0] == "element" and len(words) == 3 and words[2].isdigit():
             elements.append(_Element(words[1], int(words[2]), []))
         elif words[0] == "property" and elements:
-            elements[-1].properties.append(_parse_property(path, words, number))
+            prop = _parse_property(path, words, number)
+            if any(p.name == prop.name for p in elements[-1].properties):
+                raise InputError(path, f"PLY header line {number}: property {prop.name!r} repeats")
+            elements[-1].properties.append(prop)
         else:
             raise InputError(path, f"PLY header line {number} not understood: {line.strip()!r}")
     if fmt is None:
@@ -194,6 +197,8 @@ def _binary_with_lists(path, data, offset, element, order):
     records are first tried with the first item's lengths as a fixed layout;
     only when that check fails are the items walked one by one.
     """
+    if element.count == 0:
+        return _walk_items(path, data, offset, element, order)
     lengths = []
     pos = offset
     for p in element.properties:  # lengths of the first item
