@@ -67,10 +67,10 @@ class FrameRange:
     step: int = 1
 
     def select(self, frames: list[FrameFile]) -> list[FrameFile]:
-        """Return the frames (sorted by number) whose numbers are in the range."""
+        """Return the frames whose numbers are in the range, in their given order."""
         if not frames:
             return []
-        base = self.start if self.start is not None else frames[0].number
+        base = self.start if self.start is not None else min(f.number for f in frames)
         return [
             f
             for f in frames
