@@ -56,7 +56,6 @@ SELECTIONS = {
 }
 
 
-
 def type_mask(path: str, kinds: np.ndarray, particles: str) -> np.ndarray | None:
     """Select ``particles`` among a file's DualSPHysics type codes (PartVTK's ``Type``).
 
@@ -216,8 +215,11 @@ def read_jbd(path: str | os.PathLike, code: str | None = None) -> list[JbdItem]:
     0.0
     """
     path = os.fspath(path)
-    with open(path, "rb") as handle:
-        data = handle.read()
+    try:
+        with open(path, "rb") as handle:
+            data = handle.read()
+    except OSError as exc:
+        raise InputError(path, f"cannot be read ({exc.strerror})") from None
     if not data.startswith(b"#FileJBD "):
         raise InputError(path, f"not a DualSPHysics JBD file (starts with {data[:20]!r})")
     if len(data) < _HEADER_SIZE:
@@ -507,8 +509,9 @@ def read(
     Returns
     -------
     ParticleFrame
-        Positions, velocity, and arrays ``Idp``, ``Rhop`` (plus ``Mass``/``Hvar``
-        when the case used splitting), ``Type`` (uint8, 0 fixed, 1 moving,
+        Positions (``Posd`` when the case saved doubles), velocity, and arrays
+        ``Idp`` (from ``Idpd`` in cases with 64-bit ids), ``Rhop`` (plus
+        ``Mass``/``Hvar`` when the case used splitting), ``Type`` (uint8, 0 fixed, 1 moving,
         2 floating, 3 fluid, the codes PartVTK writes) and ``Mk`` (uint16, when
         ``Part_Head.ibi4`` or the case XML lists the mk blocks). ``time`` is the
         file's ``TimeStep``; ``meta`` holds ``dp``, ``h``, ``rho0``, ``mass``,
@@ -538,7 +541,7 @@ def read(
     part = parts[0]
     arrays = part.arrays
     ids = arrays.get("Idp", arrays.get("Idpd"))
-    pos = next((arrays[k] for k in ("Pos", "Posd", "PosDouble") if k in arrays), None)
+    pos = next((arrays[k] for k in ("Posd", "PosDouble", "Pos") if k in arrays), None)
     if pos is None:
         raise InputError(path, f"array Pos is missing (arrays: {', '.join(arrays) or 'none'})")
     if ids is None:
@@ -577,7 +580,8 @@ def read(
     blocks = head["mk_blocks"] if head and head["mk_blocks"] else _mk_blocks_from_case(case)
     if blocks:
         out["Mk"] = _mk_of_ids(ids, blocks)
-        meta["mk_blocks"] = [b.as_dict() for b in blocks]
+        # The XML's blocks also carry the floating bodies' mass, centre and inertia.
+        meta.setdefault("mk_blocks", [b.as_dict() for b in blocks])
 
     frame = ParticleFrame(
         positions=pos,

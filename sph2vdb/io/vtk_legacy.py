@@ -192,8 +192,8 @@ def _header(path: str, data: bytes) -> tuple[float, bool, int]:
     return version, mode == b"BINARY", len(lines[0]) + len(lines[1]) + len(lines[2]) + 3
 
 
-def _read_cells(cursor: _Cursor, words: list[str], version: float) -> None:
-    """Check and skip a cell list (VERTICES/LINES/POLYGONS/TRIANGLE_STRIPS/CELLS)."""
+def _read_cells(cursor: _Cursor, words: list[str], version: float) -> int:
+    """Check and skip a cell list (VERTICES, LINES, POLYGONS, ...); return its cell count."""
     section = words[0].upper()
     _words(cursor, words, 3, section)
     first, second = _int(cursor, words[1], section), _int(cursor, words[2], section)
@@ -206,8 +206,9 @@ def _read_cells(cursor: _Cursor, words: list[str], version: float) -> None:
                     f"corrupt: {section} should be followed by {part}, not {line[0]!r}"
                 )
             cursor.values(count, line[1], f"{section} {part}")
-    else:
-        cursor.values(second, "int", section)
+        return max(first - 1, 0)
+    cursor.values(second, "int", section)
+    return first
 
 
 def _read_attribute(cursor: _Cursor, words: list[str], count: int, what: str):
@@ -304,8 +305,11 @@ def parse(path: str | os.PathLike) -> dict:
         On any truncated, corrupt or unsupported content.
     """
     path = os.fspath(path)
-    with open(path, "rb") as handle:
-        data = handle.read()
+    try:
+        with open(path, "rb") as handle:
+            data = handle.read()
+    except OSError as exc:
+        raise InputError(path, f"cannot be read ({exc.strerror})") from None
     version, binary, start = _header(path, data)
     cursor = _Cursor(path, data, binary, start)
     words = cursor.line()
@@ -317,6 +321,7 @@ def parse(path: str | os.PathLike) -> dict:
 
     points, point_data, field_data = None, {}, {}
     section, section_count = None, 0
+    n_cells = None  # cells still waiting for their CELL_TYPES
     while True:
         words = cursor.line()
         if not words:
@@ -327,10 +332,16 @@ def parse(path: str | os.PathLike) -> dict:
             n = _int(cursor, words[1], "POINTS")
             points = cursor.values(3 * n, words[2], "POINTS").reshape(n, 3)
         elif key in _CELL_SECTIONS:
-            _read_cells(cursor, words, version)
+            cells = _read_cells(cursor, words, version)
+            if key == "CELLS":
+                n_cells = cells
         elif key == "CELL_TYPES":
             _words(cursor, words, 2, key)
-            cursor.values(_int(cursor, words[1], key), "int", key)
+            n_types = _int(cursor, words[1], key)
+            if n_cells is not None and n_types != n_cells:
+                raise cursor.fail(f"corrupt: CELL_TYPES has {n_types} values for {n_cells} cells")
+            cursor.values(n_types, "int", key)
+            n_cells = None
         elif key in ("POINT_DATA", "CELL_DATA"):
             _words(cursor, words, 2, key)
             section, section_count = key, _int(cursor, words[1], key)
@@ -351,6 +362,8 @@ def parse(path: str | os.PathLike) -> dict:
             raise cursor.fail(f"corrupt: unknown section {words[0][:30]!r}")
     if points is None:
         raise cursor.fail("truncated or corrupt: no POINTS section")
+    if n_cells:
+        raise cursor.fail(f"truncated: CELLS lists {n_cells} cells but CELL_TYPES is missing")
     return {
         "points": points,
         "point_data": point_data,
