@@ -313,6 +313,10 @@ def test_bgeo_damaged_raises(splashsurf, tmp_path):
         "unknown attribute type": data.replace(
             b"id\x00\x01\x00\x00\x00\x01", b"id\x00\x01\x00\x00\x00\x09"
         ),
+        "index attribute": data.replace(
+            b"id\x00\x01\x00\x00\x00\x01", b"id\x00\x01\x00\x00\x00\x04"
+        ),
+        "detail attributes": data[:37] + struct.pack(">i", 1) + data[41:],
         "json bgeo": b"\x7fNSJ" + data[4:],
         "ascii json": b'[ "fileversion", "19.0" ]',
         "blosc or other": b"\x02\x01\x21\x08" + data[4:200],

@@ -7,19 +7,19 @@ Layout (all big endian), as used by the files read here:
   attributes, vertex attributes, primitive attributes, detail attributes;
 - the point attribute dictionary: for each attribute a uint16 name length and
   the name, a uint16 size (values per point), an int32 type (0 float, 1 int,
-  5 vector; 4 index = integer into a string table) and then ``size`` default
-  values (for index attributes instead an int32 count and that many
-  length-prefixed strings);
+  5 vector) and then ``size`` default values;
 - one record per point: x, y, z, w as float32, then each attribute's values
   in dictionary order (4 bytes each);
-- the detail attribute dictionary and one record of detail values (same form);
+- (primitives and detail attributes, which point clouds do not have;)
 - the end marker bytes ``00 ff``.
 
-Only point clouds are supported: files with primitives, groups or vertex
-attributes (e.g. Houdini particle-system primitives) raise
-:class:`~sph2vdb.errors.InputError`, as do the newer JSON-based ``.bgeo``
-(binary or ascii JSON) and Blosc-compressed ``.bgeo.sc`` files.  The file may be
-gzip-compressed (SPlisHSPlasH always does) or plain.
+Only what the real SPlisHSPlasH files show is supported: point clouds with
+float, int and vector point attributes.  Files with primitives, groups, vertex,
+primitive or detail attributes (e.g. Houdini particle-system primitives), or
+with string/index attributes, raise :class:`~sph2vdb.errors.InputError`, as do
+the newer JSON-based ``.bgeo`` (binary or ascii JSON) and Blosc-compressed
+``.bgeo.sc`` files.  The file may be gzip-compressed (SPlisHSPlasH always does)
+or plain.
 """
 
 from __future__ import annotations
@@ -35,8 +35,9 @@ from ..frame import ParticleFrame
 
 VELOCITY_NAMES = ("velocity", "Velocity", "v", "vel", "Vel")
 
-_FLOAT, _INT, _STRING, _INDEX, _VECTOR = 0, 1, 2, 4, 5
-_VALUE_DTYPE = {_FLOAT: ">f4", _INT: ">i4", _INDEX: ">i4", _VECTOR: ">f4"}
+_FLOAT, _INT, _VECTOR = 0, 1, 5
+_VALUE_DTYPE = {_FLOAT: ">f4", _INT: ">i4", _VECTOR: ">f4"}
+_UNSUPPORTED_TYPES = {2: "string", 4: "index (string table)"}
 _END = b"\x00\xff"
 
 
@@ -57,9 +58,7 @@ def read(path: str | os.PathLike, particles: str = "fluid", **_) -> ParticleFram
         ``Pw`` only when it is not 1 everywhere).  A 3-value float attribute
         named ``velocity``/``v``/``vel`` becomes ``frame.velocity``; other
         attributes go to ``frame.arrays`` (float32 or int32, shape (N,) or
-        (N, size)).  Index attributes keep their integer values; their string
-        tables are in ``frame.meta["bgeo_strings"]``, and detail (whole-file)
-        attributes in ``frame.meta["bgeo_detail"]``.
+        (N, size)).
 
     Raises
     ------
@@ -80,19 +79,19 @@ def read(path: str | os.PathLike, particles: str = "fluid", **_) -> ParticleFram
         n_prim_attrs,
         n_detail_attrs,
     ) = parser.header()
-    if n_prims or n_point_groups or n_prim_groups or n_vertex_attrs or n_prim_attrs:
-        raise InputError(
-            path,
-            f"BGEO with {n_prims} primitives, {n_point_groups + n_prim_groups} groups, "
-            f"{n_vertex_attrs} vertex and {n_prim_attrs} primitive attributes is not "
-            "supported (only point clouds)",
-        )
+    extras = {
+        "primitives": n_prims,
+        "groups": n_point_groups + n_prim_groups,
+        "vertex attributes": n_vertex_attrs,
+        "primitive attributes": n_prim_attrs,
+        "detail attributes": n_detail_attrs,
+    }
+    present = ", ".join(f"{count} {what}" for what, count in extras.items() if count)
+    if present:
+        raise InputError(path, f"BGEO with {present} is not supported (only point clouds)")
     point_attrs = parser.dictionary(n_point_attrs)
     fields = [("P", ">f4", (4,))] + [(a.name, _VALUE_DTYPE[a.kind], (a.size,)) for a in point_attrs]
     points = parser.records(np.dtype(fields), n_points, "point data")
-    detail_attrs = parser.dictionary(n_detail_attrs)
-    detail_fields = [(a.name, _VALUE_DTYPE[a.kind], (a.size,)) for a in detail_attrs]
-    detail = parser.records(np.dtype(detail_fields), 1, "detail data") if detail_attrs else None
     parser.finish()
 
     positions = points["P"][:, :3]
@@ -108,11 +107,6 @@ def read(path: str | os.PathLike, particles: str = "fluid", **_) -> ParticleFram
         else:
             arrays[attr.name] = values[:, 0] if attr.size == 1 else values
     meta = {"format": "BGEO V5"}
-    strings = {a.name: a.strings for a in point_attrs if a.kind == _INDEX}
-    if strings:
-        meta["bgeo_strings"] = strings
-    if detail is not None:
-        meta["bgeo_detail"] = {a.name: _detail_value(detail[a.name][0]) for a in detail_attrs}
     return ParticleFrame(
         positions=positions, velocity=velocity, arrays=arrays, source=path, meta=meta
     )
@@ -145,11 +139,10 @@ def _load(path):
 class _Attribute:
     """One entry of an attribute dictionary."""
 
-    def __init__(self, name: str, size: int, kind: int, strings: list[str]):
+    def __init__(self, name: str, size: int, kind: int):
         self.name = name
         self.size = size
         self.kind = kind
-        self.strings = strings
 
     @property
     def is_float(self) -> bool:
@@ -203,23 +196,19 @@ class _Parser:
             name = self._string("attribute dictionary")
             (size,) = self._ints(1, ">u2", "attribute dictionary")
             (kind,) = self._ints(1, ">i4", "attribute dictionary")
-            strings = []
-            if kind in (_FLOAT, _INT, _VECTOR):
-                self._take(4 * size, "attribute defaults")
-            elif kind == _INDEX:
-                (n_strings,) = self._ints(1, ">i4", "attribute dictionary")
-                strings = [self._string("string table") for _ in range(n_strings)]
-            elif kind == _STRING:
+            if kind in _UNSUPPORTED_TYPES:
                 raise InputError(
-                    self.path, f"attribute {name!r} is a string attribute (unsupported)"
+                    self.path,
+                    f"attribute {name!r} has unsupported type {_UNSUPPORTED_TYPES[kind]}",
                 )
-            else:
+            if kind not in _VALUE_DTYPE:
                 raise InputError(self.path, f"attribute {name!r} has unknown BGEO type {kind}")
+            self._take(4 * size, "attribute defaults")
             if size < 1:
                 raise InputError(self.path, f"attribute {name!r} has size {size}")
             if name == "P" or any(a.name == name for a in attrs):
                 raise InputError(self.path, f"attribute name {name!r} repeats")
-            attrs.append(_Attribute(name, size, kind, strings))
+            attrs.append(_Attribute(name, size, kind))
         return attrs
 
     def records(self, dtype: np.dtype, count: int, what: str) -> np.ndarray:
@@ -242,9 +231,3 @@ class _Parser:
 def _native(values: np.ndarray) -> np.ndarray:
     """Return a contiguous copy in native byte order."""
     return np.ascontiguousarray(values.astype(values.dtype.newbyteorder("=")))
-
-
-def _detail_value(values: np.ndarray):
-    """Turn a detail attribute's values into a Python number or list."""
-    items = values.tolist()
-    return items[0] if len(items) == 1 else items
