@@ -22,6 +22,17 @@ def _positive_float(text: str) -> float:
     return value
 
 
+def frame_range(text: str) -> str:
+    """Check ``START:STOP[:STEP]`` while parsing, so a typo is a usage error, not a traceback."""
+    from .sequence import parse_frame_range
+
+    try:
+        parse_frame_range(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
 def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``sph2vdb convert`` (also used by ``sph2vdb demo``)."""
     parser.add_argument(
@@ -61,7 +72,7 @@ def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
                       help="store floats as 16-bit halves (smaller files)")
     grid.add_argument("--name", help="output file prefix: NAME_0000.vdb (default: fluid)")
     run = parser.add_argument_group("run")
-    run.add_argument("--frames", metavar="START:STOP[:STEP]",
+    run.add_argument("--frames", metavar="START:STOP[:STEP]", type=frame_range,
                      help="source frame numbers to convert, STOP excluded (default: all)")
     run.add_argument("--jobs", "-j", type=int, default=1,
                      help="frames converted at once in separate processes (default: 1)")
