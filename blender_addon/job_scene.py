@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import re
+import warnings
 from dataclasses import dataclass
 
 import bpy
@@ -81,37 +82,64 @@ def swap_sequence(job: dict) -> PreparedScene:
 
 
 def import_sequence(job: dict, **options) -> PreparedScene:
-    """Import the job's folder into an empty scene with the add-on's importer."""
+    """Import the job's folder into an empty scene with the add-on's importer.
+
+    ``options`` go to :func:`blender_addon.importer.import_simulation` on top
+    of the job's own settings; the importer's warnings become progress lines.
+    Floating bodies in ``bodies.json`` get their textured proxies.
+    """
+    from .importer import SimulationImportError, import_simulation
+
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    importer = _importer()
+    # The importer frames its camera for the scene's aspect ratio: set the size first.
+    apply_resolution(bpy.context.scene, job.get("render", {}).get("resolution"))
     settings = job["scene"]
-    before = set(bpy.data.objects)
-    if importer is None:
-        from ._standin_scene import build
+    kwargs = {
+        "material": settings.get("preset", "clear"),
+        "foam": settings.get("foam", True),
+        "motion_blur": settings.get("motion_blur", True),
+        "shutter": settings.get("shutter", 0.5),
+        "backdrop": settings.get("backdrop", True),
+    }
+    if settings.get("hdri"):
+        kwargs["hdri"] = settings["hdri"]
+    kwargs.update(options)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            made = import_simulation(job["vdb_dir"], **kwargs)
+        except SimulationImportError as exc:
+            raise JobError(f"{job['vdb_dir']}: {exc}") from None
+    for warning in caught:
+        progress(f"warning: {warning.message}")
+    if settings.get("bodies", True):
+        add_bodies(job["vdb_dir"], made.get("collection"))
+    return PreparedScene(bpy.context.scene, made["volume"])
 
-        build(job)
-    else:
-        importer(
-            job["vdb_dir"],
-            material=settings.get("preset", "clear"),
-            foam=settings.get("foam", True),
-            hdri=settings.get("hdri"),
-            **options,
-        )
-    created = [o for o in bpy.data.objects if o not in before]
-    volumes = [o for o in fluid_volumes() if o in created] or fluid_volumes()
-    if not volumes:
-        raise JobError(f"{job['vdb_dir']}: the importer made no fluid Volume object")
-    return PreparedScene(bpy.context.scene, volumes[0])
+
+def apply_resolution(scene: bpy.types.Scene, resolution: dict | None) -> None:
+    """Set ``{"size": [w, h]}`` or ``{"percentage": n}`` on the scene; None keeps its own."""
+    resolution = resolution or {}
+    if "size" in resolution:
+        scene.render.resolution_x, scene.render.resolution_y = resolution["size"]
+        scene.render.resolution_percentage = 100
+    elif "percentage" in resolution:
+        scene.render.resolution_percentage = int(resolution["percentage"])
 
 
-def _importer():
-    """The add-on's ``import_simulation``, or None while it is not there."""
+def add_bodies(folder: str, collection) -> list:
+    """Textured proxies for the bodies of ``folder/bodies.json``, when there is one."""
+    from . import bodies
+
+    path = os.path.join(folder, bodies.BODIES_FILE)
+    if not os.path.isfile(path):
+        return []
     try:
-        from .importer import import_simulation
-    except ImportError:
-        return None
-    return import_simulation
+        made = bodies.add_body_proxies(path, collection=collection)
+    except (ValueError, KeyError) as exc:
+        raise JobError(f"{path}: {exc}") from None
+    progress(f"{len(made)} floating bod{'y' if len(made) == 1 else 'ies'} from bodies.json")
+    return made
 
 
 def prepare(job: dict, **options) -> PreparedScene:

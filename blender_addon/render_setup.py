@@ -44,12 +44,9 @@ def configure_render(scene: bpy.types.Scene, render: dict, look: dict) -> tuple[
     scene.cycles.use_denoising = denoise
     if denoise:
         scene.cycles.denoiser = "OPENIMAGEDENOISE"
-    resolution = render.get("resolution") or {}
-    if "size" in resolution:
-        scene.render.resolution_x, scene.render.resolution_y = resolution["size"]
-        scene.render.resolution_percentage = 100
-    elif "percentage" in resolution:
-        scene.render.resolution_percentage = int(resolution["percentage"])
+    job_scene.apply_resolution(scene, render.get("resolution"))
+    # Transparent film: the background renders with alpha 0, for compositing elsewhere.
+    scene.render.film_transparent = bool(look.get("transparent", False))
     scene.render.use_motion_blur = bool(look.get("motion_blur", True))
     if "shutter" in look:
         scene.render.motion_blur_shutter = float(look["shutter"])
@@ -58,11 +55,11 @@ def configure_render(scene: bpy.types.Scene, render: dict, look: dict) -> tuple[
 
 
 def configure_png(scene: bpy.types.Scene) -> None:
-    """8-bit RGB PNG, the format of previews, galleries and the video's source frames."""
+    """8-bit PNG (RGBA on a transparent film), for previews, galleries and the video."""
     settings = scene.render.image_settings
     settings.media_type = "IMAGE"
     settings.file_format = "PNG"
-    settings.color_mode = "RGB"
+    settings.color_mode = "RGBA" if scene.render.film_transparent else "RGB"
     settings.color_depth = "8"
     settings.compression = 90
     scene.render.use_file_extension = True

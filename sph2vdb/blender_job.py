@@ -28,6 +28,14 @@ JOB_VERSION = 1
 _TAIL_LINES = 12  # how much of Blender's own output explains a crash
 
 
+class ChildError(Sph2VdbError):
+    """The Blender child failed; ``status`` is the exit status to pass on (shell style)."""
+
+    def __init__(self, message: str, status: int):
+        super().__init__(message)
+        self.status = status
+
+
 def _stderr_progress(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
@@ -94,7 +102,7 @@ def run_job(
 
     Raises
     ------
-    Sph2VdbError
+    ChildError
         With the child's one-line error, or with its exit status and the
         last lines of its output when it died without one.
     """
@@ -104,11 +112,14 @@ def run_job(
         with open(job_path, "w", encoding="utf-8") as fh:
             json.dump(job, fh, indent=1)
         error, status, tail = _stream(child_command(module, job_path), progress, verbose)
+    # A child killed by signal N reports -N; shells say 128 + N.
+    shell_status = status if status >= 0 else 128 - status
     if error is not None:
-        raise Sph2VdbError(error)
+        raise ChildError(error, shell_status or 1)
     if status != 0:
         detail = " | ".join(line for line in tail if line.strip())
-        raise Sph2VdbError(f"Blender child process exited with status {status}: {detail}")
+        raise ChildError(f"Blender child process exited with status {status}: {detail}",
+                         shell_status)
 
 
 def _stream(cmd: list[str], progress, verbose: bool):

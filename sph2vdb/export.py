@@ -14,7 +14,7 @@ import os
 import sys
 from pathlib import Path
 
-from .blender_job import run_job
+from .blender_job import ChildError, run_job
 from .errors import InputError, OutputError, Sph2VdbError
 from .render import PRESETS, list_vdb_frames, select_frames
 
@@ -78,9 +78,9 @@ def export_usd(vdb_dir, usd_path=None, *, progress=None, verbose=False, **option
     alembic : str or os.PathLike, optional
         ``.abc`` file for the surface mesh sequence.
     frames : str, optional
-        ``"START:STOP"`` of source frame numbers, both ends inclusive; every
-        frame in between is exported (a step is ignored: the exporters write a
-        contiguous range).
+        ``"START:STOP"`` of source frame numbers, STOP exclusive as in
+        ``sph2vdb convert``; every frame in between is exported (a step is
+        ignored: the exporters write a contiguous range).
     preset : {"clear", "ocean", "murky"}
         Water material (exported as a USD preview surface).
     foam : bool
@@ -115,7 +115,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--alembic", metavar="SURFACE.abc",
                         help="also write the surface mesh sequence as Alembic")
     parser.add_argument("--frames", metavar="START:STOP",
-                        help="source frame numbers to export, both ends inclusive")
+                        help="source frame numbers to export (STOP exclusive)")
     parser.add_argument("--preset", choices=PRESETS, default="clear", help="water material")
     parser.add_argument("--no-foam", dest="foam", action="store_false",
                         help="leave the diffuse particles out")
@@ -137,11 +137,14 @@ def run(args) -> int:
             blend=args.blend,
             verbose=args.verbose,
         )
-    except ValueError as exc:
+    except ValueError as exc:  # option syntax (frames, resolution)
         print(f"sph2vdb export-usd: {exc}", file=sys.stderr)
         return 2
+    except ChildError as exc:
+        print(f"sph2vdb: {exc}", file=sys.stderr)
+        return exc.status
     except Sph2VdbError as exc:
-        print(f"sph2vdb export-usd: {exc}", file=sys.stderr)
+        print(f"sph2vdb: {exc}", file=sys.stderr)
         return 1
     for path in written:
         print(f"wrote {path}")

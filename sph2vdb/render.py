@@ -17,8 +17,9 @@ import re
 import sys
 from pathlib import Path
 
-from .blender_job import run_job
+from .blender_job import ChildError, run_job
 from .errors import InputError, OutputError, Sph2VdbError
+from .sequence import FrameFile, FrameRange, parse_frame_range
 
 CHILD_MODULE = "blender_addon.render_setup"
 PRESETS = ("clear", "ocean", "murky")
@@ -92,57 +93,29 @@ def _manifest_frames(folder: Path) -> list[dict]:
     return frames
 
 
-def parse_frames(text: str) -> tuple[int, int, int]:
-    """Parse ``START:STOP[:STEP]`` (both ends inclusive, as Blender's frame ranges).
+def select_frames(frames: list[dict], spec: str | FrameRange | None) -> list[dict]:
+    """The frames whose numbers fall in ``spec``.
 
-    Either end may be left empty: ``":20"``, ``"10:"``, ``"::2"``.
-    A single number selects that frame only.
-
-    Returns
-    -------
-    tuple of int
-        ``(start, stop, step)``; an open end is ``-1`` for start and stop.
-
-    Raises
-    ------
-    ValueError
-        On malformed text or a step below 1.
+    Parameters
+    ----------
+    frames : list of dict
+        As returned by :func:`list_vdb_frames`.
+    spec : str, FrameRange or None
+        ``"START:STOP[:STEP]"`` with the converter's meaning (STOP exclusive,
+        the step counted in frame numbers from START), see
+        :func:`sph2vdb.sequence.parse_frame_range`; None keeps every frame.
 
     Examples
     --------
-    >>> parse_frames("4:12:4")
-    (4, 12, 4)
-    >>> parse_frames("7")
-    (7, 7, 1)
-    """
-    parts = text.strip().split(":")
-    if len(parts) == 1:
-        number = int(parts[0])
-        return number, number, 1
-    if len(parts) > 3:
-        raise ValueError(f"frames must be START:STOP[:STEP], got {text!r}")
-    start = int(parts[0]) if parts[0] else -1
-    stop = int(parts[1]) if parts[1] else -1
-    step = int(parts[2]) if len(parts) == 3 and parts[2] else 1
-    if step < 1:
-        raise ValueError(f"frame step must be at least 1, got {step}")
-    return start, stop, step
-
-
-def select_frames(frames: list[dict], spec: str | tuple | None) -> list[dict]:
-    """The frames whose numbers fall in ``spec`` (see :func:`parse_frames`).
-
-    The step counts frame numbers from ``start`` (or from the first frame),
-    so ``0:30:10`` picks 0, 10, 20 and 30 when they exist.
+    >>> frames = [{"number": n, "file": "", "time": None} for n in range(0, 50, 10)]
+    >>> [f["number"] for f in select_frames(frames, "10:40")]
+    [10, 20, 30]
     """
     if spec is None:
         return list(frames)
-    start, stop, step = parse_frames(spec) if isinstance(spec, str) else spec
-    first = frames[0]["number"] if start < 0 else start
-    last = frames[-1]["number"] if stop < 0 else stop
-    return [
-        f for f in frames if first <= f["number"] <= last and (f["number"] - first) % step == 0
-    ]
+    chosen = parse_frame_range(spec) if isinstance(spec, str) else spec
+    kept = {f.number for f in chosen.select([FrameFile(d["number"], d["file"]) for d in frames])}
+    return [d for d in frames if d["number"] in kept]
 
 
 def parse_resolution(text: str) -> dict:
@@ -200,7 +173,7 @@ def render_job(
     vdb_dir: str | os.PathLike,
     out_dir: str | os.PathLike,
     *,
-    frames: str | tuple | None = None,
+    frames: str | FrameRange | None = None,
     preset: str = "clear",
     samples: int = 32,
     resolution: str | tuple | None = None,
@@ -211,6 +184,8 @@ def render_job(
     camera: str | None = None,
     hdri: str | os.PathLike | None = None,
     foam: bool = True,
+    backdrop: bool = True,
+    transparent: bool = False,
     motion_blur: bool = True,
     shutter: float = 0.5,
     compositing: str | None = None,
@@ -255,6 +230,8 @@ def render_job(
             "hdri": _existing_file(hdri, "HDRI"),
             "camera": camera,
             "foam": bool(foam),
+            "backdrop": bool(backdrop),
+            "transparent": bool(transparent),
             "motion_blur": bool(motion_blur),
             "shutter": float(shutter),
             "compositing": compositing,
@@ -273,8 +250,9 @@ def render(vdb_dir, out_dir, *, progress=None, verbose=False, **options) -> list
         Output folder of ``sph2vdb convert``.
     out_dir : str or os.PathLike
         Where ``frame_NNNN.png`` (or ``.exr``) go; created when missing.
-    frames : str or tuple, optional
-        ``"START:STOP[:STEP]"`` of source frame numbers, both ends inclusive.
+    frames : str, optional
+        ``"START:STOP[:STEP]"`` of source frame numbers, STOP exclusive as in
+        ``sph2vdb convert`` (``"12"`` is frame 12 alone).
     preset : {"clear", "ocean", "murky"}
         Water material.
     samples : int
@@ -294,8 +272,11 @@ def render(vdb_dir, out_dir, *, progress=None, verbose=False, **options) -> list
         Name of a camera object in the scene, or a framing the importer knows.
     hdri : path, optional
         Environment image for the lighting.
-    foam, motion_blur : bool
-        Show diffuse particles; blur along the velocity grid.
+    foam, backdrop, motion_blur : bool
+        Show diffuse particles; put a floor plane under the fluid; blur along
+        the velocity grid.
+    transparent : bool
+        Render the background transparent (RGBA PNG), for compositing elsewhere.
     shutter : float
         Shutter time in frames.
     compositing : str, optional
@@ -364,7 +345,7 @@ def render_preview(vdb_dir, png_path, frame=None, resolution=(320, 180), samples
     job = render_job(
         vdb_dir,
         target.parent,
-        frames=(number, number, 1),
+        frames=FrameRange(number, number + 1),
         samples=samples,
         resolution=tuple(resolution),
     )
@@ -380,7 +361,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("-o", "--output", required=True, metavar="FRAMES_DIR",
                         help="folder for frame_NNNN.png / .exr")
     parser.add_argument("--frames", metavar="START:STOP[:STEP]",
-                        help="source frame numbers to render, both ends inclusive")
+                        help="source frame numbers to render, STOP excluded (N: one frame)")
     parser.add_argument("--preset", choices=PRESETS, default="clear", help="water material")
     parser.add_argument("--samples", type=int, default=32, help="Cycles samples (default 32)")
     parser.add_argument("--resolution", metavar="WxH|N%",
@@ -399,6 +380,10 @@ def add_arguments(parser) -> None:
                         help="switch motion blur off")
     parser.add_argument("--no-foam", dest="foam", action="store_false",
                         help="leave the diffuse particles out")
+    parser.add_argument("--no-backdrop", dest="backdrop", action="store_false",
+                        help="no floor plane under the fluid")
+    parser.add_argument("--transparent", action="store_true",
+                        help="transparent background (RGBA PNG)")
     parser.add_argument("--no-denoise", dest="denoise", action="store_false",
                         help="do not denoise")
     parser.add_argument("--save-blend", metavar="FILE.blend",
@@ -423,6 +408,8 @@ def run(args) -> int:
             camera=args.camera,
             hdri=args.hdri,
             foam=args.foam,
+            backdrop=args.backdrop,
+            transparent=args.transparent,
             motion_blur=args.motion_blur,
             shutter=args.shutter,
             compositing=args.compositing,
@@ -433,8 +420,11 @@ def run(args) -> int:
     except ValueError as exc:  # option syntax (frames, resolution)
         print(f"sph2vdb render: {exc}", file=sys.stderr)
         return 2
+    except ChildError as exc:
+        print(f"sph2vdb: {exc}", file=sys.stderr)
+        return exc.status
     except Sph2VdbError as exc:
-        print(f"sph2vdb render: {exc}", file=sys.stderr)
+        print(f"sph2vdb: {exc}", file=sys.stderr)
         return 1
     print(f"rendered {len(written)} frame(s) to {args.output}")
     return 0

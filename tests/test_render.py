@@ -19,6 +19,8 @@ from sph2vdb.blender_job import ERROR_TAG, PROGRESS_TAG, run_job
 from sph2vdb.errors import InputError, Sph2VdbError
 
 SIZE = (64, 48)
+ALPHA_ONLY = ["--frames", "3", "--resolution", "64x48", "--samples", "4", "--transparent",
+              "--no-backdrop", "--no-foam"]
 
 
 def read_png(path) -> np.ndarray:
@@ -49,34 +51,31 @@ def sphere_seq(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def blurred(sphere_seq, tmp_path_factory):
-    """Frame 3, motion blur on, its scene saved for the mask test."""
-    out = tmp_path_factory.mktemp("blurred")
+def sharp(sphere_seq, tmp_path_factory):
+    """Frame 3 without motion blur, its scene saved for the mask test.
+
+    Transparent film, no floor and no foam: alpha is then the fluid's coverage alone.
+    """
+    out = tmp_path_factory.mktemp("sharp")
     blend = out / "scene.blend"
-    assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "3", "--resolution", "64x48",
-                "--samples", "4", "--save-blend", str(blend), "--preset", "murky"]) == 0
+    assert cli([str(sphere_seq.folder), "-o", str(out), *ALPHA_ONLY, "--no-motion-blur",
+                "--save-blend", str(blend)]) == 0
     return out, blend
 
 
 # --- options, without Blender ------------------------------------------------------------------
 
 
-def test_parse_frames():
-    assert rn.parse_frames("4:12:4") == (4, 12, 4)
-    assert rn.parse_frames("7") == (7, 7, 1)
-    assert rn.parse_frames(":20") == (-1, 20, 1)
-    assert rn.parse_frames("10:") == (10, -1, 1)
-    for bad in ("a:b", "1:2:0", "1:2:3:4"):
-        with pytest.raises(ValueError):
-            rn.parse_frames(bad)
-
-
 def test_select_frames_keeps_source_numbers():
+    # The converter's meaning of --frames: STOP exclusive, step counted in numbers.
     frames = [{"number": n, "file": f"f{n}", "time": None} for n in (0, 10, 20, 30, 40)]
-    assert [f["number"] for f in rn.select_frames(frames, "10:30")] == [10, 20, 30]
-    assert [f["number"] for f in rn.select_frames(frames, "0:40:20")] == [0, 20, 40]
+    assert [f["number"] for f in rn.select_frames(frames, "10:40")] == [10, 20, 30]
+    assert [f["number"] for f in rn.select_frames(frames, "0:41:20")] == [0, 20, 40]
     assert [f["number"] for f in rn.select_frames(frames, "::20")] == [0, 20, 40]
+    assert [f["number"] for f in rn.select_frames(frames, "30")] == [30]
     assert rn.select_frames(frames, "41:50") == []
+    with pytest.raises(ValueError):
+        rn.select_frames(frames, "1:2:0")
 
 
 def test_parse_resolution():
@@ -104,7 +103,7 @@ def test_frames_from_manifest_and_names(tmp_path):
 
 
 def test_job_holds_what_the_child_needs(sphere_seq, tmp_path):
-    job = rn.render_job(sphere_seq.folder, tmp_path, frames="2:4", resolution="50%", video=True)
+    job = rn.render_job(sphere_seq.folder, tmp_path, frames="2:5", resolution="50%", video=True)
     assert [f["number"] for f in job["frames"]] == [2, 3, 4]
     assert job["sequence"] == [1, 2, 3, 4, 5]
     assert job["render"]["resolution"] == {"percentage": 50}
@@ -131,7 +130,7 @@ def test_bad_input_fails_before_blender(case, sphere_seq, tmp_path, capsys):
     out = tmp_path / "frames"
     assert cli([folder, "-o", str(out), *extra]) != 0
     err = capsys.readouterr().err.strip()
-    assert err.startswith("sph2vdb render: ") and "\n" not in err
+    assert err.startswith("sph2vdb: ") and "\n" not in err
     assert not out.exists()
 
 
@@ -144,15 +143,15 @@ def test_folder_with_other_vdb_names_is_refused(tmp_path):
 # --- renders through the child process ---------------------------------------------------------
 
 
-def test_fluid_pixels_match_projected_geometry(sphere_seq, blurred):
+def test_fluid_pixels_match_projected_geometry(sphere_seq, sharp):
     """Water where the sphere projects through the scene camera, background elsewhere."""
     import bpy
     from bpy_extras.object_utils import world_to_camera_view
     from mathutils import Vector
 
-    out, blend = blurred
-    image = read_png(out / "frame_0003.png")[..., :3]
-    assert image.shape == (SIZE[1], SIZE[0], 3)
+    out, blend = sharp
+    image = read_png(out / "frame_0003.png")
+    assert image.shape == (SIZE[1], SIZE[0], 4)
     bpy.ops.wm.open_mainfile(filepath=str(blend), load_ui=False)
     try:
         scene = bpy.context.scene
@@ -170,13 +169,13 @@ def test_fluid_pixels_match_projected_geometry(sphere_seq, blurred):
     finally:
         bpy.ops.wm.read_factory_settings(use_empty=True)
     mask = _fill_rows(hits)
-    core = _erode(mask, 2)
+    core = _erode(mask, 2)  # antialiasing and denoising soften the edge by a pixel or two
     background = ~_dilate(mask, 3)
     assert core.sum() > 40 and background.sum() > 400
-    sky = np.median(image[background], axis=0)
-    distance = np.linalg.norm(image - sky, axis=-1)
-    assert np.mean(distance[core] > 0.08) > 0.9, "fluid pixels look like background"
-    assert np.mean(distance[background] < 0.08) > 0.95, "background pixels look like fluid"
+    alpha, rgb = image[..., 3], image[..., :3]
+    assert np.mean(alpha[core] > 0.9) > 0.95, "no water where the fluid projects"
+    assert np.mean(alpha[background] < 0.05) > 0.98, "water where the fluid does not project"
+    assert rgb[core].mean() > 0.05, "the water renders black"
 
 
 def _fill_rows(hits: np.ndarray) -> np.ndarray:
@@ -205,28 +204,20 @@ def _erode(mask: np.ndarray, steps: int) -> np.ndarray:
     return ~_dilate(~mask, steps)
 
 
-def test_motion_blur_changes_the_image(sphere_seq, blurred, tmp_path):
-    out = tmp_path / "sharp"
-    assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "3", "--resolution", "64x48",
-                "--samples", "4", "--preset", "murky", "--no-motion-blur"]) == 0
-    sharp = silhouette(read_png(out / "frame_0003.png"))
-    blur = silhouette(read_png(blurred[0] / "frame_0003.png"))
-    # 12 m/s over half a frame at 24 fps smears the sphere by 0.25 m along x (a few pixels)
-    # and not at all along z.
-    assert blur.sum(axis=1).max() >= sharp.sum(axis=1).max() + 2  # widest row
-    assert abs(blur.sum(axis=0).max() - sharp.sum(axis=0).max()) <= 1  # tallest column
-
-
-def silhouette(image: np.ndarray) -> np.ndarray:
-    """Pixels that differ from the sky, taken as the median colour of the top rows."""
-    rgb = image[..., :3]
-    sky = np.median(rgb[:4].reshape(-1, 3), axis=0)
-    return np.linalg.norm(rgb - sky, axis=-1) > 0.03
+def test_motion_blur_changes_the_image(sphere_seq, sharp, tmp_path):
+    out = tmp_path / "blurred"
+    assert cli([str(sphere_seq.folder), "-o", str(out), *ALPHA_ONLY, "--shutter", "2"]) == 0
+    still = read_png(sharp[0] / "frame_0003.png")[..., 3] > 0.02
+    blur = read_png(out / "frame_0003.png")[..., 3] > 0.02
+    # 12 m/s over a two-frame shutter at 24 fps smears the sphere by 1 m, its own diameter,
+    # along x (the faint ends of the smear add some 8 pixels to its 14) and not at all along z.
+    assert blur.sum(axis=1).max() >= still.sum(axis=1).max() + 4  # widest row
+    assert abs(blur.sum(axis=0).max() - still.sum(axis=0).max()) <= 1  # tallest column
 
 
 def test_frames_option_renders_only_those_and_video(sphere_seq, tmp_path):
     out = tmp_path / "frames"
-    assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "1:5:2", "--resolution",
+    assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "1:6:2", "--resolution",
                 "64x48", "--samples", "1", "--no-denoise", "--video"]) == 0
     names = sorted(p.name for p in out.iterdir())
     assert names == ["animation.mp4", "frame_0001.png", "frame_0003.png", "frame_0005.png"]
@@ -255,17 +246,18 @@ def test_vdb_without_surface_fails_in_one_line(tmp_path, capsys):
     info = make_sequence(tmp_path / "nosurf", frames=[1, 2], radius=0.2, surface=False,
                          diffuse=False)
     out = tmp_path / "frames"
-    assert cli([str(info.folder), "-o", str(out), "--resolution", "64x48", "--samples", "1"]) != 0
+    # The child's own status for bad input (2) comes through.
+    assert cli([str(info.folder), "-o", str(out), "--resolution", "64x48", "--samples", "1"]) == 2
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "no 'surface' grid" in err and "fluid_0001.vdb" in err
-    assert not list(out.glob("frame_*")) if out.exists() else True
+    assert not out.exists() or not list(out.iterdir())
 
 
-def test_blend_scene_gets_the_new_sequence(sphere_seq, blurred, tmp_path):
+def test_blend_scene_gets_the_new_sequence(sphere_seq, sharp, tmp_path):
     """A saved scene renders another run: its Volume is pointed at the new folder."""
     other = make_sequence(tmp_path / "other", frames=range(1, 6), radius=0.3, diffuse=False)
     out, resaved = tmp_path / "frames", tmp_path / "again.blend"
-    assert cli([str(other.folder), "-o", str(out), "--blend", str(blurred[1]), "--frames", "2",
+    assert cli([str(other.folder), "-o", str(out), "--blend", str(sharp[1]), "--frames", "2",
                 "--resolution", "64x48", "--samples", "1", "--save-blend", str(resaved)]) == 0
     assert (out / "frame_0002.png").is_file()
     import bpy
