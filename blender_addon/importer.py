@@ -1,0 +1,414 @@
+"""The Python API of the add-on: :func:`import_simulation`.
+
+One call turns an sph2vdb output folder into a scene:
+
+* ``<name> Volume`` — a native Volume sequence (no frame handler; Blender loads only the
+  file of the current frame), hidden from render, feeding every other part;
+* ``<name> Surface`` — the water mesh made by Geometry Nodes from the ``surface`` level set,
+  with a ``velocity`` point attribute for motion blur (Volume to Mesh modifier on Blender
+  before 5.0, without velocity);
+* ``<name> Foam`` / ``Spray`` / ``Bubbles`` — points from ``diffuse_NNNN.ply``;
+* optional ``<name> Foam Volume`` (the foam fog grids) and ``<name> Science`` (a grid through
+  a colour ramp), both sharing the Volume's datablock and sequence settings;
+* a world (physical sky or HDRI), an optional backdrop plane, camera and sun.
+
+Other add-on modules and ``sph2vdb render`` build on this function; its keyword arguments and
+the keys of the returned dict are kept stable.
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+
+import bpy
+
+from . import foam_points, gridinfo, materials, nodes
+from . import lighting as lighting_module  # the name `lighting` is a keyword argument
+from .sequence import MissingFileError, SimulationImportError, contiguous_first_file, scan
+
+__all__ = ["import_simulation", "SimulationImportError", "MissingFileError", "RESULT_KEYS"]
+
+SURFACE_MODIFIER = "SPH2VDB Surface"
+LIGHTING_CHOICES = ("sky", "hdri", "none")
+
+#: Keys of the dict :func:`import_simulation` returns (objects are None when not created).
+RESULT_KEYS = (
+    "collection", "volume", "surface", "foam", "spray", "bubbles", "foam_volume", "science",
+    "camera", "backdrop", "sun", "world", "materials", "frames", "warnings",
+)
+
+
+class SequenceWarning(UserWarning):
+    """Something about the input was odd but the import went on (gaps, missing velocity)."""
+
+
+def _tag(obj, role, root, folder):
+    """Record which part of the simulation ``obj`` is (for panels and other modules)."""
+    obj["sph2vdb_role"] = role
+    if hasattr(obj, "sph2vdb"):
+        settings = obj.sph2vdb
+        settings.role = role
+        settings.folder = folder
+        if obj is not root:
+            settings.root = root
+
+
+def _set_frame_rate(scene, time_step, speed):
+    """Make playback run at ``speed`` times real time (one file per scene frame)."""
+    fps = speed / time_step
+    whole = max(1, round(fps))
+    scene.render.fps = whole
+    scene.render.fps_base = whole / fps
+
+
+def _velocity_scale(scene, time_step):
+    """Factor from the files' m/s to the motion between two displayed frames.
+
+    Cycles blurs ``velocity × shutter / fps``; when one scene frame shows one file the true
+    motion per frame is ``velocity × time_step``, so the velocity is scaled by
+    ``time_step × fps``.  Without times in the manifest the velocity is used as is.
+    """
+    if not time_step:
+        return 1.0
+    return time_step * scene.render.fps / scene.render.fps_base
+
+
+def _bounds(seq, first_grids, last_grids):
+    """World bounds of the fluid: the manifest's if it has them, else the grids' boxes."""
+    box = seq.manifest.get("bounds")
+    if isinstance(box, dict) and "min" in box and "max" in box:
+        return tuple(map(float, box["min"])), tuple(map(float, box["max"]))
+    if isinstance(box, list | tuple) and len(box) == 2:
+        return tuple(map(float, box[0])), tuple(map(float, box[1]))
+    boxes = []
+    for grids in (first_grids, last_grids):
+        info = grids.get("surface") or grids.get("density")
+        if info is not None:
+            boxes.append(info.bounds)
+    return gridinfo.union(boxes) or ((-1.0, -1.0, 0.0), (1.0, 1.0, 1.0))
+
+
+def _volume_material_slot(obj, material):
+    """Give ``obj`` its own material while it shares the Volume datablock with others."""
+    if not obj.data.materials:
+        obj.data.materials.append(None)
+    slot = obj.material_slots[0]
+    slot.link = "OBJECT"
+    slot.material = material
+
+
+def _new_object(name, data, collection, parent=None):
+    obj = bpy.data.objects.new(name, data)
+    collection.objects.link(obj)
+    if parent is not None:
+        obj.parent = parent
+    return obj
+
+
+def _surface_object(name, collection, root, water, velocity_scale, smoothing, adaptivity,
+                    legacy):
+    mesh = bpy.data.meshes.new(f"{name} Surface")
+    obj = _new_object(f"{name} Surface", mesh, collection, root)
+    mesh.materials.append(water)
+    if legacy:
+        # Blender < 5.0: no grid nodes, so the built-in modifier meshes the level set.
+        mod = obj.modifiers.new(SURFACE_MODIFIER, "VOLUME_TO_MESH")
+        mod.object = root
+        mod.grid_name = "surface"
+        mod.threshold = 0.0
+        mod.adaptivity = adaptivity
+        mod.use_smooth_shade = True
+        return obj
+    mod = obj.modifiers.new(SURFACE_MODIFIER, "NODES")
+    mod.node_group = nodes.surface_group()
+    nodes.set_modifier_inputs(mod, Volume=root, Material=water, Adaptivity=float(adaptivity),
+                              Mean_Iterations=int(smoothing),
+                              Velocity_Scale=float(velocity_scale))
+    return obj
+
+
+def import_simulation(
+    folder,
+    *,
+    name: str | None = None,
+    frame_offset: int = 0,
+    sequence_mode: str = "CLIP",
+    speed: float | None = None,
+    material: str = "clear",
+    refraction: bool = True,
+    foam: bool = True,
+    foam_merged: bool = False,
+    foam_volume: bool = False,
+    science_grid: str | None = None,
+    smoothing: int = 0,
+    adaptivity: float = 0.0,
+    motion_blur: bool = True,
+    shutter: float = 0.5,
+    lighting: str = "sky",
+    hdri: str | None = None,
+    hdri_strength: float = 1.0,
+    backdrop: bool = True,
+    camera: bool = True,
+    caustics: bool = False,
+    set_frame_range: bool = True,
+    scene: bpy.types.Scene | None = None,
+) -> dict:
+    """Import an sph2vdb output folder into ``scene`` and return what was created.
+
+    Parameters
+    ----------
+    folder : str or path
+        The output folder of ``sph2vdb convert`` (or any ``.vdb`` file inside it).
+    name : str, optional
+        Prefix of the created objects; default: the folder's name.
+    frame_offset : int
+        Scene frame ``N + frame_offset`` shows file number ``N`` (default: frame N shows file N).
+    sequence_mode : {"CLIP", "EXTEND", "REPEAT", "PING_PONG"}
+        What the Volume sequence shows outside its range (Blender's own modes).
+    speed : float, optional
+        Set the scene frame rate so playback runs ``speed`` times real time (needs the
+        manifest's frame times); default: keep the scene's frame rate.
+    material : {"clear", "ocean", "murky"}
+        Water preset; ``refraction=False`` shows objects inside the water undistorted.
+    foam : bool
+        Add foam, spray and bubble point objects if ``diffuse_NNNN.ply`` files exist
+        (``foam_merged`` uses ``diffuse_merged_NNNN.ply``).
+    foam_volume : bool
+        Add a Volume object rendering the ``foam``/``spray``/``bubble`` fog grids, if present.
+    science_grid : str, optional
+        Add a Volume object colouring this grid (e.g. ``"density"`` or an attribute) by a ramp.
+    smoothing, adaptivity : int, float
+        Mean-filter passes on the level set before meshing; mesh adaptivity (0..1).
+    motion_blur, shutter : bool, float
+        Scene motion blur and shutter (in frames).
+    lighting : {"sky", "hdri", "none"}
+        Physical sky world, an HDRI from ``hdri`` (missing file: ``MissingFileError``), or
+        leave the world alone.  Passing ``hdri`` implies ``"hdri"``.
+    backdrop, camera : bool
+        Add a floor plane under the fluid and a camera framing it (the scene camera).
+    caustics : bool
+        Flag surface, backdrop, sun and world for Cycles shadow caustics (adds a sun lamp).
+    set_frame_range : bool
+        Set the scene's frame range to the sequence.
+    scene : bpy.types.Scene, optional
+        Default: the context scene.
+
+    Returns
+    -------
+    dict
+        Keys :data:`RESULT_KEYS`: the collection and objects (None when not made),
+        ``"world"``, ``"materials"`` (dict by role), ``"frames"`` (file numbers) and
+        ``"warnings"`` (list of one-line strings, also issued as :class:`SequenceWarning`).
+
+    Raises
+    ------
+    SimulationImportError
+        No ``.vdb`` files, no ``surface`` grid, a bad option; ``MissingFileError`` (a subclass)
+        for a missing HDRI.
+
+    Example
+    -------
+    >>> made = import_simulation("out", material="ocean", shutter=0.3)   # doctest: +SKIP
+    >>> made["surface"].modifiers["SPH2VDB Surface"]                     # doctest: +SKIP
+    """
+    scene = scene or bpy.context.scene
+    if sequence_mode not in nodes.SEQUENCE_MODES:
+        choices = ", ".join(nodes.SEQUENCE_MODES)
+        raise SimulationImportError(f"sequence_mode must be one of {choices}")
+    if material not in materials.WATER_PRESETS:
+        raise SimulationImportError(
+            f"unknown material {material!r}; choose from {', '.join(materials.WATER_PRESETS)}")
+    if hdri:
+        lighting = "hdri"
+    if lighting not in LIGHTING_CHOICES:
+        raise SimulationImportError(f"lighting must be one of {', '.join(LIGHTING_CHOICES)}")
+    if lighting == "hdri" and not hdri:
+        raise MissingFileError("lighting='hdri' needs an hdri file path")
+    if lighting == "hdri":
+        full = bpy.path.abspath(hdri)
+        if not os.path.isfile(full):
+            # Checked before anything is created, so a bad path leaves the scene untouched.
+            raise MissingFileError(f"HDRI file not found: {hdri}")
+
+    seq = scan(folder)
+    found = []
+    first_path = seq.files[seq.first]
+    try:
+        first_grids = gridinfo.read_grids(str(first_path))
+    except ValueError as exc:
+        raise SimulationImportError(str(exc)) from None
+    if "surface" not in first_grids:
+        have = ", ".join(sorted(first_grids)) or "none"
+        raise SimulationImportError(f"{first_path.name} has no 'surface' grid (grids: {have})")
+    if "velocity" not in first_grids:
+        found.append(f"{first_path.name} has no 'velocity' grid: no motion blur from velocity")
+    if science_grid and science_grid not in first_grids:
+        have = ", ".join(sorted(first_grids))
+        raise SimulationImportError(f"{first_path.name} has no grid {science_grid!r} "
+                                    f"(grids: {have})")
+    gaps = seq.gaps
+    if gaps:
+        shown = ", ".join(map(str, gaps[:5])) + (" ..." if len(gaps) > 5 else "")
+        found.append(f"{len(gaps)} missing frame(s) ({shown}): each holds the previous file")
+    last_grids = gridinfo.read_grids(str(seq.files[seq.last])) if seq.last != seq.first else {}
+
+    name = name or seq.folder.name or "Fluid"
+    folder_str = str(seq.folder)
+    legacy = not nodes.has_grid_nodes()
+    if legacy:
+        found.append("Blender before 5.0: surface meshed by Volume to Mesh, without velocity")
+
+    time_step = seq.time_step
+    if speed is not None:
+        if not time_step:
+            raise SimulationImportError("speed needs frame times in manifest.json")
+        if speed <= 0:
+            raise SimulationImportError("speed must be positive")
+        _set_frame_rate(scene, time_step, speed)
+    vscale = _velocity_scale(scene, time_step)
+
+    # Collection for everything of this import.
+    collection = bpy.data.collections.new(name)
+    scene.collection.children.link(collection)
+
+    # The Volume sequence: scene frame F shows file F - frame_start + 1 + frame_offset.
+    vol = bpy.data.volumes.new(f"{name} Volume")
+    vol.filepath = str(contiguous_first_file(seq))
+    vol.is_sequence = True
+    vol.frame_duration = seq.last - seq.first + 1
+    vol.frame_start = seq.first + int(frame_offset)
+    vol.frame_offset = seq.first - 1
+    vol.sequence_mode = sequence_mode
+    vol.render.precision = "FULL"  # level sets need full float precision
+    # ``velocity_grid`` already defaults to "velocity"; assigning it before the grids are
+    # loaded fails and clears it, so it is left alone.
+    vol.velocity_unit = "SECOND"
+    vol.velocity_scale = vscale
+    vol.display.wireframe_type = "BOUNDS"
+    root = _new_object(f"{name} Volume", vol, collection)
+    root.hide_render = True
+    root.display_type = "WIRE"
+    _tag(root, "VOLUME", root, folder_str)
+    if hasattr(root, "sph2vdb"):
+        root.sph2vdb.water_preset = material
+        root.sph2vdb.refraction = refraction
+
+    made = dict.fromkeys(RESULT_KEYS)
+    made.update(collection=collection, volume=root, materials={}, frames=seq.numbers,
+                warnings=found)
+
+    water = materials.water_material(f"{name} Water", material, refraction)
+    made["materials"]["water"] = water
+    surface = _surface_object(name, collection, root, water, vscale, smoothing, adaptivity,
+                              legacy)
+    _tag(surface, "SURFACE", root, folder_str)
+    made["surface"] = surface
+
+    if foam:
+        plys = seq.diffuse_files(merged=foam_merged)
+        if plys and nodes.has_import_ply_node():
+            parts = foam_points.add_diffuse_objects(collection, name, folder_str, root,
+                                                    velocity_scale=vscale, merged=foam_merged)
+            for kind, obj in parts.items():
+                _tag(obj, kind.upper(), root, folder_str)
+                made[kind] = obj
+                made["materials"][kind] = obj.active_material
+        elif plys:
+            found.append("this Blender has no Import PLY node (4.3+): foam points skipped")
+
+    if foam_volume:
+        fog = [g for g in ("foam", "spray", "bubble") if g in first_grids]
+        if fog:
+            obj = _new_object(f"{name} Foam Volume", vol, collection, root)
+            mat = materials.foam_volume_material(f"{name} Foam Volume", grids=fog)
+            _volume_material_slot(obj, mat)
+            _tag(obj, "FOAM_VOLUME", root, folder_str)
+            made["foam_volume"] = obj
+            made["materials"]["foam_volume"] = mat
+        else:
+            found.append("no foam/spray/bubble grids in the files: run 'sph2vdb foam' first")
+
+    if science_grid:
+        value_range = gridinfo.value_range(str(first_path), science_grid) or (0.0, 1.0)
+        mask = "density" if "density" in first_grids else science_grid
+        obj = _new_object(f"{name} Science", vol, collection, root)
+        mat = materials.science_material(science_grid, value_range, name=f"{name} Science",
+                                         mask_grid=mask)
+        _volume_material_slot(obj, mat)
+        _tag(obj, "SCIENCE", root, folder_str)
+        made["science"] = obj
+        made["materials"]["science"] = mat
+
+    bounds = _bounds(seq, first_grids, last_grids)
+    if lighting == "sky":
+        made["world"] = lighting_module.sky_world(scene)
+    elif lighting == "hdri":
+        made["world"] = lighting_module.hdri_world(scene, hdri, strength=hdri_strength)
+    if backdrop:
+        obj = lighting_module.add_backdrop(collection, f"{name} Backdrop", bounds)
+        _tag(obj, "BACKDROP", root, folder_str)
+        made["backdrop"] = obj
+        made["materials"]["backdrop"] = obj.active_material
+    if camera:
+        obj = lighting_module.add_camera(collection, f"{name} Camera", bounds, scene)
+        _tag(obj, "CAMERA", root, folder_str)
+        made["camera"] = obj
+    if caustics:
+        sun = lighting_module.add_sun(collection, f"{name} Sun")
+        _tag(sun, "LIGHT", root, folder_str)
+        made["sun"] = sun
+        receivers = [made["backdrop"]] if made["backdrop"] else []
+        materials.set_caustics(casters=[surface], receivers=receivers, lights=[sun],
+                               world=made["world"])
+
+    render = scene.render
+    render.engine = "CYCLES"
+    render.use_motion_blur = bool(motion_blur)
+    render.motion_blur_shutter = float(shutter)
+    if set_frame_range:
+        start = seq.first + int(frame_offset)
+        scene.frame_start = max(start, 0)
+        scene.frame_end = max(start + seq.last - seq.first, scene.frame_start)
+        if not scene.frame_start <= scene.frame_current <= scene.frame_end:
+            scene.frame_current = scene.frame_start
+
+    for message in found:
+        warnings.warn(message, SequenceWarning, stacklevel=2)
+    return made
+
+
+def reload_sequence(root: bpy.types.Object) -> None:
+    """Make Blender re-read a fluid's files (after ``sph2vdb foam`` rewrote them)."""
+    vol = root.data
+    path = vol.filepath
+    vol.filepath = path  # assigning the path drops the cached grids
+    vol.grids.load()
+
+
+def frame_of_file(root: bpy.types.Object, number: int) -> int:
+    """Scene frame at which the fluid shows file ``number`` (inverse of Blender's mapping)."""
+    vol = root.data
+    return int(number) + vol.frame_start - 1 - vol.frame_offset
+
+
+def file_of_frame(root: bpy.types.Object, frame: int) -> int | None:
+    """File number the fluid shows at scene ``frame`` (None outside a CLIP range)."""
+    vol = root.data
+    duration = vol.frame_duration
+    if duration <= 0:
+        return None
+    rel = int(frame) - vol.frame_start + 1
+    mode = vol.sequence_mode
+    if mode == "CLIP" and not 1 <= rel <= duration:
+        return None
+    if mode == "EXTEND":
+        rel = min(max(rel, 1), duration)
+    elif mode == "REPEAT":
+        rel = (rel - 1) % duration + 1
+    elif mode == "PING_PONG":
+        period = max(2 * (duration - 1), 1)
+        m = (rel - 1) % period
+        rel = (m if m < duration else period - m) + 1
+    return rel + vol.frame_offset
+

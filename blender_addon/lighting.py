@@ -1,0 +1,162 @@
+"""World lighting, a backdrop plane and a camera framing the fluid.
+
+``sky_world`` needs no file (a physical sky texture); ``hdri_world`` uses the user's image and
+refuses a missing file with a clear error instead of leaving the pink "missing texture" world.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import bpy
+from mathutils import Vector
+
+from . import materials
+
+SKY_WORLD = "SPH2VDB Sky"
+HDRI_WORLD = "SPH2VDB HDRI"
+
+
+def _fresh_world(name: str) -> bpy.types.World:
+    world = bpy.data.worlds.get(name) or bpy.data.worlds.new(name)
+    if world.node_tree is None:
+        world.use_nodes = True
+    world.node_tree.nodes.clear()
+    return world
+
+
+def _sky_type(node) -> str:
+    """The best physical sky model of this Blender (5.0 renamed Nishita)."""
+    kinds = [item.identifier for item in node.bl_rna.properties["sky_type"].enum_items]
+    for kind in ("MULTIPLE_SCATTERING", "NISHITA", "SINGLE_SCATTERING", "HOSEK_WILKIE"):
+        if kind in kinds:
+            return kind
+    return kinds[0]
+
+
+def sky_world(scene: bpy.types.Scene, *, strength: float = 0.3, sun_elevation: float = 35.0,
+              sun_rotation: float = 30.0) -> bpy.types.World:
+    """Give ``scene`` a physical sky world (angles in degrees) and return it."""
+    world = _fresh_world(SKY_WORLD)
+    tree = world.node_tree
+    sky = tree.nodes.new("ShaderNodeTexSky")
+    sky.name = sky.label = "Sky"
+    sky.location = (-300, 0)
+    sky.sky_type = _sky_type(sky)
+    if hasattr(sky, "sun_elevation"):
+        sky.sun_elevation = math.radians(sun_elevation)
+        sky.sun_rotation = math.radians(sun_rotation)
+    background = tree.nodes.new("ShaderNodeBackground")
+    background.name = background.label = "Sky Strength"
+    background.inputs["Strength"].default_value = strength
+    out = tree.nodes.new("ShaderNodeOutputWorld")
+    out.location = (300, 0)
+    tree.links.new(sky.outputs["Color"], background.inputs["Color"])
+    tree.links.new(background.outputs[0], out.inputs["Surface"])
+    scene.world = world
+    return world
+
+
+def hdri_world(scene: bpy.types.Scene, path: str, *, strength: float = 1.0,
+               rotation: float = 0.0) -> bpy.types.World:
+    """Give ``scene`` an environment-map world from the image at ``path`` (rotation in degrees).
+
+    Raises ``FileNotFoundError`` with a one-line message if the file is missing, and
+    ``ValueError`` if Blender cannot read it.
+    """
+    full = bpy.path.abspath(path) if path else ""
+    if not full or not os.path.isfile(full):
+        raise FileNotFoundError(f"HDRI file not found: {path or '(no path given)'}")
+    try:
+        image = bpy.data.images.load(full, check_existing=True)
+    except RuntimeError as exc:
+        raise ValueError(f"cannot read HDRI {path}: {exc}") from None
+    world = _fresh_world(HDRI_WORLD)
+    tree = world.node_tree
+    coords = tree.nodes.new("ShaderNodeTexCoord")
+    coords.location = (-900, 0)
+    mapping = tree.nodes.new("ShaderNodeMapping")
+    mapping.name = mapping.label = "HDRI Rotation"
+    mapping.location = (-700, 0)
+    mapping.inputs["Rotation"].default_value = (0.0, 0.0, math.radians(rotation))
+    env = tree.nodes.new("ShaderNodeTexEnvironment")
+    env.name = env.label = "HDRI"
+    env.location = (-450, 0)
+    env.image = image
+    background = tree.nodes.new("ShaderNodeBackground")
+    background.name = background.label = "HDRI Strength"
+    background.inputs["Strength"].default_value = strength
+    out = tree.nodes.new("ShaderNodeOutputWorld")
+    out.location = (300, 0)
+    links = tree.links
+    links.new(coords.outputs["Generated"], mapping.inputs["Vector"])
+    links.new(mapping.outputs["Vector"], env.inputs["Vector"])
+    links.new(env.outputs["Color"], background.inputs["Color"])
+    links.new(background.outputs[0], out.inputs["Surface"])
+    scene.world = world
+    return world
+
+
+def add_sun(collection: bpy.types.Collection, name: str, *, strength: float = 3.0,
+            elevation: float = 35.0, rotation: float = 30.0) -> bpy.types.Object:
+    """A sun lamp at the sky's sun direction (needed as a light for shadow caustics)."""
+    light = bpy.data.lights.new(name, "SUN")
+    light.energy = strength
+    light.angle = math.radians(0.5)
+    obj = bpy.data.objects.new(name, light)
+    # A sun shines along its -Z: tilt it down from the zenith by (90 - elevation).
+    obj.rotation_euler = (math.radians(90.0 - elevation), 0.0, math.radians(rotation + 90.0))
+    collection.objects.link(obj)
+    return obj
+
+
+def add_backdrop(collection: bpy.types.Collection, name: str, bounds,
+                 *, size_factor: float = 6.0) -> bpy.types.Object:
+    """A square floor plane just under ``bounds`` (min, max corners), several times as wide."""
+    lo, hi = Vector(bounds[0]), Vector(bounds[1])
+    extent = max((hi - lo).x, (hi - lo).y, (hi - lo).z, 1e-3)
+    half = 0.5 * extent * size_factor
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata([(-half, -half, 0), (half, -half, 0), (half, half, 0), (-half, half, 0)],
+                     [], [(0, 1, 2, 3)])
+    mesh.uv_layers.new(name="UVMap")
+    obj = bpy.data.objects.new(name, mesh)
+    centre = 0.5 * (lo + hi)
+    # Slightly below the lowest fluid point so they never z-fight.
+    obj.location = (centre.x, centre.y, lo.z - 1e-3 * extent)
+    mat = materials.backdrop_material(f"{name} Material", tile=extent / 8.0)
+    mesh.materials.append(mat)
+    collection.objects.link(obj)
+    return obj
+
+
+def add_camera(collection: bpy.types.Collection, name: str, bounds, scene: bpy.types.Scene,
+               *, elevation: float = 25.0, azimuth: float = -60.0, margin: float = 1.15,
+               lens: float = 40.0) -> bpy.types.Object:
+    """A camera looking at the centre of ``bounds`` from far enough to see all of it.
+
+    ``azimuth`` is measured from +X around +Z (degrees); the default looks from the front-left
+    and a little above.  The camera becomes the scene camera.
+    """
+    lo, hi = Vector(bounds[0]), Vector(bounds[1])
+    centre = 0.5 * (lo + hi)
+    radius = max(0.5 * (hi - lo).length, 1e-3) * margin
+    cam = bpy.data.cameras.new(name)
+    cam.lens = lens
+    obj = bpy.data.objects.new(name, cam)
+    collection.objects.link(obj)
+    # The narrower field of view decides how far away the bounding sphere fits; with the
+    # automatic sensor fit ``cam.angle`` spans the longer image side.
+    aspect = scene.render.resolution_x / max(scene.render.resolution_y, 1)
+    ratio = max(aspect, 1.0 / max(aspect, 1e-6))
+    fov = 2.0 * math.atan(math.tan(0.5 * cam.angle) / ratio)
+    distance = radius / math.sin(0.5 * fov)
+    el, az = math.radians(elevation), math.radians(azimuth)
+    direction = Vector((math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)))
+    obj.location = centre + direction * distance
+    obj.rotation_euler = (-direction).to_track_quat("-Z", "Y").to_euler()
+    cam.clip_start = max(distance - 4 * radius, distance * 1e-3)
+    cam.clip_end = distance + 20 * radius
+    scene.camera = obj
+    return obj

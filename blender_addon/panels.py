@@ -1,0 +1,186 @@
+"""Properties-editor panels: the fluid panel on imported objects, and a texture helper.
+
+The fluid panel (Object tab, "SPH Fluid") appears on every part of an imported simulation and
+shows the settings of the whole fluid: its sequence timing (the Volume's own properties), the
+water material, motion blur, and the foam generator with its "Generate Foam" button.
+"""
+
+from __future__ import annotations
+
+import bpy
+
+from . import foam_points, importer, nodes, properties
+
+
+class _FluidPanel:
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "object"
+
+    @classmethod
+    def poll(cls, context):
+        return properties.find_root(context.object) is not None
+
+
+class SPH2VDB_PT_fluid(_FluidPanel, bpy.types.Panel):
+    """The fluid's folder and what part the selected object is"""
+
+    bl_label = "SPH Fluid"
+    bl_idname = "SPH2VDB_PT_fluid"
+
+    def draw(self, context):
+        layout = self.layout
+        obj = context.object
+        root = properties.find_root(obj)
+        role = dict((key, label) for key, label, _ in properties.ROLES)[obj.sph2vdb.role]
+        layout.label(text=f"{root.name}: {role}")
+        layout.prop(root.sph2vdb, "folder", text="")
+        layout.operator("sph2vdb.reload", icon="FILE_REFRESH")
+
+
+class SPH2VDB_PT_fluid_sequence(_FluidPanel, bpy.types.Panel):
+    """Which file is shown at which scene frame (the Volume sequence settings)"""
+
+    bl_label = "Sequence"
+    bl_parent_id = "SPH2VDB_PT_fluid"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        root = properties.find_root(context.object)
+        vol = root.data
+        layout.prop(vol, "frame_start", text="Start")
+        layout.prop(vol, "frame_offset", text="Offset")
+        layout.prop(vol, "frame_duration", text="Frames")
+        layout.prop(vol, "sequence_mode", text="Mode")
+        number = importer.file_of_frame(root, context.scene.frame_current)
+        layout.label(text=f"Frame {context.scene.frame_current} shows file "
+                          f"{number if number is not None else '(none)'}")
+
+
+class SPH2VDB_PT_fluid_water(_FluidPanel, bpy.types.Panel):
+    """Water material and surface meshing"""
+
+    bl_label = "Water"
+    bl_parent_id = "SPH2VDB_PT_fluid"
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        root = properties.find_root(context.object)
+        layout.prop(root.sph2vdb, "water_preset")
+        layout.prop(root.sph2vdb, "refraction")
+        layout.operator("sph2vdb.apply_water_preset").preset = root.sph2vdb.water_preset
+        surface = next((c for c in root.children if c.sph2vdb.role == "SURFACE"), None)
+        mod = surface.modifiers.get(importer.SURFACE_MODIFIER) if surface else None
+        if mod is None:
+            return
+        if mod.type == "NODES" and mod.node_group is not None:
+            for name in ("Threshold", "Adaptivity", "Mean Iterations", "Laplacian Iterations"):
+                layout.prop(mod, f'["{nodes.input_identifier(mod, name)}"]', text=name)
+        elif mod.type == "VOLUME_TO_MESH":
+            layout.prop(mod, "threshold")
+            layout.prop(mod, "adaptivity")
+        if hasattr(surface, "cycles"):
+            layout.prop(surface.cycles, "is_caustics_caster", text="Casts Caustics")
+
+
+class SPH2VDB_PT_fluid_motion(_FluidPanel, bpy.types.Panel):
+    """Motion blur from the velocity grid and velocity attributes"""
+
+    bl_label = "Motion Blur"
+    bl_parent_id = "SPH2VDB_PT_fluid"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw_header(self, context):
+        self.layout.prop(context.scene.render, "use_motion_blur", text="")
+
+    def draw(self, context):
+        layout = self.layout
+        layout.use_property_split = True
+        root = properties.find_root(context.object)
+        layout.active = context.scene.render.use_motion_blur
+        layout.prop(context.scene.render, "motion_blur_shutter", text="Shutter")
+        layout.prop(root.data, "velocity_scale", text="Volume Velocity Scale")
+
+
+class SPH2VDB_PT_fluid_foam(_FluidPanel, bpy.types.Panel):
+    """Foam generator settings and the Generate Foam button"""
+
+    bl_label = "Foam"
+    bl_parent_id = "SPH2VDB_PT_fluid"
+
+    def draw(self, context):
+        layout = self.layout
+        root = properties.find_root(context.object)
+        foam = root.sph2vdb.foam
+        status = context.window_manager.sph2vdb_job
+        col = layout.column()
+        col.use_property_split = True
+        col.prop(foam, "auto_thresholds")
+        sub = col.column(align=True)
+        sub.active = not foam.auto_thresholds
+        for lo, hi in (("trapped_air_min", "trapped_air_max"), ("wave_crest_min", "wave_crest_max"),
+                       ("energy_min", "energy_max")):
+            sub.prop(foam, lo)
+            sub.prop(foam, hi, text="Max")
+        for prop in ("k_trapped_air", "k_wave_crest", "lifetime", "buoyancy", "drag",
+                     "spray_neighbours", "bubble_neighbours", "seed"):
+            col.prop(foam, prop)
+        row = layout.row()
+        if status.running:
+            row.progress(factor=status.progress, text=status.message[:60] or "Running")
+            layout.operator("sph2vdb.cancel_job", icon="CANCEL")
+        else:
+            row.operator("sph2vdb.generate_foam", icon="MOD_FLUIDSIM")
+            if status.message:
+                layout.label(text=status.message[:80])
+        parts = [c for c in root.children if c.get("sph2vdb_role") in ("FOAM", "SPRAY", "BUBBLES")]
+        for part in parts:
+            mod = part.modifiers.get(foam_points.MODIFIER)
+            if mod is None or mod.node_group is None:
+                continue
+            row = layout.row()
+            row.prop(part, "hide_render", text="", invert_checkbox=True, emboss=False,
+                     icon="RESTRICT_RENDER_OFF")
+            row.label(text=part.name)
+            row.prop(mod, f'["{nodes.input_identifier(mod, "Radius Scale")}"]', text="Size")
+
+
+class SPH2VDB_PT_texture(bpy.types.Panel):
+    """Image texture and bump map on any object (Material tab)"""
+
+    bl_label = "Texture (sph2vdb)"
+    bl_idname = "SPH2VDB_PT_texture"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "material"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    @classmethod
+    def poll(cls, context):
+        obj = context.object
+        return obj is not None and hasattr(obj.data, "materials")
+
+    def draw(self, context):
+        self.layout.operator("sph2vdb.add_texture", icon="TEXTURE")
+
+
+CLASSES = (
+    SPH2VDB_PT_fluid,
+    SPH2VDB_PT_fluid_sequence,
+    SPH2VDB_PT_fluid_water,
+    SPH2VDB_PT_fluid_motion,
+    SPH2VDB_PT_fluid_foam,
+    SPH2VDB_PT_texture,
+)
+
+
+def register():
+    for cls in CLASSES:
+        bpy.utils.register_class(cls)
+
+
+def unregister():
+    for cls in reversed(CLASSES):
+        bpy.utils.unregister_class(cls)

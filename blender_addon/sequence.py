@@ -1,0 +1,180 @@
+"""Finding the frames of an sph2vdb output folder (no Blender scene changes here).
+
+A folder holds ``fluid_NNNN.vdb`` files (``docs/output-layout.md``), usually with a
+``manifest.json``.  :func:`scan` returns a :class:`FluidSequence` with the file numbers, the
+manifest, the simulation time step and any gaps.  Blender shows a Volume sequence by file
+number, so gaps would show empty frames: :func:`contiguous_first_file` fills them with links to
+the previous file in a side folder, so each missing frame holds the last one before it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+
+
+class SimulationImportError(ValueError):
+    """Raised for input the importer cannot use; the message is one line for the user."""
+
+
+class MissingFileError(SimulationImportError, FileNotFoundError):
+    """A file the import needs (an HDRI, a texture) does not exist."""
+
+
+HOLD_FOLDER = ".sph2vdb_hold"
+_NUMBERED = re.compile(r"^(?P<prefix>.*?)(?P<digits>\d+)\.vdb$", re.IGNORECASE)
+
+
+@dataclass
+class FluidSequence:
+    """The ``.vdb`` frames of one folder."""
+
+    folder: Path
+    prefix: str
+    files: dict[int, Path]
+    manifest: dict = field(default_factory=dict)
+    times: dict[int, float] = field(default_factory=dict)
+
+    @property
+    def numbers(self) -> list[int]:
+        return sorted(self.files)
+
+    @property
+    def first(self) -> int:
+        return self.numbers[0]
+
+    @property
+    def last(self) -> int:
+        return self.numbers[-1]
+
+    @property
+    def gaps(self) -> list[int]:
+        """File numbers missing between the first and the last."""
+        have = set(self.files)
+        return [n for n in range(self.first, self.last + 1) if n not in have]
+
+    @property
+    def time_step(self) -> float | None:
+        """Simulation seconds per file number (median of the manifest's times), or None."""
+        nums = [n for n in self.numbers if n in self.times]
+        steps = []
+        for a, b in zip(nums, nums[1:], strict=False):
+            dt = (self.times[b] - self.times[a]) / (b - a)
+            if dt > 0:
+                steps.append(dt)
+        if not steps:
+            return None
+        steps.sort()
+        return steps[len(steps) // 2]
+
+    def diffuse_files(self, merged: bool = False) -> dict[int, Path]:
+        """``diffuse_NNNN.ply`` (or ``diffuse_merged_NNNN.ply``) files by number."""
+        pattern = re.compile(r"^diffuse_merged_(\d+)\.ply$" if merged else r"^diffuse_(\d+)\.ply$")
+        found = {}
+        for entry in os.scandir(self.folder):
+            match = pattern.match(entry.name)
+            if match:
+                found[int(match.group(1))] = Path(entry.path)
+        return found
+
+
+def _read_manifest(folder: Path) -> dict:
+    path = folder / "manifest.json"
+    if not path.is_file():
+        return {}
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise SimulationImportError(f"cannot read {path}: {exc}") from None
+    if not isinstance(doc, dict):
+        raise SimulationImportError(f"{path} is not a JSON object")
+    return doc
+
+
+def scan(path) -> FluidSequence:
+    """Find the fluid frames of an output folder (or of the folder of a file in it).
+
+    Raises :class:`SimulationImportError` if the folder does not exist or holds no numbered
+    ``.vdb`` files.
+    """
+    path = Path(bpy_abspath(str(path)))
+    folder = path if path.is_dir() else path.parent
+    if not folder.is_dir():
+        raise SimulationImportError(f"folder not found: {folder}")
+    manifest = _read_manifest(folder)
+
+    by_prefix: dict[str, dict[int, Path]] = {}
+    for entry in os.scandir(folder):
+        match = _NUMBERED.match(entry.name)
+        if match and entry.is_file():
+            by_prefix.setdefault(match["prefix"], {})[int(match["digits"])] = Path(entry.path)
+    if not by_prefix:
+        raise SimulationImportError(f"no numbered .vdb files in {folder}")
+    # The converter's own prefix wins; otherwise the prefix of a chosen file, else the largest.
+    if path.is_file() and _NUMBERED.match(path.name):
+        prefix = _NUMBERED.match(path.name)["prefix"]
+    elif "fluid_" in by_prefix:
+        prefix = "fluid_"
+    else:
+        prefix = max(by_prefix, key=lambda p: len(by_prefix[p]))
+    files = by_prefix[prefix]
+
+    times = {}
+    for entry in manifest.get("frames", []) or []:
+        try:
+            times[int(entry["number"])] = float(entry["time"])
+        except (KeyError, TypeError, ValueError):
+            continue
+    return FluidSequence(folder, prefix, files, manifest, times)
+
+
+def bpy_abspath(path: str) -> str:
+    """Resolve Blender's ``//`` relative paths when running inside Blender."""
+    if path.startswith("//"):
+        try:
+            import bpy
+
+            return bpy.path.abspath(path)
+        except ImportError:
+            pass
+    return os.path.expanduser(path)
+
+
+def _place(target: Path, source: Path) -> None:
+    """Make ``target`` show ``source``: a relative symlink, else a hard link, else a copy."""
+    if target.is_symlink() or target.exists():
+        target.unlink()
+    try:
+        os.symlink(os.path.relpath(source, target.parent), target)
+        return
+    except (OSError, NotImplementedError):
+        pass
+    try:
+        os.link(source, target)
+    except OSError:
+        shutil.copyfile(source, target)
+
+
+def contiguous_first_file(seq: FluidSequence) -> Path:
+    """The file to give Blender so every number from first to last exists.
+
+    Without gaps this is the first file itself.  With gaps, a side folder ``.sph2vdb_hold``
+    gets one link per number; a missing number links to the file before it (the frame holds).
+    The side folder never adds files next to the real frames, so other tools reading the
+    output folder are not confused.
+    """
+    first = seq.files[seq.first]
+    if not seq.gaps:
+        return first
+    hold = seq.folder / HOLD_FOLDER
+    hold.mkdir(exist_ok=True)
+    digits = len(_NUMBERED.match(first.name)["digits"])
+    current = first
+    for n in range(seq.first, seq.last + 1):
+        current = seq.files.get(n, current)
+        _place(hold / f"{seq.prefix}{n:0{digits}d}.vdb", current)
+    return hold / f"{seq.prefix}{seq.first:0{digits}d}.vdb"

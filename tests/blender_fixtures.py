@@ -1,0 +1,265 @@
+"""Synthetic sph2vdb output folders for Blender tests.
+
+The builders here write the folder layout of ``docs/output-layout.md`` without running the
+converter: a level-set sphere that moves a fixed distance per frame, a fog ``density`` grid whose
+value encodes the file number (so a test can tell which file Blender shows), a constant
+``velocity`` grid, optional attribute and foam fog grids, ``diffuse_NNNN.ply`` files and a
+``manifest.json``.  They use the ``openvdb`` module bundled in the ``bpy`` wheel.
+
+Example
+-------
+>>> info = make_sequence(tmp_path, frames=range(1, 6))      # doctest: +SKIP
+>>> info.center(3), info.velocity                          # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+PLY_DTYPE = np.dtype(
+    [
+        ("x", "<f4"),
+        ("y", "<f4"),
+        ("z", "<f4"),
+        ("vx", "<f4"),
+        ("vy", "<f4"),
+        ("vz", "<f4"),
+        ("type", "u1"),
+        ("lifetime", "<f4"),
+        ("radius", "<f4"),
+        ("id", "<u4"),
+    ]
+)
+
+
+def openvdb_module():
+    """Return the ``openvdb`` module shipped inside the ``bpy`` wheel."""
+    import bpy
+
+    bpy.utils.expose_bundled_modules()
+    import openvdb
+
+    return openvdb
+
+
+@dataclass
+class SequenceInfo:
+    """What :func:`make_sequence` wrote, for assertions."""
+
+    folder: Path
+    numbers: list[int]
+    radius: float
+    voxel: float
+    start: tuple[float, float, float]
+    step: tuple[float, float, float]
+    fps: float
+    files: list[Path] = field(default_factory=list)
+    ply_files: list[Path] = field(default_factory=list)
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """Velocity of the sphere in m/s (step per frame times frames per second)."""
+        return np.asarray(self.step) * self.fps
+
+    def center(self, number: int) -> np.ndarray:
+        """Centre of the sphere in file ``number``."""
+        return np.asarray(self.start) + np.asarray(self.step) * number
+
+    @staticmethod
+    def density_value(number: int) -> float:
+        """The density inside the sphere in file ``number`` (identifies the file)."""
+        return 1.0 + number
+
+
+def _index_box(center, radius, voxel, margin):
+    lo = np.floor((np.asarray(center) - radius) / voxel).astype(int) - margin
+    hi = np.ceil((np.asarray(center) + radius) / voxel).astype(int) + margin
+    return lo, hi
+
+
+def _sphere_grids(vdb, number, center, radius, voxel, velocity, attribute, foam_grids):
+    """Build the grids of one file as a list."""
+    xform = vdb.createLinearTransform(voxelSize=voxel)
+    surface = vdb.createLevelSetSphere(radius, tuple(map(float, center)), voxel, 3.0)
+    surface.name = "surface"
+    grids = [surface]
+
+    lo, hi = _index_box(center, radius, voxel, margin=2)
+    idx = np.stack(
+        np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi, strict=True)], indexing="ij"),
+        axis=-1,
+    )
+    pos = (idx + 0.0) * voxel
+    inside = np.linalg.norm(pos - np.asarray(center), axis=-1) <= radius
+
+    density = vdb.FloatGrid()
+    density.name = "density"
+    density.transform = xform
+    density.gridClass = vdb.GridClass.FOG_VOLUME
+    values = np.where(inside, SequenceInfo.density_value(number), 0.0).astype(np.float32)
+    density.copyFromArray(np.ascontiguousarray(values), ijk=tuple(int(v) for v in lo))
+    grids.append(density)
+
+    vel = vdb.Vec3SGrid()
+    vel.name = "velocity"
+    vel.transform = vdb.createLinearTransform(voxelSize=voxel)
+    vel.vectorType = vdb.VectorType.CONTRAVARIANT_RELATIVE
+    # A velocity band a few voxels around the sphere, so the surface samples it everywhere.
+    vlo, vhi = _index_box(center, radius, voxel, margin=4)
+    shape = tuple(int(b - a + 1) for a, b in zip(vlo, vhi, strict=True)) + (3,)
+    vvals = np.empty(shape, dtype=np.float32)
+    vvals[...] = np.asarray(velocity, dtype=np.float32)
+    vel.copyFromArray(np.ascontiguousarray(vvals), ijk=tuple(int(v) for v in vlo))
+    grids.append(vel)
+
+    if attribute:
+        attr = vdb.FloatGrid()
+        attr.name = attribute
+        attr.transform = vdb.createLinearTransform(voxelSize=voxel)
+        ramp = (pos[..., 2] - pos[..., 2].min()).astype(np.float32)
+        attr.copyFromArray(np.ascontiguousarray(np.where(inside, ramp, 0.0).astype(np.float32)),
+                           ijk=tuple(int(v) for v in lo))
+        grids.append(attr)
+
+    if foam_grids:
+        for name, scale in (("foam", 1.0), ("spray", 0.5), ("bubble", 0.25)):
+            g = vdb.FloatGrid()
+            g.name = name
+            g.transform = vdb.createLinearTransform(voxelSize=voxel)
+            g.gridClass = vdb.GridClass.FOG_VOLUME
+            g.copyFromArray(np.ascontiguousarray((values > 0).astype(np.float32) * scale),
+                            ijk=tuple(int(v) for v in lo))
+            grids.append(g)
+
+    for g in grids:
+        # Item assignment adds metadata; assigning ``metadata`` would drop name and class.
+        g["frame"] = int(number)
+        g["units"] = "m/s" if g.name == "velocity" else "m"
+        g.creator = "sph2vdb test-fixture"
+    return grids
+
+
+def write_ply(path: Path, points: np.ndarray) -> None:
+    """Write a ``diffuse_NNNN.ply`` from a structured array of :data:`PLY_DTYPE`."""
+    header = ["ply", "format binary_little_endian 1.0", f"element vertex {len(points)}"]
+    for name in PLY_DTYPE.names:
+        kind = {"u1": "uchar", "<u4": "uint"}.get(PLY_DTYPE[name].str.replace("|", ""), "float")
+        header.append(f"property {kind} {name}")
+    header.append("end_header")
+    data = ("\n".join(header) + "\n").encode("ascii") + points.astype(PLY_DTYPE).tobytes()
+    path.write_bytes(data)
+
+
+def diffuse_points(center, radius, velocity, count=30, seed=0) -> np.ndarray:
+    """Foam, spray and bubble points around a sphere: type = index % 3."""
+    rng = np.random.default_rng(seed)
+    pts = np.zeros(count, dtype=PLY_DTYPE)
+    direction = rng.normal(size=(count, 3))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    pos = np.asarray(center) + direction * radius * 1.05
+    pts["x"], pts["y"], pts["z"] = pos.T
+    pts["vx"], pts["vy"], pts["vz"] = np.asarray(velocity, dtype=np.float32)[:, None]
+    pts["type"] = np.arange(count) % 3
+    pts["lifetime"] = 1.0
+    pts["radius"] = radius * 0.05 * (1 + np.arange(count) % 3)
+    pts["id"] = np.arange(count)
+    return pts
+
+
+def make_sequence(
+    folder,
+    frames=range(1, 6),
+    *,
+    radius: float = 0.5,
+    voxel: float = 0.05,
+    start=(0.0, 0.0, 0.6),
+    step=(0.1, 0.0, 0.0),
+    fps: float = 24.0,
+    surface: bool = True,
+    attribute: str | None = "pressure",
+    foam_grids: bool = False,
+    diffuse: bool = True,
+    manifest: bool = True,
+) -> SequenceInfo:
+    """Write a synthetic sph2vdb output folder and describe it.
+
+    Parameters
+    ----------
+    folder : path
+        Created if missing.
+    frames : iterable of int
+        File numbers to write (gaps are allowed, to test them).
+    radius, voxel : float
+        Sphere radius and voxel size in metres.
+    start, step : 3-tuples
+        Centre at file number 0 and the displacement per file number.
+    fps : float
+        Frames per second; the velocity grid holds ``step * fps`` (m/s).
+    surface : bool
+        Drop the ``surface`` grid when False (a bad-input case).
+    attribute : str or None
+        Name of an extra float attribute grid.
+    foam_grids : bool
+        Also write ``foam``/``spray``/``bubble`` fog grids.
+    diffuse : bool
+        Write ``diffuse_NNNN.ply`` files.
+    manifest : bool
+        Write ``manifest.json``.
+    """
+    vdb = openvdb_module()
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    numbers = [int(n) for n in frames]
+    info = SequenceInfo(folder, numbers, radius, voxel, tuple(start), tuple(step), fps)
+    entries = []
+    for n in numbers:
+        grids = _sphere_grids(vdb, n, info.center(n), radius, voxel, info.velocity, attribute,
+                              foam_grids)
+        if not surface:
+            grids = grids[1:]
+        path = folder / f"fluid_{n:04d}.vdb"
+        vdb.write(str(path), grids=grids)
+        del grids
+        info.files.append(path)
+        if diffuse:
+            ply = folder / f"diffuse_{n:04d}.ply"
+            write_ply(ply, diffuse_points(info.center(n), radius, info.velocity, seed=n))
+            info.ply_files.append(ply)
+        entries.append({"number": n, "time": n / fps, "source": f"part_{n:04d}.vtk",
+                        "file": path.name})
+    if manifest:
+        centers = np.array([info.center(n) for n in numbers])
+        lo, hi = centers.min(axis=0) - radius, centers.max(axis=0) + radius
+        doc = {
+            "sph2vdb": "test-fixture",
+            "settings": {"voxel_size": voxel, "dp": voxel * 2, "h": voxel * 4},
+            "bounds": {"min": lo.tolist(), "max": hi.tolist()},
+            "frames": entries,
+        }
+        (folder / "manifest.json").write_text(json.dumps(doc, indent=1))
+    return info
+
+
+def make_many_frames(folder, count: int = 200, *, link: bool = True) -> Path:
+    """A ``count``-frame sequence made of links (or copies) of one small file, for timing."""
+    folder = Path(folder)
+    info = make_sequence(folder, frames=[0], radius=0.2, voxel=0.05, attribute=None,
+                         diffuse=False, manifest=False)
+    first = info.files[0]
+    for n in range(1, count):
+        target = folder / f"fluid_{n:04d}.vdb"
+        if target.exists():
+            continue
+        if link:
+            try:
+                os.symlink(first.name, target)
+                continue
+            except OSError:
+                pass
+        target.write_bytes(first.read_bytes())
+    return folder
