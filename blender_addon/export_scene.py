@@ -48,6 +48,71 @@ def surface_objects(scene: bpy.types.Scene) -> list[bpy.types.Object]:
     return found
 
 
+DIFFUSE_ROLES = ("FOAM", "SPRAY", "BUBBLES")
+
+
+def _copy_drivers(source: bpy.types.Object, target: bpy.types.Object) -> None:
+    """Recreate ``source``'s drivers on ``target`` (same paths, variables and targets)."""
+    if source.animation_data is None:
+        return
+    for fcurve in source.animation_data.drivers:
+        # A scalar property refuses an index, even 0.
+        args = (fcurve.data_path, fcurve.array_index) if fcurve.array_index else (fcurve.data_path,)
+        new = target.driver_add(*args).driver
+        old = fcurve.driver
+        new.type = old.type
+        new.expression = old.expression
+        for var in old.variables:
+            copy = new.variables.new()
+            copy.name, copy.type = var.name, var.type
+            for src, dst in zip(var.targets, copy.targets, strict=True):
+                if var.type == "SINGLE_PROP":
+                    dst.id_type = src.id_type
+                dst.id = src.id
+                dst.data_path = src.data_path
+                dst.transform_type, dst.transform_space = src.transform_type, src.transform_space
+
+
+def pointcloud_twin(obj: bpy.types.Object) -> bpy.types.Object:
+    """A PointCloud object that evaluates to the same points as the mesh object ``obj``.
+
+    The importer makes foam as an empty mesh whose Geometry Nodes output points; Blender's
+    USD exporter writes such an object as an empty Mesh and drops the points, while a
+    PointCloud object with the same modifier becomes a ``Points`` prim (with velocities
+    and widths). The twin gets the same modifiers, drivers, parent, material and name.
+    """
+    name = obj.name
+    obj.name = name + " (mesh)"  # the twin takes the name, so the USD prim keeps it
+    twin = bpy.data.objects.new(name, bpy.data.pointclouds.new(name))
+    for collection in obj.users_collection:
+        collection.objects.link(twin)
+    twin.parent = obj.parent
+    twin.matrix_world = obj.matrix_world.copy()
+    for material in obj.data.materials:
+        twin.data.materials.append(material)
+    for mod in obj.modifiers:
+        if mod.type != "NODES":
+            continue
+        copy = twin.modifiers.new(mod.name, "NODES")
+        copy.node_group = mod.node_group
+        for key in mod.keys():
+            copy[key] = mod[key]
+    _copy_drivers(obj, twin)
+    for key in obj.keys():
+        if key.startswith("sph2vdb"):
+            twin[key] = obj[key]
+    obj.hide_render = True  # the exporter's render evaluation now skips the empty mesh
+    return twin
+
+
+def diffuse_as_points(scene: bpy.types.Scene) -> list[bpy.types.Object]:
+    """Give every foam/spray/bubble mesh object of the scene its PointCloud twin."""
+    meshes = [
+        o for o in scene.objects if o.type == "MESH" and o.get("sph2vdb_role") in DIFFUSE_ROLES
+    ]
+    return [pointcloud_twin(o) for o in meshes]
+
+
 def _partial(path: str) -> str:
     folder, name = os.path.split(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
@@ -73,9 +138,12 @@ def export_usd(prepared, path: str, start: int, end: int) -> None:
     # wants its grids, so make it visible to the exporter's render evaluation.
     for obj in job_scene.fluid_volumes():
         obj.hide_render = False
+    diffuse_as_points(scene)
     scene.frame_start, scene.frame_end = start, end
     scene.frame_set(start)
     partial = _partial(path)
+    textures = os.path.join(os.path.dirname(partial), "textures")
+    had_textures = os.path.isdir(textures)
     try:
         bpy.ops.wm.usd_export(
             filepath=partial,
@@ -93,6 +161,9 @@ def export_usd(prepared, path: str, start: int, end: int) -> None:
     finally:
         if os.path.exists(partial):
             os.remove(partial)
+        # The exporter makes a textures folder even with no image to copy into it.
+        if not had_textures and os.path.isdir(textures) and not os.listdir(textures):
+            os.rmdir(textures)
 
 
 def export_alembic(prepared, path: str, start: int, end: int) -> None:
