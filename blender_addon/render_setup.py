@@ -66,15 +66,18 @@ def configure_png(scene: bpy.types.Scene) -> None:
 
 
 def apply_look(scene: bpy.types.Scene, look: dict) -> None:
-    """The job's compositing preset, through the add-on's compositing module."""
-    preset = look.get("compositing")
-    if not preset:
+    """The job's compositing preset and background plate, through the compositing module."""
+    preset, plate = look.get("compositing"), look.get("background")
+    if not preset and not plate:
         return
     try:
         from .compositing import apply_compositing
     except ImportError:
-        raise JobError("compositing presets need blender_addon.compositing") from None
-    apply_compositing(scene, preset)
+        raise JobError("compositing needs blender_addon.compositing") from None
+    try:
+        apply_compositing(scene, preset or "none", background=plate)
+    except (ValueError, FileNotFoundError) as exc:
+        raise JobError(str(exc)) from None
 
 
 def exr_route(scene: bpy.types.Scene, folder: str):

@@ -189,6 +189,7 @@ def render_job(
     motion_blur: bool = True,
     shutter: float = 0.5,
     compositing: str | None = None,
+    background: str | os.PathLike | None = None,
     denoise: bool = True,
     save_blend: str | os.PathLike | None = None,
 ) -> dict:
@@ -235,6 +236,7 @@ def render_job(
             "motion_blur": bool(motion_blur),
             "shutter": float(shutter),
             "compositing": compositing,
+            "background": _existing_file(background, "background plate"),
         },
         "render": {"samples": int(samples), "resolution": resolution, "denoise": bool(denoise)},
         "save_blend": str(Path(save_blend).absolute()) if save_blend else None,
@@ -280,7 +282,9 @@ def render(vdb_dir, out_dir, *, progress=None, verbose=False, **options) -> list
     shutter : float
         Shutter time in frames.
     compositing : str, optional
-        Compositing preset name.
+        Compositing look: ``none``, ``natural``, ``cinematic`` or ``dramatic``.
+    background : path, optional
+        Image or movie composited under the render (a background plate).
     denoise : bool
         Denoise when Cycles has OpenImageDenoise.
     save_blend : path, optional
@@ -374,7 +378,10 @@ def add_arguments(parser) -> None:
     parser.add_argument("--video", nargs="?", const=True, default=False, metavar="FILE.mp4",
                         help="also write an H.264 MP4 (default FRAMES_DIR/animation.mp4)")
     parser.add_argument("--fps", type=float, help="video frame rate (default: real time)")
-    parser.add_argument("--compositing", metavar="PRESET", help="compositing preset")
+    parser.add_argument("--compositing", metavar="LOOK",
+                        help="compositing look: none, natural, cinematic, dramatic")
+    parser.add_argument("--background", metavar="PLATE",
+                        help="image or movie composited under the render")
     parser.add_argument("--shutter", type=float, default=0.5, help="shutter in frames")
     parser.add_argument("--no-motion-blur", dest="motion_blur", action="store_false",
                         help="switch motion blur off")
@@ -413,6 +420,7 @@ def run(args) -> int:
             motion_blur=args.motion_blur,
             shutter=args.shutter,
             compositing=args.compositing,
+            background=args.background,
             denoise=args.denoise,
             save_blend=args.save_blend,
             verbose=args.verbose,

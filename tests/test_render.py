@@ -113,7 +113,8 @@ def test_job_holds_what_the_child_needs(sphere_seq, tmp_path):
 
 @pytest.mark.parametrize(
     "case",
-    ["empty folder", "missing folder", "missing blend", "missing hdri", "no frame in range"],
+    ["empty folder", "missing folder", "missing blend", "missing hdri", "missing plate",
+     "no frame in range"],
 )
 def test_bad_input_fails_before_blender(case, sphere_seq, tmp_path, capsys):
     folder, extra = str(sphere_seq.folder), []
@@ -125,6 +126,8 @@ def test_bad_input_fails_before_blender(case, sphere_seq, tmp_path, capsys):
         extra = ["--blend", str(tmp_path / "scene.blend")]
     elif case == "missing hdri":
         extra = ["--hdri", str(tmp_path / "sky.hdr")]
+    elif case == "missing plate":
+        extra = ["--background", str(tmp_path / "harbour.jpg")]
     else:
         extra = ["--frames", "100:200"]
     out = tmp_path / "frames"
@@ -232,6 +235,43 @@ def test_frames_option_renders_only_those_and_video(sphere_seq, tmp_path):
         assert tuple(clip.size) == SIZE
     finally:
         bpy.data.movieclips.remove(clip)
+
+
+def test_exr_holds_the_passes(sphere_seq, tmp_path):
+    out = tmp_path / "exr"
+    assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "2:4", "--resolution",
+                "64x48", "--samples", "1", "--exr", "--no-denoise"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["frame_0002.exr", "frame_0003.exr"]
+    import bpy
+
+    bpy.utils.expose_bundled_modules()
+    import OpenImageIO as oiio
+
+    image = oiio.ImageInput.open(str(out / "frame_0003.exr"))
+    assert image is not None, oiio.geterror()
+    try:
+        parts, index = {}, 0
+        while image.seek_subimage(index, 0):
+            spec = image.spec()
+            assert (spec.width, spec.height) == SIZE
+            parts[spec.getattribute("name")] = (spec.channelnames, image.read_image("float"))
+            index += 1
+    finally:
+        image.close()
+    assert {"Composite", "Combined", "Depth", "Normal", "Mist", "CryptoObject00"} <= set(parts)
+    assert parts["Normal"][0] == ("Normal.X", "Normal.Y", "Normal.Z")
+    depth = np.asarray(parts["Depth"][1])
+    # Near the sphere and the floor, far at the sky: depth must vary across the frame.
+    assert np.isfinite(depth).any() and np.nanmin(depth) < 0.9 * np.nanmax(depth)
+
+
+def test_unknown_look_is_one_line(sphere_seq, tmp_path, capsys):
+    out = tmp_path / "look"
+    assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "1", "--resolution", "64x48",
+                "--samples", "1", "--compositing", "sepia"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "sepia" in err
+    assert not out.exists() or not list(out.glob("frame_*"))
 
 
 def test_video_refuses_odd_size(sphere_seq, tmp_path, capsys):
