@@ -1,0 +1,443 @@
+"""Compositing: looks (grading, contrast, vignette, glare), background plates, multilayer EXR.
+
+The seed paper's last step (IV.F): adjust the final image, and merge the
+simulation with real footage.  Everything here lives in one compositor node
+group that this module owns, ``SPH2VDB Compositing``, assigned to
+``scene.compositing_node_group`` (Blender 5.0 made the compositing tree a data
+block of its own; its result leaves through a Group Output socket "Image").
+
+Chain, left to right::
+
+    Render Layers ─► [Alpha Over onto the plate] ─► [Glare] ─► [Color Balance]
+                  ─► [contrast] ─► [vignette: Ellipse Mask ► Blur ► Multiply] ─► Group Output
+                                                              └────► File Output (EXR)
+
+The plate goes *under* the render: the film is made transparent, so wherever
+the scene is empty the plate shows.  Grading comes after the merge so plate and
+render get the same look.  Nodes are named ``sph2vdb:<role>``; re-applying a
+preset replaces them and keeps the EXR node.
+
+Multilayer EXR: ``render(write_still=True)`` stores only the Combined pass in
+5.0.1, so :func:`setup_exr_passes` adds a File Output node with one input per
+pass (one EXR part each, with Blender's cryptomatte manifest in the header).
+"""
+
+from __future__ import annotations
+
+import os
+
+import bpy
+from bpy.props import EnumProperty, PointerProperty, StringProperty
+
+TREE_NAME = "SPH2VDB Compositing"
+PREFIX = "sph2vdb:"
+EXR_NODE = PREFIX + "exr"
+MOVIE_SUFFIXES = (".mp4", ".mov", ".avi", ".mkv", ".webm", ".m4v", ".mpg", ".mpeg", ".ogv")
+
+# Each preset: colour balance as (gamma, gain) RGB factors (lift stays neutral: in scene-linear
+# light a lift pushes dark values below zero), contrast as a power about mid grey, vignette
+# strength (0 = none) and glare (None or its settings).
+PRESETS: dict[str, dict] = {
+    "none": {},
+    "natural": {
+        "balance": ((1.0, 1.0, 1.0), (1.02, 1.01, 1.0)),
+        "contrast": 1.05,
+        "vignette": 0.15,
+    },
+    "cinematic": {
+        # Cool shadows and mid-tones, warm highlights: the usual teal-and-orange split.
+        "balance": ((0.98, 1.0, 1.04), (1.05, 1.0, 0.93)),
+        "contrast": 1.12,
+        "vignette": 0.3,
+        "glare": {"type": "Bloom", "threshold": 0.9, "strength": 0.3, "size": 0.6},
+    },
+    "dramatic": {
+        "balance": ((0.96, 1.0, 1.06), (1.08, 1.0, 0.9)),
+        "contrast": 1.25,
+        "vignette": 0.45,
+        "glare": {"type": "Fog Glow", "threshold": 0.8, "strength": 0.45, "size": 0.7},
+    },
+}
+MID_GREY = 0.18  # scene-linear pivot of the contrast
+
+# Pass name in the EXR -> (view-layer switch, Render Layers output, File Output socket type).
+PASSES = {
+    "Depth": ("use_pass_z", "Depth", "FLOAT"),
+    "Normal": ("use_pass_normal", "Normal", "VECTOR"),
+    "Vector": ("use_pass_vector", "Vector", "VECTOR"),
+    "Mist": ("use_pass_mist", "Mist", "FLOAT"),
+    "CryptoObject": ("use_pass_cryptomatte_object", "CryptoObject", "RGBA"),
+}
+DEFAULT_PASSES = ("Combined", "Depth", "Normal", "Vector", "Mist", "CryptoObject")
+
+
+# --------------------------------------------------------------------------- the node group
+
+
+def _socket(sockets, identifier):
+    """A socket by identifier (5.0 nodes have several sockets sharing one name)."""
+    for socket in sockets:
+        if socket.identifier == identifier:
+            return socket
+    raise KeyError(identifier)
+
+
+def _node(tree, kind: str, role: str, x: float, y: float = 0.0, **inputs):
+    node = tree.nodes.new(kind)
+    node.name = node.label = PREFIX + role
+    node.location = (x, y)
+    for name, value in inputs.items():
+        node.inputs[name].default_value = value
+    return node
+
+
+def compositing_tree(scene):
+    """The scene's sph2vdb compositor group; made (Render Layers -> Group Output) when missing."""
+    tree = scene.compositing_node_group
+    if tree is None or not tree.get("sph2vdb"):
+        tree = bpy.data.node_groups.new(TREE_NAME, "CompositorNodeTree")
+        tree["sph2vdb"] = True
+        tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
+        scene.compositing_node_group = tree
+    if PREFIX + "render_layers" not in tree.nodes:
+        _node(tree, "CompositorNodeRLayers", "render_layers", -600, 0).scene = scene
+    if PREFIX + "output" not in tree.nodes:
+        _node(tree, "NodeGroupOutput", "output", 1400, 0)
+    if not tree.nodes[PREFIX + "output"].inputs[0].is_linked:
+        tree.links.new(
+            tree.nodes[PREFIX + "render_layers"].outputs["Image"],
+            tree.nodes[PREFIX + "output"].inputs[0],
+        )
+    return tree
+
+
+def _clear_look(tree) -> None:
+    keep = {PREFIX + "render_layers", PREFIX + "output", EXR_NODE}
+    for node in list(tree.nodes):
+        if node.name.startswith(PREFIX) and node.name not in keep:
+            tree.nodes.remove(node)
+
+
+def _final_socket(tree):
+    """The socket feeding the Group Output (the composited image)."""
+    links = tree.nodes[PREFIX + "output"].inputs[0].links
+    return links[0].from_socket if links else tree.nodes[PREFIX + "render_layers"].outputs["Image"]
+
+
+# --------------------------------------------------------------------------- pieces of a look
+
+
+def _plate(tree, scene, path: str):
+    """The plate (image or movie) scaled to fill the frame: cropped, not stretched."""
+    image = bpy.data.images.load(path, check_existing=True)
+    node = _node(tree, "CompositorNodeImage", "plate", -600, -350)
+    node.image = image
+    if path.lower().endswith(MOVIE_SUFFIXES) or image.source == "MOVIE":
+        image.source = "MOVIE"
+        node.frame_duration = max(1, image.frame_duration)
+        node.frame_start = scene.frame_start
+        node.use_auto_refresh = True  # follow the scene frame during animation renders
+    scale = _node(tree, "CompositorNodeScale", "plate_scale", -350, -350)
+    scale.inputs["Type"].default_value = "Render Size"
+    scale.inputs["Frame Type"].default_value = "Crop"
+    tree.links.new(node.outputs["Image"], scale.inputs["Image"])
+    return scale.outputs["Image"]
+
+
+def _glare(tree, source, settings: dict, x: float):
+    node = _node(tree, "CompositorNodeGlare", "glare", x, 0)
+    node.inputs["Type"].default_value = settings.get("type", "Bloom")
+    node.inputs["Quality"].default_value = settings.get("quality", "Medium")
+    node.inputs["Threshold"].default_value = settings.get("threshold", 1.0)
+    node.inputs["Strength"].default_value = settings.get("strength", 0.3)
+    node.inputs["Size"].default_value = settings.get("size", 0.5)
+    tree.links.new(source, node.inputs["Image"])
+    return node.outputs["Image"]
+
+
+def _balance(tree, source, balance, x: float):
+    """Tint by gamma (mid-tones) and gain (highlights), Lift/Gamma/Gain mode."""
+    gamma, gain = balance
+    node = _node(tree, "CompositorNodeColorBalance", "color_balance", x, 0)
+    node.inputs["Type"].default_value = "Lift/Gamma/Gain"
+    _socket(node.inputs, "Color Gamma").default_value = (*gamma, 1.0)
+    _socket(node.inputs, "Color Gain").default_value = (*gain, 1.0)
+    tree.links.new(source, node.inputs["Image"])
+    return node.outputs["Image"]
+
+
+def _contrast(tree, source, power: float, x: float):
+    """Contrast that suits scene-linear light: ``(slope * v) ** power`` keeping mid grey in place.
+
+    A straight-line contrast about 0.5 (Bright/Contrast) clips the dark half of
+    a linear render to black; a power about 0.18 steepens the mid-tones and
+    leaves shadows dark but readable.  Done with Color Balance in ASC-CDL mode.
+    """
+    node = _node(tree, "CompositorNodeColorBalance", "contrast", x, 0)
+    node.inputs["Type"].default_value = "Offset/Power/Slope (ASC-CDL)"
+    _socket(node.inputs, "Base Power").default_value = power
+    _socket(node.inputs, "Base Slope").default_value = MID_GREY ** (1.0 / power - 1.0)
+    tree.links.new(source, node.inputs["Image"])
+    return node.outputs["Image"]
+
+
+def _vignette(tree, source, strength: float, x: float):
+    """Darken the corners: a soft ellipse (blur relative to the image size) multiplied in."""
+    mask = _node(tree, "CompositorNodeEllipseMask", "vignette_mask", x, -250)
+    mask.inputs["Size"].default_value = (0.95, 0.95)
+    size = _node(tree, "CompositorNodeRelativeToPixel", "vignette_size", x, -450)
+    size.data_type = "VECTOR"
+    size.reference_dimension = "PER_DIMENSION"
+    _socket(size.inputs, "Vector Value").default_value = (0.15, 0.15)
+    tree.links.new(source, size.inputs["Image"])
+    blur = _node(tree, "CompositorNodeBlur", "vignette_blur", x + 200, -250)
+    blur.inputs["Type"].default_value = "Gaussian"
+    tree.links.new(_socket(size.outputs, "Vector Value"), blur.inputs["Size"])
+    tree.links.new(mask.outputs["Mask"], blur.inputs["Image"])
+    mix = _node(tree, "ShaderNodeMix", "vignette", x + 400, 0)
+    mix.data_type = "RGBA"
+    mix.blend_type = "MULTIPLY"
+    _socket(mix.inputs, "Factor_Float").default_value = strength
+    tree.links.new(source, _socket(mix.inputs, "A_Color"))
+    tree.links.new(blur.outputs["Image"], _socket(mix.inputs, "B_Color"))
+    return _socket(mix.outputs, "Result_Color")
+
+
+def _check_plate(background) -> str | None:
+    if background is None or background == "":
+        return None
+    path = bpy.path.abspath(os.fspath(background))
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"background plate {path!r} does not exist")
+    return path
+
+
+def apply_compositing(scene, preset: str = "cinematic", background=None):
+    """Set the scene's compositor to a look, optionally over a background plate.
+
+    Parameters
+    ----------
+    scene : bpy.types.Scene
+    preset : {"none", "natural", "cinematic", "dramatic"}
+        ``none`` passes the render through (still merged over ``background``).
+    background : str or os.PathLike, optional
+        An image or movie file placed under the render.  Turns on
+        ``render.film_transparent`` so empty parts of the scene show it (the
+        world still lights the scene).  Scaled to fill the frame, cropping the excess.
+
+    Returns
+    -------
+    bpy.types.CompositorNodeTree
+        The ``SPH2VDB Compositing`` group now assigned to the scene.
+
+    Raises
+    ------
+    ValueError
+        For an unknown preset.
+    FileNotFoundError
+        When ``background`` does not exist (nothing is changed then).
+
+    Examples
+    --------
+    >>> scene = bpy.context.scene
+    >>> apply_compositing(scene, "cinematic", background="//harbour.jpg")  # doctest: +SKIP
+    """
+    if preset not in PRESETS:
+        raise ValueError(f"unknown compositing preset {preset!r}; choose from {tuple(PRESETS)}")
+    plate = _check_plate(background)
+    look = PRESETS[preset]
+    tree = compositing_tree(scene)
+    _clear_look(tree)
+    source = tree.nodes[PREFIX + "render_layers"].outputs["Image"]
+    x = -100
+    if plate is not None:
+        if "sph2vdb_film_was" not in tree:
+            tree["sph2vdb_film_was"] = bool(scene.render.film_transparent)
+        scene.render.film_transparent = True
+        over = _node(tree, "CompositorNodeAlphaOver", "alpha_over", x, 0)
+        tree.links.new(_plate(tree, scene, plate), over.inputs["Background"])
+        tree.links.new(source, over.inputs["Foreground"])
+        source, x = over.outputs["Image"], x + 250
+    elif "sph2vdb_film_was" in tree:
+        scene.render.film_transparent = bool(tree["sph2vdb_film_was"])  # undo our change
+        del tree["sph2vdb_film_was"]
+    if look.get("glare"):
+        source, x = _glare(tree, source, look["glare"], x), x + 250
+    if look.get("balance"):
+        source, x = _balance(tree, source, look["balance"], x), x + 250
+    if look.get("contrast"):
+        source, x = _contrast(tree, source, look["contrast"], x), x + 250
+    if look.get("vignette"):
+        source, x = _vignette(tree, source, look["vignette"], x), x + 650
+    tree.links.new(source, tree.nodes[PREFIX + "output"].inputs[0])
+    if EXR_NODE in tree.nodes and "Composite" in tree.nodes[EXR_NODE].inputs:
+        tree.links.new(source, tree.nodes[EXR_NODE].inputs["Composite"])
+    tree["sph2vdb_preset"] = preset
+    tree["sph2vdb_background"] = plate or ""
+    return tree
+
+
+# --------------------------------------------------------------------------- EXR passes
+
+
+def setup_exr_passes(scene, folder, passes=DEFAULT_PASSES, *, name: str = "passes_"):
+    """Write the render passes to one multilayer EXR per frame through a File Output node.
+
+    Parameters
+    ----------
+    scene : bpy.types.Scene
+    folder : str or os.PathLike
+        Where ``<name><frame:04d>.exr`` files go (created when rendering).
+    passes : sequence of str
+        From ``Combined`` (the raw render), ``Depth``, ``Normal``, ``Vector``,
+        ``Mist``, ``CryptoObject``; the composited image is always stored as
+        ``Composite``.  The view layer's passes are switched on as needed.
+        ``Vector`` is left out while motion blur is on: Cycles writes no motion
+        vectors when it blurs the image itself.
+
+    Returns
+    -------
+    list of str
+        The EXR parts (layer names) each file will hold, e.g. ``Composite``,
+        ``Depth``, ``CryptoObject00`` ...; their channels read back as
+        ``Depth.V``, ``Normal.X``, ``Vector.W``, ``CryptoObject00.r`` ...
+
+    Examples
+    --------
+    >>> setup_exr_passes(bpy.context.scene, "//exr")  # doctest: +SKIP
+    ['Composite', 'Combined', 'Depth', 'Normal', 'Vector', 'Mist', 'CryptoObject00', ...]
+    """
+    unknown = [p for p in passes if p != "Combined" and p not in PASSES]
+    if unknown:
+        raise ValueError(f"unknown passes {unknown}; choose from Combined, {', '.join(PASSES)}")
+    view_layer = scene.view_layers[0]
+    wanted = [p for p in passes if not (p == "Vector" and scene.render.use_motion_blur)]
+    for key in wanted:
+        if key in PASSES:
+            setattr(view_layer, PASSES[key][0], True)
+    tree = compositing_tree(scene)
+    if EXR_NODE in tree.nodes:
+        tree.nodes.remove(tree.nodes[EXR_NODE])
+    node = _node(tree, "CompositorNodeOutputFile", "exr", 1400, -400)
+    node.directory = bpy.path.abspath(os.fspath(folder)).rstrip(os.sep) + os.sep
+    node.file_name = name + "####"
+    node.format.media_type = "MULTI_LAYER_IMAGE"
+    node.format.file_format = "OPEN_EXR_MULTILAYER"
+    node.format.color_depth = "32"  # depth and vectors need full floats
+    node.format.exr_codec = "ZIP"
+    layers = tree.nodes[PREFIX + "render_layers"]
+    routes = [("Composite", _final_socket(tree), "RGBA")]
+    for key in wanted:
+        if key == "Combined":
+            routes.append(("Combined", layers.outputs["Image"], "RGBA"))
+        elif key == "CryptoObject":
+            levels = (view_layer.pass_cryptomatte_depth + 1) // 2  # two ids per RGBA layer
+            for level in range(levels):
+                layer = f"CryptoObject{level:02d}"
+                routes.append((layer, layers.outputs[layer], "RGBA"))
+        else:
+            routes.append((key, layers.outputs[PASSES[key][1]], PASSES[key][2]))
+    for layer, socket, kind in routes:
+        item = node.file_output_items.new(kind, layer)
+        if layer == "Vector":
+            item.vector_socket_dimensions = 4  # previous xy and next xy motion
+        tree.links.new(socket, node.inputs[layer])
+    return [layer for layer, _, _ in routes]
+
+
+# --------------------------------------------------------------------------- UI
+
+
+def _preset_items():
+    return [(key, key.capitalize(), f"The {key} look") for key in PRESETS]
+
+
+class SPH2VDB_CompositingSettings(bpy.types.PropertyGroup):
+    """Per-scene choices shown in the Render properties."""
+
+    preset: EnumProperty(name="Look", items=_preset_items(), default="cinematic")
+    background: StringProperty(name="Background Plate", subtype="FILE_PATH")
+    exr_folder: StringProperty(name="EXR Folder", subtype="DIR_PATH", default="//exr/")
+
+
+class SPH2VDB_OT_apply_compositing(bpy.types.Operator):
+    """Set the compositor to an sph2vdb look, over the background plate if one is chosen"""
+
+    bl_idname = "sph2vdb.apply_compositing"
+    bl_label = "Apply Look"
+    bl_options = {"REGISTER", "UNDO"}
+
+    preset: EnumProperty(name="Look", items=_preset_items(), default="cinematic")
+    background: StringProperty(name="Background Plate", subtype="FILE_PATH")
+
+    def execute(self, context):
+        try:
+            apply_compositing(context.scene, self.preset, self.background or None)
+        except (FileNotFoundError, ValueError, RuntimeError) as exc:
+            self.report({"ERROR"}, str(exc))
+            return {"CANCELLED"}
+        self.report({"INFO"}, f"compositing look {self.preset!r} applied")
+        return {"FINISHED"}
+
+
+class SPH2VDB_OT_setup_exr_passes(bpy.types.Operator):
+    """Write combined, depth, normal, vector, mist and cryptomatte to multilayer EXR files"""
+
+    bl_idname = "sph2vdb.setup_exr_passes"
+    bl_label = "Multilayer EXR Passes"
+    bl_options = {"REGISTER", "UNDO"}
+
+    directory: StringProperty(name="Folder", subtype="DIR_PATH", default="//exr/")
+
+    def execute(self, context):
+        layers = setup_exr_passes(context.scene, self.directory)
+        self.report({"INFO"}, f"EXR layers: {', '.join(layers)}")
+        return {"FINISHED"}
+
+
+class SPH2VDB_PT_compositing(bpy.types.Panel):
+    """Render properties section: looks, background plate, EXR passes."""
+
+    bl_label = "sph2vdb Compositing"
+    bl_idname = "SPH2VDB_PT_compositing"
+    bl_space_type = "PROPERTIES"
+    bl_region_type = "WINDOW"
+    bl_context = "render"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        settings = context.scene.sph2vdb_compositing
+        layout = self.layout
+        layout.prop(settings, "preset")
+        layout.prop(settings, "background")
+        op = layout.operator(SPH2VDB_OT_apply_compositing.bl_idname, icon="NODE_COMPOSITING")
+        op.preset, op.background = settings.preset, settings.background
+        layout.separator()
+        layout.prop(settings, "exr_folder")
+        op = layout.operator(SPH2VDB_OT_setup_exr_passes.bl_idname, icon="RENDERLAYERS")
+        op.directory = settings.exr_folder
+        tree = context.scene.compositing_node_group
+        if tree is not None and tree.get("sph2vdb"):
+            layout.label(text=f"Current look: {tree.get('sph2vdb_preset', '?')}")
+
+
+classes = (
+    SPH2VDB_CompositingSettings,
+    SPH2VDB_OT_apply_compositing,
+    SPH2VDB_OT_setup_exr_passes,
+    SPH2VDB_PT_compositing,
+)
+
+
+def register():
+    """Register the classes and the per-scene settings."""
+    for cls in classes:
+        bpy.utils.register_class(cls)
+    bpy.types.Scene.sph2vdb_compositing = PointerProperty(type=SPH2VDB_CompositingSettings)
+
+
+def unregister():
+    """Remove the per-scene settings and unregister in reverse order."""
+    del bpy.types.Scene.sph2vdb_compositing
+    for cls in reversed(classes):
+        bpy.utils.unregister_class(cls)
