@@ -10,11 +10,13 @@ from __future__ import annotations
 import importlib
 
 # Registered in this order, unregistered in reverse.  Modules written by other parts of the
-# team (bodies, compositing, render_setup) are added here once they provide register().
+# team (render_setup) are added here once they provide register().
 _MODULES = (
     "properties",
     "operators",
     "panels",
+    "bodies",
+    "compositing",
 )
 
 _registered: list = []
