@@ -510,3 +510,29 @@ def test_blender_bind_operator_and_boundary_import(blender, box_track, box_case,
             bpy.ops.sph2vdb.bind_body(filepath=str(tmp_path / "x.json"), target="crate")
     finally:
         addon.unregister()
+
+
+def test_blender_bodies_follow_the_imported_fluid_sequence(blender, box_frames, tmp_path):
+    """With an imported fluid, body keys land on the scene frames that show the same outputs."""
+    bpy, addon = blender
+    from blender_fixtures import make_sequence
+
+    from blender_addon.importer import import_simulation
+
+    numbers = list(range(0, 6))
+    make_sequence(tmp_path, frames=numbers, diffuse=False)
+    (track,) = bodies.fit_bodies(box_frames[:6], numbers=numbers)
+    bodies.write_bodies_json(tmp_path, [track])
+    scene = bpy.context.scene
+    import_simulation(str(tmp_path), frame_offset=10, foam=False, camera=False, scene=scene)
+    frames = addon.scene_frames(scene, numbers)
+    assert frames == [n + 10 for n in numbers]
+    (proxy,) = addon.add_body_proxies(str(tmp_path), scene=scene)
+    keys = sorted(
+        {
+            int(p.co[0])
+            for curve in proxy.animation_data.action.layers[0].strips[0].channelbags[0].fcurves
+            for p in curve.keyframe_points
+        }
+    )
+    assert keys == frames
