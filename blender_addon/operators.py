@@ -19,8 +19,8 @@ from bpy_extras.io_utils import ImportHelper
 from . import foam_points, importer, jobs, materials, nodes, properties
 from .sequence import SimulationImportError
 
-PARTICLE_SUFFIXES = (".vtk", ".vtp", ".vtu", ".bi4", ".ply", ".bgeo", ".gz", ".sc", ".csv",
-                     ".asc", ".xyz", ".txt", ".npz")
+PARTICLE_SUFFIXES = (".vtk", ".vtp", ".vtu", ".bi4", ".ply", ".bgeo", ".bgeo.gz", ".bgeo.sc",
+                     ".csv", ".asc", ".xyz", ".txt", ".npz")
 
 #: The one background job of this Blender session (one at a time keeps the UI simple).
 _active: dict = {"job": None, "cancel": False}
@@ -28,11 +28,19 @@ _active: dict = {"job": None, "cancel": False}
 
 def _sequence_glob(path: Path) -> str:
     """``Part_0003.bi4`` -> ``Part_*.bi4``: the whole sequence a chosen file belongs to."""
-    matches = list(re.finditer(r"\d+", path.name))
+    name = path.name
+    suffix = next((s for s in sorted(PARTICLE_SUFFIXES, key=len, reverse=True)
+                   if name.lower().endswith(s)), path.suffix)
+    stem = name[: len(name) - len(suffix)] if suffix else name
+    matches = list(re.finditer(r"\d+", stem))
     if not matches:
         return str(path)
     last = matches[-1]
-    return str(path.with_name(path.name[: last.start()] + "*" + path.name[last.end():]))
+    return str(path.with_name(stem[: last.start()] + "*" + stem[last.end():] + name[len(stem):]))
+
+
+def _has_particle_files(folder: Path) -> bool:
+    return any(e.name.lower().endswith(PARTICLE_SUFFIXES) for e in os.scandir(folder))
 
 
 def _is_vdb_input(path: Path) -> bool:
@@ -65,14 +73,23 @@ class _JobRunner:
         _active.update(job=job, cancel=False)
         status = context.window_manager.sph2vdb_job
         status.running, status.progress, status.message = True, 0.0, f"{label}: starting"
-        if context.window is None:
+        if not self.can_run_modal(context):
+            # No event loop to drive a modal timer: wait for the child instead.
             job.wait()
             return self._end(context)
         wm = context.window_manager
         self._timer = wm.event_timer_add(0.2, window=context.window)
         wm.progress_begin(0, 100)
-        wm.modal_handler_add(self)
+        self.add_modal_handler(context)
         return {"RUNNING_MODAL"}
+
+    @staticmethod
+    def can_run_modal(context) -> bool:
+        """False in background mode, where no event loop would call :meth:`modal`."""
+        return context.window is not None and not bpy.app.background
+
+    def add_modal_handler(self, context):
+        context.window_manager.modal_handler_add(self)
 
     def modal(self, context, event):
         if event.type == "ESC" or _active["cancel"]:
@@ -239,7 +256,8 @@ class SPH2VDB_OT_import_simulation(bpy.types.Operator, ImportHelper, _JobRunner)
         if not path.exists():
             self.report({"ERROR"}, f"not found: {path}")
             return {"CANCELLED"}
-        if _is_vdb_input(path):
+        if _is_vdb_input(path) or (path.is_dir() and not _has_particle_files(path)):
+            # Folders with neither kind of file get the importer's own clear error.
             return self._import(context, path)
         if path.is_file() and path.suffix.lower() not in PARTICLE_SUFFIXES:
             self.report({"ERROR"}, f"not a .vdb, manifest or particle file: {path.name}")
@@ -262,6 +280,7 @@ class SPH2VDB_OT_import_simulation(bpy.types.Operator, ImportHelper, _JobRunner)
         for message in made["warnings"]:
             self.report({"WARNING"}, message)
         surface = made["surface"]
+        context.view_layer.update()  # new collections join the view layer on update
         for obj in context.view_layer.objects.selected:
             obj.select_set(False)
         if surface.name in context.view_layer.objects:

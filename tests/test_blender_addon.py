@@ -1,0 +1,735 @@
+"""The Blender add-on core, headless through bpy: registration, import, frames, surface,
+foam, renders, motion blur, bad input, background jobs and the extension zip.
+
+Sequences are built by ``tests/blender_fixtures.py`` (a level-set sphere moving 0.1 m a
+frame at 24 fps, so 2.4 m/s); one test also converts the bundled DualSPHysics sample with the
+real ``sph2vdb convert``.  Renders are 64×48 with a few Cycles samples.
+"""
+
+from __future__ import annotations
+
+import sys
+import textwrap
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from blender_fixtures import diffuse_points, make_sequence  # noqa: E402
+
+import blender_addon  # noqa: E402
+from blender_addon import importer, jobs, materials, nodes, operators  # noqa: E402
+from blender_addon.sequence import MissingFileError, SimulationImportError  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+W, H = 64, 48
+
+
+# --------------------------------------------------------------------------------------------
+# fixtures and helpers
+
+
+@pytest.fixture(scope="module")
+def seq(tmp_path_factory):
+    """Files 1..5: a 0.5 m sphere moving +0.1 m a frame, with foam PLYs."""
+    return make_sequence(tmp_path_factory.mktemp("seq"), frames=range(1, 6))
+
+
+@pytest.fixture()
+def addon():
+    """An empty scene with the add-on registered (unregistered afterwards)."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    blender_addon.register()
+    yield blender_addon
+    blender_addon.unregister()
+
+
+def evaluated_mesh(obj, frame):
+    """(vertex positions, point attribute dict) of ``obj``'s evaluated mesh at ``frame``."""
+    bpy.context.scene.frame_set(frame)
+    deps = bpy.context.evaluated_depsgraph_get()
+    ev = obj.evaluated_get(deps)
+    mesh = ev.to_mesh()
+    co = np.zeros(len(mesh.vertices) * 3)
+    mesh.vertices.foreach_get("co", co)
+    attrs = {}
+    for attr in mesh.attributes:
+        if attr.domain == "POINT" and attr.data_type == "FLOAT_VECTOR" and attr.name != "position":
+            values = np.zeros(len(mesh.vertices) * 3)
+            attr.data.foreach_get("vector", values)
+            attrs[attr.name] = values.reshape(-1, 3)
+    mesh.calc_loop_triangles()
+    tris = np.zeros(len(mesh.loop_triangles) * 3, dtype=np.int64)
+    mesh.loop_triangles.foreach_get("vertices", tris)
+    world = np.array(obj.matrix_world)
+    pos = co.reshape(-1, 3) @ world[:3, :3].T + world[:3, 3]
+    ev.to_mesh_clear()
+    return pos, attrs, tris.reshape(-1, 3)
+
+
+def points_of(obj, frame):
+    """Point positions and attributes of a Geometry Nodes point cloud object at ``frame``."""
+    bpy.context.scene.frame_set(frame)
+    deps = bpy.context.evaluated_depsgraph_get()
+    geometry = obj.evaluated_get(deps).evaluated_geometry()  # keeps the cloud alive
+    cloud = geometry.pointcloud
+    if cloud is None:
+        return np.zeros((0, 3)), {}
+    n = len(cloud.points)
+    attrs = {}
+    for attr in cloud.attributes:
+        if attr.data_type == "FLOAT_VECTOR":
+            values = np.zeros(n * 3)
+            attr.data.foreach_get("vector", values)
+            attrs[attr.name] = values.reshape(-1, 3)
+        elif attr.data_type == "FLOAT":
+            values = np.zeros(n)
+            attr.data.foreach_get("value", values)
+            attrs[attr.name] = values
+    return attrs["position"], attrs
+
+
+def shown_file(volume_obj, frame):
+    """The file the evaluated Volume shows at ``frame`` (its path, '' if none)."""
+    bpy.context.scene.frame_set(frame)
+    deps = bpy.context.evaluated_depsgraph_get()
+    data = volume_obj.evaluated_get(deps).data
+    data.grids.load()
+    return Path(data.grids.frame_filepath).name if data.grids.frame_filepath else ""
+
+
+def render(tmp_path, name):
+    """Render the scene to an EXR and return its pixels (H, W, 4), top row first."""
+    scene = bpy.context.scene
+    scene.render.resolution_x, scene.render.resolution_y = W, H
+    scene.render.resolution_percentage = 100
+    scene.cycles.samples = 4
+    scene.cycles.use_denoising = False
+    scene.cycles.device = "CPU"
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    path = tmp_path / f"{name}.exr"
+    scene.render.filepath = str(path)
+    bpy.ops.render.render(write_still=True)
+    image = bpy.data.images.load(str(path))
+    pixels = np.array(image.pixels[:]).reshape(H, W, 4)[::-1]
+    bpy.data.images.remove(image)
+    return pixels
+
+
+def projected_mask(obj, frame):
+    """Pixels covered by ``obj``'s evaluated mesh seen from the scene camera (H, W) bool."""
+    from bpy_extras.object_utils import world_to_camera_view
+    from mathutils import Vector
+
+    pos, _, tris = evaluated_mesh(obj, frame)
+    scene = bpy.context.scene
+    cam = scene.camera
+    ndc = np.array([tuple(world_to_camera_view(scene, cam, Vector(p)))[:2] for p in pos])
+    px = ndc * [W, H]
+    ys, xs = np.mgrid[0:H, 0:W]
+    cx, cy = xs + 0.5, (H - 1 - ys) + 0.5  # row 0 is the top of the image
+    mask = np.zeros((H, W), bool)
+    for a, b, c in px[tris]:
+        lo = np.floor(np.minimum(np.minimum(a, b), c)).astype(int)
+        hi = np.ceil(np.maximum(np.maximum(a, b), c)).astype(int)
+        sel = (cx >= lo[0]) & (cx <= hi[0]) & (cy >= lo[1]) & (cy <= hi[1])
+        if not sel.any():
+            continue
+        den = (b[1] - c[1]) * (a[0] - c[0]) + (c[0] - b[0]) * (a[1] - c[1])
+        if abs(den) < 1e-12:
+            continue
+        px_, py_ = cx[sel], cy[sel]
+        l1 = ((b[1] - c[1]) * (px_ - c[0]) + (c[0] - b[0]) * (py_ - c[1])) / den
+        l2 = ((c[1] - a[1]) * (px_ - c[0]) + (a[0] - c[0]) * (py_ - c[1])) / den
+        inside = (l1 >= 0) & (l2 >= 0) & (l1 + l2 <= 1)
+        mask[sel] |= inside
+    return mask
+
+
+def grow(mask, steps):
+    """Binary dilation by ``steps`` pixels (4-neighbourhood)."""
+    out = mask.copy()
+    for _ in range(steps):
+        nxt = out.copy()
+        nxt[1:] |= out[:-1]
+        nxt[:-1] |= out[1:]
+        nxt[:, 1:] |= out[:, :-1]
+        nxt[:, :-1] |= out[:, 1:]
+        out = nxt
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# registration and the extension
+
+
+def test_register_unregister_three_times():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    handlers_before = len(bpy.app.handlers.frame_change_pre) + len(
+        bpy.app.handlers.frame_change_post)
+    for _ in range(3):
+        blender_addon.register()
+        assert hasattr(bpy.types.Object, "sph2vdb")
+        assert hasattr(bpy.types.WindowManager, "sph2vdb_job")
+        assert bpy.ops.sph2vdb.import_simulation.get_rna_type().identifier == \
+            "SPH2VDB_OT_import_simulation"
+        assert hasattr(bpy.types, "SPH2VDB_PT_fluid")
+        blender_addon.unregister()
+        assert not hasattr(bpy.types.Object, "sph2vdb")
+        assert not hasattr(bpy.types, "SPH2VDB_PT_fluid")
+    menu = bpy.types.TOPBAR_MT_file_import
+    assert operators.menu_import not in getattr(menu, "_dyn_ui_initialize", lambda: [])()
+    after = len(bpy.app.handlers.frame_change_pre) + len(bpy.app.handlers.frame_change_post)
+    assert after == handlers_before
+
+
+def test_build_zip_is_an_installable_pure_python_extension(tmp_path):
+    from blender_addon import build
+
+    target = build.build(tmp_path / "dist")
+    with zipfile.ZipFile(target) as archive:
+        names = archive.namelist()
+        archive.extractall(tmp_path / "unpacked" / "sph2vdb_ext")
+    assert "blender_manifest.toml" in names and "__init__.py" in names
+    assert not [n for n in names if n.endswith((".pyc", ".so", ".pyd")) or "__pycache__" in n]
+    assert "build.py" not in names
+    manifest = build.read_manifest(tmp_path / "unpacked" / "sph2vdb_ext")
+    assert manifest["id"] == "sph2vdb" and manifest["schema_version"] == "1.0.0"
+    assert manifest["blender_version_min"] == "4.2.0" and "files" in manifest["permissions"]
+    # Importable under another package name: only relative imports inside.
+    sys.path.insert(0, str(tmp_path / "unpacked"))
+    try:
+        import importlib
+
+        ext = importlib.import_module("sph2vdb_ext")
+        bpy.ops.wm.read_factory_settings(use_empty=True)
+        ext.register()
+        assert hasattr(bpy.ops.sph2vdb, "import_simulation")
+        ext.unregister()
+    finally:
+        sys.path.remove(str(tmp_path / "unpacked"))
+        for key in [k for k in sys.modules if k.split(".")[0] == "sph2vdb_ext"]:
+            del sys.modules[key]
+
+
+def test_build_command_line(tmp_path):
+    import subprocess
+
+    out = subprocess.run([sys.executable, "-m", "blender_addon.build", "-o", str(tmp_path)],
+                         cwd=REPO, capture_output=True, text=True, check=True)
+    assert Path(out.stdout.strip()).is_file()
+
+
+# --------------------------------------------------------------------------------------------
+# import
+
+
+def test_import_creates_volume_surface_foam_nodes_and_materials(addon, seq):
+    handlers = len(bpy.app.handlers.frame_change_pre) + len(bpy.app.handlers.frame_change_post)
+    made = importer.import_simulation(seq.folder, name="Sim")
+    assert set(made) == set(importer.RESULT_KEYS)
+    vol_obj = made["volume"]
+    vol = vol_obj.data
+    assert vol_obj.name == "Sim Volume" and vol_obj.type == "VOLUME" and vol_obj.hide_render
+    assert vol.is_sequence and vol.frame_duration == 5
+    assert (vol.frame_start, vol.frame_offset) == (1, 0)
+    assert vol.sequence_mode == "CLIP"
+    assert vol.velocity_grid == "velocity" and vol.velocity_unit == "SECOND"
+    assert vol.render.precision == "FULL"
+    assert made["frames"] == [1, 2, 3, 4, 5] and made["warnings"] == []
+
+    surface = made["surface"]
+    assert surface.name == "Sim Surface" and surface.parent == vol_obj
+    mod = surface.modifiers[importer.SURFACE_MODIFIER]
+    assert mod.node_group.name == nodes.SURFACE_GROUP
+    kinds = {n.bl_idname for n in mod.node_group.nodes}
+    assert {"GeometryNodeGetNamedGrid", "GeometryNodeGridToMesh", "GeometryNodeSampleGrid",
+            "GeometryNodeStoreNamedAttribute"} <= kinds
+    assert surface.active_material.name == "Sim Water"
+    assert made["materials"]["water"].node_tree.nodes["Water BSDF"].inputs["IOR"] \
+        .default_value == pytest.approx(1.333)
+    for kind in ("foam", "spray", "bubbles"):
+        obj = made[kind]
+        assert obj.name == f"Sim {kind.capitalize()}"
+        assert obj.modifiers["SPH2VDB Diffuse"].node_group.name == nodes.DIFFUSE_GROUP
+        assert obj.active_material.name == f"Sim {kind.capitalize()}"
+        assert obj.sph2vdb.role == kind.upper() and obj.sph2vdb.root == vol_obj
+    assert made["camera"] is bpy.context.scene.camera
+    assert made["backdrop"].active_material is not None
+    assert bpy.context.scene.world.name == "SPH2VDB Sky"
+    assert bpy.context.scene.world.node_tree.nodes["Sky"].bl_idname == "ShaderNodeTexSky"
+    scene = bpy.context.scene
+    assert (scene.frame_start, scene.frame_end) == (1, 5)
+    assert scene.render.use_motion_blur and scene.render.motion_blur_shutter == 0.5
+    assert scene.render.engine == "CYCLES"
+    # Grids of the shown file.
+    bpy.context.scene.frame_set(2)
+    data = vol_obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+    data.grids.load()
+    assert {"surface", "density", "velocity", "pressure"} <= {g.name for g in data.grids}
+    # Native sequences: no frame-change handler was added.
+    after = len(bpy.app.handlers.frame_change_pre) + len(bpy.app.handlers.frame_change_post)
+    assert after == handlers
+
+
+def test_scene_frame_n_shows_file_n(addon, seq):
+    made = importer.import_simulation(seq.folder, camera=False, backdrop=False, foam=False)
+    vol = made["volume"]
+    for frame in (1, 3, 5):
+        assert shown_file(vol, frame) == f"fluid_{frame:04d}.vdb"
+        assert importer.file_of_frame(vol, frame) == frame
+        assert importer.frame_of_file(vol, frame) == frame
+        # The surface is file N's sphere: its centre moves with N.
+        pos, _, _ = evaluated_mesh(made["surface"], frame)
+        centre = 0.5 * (pos.min(axis=0) + pos.max(axis=0))
+        assert centre == pytest.approx(seq.center(frame), abs=seq.voxel)
+    assert shown_file(vol, 0) == "" and shown_file(vol, 6) == ""
+
+
+def test_frame_offset_shifts_the_sequence(addon, seq):
+    made = importer.import_simulation(seq.folder, frame_offset=10, camera=False, foam=False)
+    vol = made["volume"]
+    assert shown_file(vol, 13) == "fluid_0003.vdb"
+    assert shown_file(vol, 3) == ""
+    assert (bpy.context.scene.frame_start, bpy.context.scene.frame_end) == (11, 15)
+
+
+def test_surface_matches_level_set_and_carries_velocity(addon, seq):
+    made = importer.import_simulation(seq.folder, camera=False, backdrop=False, foam=False)
+    for frame in (2, 4):
+        pos, attrs, _ = evaluated_mesh(made["surface"], frame)
+        assert len(pos) > 100
+        centre, r = seq.center(frame), seq.radius
+        assert pos.min(axis=0) == pytest.approx(centre - r, abs=seq.voxel)
+        assert pos.max(axis=0) == pytest.approx(centre + r, abs=seq.voxel)
+        vel = attrs["velocity"]
+        assert np.all(np.linalg.norm(vel, axis=1) > 0)
+        assert vel.mean(axis=0) == pytest.approx(seq.velocity, abs=0.05)
+
+
+def test_foam_spray_bubbles_are_separate_points_with_radius_and_velocity(addon, seq):
+    from blender_fixtures import diffuse_points as expected_points
+
+    made = importer.import_simulation(seq.folder, camera=False, backdrop=False)
+    for kind, type_value in (("spray", 0), ("foam", 1), ("bubbles", 2)):
+        for frame in (2, 5):
+            pos, attrs = points_of(made[kind], frame)
+            want = expected_points(seq.center(frame), seq.radius, seq.velocity, seed=frame)
+            want = want[want["type"] == type_value]
+            assert len(pos) == len(want)
+            assert np.all(attrs["type"] == type_value)
+            assert attrs["radius"] == pytest.approx(want["radius"], rel=1e-5)
+            assert attrs["velocity"] == pytest.approx(
+                np.tile(seq.velocity, (len(want), 1)), abs=1e-4)
+            assert np.sort(pos[:, 0]) == pytest.approx(np.sort(want["x"]), abs=1e-5)
+
+
+def test_foam_follows_the_volume_sequence_settings(addon, seq):
+    made = importer.import_simulation(seq.folder, camera=False, backdrop=False)
+    vol, foam = made["volume"], made["foam"]
+    # Hold (EXTEND) the last file after the end, shifted by 2 frames.
+    vol.data.frame_start = 3
+    vol.data.sequence_mode = "EXTEND"
+    for frame in (1, 4, 9):
+        number = importer.file_of_frame(vol, frame)
+        assert shown_file(vol, frame) == f"fluid_{number:04d}.vdb"
+        pos, _ = points_of(foam, frame)
+        want = diffuse_points(seq.center(number), seq.radius, seq.velocity, seed=number)
+        want = want[want["type"] == 1]
+        assert np.sort(pos[:, 0]) == pytest.approx(np.sort(want["x"]), abs=1e-5)
+    vol.data.sequence_mode = "PING_PONG"
+    vol.data.frame_start = 1
+    for frame in (6, 8, 10):
+        number = importer.file_of_frame(vol, frame)
+        assert shown_file(vol, frame) == f"fluid_{number:04d}.vdb"
+        pos, _ = points_of(foam, frame)
+        want = diffuse_points(seq.center(number), seq.radius, seq.velocity, seed=number)
+        assert np.sort(pos[:, 0]) == pytest.approx(np.sort(want[want["type"] == 1]["x"]),
+                                                   abs=1e-5)
+
+
+def test_science_and_foam_volumes_share_the_sequence(addon, tmp_path):
+    info = make_sequence(tmp_path / "foamy", frames=range(1, 4), foam_grids=True, diffuse=False)
+    made = importer.import_simulation(info.folder, science_grid="pressure", foam_volume=True,
+                                      camera=False, backdrop=False)
+    sci, fog, vol = made["science"], made["foam_volume"], made["volume"]
+    assert sci.data == vol.data and fog.data == vol.data
+    assert not sci.hide_render and sci.material_slots[0].link == "OBJECT"
+    sci_mat = made["materials"]["science"]
+    assert sci_mat.node_tree.nodes["Value"].attribute_name == "pressure"
+    lo, hi = (sci_mat.node_tree.nodes["Value Range"].inputs[k].default_value
+              for k in ("From Min", "From Max"))
+    assert 0.0 <= lo < hi and hi > info.radius  # the fixture's pressure rises with height
+    fog_mat = made["materials"]["foam_volume"]
+    names = {n.attribute_name for n in fog_mat.node_tree.nodes
+             if n.bl_idname == "ShaderNodeAttribute"}
+    assert names == {"foam", "spray", "bubble"}
+    assert made["foam"] is None  # no diffuse PLY files in this folder
+
+
+def test_speed_sets_fps_and_velocity_scale(addon, seq):
+    made = importer.import_simulation(seq.folder, speed=0.5, camera=False, foam=False)
+    render = bpy.context.scene.render
+    assert render.fps / render.fps_base == pytest.approx(12.0)
+    # One file per frame at half speed: blur covers the motion of half a file step per frame.
+    assert made["volume"].data.velocity_scale == pytest.approx(0.5)
+
+
+def test_legacy_volume_to_mesh_fallback(addon, seq, monkeypatch):
+    monkeypatch.setattr(nodes, "has_grid_nodes", lambda: False)
+    with pytest.warns(importer.SequenceWarning, match="Volume to Mesh"):
+        made = importer.import_simulation(seq.folder, camera=False, backdrop=False, foam=False)
+    mod = made["surface"].modifiers[importer.SURFACE_MODIFIER]
+    assert mod.type == "VOLUME_TO_MESH" and mod.object == made["volume"]
+    pos, _, _ = evaluated_mesh(made["surface"], 3)
+    assert len(pos) > 100
+    assert pos.min(axis=0) == pytest.approx(seq.center(3) - seq.radius, abs=2 * seq.voxel)
+    assert any("Volume to Mesh" in w for w in made["warnings"])
+
+
+# --------------------------------------------------------------------------------------------
+# materials, lighting, caustics
+
+
+def test_presets_and_refraction_switch_through_properties(addon, seq):
+    made = importer.import_simulation(seq.folder, camera=False, backdrop=False, foam=False)
+    root, water = made["volume"], made["materials"]["water"]
+    body = water.node_tree.nodes["Water Volume"].inputs
+    presets = materials.WATER_PRESETS
+    assert body["Density"].default_value == pytest.approx(presets["clear"]["density"])
+    root.sph2vdb.water_preset = "murky"
+    assert body["Density"].default_value == pytest.approx(presets["murky"]["density"])
+    assert water["sph2vdb_preset"] == "murky"
+    switch = water.node_tree.nodes["Refraction"].outputs[0]
+    assert switch.default_value == 1.0
+    made["surface"].sph2vdb.root.sph2vdb.refraction = False
+    assert switch.default_value == 0.0
+    with bpy.context.temp_override(object=made["surface"]):
+        bpy.ops.sph2vdb.apply_water_preset(preset="ocean")
+    assert root.sph2vdb.water_preset == "ocean"
+    assert water.node_tree.nodes["Water Volume"].inputs["Density"].default_value == \
+        pytest.approx(materials.WATER_PRESETS["ocean"]["density"])
+
+
+def test_diffuse_materials_differ_per_type():
+    foam = materials.diffuse_material("foam", "t foam")
+    bubbles = materials.diffuse_material("bubbles", "t bubbles")
+    ior = bubbles.node_tree.nodes["Diffuse BSDF"].inputs["IOR"].default_value
+    assert ior == pytest.approx(1 / 1.333, rel=1e-3)
+    assert foam.node_tree.nodes["Diffuse BSDF"].inputs["Transmission Weight"].default_value == 0.0
+    with pytest.raises(ValueError):
+        materials.diffuse_material("steam")
+
+
+def test_caustics_flags(addon, seq):
+    made = importer.import_simulation(seq.folder, caustics=True, foam=False)
+    assert made["surface"].cycles.is_caustics_caster
+    assert made["backdrop"].cycles.is_caustics_receiver
+    assert made["sun"].data.cycles.is_caustics_light
+    assert made["world"].cycles.is_caustics_light
+
+
+def test_hdri_world_from_file(addon, seq, tmp_path):
+    image = bpy.data.images.new("env", 8, 4, float_buffer=True)
+    image.pixels[:] = [0.5] * (8 * 4 * 4)
+    path = tmp_path / "env.hdr"
+    image.filepath_raw = str(path)
+    image.file_format = "HDR"
+    image.save()
+    made = importer.import_simulation(seq.folder, hdri=str(path), foam=False, camera=False)
+    world = made["world"]
+    assert world.name == "SPH2VDB HDRI" and bpy.context.scene.world == world
+    env = world.node_tree.nodes["HDRI"]
+    assert Path(bpy.path.abspath(env.image.filepath)) == path
+
+
+def test_add_texture_with_bump_on_active_object(addon, tmp_path):
+    bpy.ops.mesh.primitive_cube_add()
+    cube = bpy.context.object
+    image = bpy.data.images.new("wood", 4, 4)
+    path = tmp_path / "wood.png"
+    image.filepath_raw = str(path)
+    image.file_format = "PNG"
+    image.save()
+    bpy.ops.sph2vdb.add_texture(filepath=str(path), bump_strength=0.5)
+    tree = cube.active_material.node_tree
+    tex = tree.nodes["Texture"]
+    assert Path(tex.image.filepath).name == "wood.png"
+    bsdf = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled")
+    assert bsdf.inputs["Normal"].links[0].from_node.name == "Texture Bump"
+    assert bsdf.inputs["Base Color"].links[0].from_node == tex
+    with pytest.raises(RuntimeError, match="texture image not found"):
+        bpy.ops.sph2vdb.add_texture(filepath=str(tmp_path / "missing.png"))
+
+
+# --------------------------------------------------------------------------------------------
+# renders
+
+
+def test_render_shows_water_where_the_fluid_projects(addon, seq, tmp_path):
+    # Murky water: clear water refracting the horizon can look like the sky behind it.
+    made = importer.import_simulation(seq.folder, backdrop=False, foam=False, material="murky")
+    bpy.context.scene.render.use_motion_blur = False
+    bpy.context.scene.frame_set(3)
+    with_fluid = render(tmp_path, "fluid")
+    made["surface"].hide_render = True
+    background = render(tmp_path, "background")
+    made["surface"].hide_render = False
+    diff = np.abs(with_fluid - background)[..., :3].sum(axis=-1)
+    mask = projected_mask(made["surface"], 3)
+    inner = mask & ~grow(~mask, 1)
+    outer = ~grow(mask, 2)
+    assert inner.sum() > 50 and outer.sum() > 1000
+    assert np.mean(diff[inner] > 0.02) > 0.9
+    assert np.mean(diff[outer] < 0.01) > 0.99
+
+
+def test_motion_blur_changes_the_render(addon, tmp_path):
+    info = make_sequence(tmp_path / "fast", frames=range(1, 4), step=(0.3, 0.0, 0.0),
+                         diffuse=False)
+    made = importer.import_simulation(info.folder, backdrop=False, foam=False, shutter=1.0)
+    scene = bpy.context.scene
+    scene.frame_set(2)
+    scene.render.use_motion_blur = False
+    sharp = render(tmp_path, "sharp")
+    scene.render.use_motion_blur = True
+    blurred = render(tmp_path, "blurred")
+    diff = np.abs(sharp - blurred)[..., :3].sum(axis=-1)
+    assert (diff > 0.05).sum() > 20
+    # The blur is along the motion (x): the blurred silhouette is wider than the mask.
+    mask = projected_mask(made["surface"], 2)
+    assert diff[grow(mask, 3) & ~mask].sum() > 0.5
+
+
+# --------------------------------------------------------------------------------------------
+# bad input
+
+
+def test_folder_without_vdb_files_is_refused(addon, tmp_path):
+    with pytest.raises(SimulationImportError, match="no numbered .vdb files") as err:
+        importer.import_simulation(tmp_path)
+    assert "\n" not in str(err.value)
+    with pytest.raises(RuntimeError, match="no numbered .vdb files"):
+        bpy.ops.sph2vdb.import_simulation(filepath=str(tmp_path) + "/", directory=str(tmp_path))
+    assert not bpy.data.objects
+
+
+def test_vdb_without_surface_grid_is_refused(addon, tmp_path):
+    info = make_sequence(tmp_path / "nosurf", frames=[1, 2], surface=False, diffuse=False)
+    with pytest.raises(SimulationImportError, match="no 'surface' grid"):
+        importer.import_simulation(info.folder)
+    assert not bpy.data.objects
+
+
+def test_gaps_warn_and_hold_the_previous_file(addon, tmp_path):
+    info = make_sequence(tmp_path / "gappy", frames=[1, 2, 4, 5], diffuse=False)
+    with pytest.warns(importer.SequenceWarning, match="missing frame"):
+        made = importer.import_simulation(info.folder, camera=False, backdrop=False)
+    assert any("1 missing frame(s) (3)" in w for w in made["warnings"])
+    vol = made["volume"]
+    # Frame 3 holds file 2; frames 4 and 5 still show their own files.
+    for frame, number in ((2, 2), (3, 2), (4, 4), (5, 5)):
+        pos, _, _ = evaluated_mesh(made["surface"], frame)
+        centre = 0.5 * (pos.min(axis=0) + pos.max(axis=0))
+        assert centre == pytest.approx(info.center(number), abs=info.voxel), frame
+    assert shown_file(vol, 4) == "fluid_0004.vdb"
+    # The real files' folder gained no fake frames.
+    assert sorted(p.name for p in info.folder.glob("fluid_*.vdb")) == [
+        "fluid_0001.vdb", "fluid_0002.vdb", "fluid_0004.vdb", "fluid_0005.vdb"]
+
+
+def test_missing_hdri_is_a_clear_error_and_changes_nothing(addon, seq, tmp_path):
+    with pytest.raises(MissingFileError, match="HDRI file not found"):
+        importer.import_simulation(seq.folder, hdri=str(tmp_path / "nope.exr"))
+    assert not bpy.data.objects
+    assert bpy.context.scene.world is None or "SPH2VDB" not in bpy.context.scene.world.name
+    with pytest.raises(RuntimeError, match="HDRI file not found"):
+        bpy.ops.sph2vdb.import_simulation(filepath=str(seq.files[0]), lighting="hdri",
+                                          hdri=str(tmp_path / "nope.exr"))
+
+
+def test_bad_options_are_refused(addon, seq):
+    with pytest.raises(SimulationImportError, match="unknown material"):
+        importer.import_simulation(seq.folder, material="lava")
+    with pytest.raises(SimulationImportError, match="no grid 'temperature'"):
+        importer.import_simulation(seq.folder, science_grid="temperature")
+
+
+# --------------------------------------------------------------------------------------------
+# background jobs
+
+
+def _script(tmp_path, body):
+    path = tmp_path / "child.py"
+    path.write_text(textwrap.dedent(body))
+    return [sys.executable, str(path)]
+
+
+def test_progress_parser():
+    assert jobs.parse_progress("[ 3/12] #####--  25%  frame 3 ok") == pytest.approx(0.25)
+    assert jobs.parse_progress("[12/12] ####### 100%") == 1.0
+    assert jobs.parse_progress("meshing 40%") == pytest.approx(0.4)
+    assert jobs.parse_progress("dp 0.02 m (case file), voxel 0.01 m") is None
+
+
+def test_job_runs_a_child_and_reads_its_progress(tmp_path):
+    args = _script(tmp_path, """
+        import sys, time
+        for i in range(1, 6):
+            print(f"[{i}/5] {'#' * i}  {i * 20}%  frame {i} ok", file=sys.stderr, flush=True)
+            time.sleep(0.02)
+        print("5 frames written")
+    """)
+    job = jobs.Job(args, label="fake").start()
+    seen = []
+    while job.poll():
+        seen.append(job.fraction)
+    assert job.returncode == 0 and job.fraction == 1.0
+    assert job.last_line == "5 frames written"
+    assert seen == sorted(seen)
+
+
+def test_job_failure_and_cancel(tmp_path):
+    failing = _script(tmp_path, """
+        import sys
+        print("[1/3] ok")
+        print("sph2vdb: error: frame 2 is truncated", file=sys.stderr)
+        sys.exit(2)
+    """)
+    job = jobs.Job(failing, label="convert").start()
+    job.wait(timeout=30)
+    assert job.returncode == 2
+    assert job.error_message() == "sph2vdb: error: frame 2 is truncated"
+    sleeper = jobs.Job([sys.executable, "-c", "import time; time.sleep(60)"]).start()
+    sleeper.cancel(timeout=5)
+    sleeper.wait(timeout=10)
+    assert sleeper.cancelled and sleeper.returncode != 0
+    with pytest.raises(jobs.JobError, match="cannot start"):
+        jobs.Job([str(tmp_path / "no-such-program")]).start()
+
+
+def test_command_discovery_and_arguments(tmp_path):
+    class Prefs:
+        python = ""
+        command = str(tmp_path / "missing")
+
+    with pytest.raises(jobs.JobError, match="not found"):
+        jobs.sph2vdb_command(Prefs())
+    Prefs.command, Prefs.python = "", sys.executable
+    assert jobs.sph2vdb_command(Prefs()) == [sys.executable, "-m", "sph2vdb"]
+    assert jobs.sph2vdb_command(None)  # found on PATH, beside this Python, or importable
+    assert jobs.convert_args("d/Part_*.bi4", "out", voxel_size=0.01) == [
+        "convert", "d/Part_*.bi4", "-o", "out", "--voxel-size", "0.01"]
+    assert operators._sequence_glob(Path("/d/Part_0014.bi4")) == str(Path("/d/Part_*.bi4"))
+
+
+def test_generate_foam_operator_runs_a_child_and_loads_the_points(addon, tmp_path, monkeypatch):
+    info = make_sequence(tmp_path / "nofoam", frames=range(1, 4), diffuse=False)
+    made = importer.import_simulation(info.folder, camera=False, backdrop=False)
+    assert made["foam"] is None
+    # A stand-in for ``sph2vdb foam``: writes diffuse PLYs and reports progress.
+    child = tmp_path / "fake_foam.py"
+    child.write_text(textwrap.dedent(f"""
+        import sys
+        sys.path.insert(0, {str(REPO / 'tests')!r})
+        from pathlib import Path
+        from blender_fixtures import diffuse_points, write_ply
+        import numpy as np
+        folder = Path(sys.argv[2])
+        for i, n in enumerate((1, 2, 3), 1):
+            centre = np.array({list(info.start)}) + np.array({list(info.step)}) * n
+            write_ply(folder / f"diffuse_{{n:04d}}.ply",
+                      diffuse_points(centre, {info.radius}, {list(info.velocity)}, seed=n))
+            print(f"[{{i}}/3] frame {{n}} ok", flush=True)
+    """))
+    monkeypatch.setattr(jobs, "sph2vdb_command", lambda prefs=None: [sys.executable, str(child)])
+    with bpy.context.temp_override(object=made["surface"]):
+        assert bpy.ops.sph2vdb.generate_foam() == {"FINISHED"}
+    foam = next(c for c in made["volume"].children if c.sph2vdb.role == "FOAM")
+    pos, attrs = points_of(foam, 2)
+    assert len(pos) == 10 and np.all(attrs["type"] == 1)
+    status = bpy.context.window_manager.sph2vdb_job
+    assert not status.running and status.progress == 1.0
+
+
+def test_import_operator_converts_particle_files_with_the_real_converter(addon, tmp_path):
+    data = REPO / "samples" / "dambreak_box" / "data"
+    particle_file = sorted(data.glob("Part_*.bi4"))[0]
+    out = tmp_path / "converted"
+    result = bpy.ops.sph2vdb.import_simulation(filepath=str(particle_file), output=str(out),
+                                              voxel_size=0.02)
+    assert result == {"FINISHED"}
+    assert (out / "manifest.json").is_file()
+    surface = bpy.context.view_layer.objects.active
+    assert surface.sph2vdb.role == "SURFACE"
+    root = surface.sph2vdb.root
+    first = int(sorted(out.glob("fluid_*.vdb"))[0].stem.split("_")[1])
+    assert shown_file(root, first) == f"fluid_{first:04d}.vdb"
+    pos, attrs, _ = evaluated_mesh(surface, first)
+    assert len(pos) > 100 and np.abs(attrs["velocity"]).max() > 0.1
+    # The manifest's 0.04 s steps at 24 fps: blur scaled to the motion between frames.
+    assert root.data.velocity_scale == pytest.approx(0.04 * 24, rel=0.01)
+
+
+def test_modal_job_updates_progress_and_finishes(addon, tmp_path, monkeypatch):
+    """The interactive path: timer events poll the child and update the status bar."""
+    child = _script(tmp_path, """
+        import time
+        for i in range(1, 4):
+            print(f"[{i}/3] frame {i} ok", flush=True)
+            time.sleep(0.05)
+    """)
+    monkeypatch.setattr(jobs, "sph2vdb_command", lambda prefs=None: child[:1])
+
+    class Runner(operators._JobRunner):
+        reports = []
+        finished = False
+
+        def report(self, kind, message):
+            self.reports.append((kind, message))
+
+        @staticmethod
+        def can_run_modal(context):
+            return True
+
+        def add_modal_handler(self, context):
+            pass
+
+        def job_finished(self, context, job):
+            self.finished = True
+            return {"FINISHED"}
+
+    class Event:
+        def __init__(self, kind):
+            self.type = kind
+
+    runner = Runner()
+    context = bpy.context
+    assert runner.start_job(context, child[1:], "fake convert") == {"RUNNING_MODAL"}
+    seen = []
+    state = {"PASS_THROUGH"}
+    for _ in range(500):
+        state = runner.modal(context, Event("TIMER"))
+        seen.append(context.window_manager.sph2vdb_job.progress)
+        if state != {"PASS_THROUGH"}:
+            break
+        time.sleep(0.01)
+    assert state == {"FINISHED"} and runner.finished
+    assert seen == sorted(seen) and seen[-1] == 1.0
+    assert operators._active["job"] is None
+    # Esc cancels a running child.
+    sleeper = _script(tmp_path, "import time; time.sleep(30)\n")
+    runner = Runner()
+    assert runner.start_job(context, sleeper[1:], "sleeper") == {"RUNNING_MODAL"}
+    runner.modal(context, Event("ESC"))
+    for _ in range(500):
+        state = runner.modal(context, Event("TIMER"))
+        if state != {"PASS_THROUGH"}:
+            break
+        time.sleep(0.01)
+    assert state == {"CANCELLED"}
+    assert ("WARNING", "sleeper cancelled") in [(next(iter(k)), m) for k, m in runner.reports]
