@@ -92,7 +92,11 @@ def _node(tree, kind: str, role: str, x: float, y: float = 0.0, **inputs):
 
 
 def compositing_tree(scene):
-    """The scene's sph2vdb compositor group; made (Render Layers -> Group Output) when missing."""
+    """The scene's sph2vdb compositor group; made (Render Layers -> Group Output) when missing.
+
+    A compositing group of the user's own that the scene used is left in
+    ``bpy.data`` untouched; the scene is switched to the sph2vdb group.
+    """
     tree = scene.compositing_node_group
     if tree is None or not tree.get("sph2vdb"):
         tree = bpy.data.node_groups.new(TREE_NAME, "CompositorNodeTree")
