@@ -1,0 +1,131 @@
+"""Neighbour search over contiguous runs of cell-sorted particles.
+
+The shared cell list sorts cells by key ``(i, j, k)`` with ``k`` fastest, so the
+three cells ``(i', j', k-1 .. k+1)`` of one column are adjacent in that order and
+their particles form one contiguous run.  The 27 neighbour cells of a cell
+therefore collapse into 9 runs, which keeps the inner loops of the foam kernels
+short, branch-light and cache friendly.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, prange
+
+from ..neighbours import CellList, build_cell_list
+
+
+class SortedCells(NamedTuple):
+    """Particles reordered by cell, with 9 column runs per occupied cell.
+
+    Attributes
+    ----------
+    order : ndarray of int64, shape (N,)
+        ``sorted[i] = original[order[i]]``.
+    runs : ndarray of int64, shape (C, 9, 2)
+        For each occupied cell, the ``[start, end)`` ranges (in sorted order)
+        holding every particle of its 27 neighbour cells.
+    particle_cell : ndarray of int64, shape (N,)
+        Occupied-cell index of each particle, in original order.
+    cell_size : float
+    """
+
+    order: np.ndarray
+    runs: np.ndarray
+    particle_cell: np.ndarray
+    cell_size: float
+
+
+@njit(cache=True, parallel=True)
+def column_runs(neighbours, counts_start):
+    """Collapse each cell's 27-neighbour table into 9 contiguous ranges.
+
+    Parameters
+    ----------
+    neighbours : ndarray of int64, shape (C, 27)
+        The cell list's neighbour table (slot ``9 (di+1) + 3 (dj+1) + (dk+1)``).
+    counts_start : ndarray of int64, shape (C + 1,)
+        Start of each cell's particles in the sorted array whose runs are wanted.
+
+    Returns
+    -------
+    ndarray of int64, shape (C, 9, 2)
+    """
+    c = neighbours.shape[0]
+    runs = np.zeros((c, 9, 2), np.int64)
+    for n in prange(c):
+        for col in range(9):
+            lo = -1
+            hi = -1
+            for dk in range(3):
+                cell = neighbours[n, 3 * col + dk]
+                if cell >= 0:
+                    if lo < 0:
+                        lo = cell
+                    hi = cell
+            if lo >= 0:
+                runs[n, col, 0] = counts_start[lo]
+                runs[n, col, 1] = counts_start[hi + 1]
+    return runs
+
+
+def sort_into_cells(positions: np.ndarray, cell_size: float) -> SortedCells:
+    """Bin particles into world-anchored cells and return their column runs.
+
+    Parameters
+    ----------
+    positions : ndarray, shape (N, 3)
+    cell_size : float
+        Cell edge; at least the search radius, so 27 cells cover every neighbour.
+
+    Returns
+    -------
+    SortedCells
+    """
+    cells: CellList = build_cell_list(positions, cell_size)
+    runs = column_runs(cells.neighbours, cells.cell_start)
+    return SortedCells(cells.order, runs, cells.particle_cell, cells.cell_size)
+
+
+def sort_with_queries(
+    sources: np.ndarray, queries: np.ndarray, cell_size: float
+) -> tuple[SortedCells, np.ndarray]:
+    """Bin source particles so that arbitrary query points can search them.
+
+    Query points are binned together with the sources, so every query lies in
+    an occupied cell that has a neighbour table, even far from any source.
+    The runs then index only the sources.
+
+    Parameters
+    ----------
+    sources : ndarray, shape (N, 3)
+        Points to be found (the fluid).
+    queries : ndarray, shape (M, 3)
+        Points that search (the diffuse particles).
+    cell_size : float
+        At least the search radius.
+
+    Returns
+    -------
+    (SortedCells, ndarray of int64)
+        The sources' sorted cells (``order`` indexes ``sources``) and each
+        query's cell index into ``runs``.
+    """
+    n = len(sources)
+    both = np.concatenate(
+        [
+            np.asarray(sources, np.float32).reshape(-1, 3),
+            np.asarray(queries, np.float32).reshape(-1, 3),
+        ]
+    )
+    cells = build_cell_list(both, cell_size)
+    source_cell = cells.particle_cell[:n]
+    # Stable sort of the sources by cell reproduces the cell list's order restricted to them.
+    order = np.argsort(source_cell, kind="stable")
+    counts = np.bincount(source_cell, minlength=len(cells.cell_start) - 1)
+    start = np.zeros(len(counts) + 1, np.int64)
+    np.cumsum(counts, out=start[1:])
+    runs = column_runs(cells.neighbours, start)
+    return SortedCells(order, runs, source_cell, cells.cell_size), cells.particle_cell[n:]

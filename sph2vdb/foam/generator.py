@@ -1,0 +1,536 @@
+"""The diffuse-material generator: feed it frames in order, get diffuse particles back.
+
+One call of :meth:`FoamGenerator.step` covers the interval from the previous
+frame to this one, in sub-steps.  In each sub-step the fluid is taken at
+``x(t) = x_k - (t_k - t) v_k`` (frame k's particles moved back along their own
+velocity), so diffuse particles meet the fluid where it was at that instant,
+not where it will be at the end of the interval:
+
+1. every diffuse particle counts its fluid neighbours (type) and samples the
+   fluid velocity, then moves by its type's rule; foam ages;
+2. particles at the end of their life or outside the domain are removed;
+3. fluid particles emit new particles at their sub-step positions.
+
+After the last sub-step every particle is classified once more against frame
+k, so the types returned are those at the frame's time.  The first frame only
+sets the clock: there is no interval before it, so it emits nothing.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import InputError
+from ..frame import ParticleFrame
+from ..spacing import particle_volumes
+from .advection import advect
+from .case import CaseFacts, resolve_case
+from .classify import classify_counts, fluid_neighbourhood
+from .emission import emission_counts, emission_rates, emit, initial_carry
+from .particles import DiffuseParticles
+from .potentials import Potentials, potentials_in_cell_order
+from .settings import FoamSettings
+from .threads import threads_for
+from .thresholds import (
+    Thresholds,
+    auto_thresholds,
+    clamp_potential,
+    explicit_thresholds,
+    floors,
+    frame_maxima,
+)
+
+log = logging.getLogger(__name__)
+
+_ID_NAMES = ("Idp", "idp", "id", "ID", "Id", "ids")
+_STREAMS_PER_STEP = 1024  # random-number streams reserved for the sub-steps of one frame
+
+
+@dataclass
+class FoamResult:
+    """What one :meth:`FoamGenerator.step` produced.
+
+    Attributes
+    ----------
+    number : int or None
+        Frame number, when given.
+    time : float
+        Frame time (s).
+    particles : DiffuseParticles
+        Every diffuse particle alive at ``time`` (a snapshot the generator
+        will not modify).
+    generated, expired, lost : int
+        Particles born during the interval, removed at the end of their life,
+        removed (or clamped, with ``boundary="clamp"``: 0) at the domain's edge.
+    substeps : int
+        Sub-steps of the interval (0 for the first frame).
+    thresholds : Thresholds
+        Ranges used for this frame.
+    maxima : dict
+        Largest trapped-air, wave-crest and kinetic potential of the frame.
+    fluid : int
+        Fluid particles in the frame.
+    """
+
+    number: int | None
+    time: float
+    particles: DiffuseParticles
+    generated: int
+    expired: int
+    lost: int
+    substeps: int
+    thresholds: Thresholds
+    maxima: dict
+    fluid: int
+    capped: bool = False
+
+    @property
+    def counts(self) -> dict[str, int]:
+        """Alive particles per type (``spray``, ``foam``, ``bubble``)."""
+        return self.particles.counts()
+
+    def summary(self) -> str:
+        """One line: frame, time, generated, alive per type."""
+        c = self.counts
+        label = f"frame {self.number}" if self.number is not None else "frame"
+        return (
+            f"{label} t={self.time:.4g} s: +{self.generated:,} generated, "
+            f"-{self.expired:,} expired, -{self.lost:,} left the domain; "
+            f"alive {len(self.particles):,} "
+            f"(spray {c['spray']:,}, foam {c['foam']:,}, bubble {c['bubble']:,})"
+        )
+
+
+@dataclass
+class _Clock:
+    time: float | None = None
+    number: int | None = None
+    steps: int = 0
+
+
+@dataclass
+class _State:
+    """Everything that carries over from one frame to the next."""
+
+    particles: DiffuseParticles = field(default_factory=DiffuseParticles.empty)
+    clock: _Clock = field(default_factory=_Clock)
+    next_id: int = 0
+    carry_keys: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    carry_values: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    maxima: list = field(default_factory=list)
+    bounds: tuple | None = None
+
+
+def frame_keys(frame: ParticleFrame) -> tuple[np.ndarray, bool]:
+    """Persistent fluid particle ids (``Idp`` ...) and whether the file had them."""
+    for name in _ID_NAMES:
+        if name in frame.arrays:
+            return np.asarray(frame.arrays[name]).astype(np.int64), True
+    return np.arange(len(frame), dtype=np.int64), False
+
+
+class FoamGenerator:
+    """Generate spray, foam and bubbles from a sequence of fluid frames.
+
+    Parameters
+    ----------
+    settings : FoamSettings, optional
+        Defaults to ``FoamSettings()`` (automatic thresholds).
+    thresholds : Thresholds, optional
+        Fixed ranges; when omitted, explicit mode uses the settings' ranges and
+        automatic mode uses :meth:`calibrate` if it was called, else the mean
+        of the per-frame maxima of the frames seen so far ("online").
+
+    Examples
+    --------
+    >>> from sph2vdb import read_particles                      # doctest: +SKIP
+    >>> frames = [read_particles(p) for p in paths]             # doctest: +SKIP
+    >>> gen = FoamGenerator(FoamSettings(seed=1))               # doctest: +SKIP
+    >>> gen.calibrate(frames)                                   # doctest: +SKIP
+    >>> for number, frame in enumerate(frames):                 # doctest: +SKIP
+    ...     result = gen.step(frame, number)
+    ...     print(result.summary())
+    """
+
+    def __init__(self, settings: FoamSettings | None = None, thresholds: Thresholds | None = None):
+        self.settings = settings or FoamSettings()
+        self.settings.validate()
+        self._thresholds = thresholds
+        if thresholds is None and self.settings.thresholds == "explicit":
+            self._thresholds = explicit_thresholds(self.settings)
+        self.case: CaseFacts | None = None
+        self._state = _State()
+
+    # ------------------------------------------------------------ properties
+
+    @property
+    def particles(self) -> DiffuseParticles:
+        """The diffuse particles after the last step (do not modify)."""
+        return self._state.particles
+
+    @property
+    def time(self) -> float | None:
+        """Time of the last frame stepped, or None before the first."""
+        return self._state.clock.time
+
+    @property
+    def number(self) -> int | None:
+        """Number of the last frame stepped (when numbers were given)."""
+        return self._state.clock.number
+
+    @property
+    def thresholds(self) -> Thresholds | None:
+        """Fixed or calibrated ranges (None while automatic mode runs online)."""
+        return self._thresholds
+
+    # ------------------------------------------------------------ calibration
+
+    def calibrate(self, frames, progress=None) -> Thresholds:
+        """Automatic mode's first pass: set the ranges from a sequence's per-frame maxima.
+
+        Parameters
+        ----------
+        frames : iterable of ParticleFrame
+            The frames (or a subset of them) to look at.
+        progress : callable, optional
+            Called with ``(done, frame)`` after each frame.
+
+        Returns
+        -------
+        Thresholds
+            Also kept by the generator for every later step.
+        """
+        maxima = []
+        for done, frame in enumerate(frames, start=1):
+            self._check(frame)
+            if self.case is None:
+                self.case = resolve_case(frame, self.settings)
+            with threads_for(len(frame)):
+                _, pots = self._potentials(frame)
+            maxima.append(frame_maxima(pots))
+            if progress is not None:
+                progress(done, frame)
+        if not maxima:
+            raise ValueError("calibrate needs at least one frame")
+        self._thresholds = auto_thresholds(maxima, self.settings, self._floors(), "auto")
+        return self._thresholds
+
+    def _floors(self) -> dict:
+        c = self.case
+        return floors(c.dp, c.h, c.gravity, self.settings.kernel)
+
+    # ------------------------------------------------------------ stepping
+
+    def _check(self, frame: ParticleFrame) -> None:
+        if len(frame) == 0:
+            raise InputError(frame.source or "<frame>", "frame has no fluid particles")
+        if frame.velocity is None:
+            raise InputError(
+                frame.source or "<frame>",
+                "frame has no velocity array; the foam generator needs particle velocities",
+            )
+        frame.check_finite()
+
+    def _frame_time(self, frame: ParticleFrame, number: int | None) -> float:
+        if frame.time is not None:
+            return float(frame.time)
+        dt = self.settings.dt or (self.case.time_out if self.case else None)
+        if dt is None:
+            raise InputError(
+                frame.source or "<frame>",
+                "frame has no time and the case gives no output interval; pass dt (--dt SECONDS)",
+            )
+        if number is not None:
+            return number * dt
+        last = self._state.clock.time
+        return 0.0 if last is None else last + dt
+
+    def _potentials(self, frame: ParticleFrame) -> tuple[np.ndarray, Potentials]:
+        s = self.settings
+        volumes = particle_volumes(frame, self.case.dp)
+        return potentials_in_cell_order(
+            frame.positions,
+            frame.velocity,
+            volumes,
+            self.case.h,
+            kernel_name=s.kernel,
+            surface_threshold=s.surface_threshold,
+            vn_min=s.vn_min,
+        )
+
+    def _substeps(self, dt: float, velocity: np.ndarray) -> int:
+        s = self.settings
+        if s.substeps:
+            return s.substeps
+        vmax = float(np.sqrt((velocity.astype(np.float64) ** 2).sum(axis=1).max()))
+        move = s.neighbour_radius * self.case.dp
+        return int(min(max(math.ceil(vmax * dt / move), 1), s.max_substeps))
+
+    def _domain(self, state: _State, positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        if self.case.domain is not None:
+            lo, hi = self.case.domain
+            return np.asarray(lo), np.asarray(hi)
+        lo, hi = positions.min(axis=0).astype(np.float64), positions.max(axis=0).astype(np.float64)
+        if state.bounds is not None:
+            lo = np.minimum(lo, state.bounds[0])
+            hi = np.maximum(hi, state.bounds[1])
+        state.bounds = (lo, hi)
+        return lo - self.case.margin, hi + self.case.margin
+
+    def step(self, frame: ParticleFrame, number: int | None = None) -> FoamResult:
+        """Advance the diffuse particles to this frame's time.
+
+        Parameters
+        ----------
+        frame : ParticleFrame
+            Fluid particles with velocities; frames must come in increasing time.
+        number : int, optional
+            Frame number (used for frames without a time, and in the result).
+
+        Returns
+        -------
+        FoamResult
+
+        Raises
+        ------
+        InputError
+            For a frame without particles or velocities, with NaN values, or
+            whose time is not after the previous frame's.  The generator's
+            state is left as it was.
+        """
+        self._check(frame)
+        case_is_new = self.case is None
+        if case_is_new:
+            self.case = resolve_case(frame, self.settings)
+        try:
+            with threads_for(len(frame) + len(self._state.particles)):
+                return self._step(frame, number)
+        except InputError:
+            if case_is_new and self._state.clock.time is None:
+                self.case = None
+            raise
+
+    def _step(self, frame: ParticleFrame, number: int | None) -> FoamResult:
+        s, case = self.settings, self.case
+        old = self._state
+        t = self._frame_time(frame, number)
+        if old.clock.time is not None and not t > old.clock.time:
+            raise InputError(
+                frame.source or "<frame>",
+                f"time {t:g} s is not after the previous frame's {old.clock.time:g} s "
+                "(frames out of order or repeated)",
+            )
+        # Work on a new state; it replaces the old one only when the step succeeds.
+        new = _State(
+            particles=old.particles.copy(),
+            clock=_Clock(t, number, old.clock.steps),
+            next_id=old.next_id,
+            carry_keys=old.carry_keys,
+            carry_values=old.carry_values,
+            maxima=list(old.maxima),
+            bounds=old.bounds,
+        )
+        order, pots = self._potentials(frame)
+        maxima = frame_maxima(pots)
+        thresholds = self._thresholds
+        if thresholds is None:  # automatic mode without a calibration pass
+            new.maxima.append(maxima)
+            thresholds = auto_thresholds(new.maxima, s, self._floors(), "online")
+        positions = frame.positions[order]
+        velocity = frame.velocity[order]
+        keys, have_ids = frame_keys(frame)
+        keys = keys[order]
+        lo, hi = self._domain(new, positions)
+
+        generated = expired = lost = substeps = 0
+        capped = False
+        if old.clock.time is not None:
+            dt = t - old.clock.time
+            substeps = self._substeps(dt, velocity)
+            rate, intensity = emission_rates(
+                clamp_potential(pots.trapped_air, *thresholds.trapped_air),
+                clamp_potential(pots.wave_crest, *thresholds.wave_crest),
+                clamp_potential(pots.kinetic, *thresholds.kinetic),
+                s.k_ta,
+                s.k_wc,
+            )
+            carry = _lookup(old.carry_keys, old.carry_values, keys, s.seed) if have_ids else None
+            volumes = np.broadcast_to(particle_volumes(frame, case.dp), (len(frame),))[order]
+            r_v = np.cbrt(3.0 * np.asarray(volumes, np.float64) / (4.0 * math.pi))
+            h_sub = dt / substeps
+            for k in range(1, substeps + 1):
+                back = (substeps - k) * h_sub
+                fluid_at = positions - np.float32(back) * velocity
+                n_exp, n_lost = self._move(new.particles, fluid_at, velocity, h_sub, lo, hi)
+                new.particles = new.particles.select(new.particles.lifetime > 0)
+                expired += n_exp
+                lost += n_lost
+                stream = new.clock.steps * _STREAMS_PER_STEP + k
+                counts, carry = emission_counts(
+                    rate, h_sub, carry, seed=s.seed, stream=stream, keys=keys
+                )
+                counts, hit_cap = _cap(counts, s.max_particles - len(new.particles))
+                capped |= hit_cap
+                born = emit(
+                    fluid_at,
+                    velocity,
+                    r_v,
+                    counts,
+                    intensity,
+                    h_sub,
+                    seed=s.seed,
+                    stream=stream,
+                    keys=keys,
+                    spread=s.spread,
+                    lifetime=(s.lifetime_min, s.lifetime_max),
+                    lifetime_jitter=s.lifetime_jitter,
+                    radius=s.radius or 0.2 * case.dp,
+                    radius_jitter=s.radius_jitter,
+                )
+                m = len(born.radius)
+                ids = np.arange(new.next_id, new.next_id + m, dtype=np.int64)
+                new.next_id += m
+                generated += m
+                new.particles = new.particles.extend(
+                    DiffuseParticles(
+                        born.positions,
+                        born.velocities,
+                        np.ones(m, np.uint8),
+                        born.lifetime,
+                        born.radius,
+                        ids,
+                    )
+                )
+            if have_ids:
+                sort = np.argsort(keys, kind="stable")
+                new.carry_keys, new.carry_values = keys[sort], carry[sort]
+            new.clock.steps += 1
+        if capped:
+            log.warning("foam: emission capped at max_particles=%d", s.max_particles)
+        # Types at the frame's own time, against the frame's own fluid.
+        p = new.particles
+        if len(p):
+            counts, _ = fluid_neighbourhood(
+                p.positions, positions, velocity, s.neighbour_radius * case.dp
+            )
+            p.types = classify_counts(counts, s.spray_max, s.bubble_min)
+        self._state = new
+        return FoamResult(
+            number,
+            t,
+            p.copy(),
+            generated,
+            expired,
+            lost,
+            substeps,
+            thresholds,
+            maxima,
+            len(frame),
+            capped,
+        )
+
+    def _move(self, p: DiffuseParticles, fluid_at, velocity, dt, lo, hi) -> tuple[int, int]:
+        """Classify, move and age the particles over one sub-step; mark the dead (in place)."""
+        if len(p) == 0:
+            return 0, 0
+        s = self.settings
+        counts, fluid_vel = fluid_neighbourhood(
+            p.positions, fluid_at, velocity, s.neighbour_radius * self.case.dp
+        )
+        p.types = classify_counts(counts, s.spray_max, s.bubble_min)
+        advect(
+            p.positions,
+            p.velocities,
+            p.types,
+            fluid_vel,
+            p.lifetime,
+            dt,
+            self.case.gravity,
+            s.k_b,
+            s.k_d,
+        )
+        expired = int(np.count_nonzero(p.lifetime <= 0))
+        outside = ((p.positions < lo) | (p.positions > hi)).any(axis=1) & (p.lifetime > 0)
+        if s.boundary == "clamp":
+            below, above = p.positions < lo, p.positions > hi
+            # Stop the motion out of the box, keep the motion along its faces.
+            p.velocities[below & (p.velocities < 0)] = 0.0
+            p.velocities[above & (p.velocities > 0)] = 0.0
+            np.clip(p.positions, lo, hi, out=p.positions)
+            return expired, 0
+        p.lifetime[outside] = 0.0
+        return expired, int(np.count_nonzero(outside))
+
+    # ------------------------------------------------------------ state
+
+    def state_dict(self) -> dict:
+        """Everything needed to resume: JSON-friendly ``meta`` and numpy ``arrays``."""
+        st = self._state
+        meta = {
+            "format": 1,
+            "settings_hash": self.settings.simulation_hash(),
+            "settings": self.settings.to_dict(),
+            "thresholds": None if self._thresholds is None else self._thresholds.to_dict(),
+            "case": None if self.case is None else self.case.to_dict(),
+            "time": st.clock.time,
+            "number": st.clock.number,
+            "steps": st.clock.steps,
+            "next_id": st.next_id,
+            "maxima": st.maxima,
+            "bounds": None if st.bounds is None else [list(b) for b in st.bounds],
+        }
+        arrays = st.particles.to_arrays("p_")
+        arrays["carry_keys"] = st.carry_keys
+        arrays["carry_values"] = st.carry_values
+        return {"meta": meta, "arrays": arrays}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore a :meth:`state_dict` (the settings must hash the same).
+
+        Raises
+        ------
+        ValueError
+            When the state was made with other settings.
+        """
+        meta, arrays = state["meta"], state["arrays"]
+        if meta.get("settings_hash") != self.settings.simulation_hash():
+            raise ValueError("the saved state was made with other settings")
+        particles = DiffuseParticles.from_arrays(arrays, "p_")
+        if meta["thresholds"] is not None:
+            self._thresholds = Thresholds.from_dict(meta["thresholds"])
+        self.case = None if meta["case"] is None else CaseFacts.from_dict(meta["case"])
+        bounds = meta.get("bounds")
+        self._state = _State(
+            particles=particles,
+            clock=_Clock(meta["time"], meta["number"], int(meta["steps"])),
+            next_id=int(meta["next_id"]),
+            carry_keys=np.asarray(arrays["carry_keys"], np.int64),
+            carry_values=np.asarray(arrays["carry_values"], np.float64),
+            maxima=list(meta["maxima"]),
+            bounds=None if bounds is None else (np.asarray(bounds[0]), np.asarray(bounds[1])),
+        )
+
+
+def _lookup(keys: np.ndarray, values: np.ndarray, wanted: np.ndarray, seed: int) -> np.ndarray:
+    """``values`` at ``wanted`` keys (sorted ``keys``); a seeded start for keys not seen before."""
+    out = initial_carry(wanted, seed)
+    if len(keys) == 0:
+        return out
+    at = np.minimum(np.searchsorted(keys, wanted), len(keys) - 1)
+    hit = keys[at] == wanted
+    out[hit] = values[at[hit]]
+    return out
+
+
+def _cap(counts: np.ndarray, room: int) -> tuple[np.ndarray, bool]:
+    """Trim emission counts (in particle order) so at most ``room`` particles are born."""
+    room = max(int(room), 0)
+    total = int(counts.sum())
+    if total <= room:
+        return counts, False
+    before = np.cumsum(counts) - counts
+    return np.clip(room - before, 0, counts), True

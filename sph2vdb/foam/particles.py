@@ -1,0 +1,90 @@
+"""The diffuse particles themselves: a struct of arrays with a persistent id each."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .classify import TYPE_NAMES
+
+
+@dataclass
+class DiffuseParticles:
+    """Diffuse particles at one instant.
+
+    Attributes
+    ----------
+    positions, velocities : ndarray of float64, shape (M, 3)
+        m and m/s (double precision so long ballistic flights stay exact).
+    types : ndarray of uint8, shape (M,)
+        0 spray, 1 foam, 2 bubble.
+    lifetime : ndarray of float64, shape (M,)
+        Seconds of foam life left.
+    radius : ndarray of float32, shape (M,)
+        Sphere radius (m).
+    ids : ndarray of int64, shape (M,)
+        Unique, increasing in order of birth.
+    """
+
+    positions: np.ndarray
+    velocities: np.ndarray
+    types: np.ndarray
+    lifetime: np.ndarray
+    radius: np.ndarray
+    ids: np.ndarray
+
+    @classmethod
+    def empty(cls) -> DiffuseParticles:
+        return cls(
+            np.zeros((0, 3)),
+            np.zeros((0, 3)),
+            np.zeros(0, np.uint8),
+            np.zeros(0),
+            np.zeros(0, np.float32),
+            np.zeros(0, np.int64),
+        )
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def copy(self) -> DiffuseParticles:
+        return DiffuseParticles(*(np.array(a, copy=True) for a in self._arrays()))
+
+    def _arrays(self):
+        return (self.positions, self.velocities, self.types, self.lifetime, self.radius, self.ids)
+
+    def select(self, mask: np.ndarray) -> DiffuseParticles:
+        """The particles where ``mask`` is true."""
+        return DiffuseParticles(*(a[mask] for a in self._arrays()))
+
+    def extend(self, other: DiffuseParticles) -> DiffuseParticles:
+        """These particles followed by ``other``'s."""
+        return DiffuseParticles(
+            *(np.concatenate([a, b]) for a, b in zip(self._arrays(), other._arrays(), strict=True))
+        )
+
+    def counts(self) -> dict[str, int]:
+        """Number of particles of each type, by name."""
+        per_type = np.bincount(self.types, minlength=3)
+        return {name: int(per_type[k]) for k, name in enumerate(TYPE_NAMES)}
+
+    def to_arrays(self, prefix: str = "") -> dict[str, np.ndarray]:
+        """The arrays under fixed names, for ``np.savez``."""
+        names = ("positions", "velocities", "types", "lifetime", "radius", "ids")
+        return {prefix + n: a for n, a in zip(names, self._arrays(), strict=True)}
+
+    @classmethod
+    def from_arrays(cls, arrays, prefix: str = "") -> DiffuseParticles:
+        """Inverse of :meth:`to_arrays` (checks that the lengths agree)."""
+        p = cls(
+            np.asarray(arrays[prefix + "positions"], np.float64).reshape(-1, 3),
+            np.asarray(arrays[prefix + "velocities"], np.float64).reshape(-1, 3),
+            np.asarray(arrays[prefix + "types"], np.uint8),
+            np.asarray(arrays[prefix + "lifetime"], np.float64),
+            np.asarray(arrays[prefix + "radius"], np.float32),
+            np.asarray(arrays[prefix + "ids"], np.int64),
+        )
+        if len({len(a) for a in p._arrays()}) != 1:
+            raise ValueError("diffuse particle arrays differ in length")
+        return p
