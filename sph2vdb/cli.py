@@ -138,6 +138,32 @@ def run_info(args) -> int:
     return 0
 
 
+def run_bodies(args) -> int:
+    from .bodies import bodies_from_sequence
+
+    result = bodies_from_sequence(args.input, args.output, frames=args.frames,
+                                  particles=args.particles, mk=args.mk)
+    for track in result["tracks"]:
+        print(f"{track.name}: {track.count} particles, {len(track.numbers)} frames, "
+              f"worst RMS {max(track.rms):.2e} m", file=sys.stderr)
+    if not result["tracks"]:
+        print(f"sph2vdb: {args.input}: no {args.particles} body particles found", file=sys.stderr)
+    if result["boundary"]:
+        print(f"static boundary ({result['boundary_source']}) -> {result['boundary']}",
+              file=sys.stderr)
+    return 0 if result["tracks"] else 1
+
+
+def _delegate(module: str):
+    """A subcommand whose options and run() live in another module (imported only when used)."""
+    from importlib import import_module
+
+    def run(args) -> int:
+        return import_module(module, __package__).run(args)
+
+    return run
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="sph2vdb",
@@ -161,6 +187,37 @@ def build_parser() -> argparse.ArgumentParser:
     )
     info.add_argument("paths", nargs="+", help="files to describe")
     info.set_defaults(run=run_info)
+
+    bodies = commands.add_parser(
+        "bodies", help="floating/moving bodies -> rigid transforms per frame (bodies.json)",
+        description="Fit a rigid transform per frame to each DualSPHysics floating or moving "
+        "body (Kabsch, matched by Idp) and write bodies.json, plus the static boundary as "
+        "boundary.obj, for the Blender add-on.",
+    )
+    bodies.add_argument("input", help="Part_*.bi4 folder or PartFloating_*.vtk files")
+    bodies.add_argument("-o", "--output", required=True, help="output folder")
+    bodies.add_argument("--frames", type=frame_range, metavar="START:STOP[:STEP]",
+                        help="source frame numbers (default: all)")
+    bodies.add_argument("--particles", choices=("floating", "moving", "boundary"),
+                        default="floating", help="which bodies (default: floating)")
+    bodies.add_argument("--mk", type=int, action="append", help="only this Mk; repeatable")
+    bodies.set_defaults(run=run_bodies)
+
+    from . import export, render
+
+    render_cmd = commands.add_parser(
+        "render", help="headless Cycles render of a converted folder (PNG/EXR frames, MP4)",
+        description="Render a converted folder with Blender (bpy) in a child process.",
+    )
+    render.add_arguments(render_cmd)
+    render_cmd.set_defaults(run=_delegate(".render"))
+
+    usd = commands.add_parser(
+        "export-usd", help="the imported scene as USD (and the surface as Alembic)",
+        description="Write the scene the add-on builds as USD for Houdini, Maya or Nuke.",
+    )
+    export.add_arguments(usd)
+    usd.set_defaults(run=_delegate(".export"))
     return parser
 
 

@@ -287,6 +287,7 @@ def convert(
     overwrite: bool = False,
     keep_going: bool = False,
     progress: Callable[[FrameResult, int, int], None] | None = None,
+    bodies: bool = True,
     **options,
 ) -> ConvertSummary:
     """Convert a particle sequence into one ``.vdb`` file per frame.
@@ -315,6 +316,10 @@ def convert(
         summary.  Without it the first failure raises.
     progress : callable, optional
         Called as ``progress(result, done, total)`` after every frame.
+    bodies : bool
+        When the files hold DualSPHysics floating or moving bodies (``.bi4``),
+        also fit their rigid motion into ``bodies.json`` and write the static
+        boundary as ``boundary.obj`` (see :mod:`sph2vdb.bodies`).
     **options
         ConvertSettings fields, as a shortcut for ``settings``.
 
@@ -344,7 +349,7 @@ def convert(
     except ValueError as exc:
         raise Sph2VdbError(str(exc)) from None
     tasks = find_frames(input, frames)
-    settings = _resolve_from_first_readable(tasks, settings, keep_going)
+    settings, first = _resolve_from_first_readable(tasks, settings, keep_going)
     prepare_output(output, settings, overwrite)
     write_manifest(output, settings, [])
 
@@ -366,19 +371,36 @@ def convert(
             _run_local(tasks, settings, output, overwrite, jobs, collect)
     finally:
         write_manifest(output, settings, results)
+    if bodies and _holds_bodies(first):
+        from .bodies import bodies_from_sequence
+
+        try:
+            bodies_from_sequence(input, output, frames=frames, particles="boundary")
+        except Sph2VdbError as exc:
+            if not keep_going:
+                raise
+            warnings.warn(f"floating bodies not fitted: {exc}", stacklevel=2)
     results.sort(key=lambda r: r.number)
     return ConvertSummary(output, settings, results, time.perf_counter() - started)
 
 
-def _resolve_from_first_readable(tasks, settings, keep_going) -> ConvertSettings:
-    """Derive the sequence's defaults from its first frame (the first readable one with keep_going)."""
+def _holds_bodies(frame: ParticleFrame) -> bool:
+    """True when a DualSPHysics file says its case has floating or moving particles."""
+    return (frame.meta.get("nfloating") or 0) + (frame.meta.get("nmoving") or 0) > 0
+
+
+def _resolve_from_first_readable(tasks, settings, keep_going):
+    """Settings with the sequence's defaults from its first frame, and that frame.
+
+    With ``keep_going`` the first readable frame decides.
+    """
     last_error = None
     for task in tasks:
         try:
             first = read_particles(task.path, particles=settings.particles)
             if len(first) == 0 and settings.dp is None:
                 raise InputError(task.path, "has no particles to derive the spacing from")
-            return settings.resolved(first)
+            return settings.resolved(first), first
         except InputError as exc:
             if not keep_going:
                 raise

@@ -76,6 +76,9 @@ def test_sample_bi4_converts_to_vdb_with_three_grids(sample_dir, tmp_path):
     assert manifest["frames"][1]["time"] == pytest.approx(0.60, abs=1e-3)
     assert manifest["settings"]["dp"] == pytest.approx(0.02)
     assert not [p for p in os.listdir(out) if p.endswith(".tmp")]
+    bodies = json.loads((out / "bodies.json").read_text())
+    assert [b["mk"] for b in bodies["bodies"]] == [60]  # the floating box
+    assert (out / "boundary.obj").exists()
 
 
 def test_rerun_skips_written_frames_and_refuses_other_settings(npz_sequence, tmp_path):
