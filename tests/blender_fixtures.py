@@ -10,6 +10,9 @@ Example
 -------
 >>> info = make_sequence(tmp_path, frames=range(1, 6))      # doctest: +SKIP
 >>> info.center(3), info.velocity                          # doctest: +SKIP
+
+The second half has helpers to inspect Blender's results: evaluated meshes and point clouds,
+the file a Volume shows, small Cycles renders and the projected silhouette of an object.
 """
 
 from __future__ import annotations
@@ -263,3 +266,136 @@ def make_many_frames(folder, count: int = 200, *, link: bool = True) -> Path:
                 pass
         target.write_bytes(first.read_bytes())
     return folder
+
+
+# --------------------------------------------------------------------------------------------
+# inspecting what Blender made (call with bpy loaded and the scene set up)
+
+
+def evaluated_mesh(obj, frame):
+    """World positions, point vector attributes and triangles of ``obj``'s evaluated mesh."""
+    import bpy
+
+    bpy.context.scene.frame_set(frame)
+    deps = bpy.context.evaluated_depsgraph_get()
+    ev = obj.evaluated_get(deps)
+    mesh = ev.to_mesh()
+    co = np.zeros(len(mesh.vertices) * 3)
+    mesh.vertices.foreach_get("co", co)
+    attrs = {}
+    for attr in mesh.attributes:
+        if attr.domain == "POINT" and attr.data_type == "FLOAT_VECTOR" and attr.name != "position":
+            values = np.zeros(len(mesh.vertices) * 3)
+            attr.data.foreach_get("vector", values)
+            attrs[attr.name] = values.reshape(-1, 3)
+    mesh.calc_loop_triangles()
+    tris = np.zeros(len(mesh.loop_triangles) * 3, dtype=np.int64)
+    mesh.loop_triangles.foreach_get("vertices", tris)
+    world = np.array(obj.matrix_world)
+    pos = co.reshape(-1, 3) @ world[:3, :3].T + world[:3, 3]
+    ev.to_mesh_clear()
+    return pos, attrs, tris.reshape(-1, 3)
+
+
+def points_of(obj, frame):
+    """Point positions and attributes of a Geometry Nodes point cloud object at ``frame``."""
+    import bpy
+
+    bpy.context.scene.frame_set(frame)
+    deps = bpy.context.evaluated_depsgraph_get()
+    geometry = obj.evaluated_get(deps).evaluated_geometry()  # keeps the cloud alive
+    cloud = geometry.pointcloud
+    if cloud is None:
+        return np.zeros((0, 3)), {}
+    n = len(cloud.points)
+    attrs = {}
+    for attr in cloud.attributes:
+        if attr.data_type == "FLOAT_VECTOR":
+            values = np.zeros(n * 3)
+            attr.data.foreach_get("vector", values)
+            attrs[attr.name] = values.reshape(-1, 3)
+        elif attr.data_type == "FLOAT":
+            values = np.zeros(n)
+            attr.data.foreach_get("value", values)
+            attrs[attr.name] = values
+    return attrs["position"], attrs
+
+
+def shown_file(volume_obj, frame):
+    """Name of the file the evaluated Volume shows at ``frame`` ('' if none)."""
+    import bpy
+
+    bpy.context.scene.frame_set(frame)
+    deps = bpy.context.evaluated_depsgraph_get()
+    data = volume_obj.evaluated_get(deps).data
+    data.grids.load()
+    return Path(data.grids.frame_filepath).name if data.grids.frame_filepath else ""
+
+
+def render(tmp_path, name, width=64, height=48, samples=4):
+    """Render the scene with Cycles to an EXR; its pixels (height, width, 4), top row first."""
+    import bpy
+
+    scene = bpy.context.scene
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    scene.render.resolution_percentage = 100
+    scene.cycles.samples = samples
+    scene.cycles.use_denoising = False
+    scene.cycles.device = "CPU"
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    path = tmp_path / f"{name}.exr"
+    scene.render.filepath = str(path)
+    bpy.ops.render.render(write_still=True)
+    image = bpy.data.images.load(str(path))
+    pixels = np.array(image.pixels[:]).reshape(height, width, 4)[::-1]
+    bpy.data.images.remove(image)
+    return pixels
+
+
+def projected_mask(obj, frame):
+    """Pixels whose centre ``obj``'s evaluated mesh covers, seen from the scene camera.
+
+    Triangles are projected with ``world_to_camera_view`` and rasterised at the scene's
+    resolution; returns a (height, width) bool array, top row first.
+    """
+    import bpy
+    from bpy_extras.object_utils import world_to_camera_view
+    from mathutils import Vector
+
+    pos, _, tris = evaluated_mesh(obj, frame)
+    scene = bpy.context.scene
+    W, H = scene.render.resolution_x, scene.render.resolution_y  # noqa: N806
+    cam = scene.camera
+    ndc = np.array([tuple(world_to_camera_view(scene, cam, Vector(p)))[:2] for p in pos])
+    px = ndc * [W, H]
+    ys, xs = np.mgrid[0:H, 0:W]
+    cx, cy = xs + 0.5, (H - 1 - ys) + 0.5  # row 0 is the top of the image
+    mask = np.zeros((H, W), bool)
+    for a, b, c in px[tris]:
+        lo = np.floor(np.minimum(np.minimum(a, b), c)).astype(int)
+        hi = np.ceil(np.maximum(np.maximum(a, b), c)).astype(int)
+        sel = (cx >= lo[0]) & (cx <= hi[0]) & (cy >= lo[1]) & (cy <= hi[1])
+        if not sel.any():
+            continue
+        den = (b[1] - c[1]) * (a[0] - c[0]) + (c[0] - b[0]) * (a[1] - c[1])
+        if abs(den) < 1e-12:
+            continue
+        px_, py_ = cx[sel], cy[sel]
+        l1 = ((b[1] - c[1]) * (px_ - c[0]) + (c[0] - b[0]) * (py_ - c[1])) / den
+        l2 = ((c[1] - a[1]) * (px_ - c[0]) + (a[0] - c[0]) * (py_ - c[1])) / den
+        inside = (l1 >= 0) & (l2 >= 0) & (l1 + l2 <= 1)
+        mask[sel] |= inside
+    return mask
+
+
+def grow(mask, steps):
+    """Binary dilation by ``steps`` pixels (4-neighbourhood)."""
+    out = mask.copy()
+    for _ in range(steps):
+        nxt = out.copy()
+        nxt[1:] |= out[:-1]
+        nxt[:-1] |= out[1:]
+        nxt[:, 1:] |= out[:, :-1]
+        nxt[:, :-1] |= out[:, 1:]
+        out = nxt
+    return out

@@ -19,14 +19,22 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from blender_fixtures import diffuse_points, make_sequence  # noqa: E402
+from blender_fixtures import (  # noqa: E402
+    diffuse_points,
+    evaluated_mesh,
+    grow,
+    make_sequence,
+    points_of,
+    projected_mask,
+    render,
+    shown_file,
+)
 
 import blender_addon  # noqa: E402
-from blender_addon import importer, jobs, materials, nodes, operators  # noqa: E402
+from blender_addon import importer, jobs, nodes, operators  # noqa: E402
 from blender_addon.sequence import MissingFileError, SimulationImportError  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
-W, H = 64, 48
 
 
 # --------------------------------------------------------------------------------------------
@@ -46,121 +54,6 @@ def addon():
     blender_addon.register()
     yield blender_addon
     blender_addon.unregister()
-
-
-def evaluated_mesh(obj, frame):
-    """(vertex positions, point attribute dict) of ``obj``'s evaluated mesh at ``frame``."""
-    bpy.context.scene.frame_set(frame)
-    deps = bpy.context.evaluated_depsgraph_get()
-    ev = obj.evaluated_get(deps)
-    mesh = ev.to_mesh()
-    co = np.zeros(len(mesh.vertices) * 3)
-    mesh.vertices.foreach_get("co", co)
-    attrs = {}
-    for attr in mesh.attributes:
-        if attr.domain == "POINT" and attr.data_type == "FLOAT_VECTOR" and attr.name != "position":
-            values = np.zeros(len(mesh.vertices) * 3)
-            attr.data.foreach_get("vector", values)
-            attrs[attr.name] = values.reshape(-1, 3)
-    mesh.calc_loop_triangles()
-    tris = np.zeros(len(mesh.loop_triangles) * 3, dtype=np.int64)
-    mesh.loop_triangles.foreach_get("vertices", tris)
-    world = np.array(obj.matrix_world)
-    pos = co.reshape(-1, 3) @ world[:3, :3].T + world[:3, 3]
-    ev.to_mesh_clear()
-    return pos, attrs, tris.reshape(-1, 3)
-
-
-def points_of(obj, frame):
-    """Point positions and attributes of a Geometry Nodes point cloud object at ``frame``."""
-    bpy.context.scene.frame_set(frame)
-    deps = bpy.context.evaluated_depsgraph_get()
-    geometry = obj.evaluated_get(deps).evaluated_geometry()  # keeps the cloud alive
-    cloud = geometry.pointcloud
-    if cloud is None:
-        return np.zeros((0, 3)), {}
-    n = len(cloud.points)
-    attrs = {}
-    for attr in cloud.attributes:
-        if attr.data_type == "FLOAT_VECTOR":
-            values = np.zeros(n * 3)
-            attr.data.foreach_get("vector", values)
-            attrs[attr.name] = values.reshape(-1, 3)
-        elif attr.data_type == "FLOAT":
-            values = np.zeros(n)
-            attr.data.foreach_get("value", values)
-            attrs[attr.name] = values
-    return attrs["position"], attrs
-
-
-def shown_file(volume_obj, frame):
-    """The file the evaluated Volume shows at ``frame`` (its path, '' if none)."""
-    bpy.context.scene.frame_set(frame)
-    deps = bpy.context.evaluated_depsgraph_get()
-    data = volume_obj.evaluated_get(deps).data
-    data.grids.load()
-    return Path(data.grids.frame_filepath).name if data.grids.frame_filepath else ""
-
-
-def render(tmp_path, name):
-    """Render the scene to an EXR and return its pixels (H, W, 4), top row first."""
-    scene = bpy.context.scene
-    scene.render.resolution_x, scene.render.resolution_y = W, H
-    scene.render.resolution_percentage = 100
-    scene.cycles.samples = 4
-    scene.cycles.use_denoising = False
-    scene.cycles.device = "CPU"
-    scene.render.image_settings.file_format = "OPEN_EXR"
-    path = tmp_path / f"{name}.exr"
-    scene.render.filepath = str(path)
-    bpy.ops.render.render(write_still=True)
-    image = bpy.data.images.load(str(path))
-    pixels = np.array(image.pixels[:]).reshape(H, W, 4)[::-1]
-    bpy.data.images.remove(image)
-    return pixels
-
-
-def projected_mask(obj, frame):
-    """Pixels covered by ``obj``'s evaluated mesh seen from the scene camera (H, W) bool."""
-    from bpy_extras.object_utils import world_to_camera_view
-    from mathutils import Vector
-
-    pos, _, tris = evaluated_mesh(obj, frame)
-    scene = bpy.context.scene
-    cam = scene.camera
-    ndc = np.array([tuple(world_to_camera_view(scene, cam, Vector(p)))[:2] for p in pos])
-    px = ndc * [W, H]
-    ys, xs = np.mgrid[0:H, 0:W]
-    cx, cy = xs + 0.5, (H - 1 - ys) + 0.5  # row 0 is the top of the image
-    mask = np.zeros((H, W), bool)
-    for a, b, c in px[tris]:
-        lo = np.floor(np.minimum(np.minimum(a, b), c)).astype(int)
-        hi = np.ceil(np.maximum(np.maximum(a, b), c)).astype(int)
-        sel = (cx >= lo[0]) & (cx <= hi[0]) & (cy >= lo[1]) & (cy <= hi[1])
-        if not sel.any():
-            continue
-        den = (b[1] - c[1]) * (a[0] - c[0]) + (c[0] - b[0]) * (a[1] - c[1])
-        if abs(den) < 1e-12:
-            continue
-        px_, py_ = cx[sel], cy[sel]
-        l1 = ((b[1] - c[1]) * (px_ - c[0]) + (c[0] - b[0]) * (py_ - c[1])) / den
-        l2 = ((c[1] - a[1]) * (px_ - c[0]) + (a[0] - c[0]) * (py_ - c[1])) / den
-        inside = (l1 >= 0) & (l2 >= 0) & (l1 + l2 <= 1)
-        mask[sel] |= inside
-    return mask
-
-
-def grow(mask, steps):
-    """Binary dilation by ``steps`` pixels (4-neighbourhood)."""
-    out = mask.copy()
-    for _ in range(steps):
-        nxt = out.copy()
-        nxt[1:] |= out[:-1]
-        nxt[:-1] |= out[1:]
-        nxt[:, 1:] |= out[:, :-1]
-        nxt[:, :-1] |= out[:, 1:]
-        out = nxt
-    return out
 
 
 # --------------------------------------------------------------------------------------------
@@ -389,81 +282,6 @@ def test_legacy_volume_to_mesh_fallback(addon, seq, monkeypatch):
     assert len(pos) > 100
     assert pos.min(axis=0) == pytest.approx(seq.center(3) - seq.radius, abs=2 * seq.voxel)
     assert any("Volume to Mesh" in w for w in made["warnings"])
-
-
-# --------------------------------------------------------------------------------------------
-# materials, lighting, caustics
-
-
-def test_presets_and_refraction_switch_through_properties(addon, seq):
-    made = importer.import_simulation(seq.folder, camera=False, backdrop=False, foam=False)
-    root, water = made["volume"], made["materials"]["water"]
-    body = water.node_tree.nodes["Water Volume"].inputs
-    presets = materials.WATER_PRESETS
-    assert body["Density"].default_value == pytest.approx(presets["clear"]["density"])
-    root.sph2vdb.water_preset = "murky"
-    assert body["Density"].default_value == pytest.approx(presets["murky"]["density"])
-    assert water["sph2vdb_preset"] == "murky"
-    switch = water.node_tree.nodes["Refraction"].outputs[0]
-    assert switch.default_value == 1.0
-    made["surface"].sph2vdb.root.sph2vdb.refraction = False
-    assert switch.default_value == 0.0
-    with bpy.context.temp_override(object=made["surface"]):
-        bpy.ops.sph2vdb.apply_water_preset(preset="ocean")
-    assert root.sph2vdb.water_preset == "ocean"
-    assert water.node_tree.nodes["Water Volume"].inputs["Density"].default_value == \
-        pytest.approx(materials.WATER_PRESETS["ocean"]["density"])
-
-
-def test_diffuse_materials_differ_per_type():
-    foam = materials.diffuse_material("foam", "t foam")
-    bubbles = materials.diffuse_material("bubbles", "t bubbles")
-    ior = bubbles.node_tree.nodes["Diffuse BSDF"].inputs["IOR"].default_value
-    assert ior == pytest.approx(1 / 1.333, rel=1e-3)
-    assert foam.node_tree.nodes["Diffuse BSDF"].inputs["Transmission Weight"].default_value == 0.0
-    with pytest.raises(ValueError):
-        materials.diffuse_material("steam")
-
-
-def test_caustics_flags(addon, seq):
-    made = importer.import_simulation(seq.folder, caustics=True, foam=False)
-    assert made["surface"].cycles.is_caustics_caster
-    assert made["backdrop"].cycles.is_caustics_receiver
-    assert made["sun"].data.cycles.is_caustics_light
-    assert made["world"].cycles.is_caustics_light
-
-
-def test_hdri_world_from_file(addon, seq, tmp_path):
-    image = bpy.data.images.new("env", 8, 4, float_buffer=True)
-    image.pixels[:] = [0.5] * (8 * 4 * 4)
-    path = tmp_path / "env.hdr"
-    image.filepath_raw = str(path)
-    image.file_format = "HDR"
-    image.save()
-    made = importer.import_simulation(seq.folder, hdri=str(path), foam=False, camera=False)
-    world = made["world"]
-    assert world.name == "SPH2VDB HDRI" and bpy.context.scene.world == world
-    env = world.node_tree.nodes["HDRI"]
-    assert Path(bpy.path.abspath(env.image.filepath)) == path
-
-
-def test_add_texture_with_bump_on_active_object(addon, tmp_path):
-    bpy.ops.mesh.primitive_cube_add()
-    cube = bpy.context.object
-    image = bpy.data.images.new("wood", 4, 4)
-    path = tmp_path / "wood.png"
-    image.filepath_raw = str(path)
-    image.file_format = "PNG"
-    image.save()
-    bpy.ops.sph2vdb.add_texture(filepath=str(path), bump_strength=0.5)
-    tree = cube.active_material.node_tree
-    tex = tree.nodes["Texture"]
-    assert Path(tex.image.filepath).name == "wood.png"
-    bsdf = next(n for n in tree.nodes if n.bl_idname == "ShaderNodeBsdfPrincipled")
-    assert bsdf.inputs["Normal"].links[0].from_node.name == "Texture Bump"
-    assert bsdf.inputs["Base Color"].links[0].from_node == tex
-    with pytest.raises(RuntimeError, match="texture image not found"):
-        bpy.ops.sph2vdb.add_texture(filepath=str(tmp_path / "missing.png"))
 
 
 # --------------------------------------------------------------------------------------------
