@@ -551,3 +551,62 @@ def test_modal_job_updates_progress_and_finishes(addon, tmp_path, monkeypatch):
         time.sleep(0.01)
     assert state == {"CANCELLED"}
     assert ("WARNING", "sleeper cancelled") in [(next(iter(k)), m) for k, m in runner.reports]
+
+
+# --------------------------------------------------------------------------------------------
+# panels (drawn into a recording layout: there is no UI headless)
+
+
+class _Layout:
+    """Accepts the UILayout calls the panels make and checks every property they name."""
+
+    def __init__(self, log):
+        self.log = log
+        self.use_property_split = False
+        self.active = self.enabled = True
+
+    def prop(self, data, name, **kwargs):
+        if name.startswith('["'):
+            assert name[2:-2] in data.keys(), name
+        else:
+            assert name in data.bl_rna.properties, name
+        self.log.append(name)
+
+    def operator(self, idname, **kwargs):
+        module, name = idname.split(".")
+        assert hasattr(getattr(bpy.ops, module), name), idname
+        self.log.append(idname)
+        return type("Props", (), {})()
+
+    def label(self, **kwargs):
+        self.log.append(kwargs.get("text", ""))
+
+    def progress(self, **kwargs):
+        self.log.append("progress")
+
+    def row(self, **kwargs):
+        return self
+
+    column = box = row
+
+
+def test_fluid_panels_draw_the_sequence_water_motion_and_foam_settings(addon, seq):
+    from types import SimpleNamespace
+
+    from blender_addon import panels
+
+    made = importer.import_simulation(seq.folder, camera=False, backdrop=False)
+    context = SimpleNamespace(object=made["surface"], scene=bpy.context.scene,
+                              window_manager=bpy.context.window_manager)
+    assert panels.SPH2VDB_PT_fluid.poll(context)
+    assert not panels.SPH2VDB_PT_fluid.poll(SimpleNamespace(object=None))
+    drawn = []
+    for panel in panels.CLASSES[:-1]:
+        holder = SimpleNamespace(layout=_Layout(drawn))
+        panel.draw(holder, context)
+        if hasattr(panel, "draw_header"):
+            panel.draw_header(holder, context)
+    for name in ("frame_start", "frame_offset", "sequence_mode", "water_preset", "refraction",
+                 "motion_blur_shutter", "auto_thresholds", "sph2vdb.generate_foam"):
+        assert name in drawn
+    assert "Frame 1 shows file 1" in drawn
