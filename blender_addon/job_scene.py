@@ -12,7 +12,7 @@ from __future__ import annotations
 import os
 import re
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import bpy
 
@@ -27,6 +27,8 @@ class PreparedScene:
 
     scene: bpy.types.Scene
     volume_object: bpy.types.Object
+    bodies: list = field(default_factory=list)  # proxies made from bodies.json
+    boundary: list = field(default_factory=list)  # static meshes from boundary.obj
 
     def scene_frame(self, number: int) -> int:
         """The scene frame at which the Volume sequence shows file ``number``.
@@ -112,9 +114,28 @@ def import_sequence(job: dict, **options) -> PreparedScene:
             raise JobError(f"{job['vdb_dir']}: {exc}") from None
     for warning in caught:
         progress(f"warning: {warning.message}")
+    bodies = []
     if settings.get("bodies", True):
-        add_bodies(job["vdb_dir"], made.get("collection"))
-    return PreparedScene(bpy.context.scene, made["volume"])
+        bodies = add_bodies(job["vdb_dir"], made.get("collection"))
+    boundary = []
+    if settings.get("boundary", False):  # opt-in: a closed tank hides the fluid from most views
+        boundary = add_boundary(job["vdb_dir"], made.get("collection"))
+    return PreparedScene(bpy.context.scene, made["volume"], bodies, boundary)
+
+
+def add_boundary(folder: str, collection) -> list:
+    """The static tank and obstacles of ``folder/boundary.obj``, when there is one."""
+    from . import bodies
+
+    path = os.path.join(folder, bodies.BOUNDARY_FILE)
+    if not os.path.isfile(path):
+        return []
+    try:
+        made = bodies.import_boundary(path, collection=collection)
+    except (ValueError, OSError) as exc:
+        raise JobError(f"{path}: {exc}") from None
+    progress(f"static boundary from {bodies.BOUNDARY_FILE} ({len(made)} object(s))")
+    return made
 
 
 def apply_resolution(scene: bpy.types.Scene, resolution: dict | None) -> None:

@@ -58,15 +58,19 @@ def child_command(module: str, job_path: str) -> list[str]:
     Parameters
     ----------
     module : str
-        Dotted name of the child entry point, e.g. ``"blender_addon.render_setup"``.
+        Dotted name of the child entry point, e.g. ``"blender_addon.render_setup"``,
+        or the path of a script ending in ``.py`` (the gallery runs itself).
     job_path : str
         The JSON job file.
 
     Returns
     -------
     list of str
-        ``[sys.executable, "-m", module, job_path]``.
+        ``[sys.executable, "-m", module, job_path]`` (``[sys.executable, script,
+        job_path]`` for a script).
     """
+    if module.endswith(".py"):
+        return [sys.executable, os.path.abspath(module), os.fspath(job_path)]
     return [sys.executable, "-m", module, os.fspath(job_path)]
 
 

@@ -185,6 +185,7 @@ def render_job(
     hdri: str | os.PathLike | None = None,
     foam: bool = True,
     backdrop: bool = True,
+    boundary: bool = False,
     transparent: bool = False,
     motion_blur: bool = True,
     shutter: float = 0.5,
@@ -232,6 +233,7 @@ def render_job(
             "camera": camera,
             "foam": bool(foam),
             "backdrop": bool(backdrop),
+            "boundary": bool(boundary),
             "transparent": bool(transparent),
             "motion_blur": bool(motion_blur),
             "shutter": float(shutter),
@@ -277,6 +279,10 @@ def render(vdb_dir, out_dir, *, progress=None, verbose=False, **options) -> list
     foam, backdrop, motion_blur : bool
         Show diffuse particles; put a floor plane under the fluid; blur along
         the velocity grid.
+    boundary : bool
+        Show the static tank and obstacles of ``boundary.obj`` (written by
+        ``sph2vdb bodies``); off by default, as a closed tank hides the fluid
+        from the default camera.
     transparent : bool
         Render the background transparent (RGBA PNG), for compositing elsewhere.
     shutter : float
@@ -389,6 +395,8 @@ def add_arguments(parser) -> None:
                         help="leave the diffuse particles out")
     parser.add_argument("--no-backdrop", dest="backdrop", action="store_false",
                         help="no floor plane under the fluid")
+    parser.add_argument("--boundary", action="store_true",
+                        help="show the static tank and obstacles (boundary.obj)")
     parser.add_argument("--transparent", action="store_true",
                         help="transparent background (RGBA PNG)")
     parser.add_argument("--no-denoise", dest="denoise", action="store_false",
@@ -416,6 +424,7 @@ def run(args) -> int:
             hdri=args.hdri,
             foam=args.foam,
             backdrop=args.backdrop,
+            boundary=args.boundary,
             transparent=args.transparent,
             motion_blur=args.motion_blur,
             shutter=args.shutter,
