@@ -187,6 +187,19 @@ class FoamGenerator:
         """Fixed or calibrated ranges (None while automatic mode runs online)."""
         return self._thresholds
 
+    def inject(self, particles: DiffuseParticles) -> np.ndarray:
+        """Add diffuse particles from elsewhere (a script, another tool); returns their new ids.
+
+        Their ``ids`` are replaced by fresh ones; types are re-derived at the next step.
+        """
+        st = self._state
+        ids = np.arange(st.next_id, st.next_id + len(particles), dtype=np.int64)
+        added = particles.copy()
+        added.ids = ids
+        st.particles = st.particles.extend(added)
+        st.next_id += len(particles)
+        return ids
+
     # ------------------------------------------------------------ calibration
 
     def calibrate(self, frames, progress=None) -> Thresholds:
@@ -239,6 +252,9 @@ class FoamGenerator:
         if frame.time is not None:
             return float(frame.time)
         dt = self.settings.dt or (self.case.time_out if self.case else None)
+        last = self._state.clock.time
+        if dt is None and last is None:
+            return 0.0  # the first frame only starts the clock
         if dt is None:
             raise InputError(
                 frame.source or "<frame>",
@@ -246,7 +262,6 @@ class FoamGenerator:
             )
         if number is not None:
             return number * dt
-        last = self._state.clock.time
         return 0.0 if last is None else last + dt
 
     def _potentials(self, frame: ParticleFrame) -> tuple[np.ndarray, Potentials]:

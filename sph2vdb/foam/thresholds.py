@@ -13,7 +13,7 @@ sequence with itself, it works at any scale and with any kernel.
 Scale-free ranges would also turn numerical noise into foam in a calm tank, so
 ``tau_min`` never falls below a floor built from the case's own gravity wave
 speed ``u0 = sqrt(|g| dp)`` (0.44 m/s at dp = 0.02): kinetic energy
-``u0^2 / 2``, trapped air ``u0 S / 4`` and wave crest ``S / 100``, where
+``u0^2 / 2``, trapped air ``u0 S / 4`` and wave crest ``S / 200``, where
 ``S = sum_j w_ij`` is the weight sum of a particle inside still water.  Water at
 rest (or drifting slower than ``u0``) therefore never emits.
 """
@@ -100,7 +100,7 @@ def floors(dp: float, h: float, gravity, kernel_name: str = "wendland") -> dict:
     """Lowest ``tau_min`` of each potential in automatic mode (see the module text)."""
     u0 = math.sqrt(float(np.linalg.norm(gravity)) * dp)
     s = rest_weight_sum(h, dp, kernel_name)
-    return {"trapped_air": 0.25 * u0 * s, "wave_crest": 0.01 * s, "kinetic": 0.5 * u0 * u0}
+    return {"trapped_air": 0.25 * u0 * s, "wave_crest": 0.005 * s, "kinetic": 0.5 * u0 * u0}
 
 
 def frame_maxima(potentials: Potentials) -> dict:
