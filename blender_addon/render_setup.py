@@ -143,7 +143,7 @@ def render_frames(prepared, job: dict, size: tuple[int, int]) -> list[str]:
             if want_video:
                 video_frames.append(video_source)
             seconds = time.perf_counter() - started
-            progress(f"frame {number} ({index}/{len(job['frames'])}) rendered in {seconds:.1f} s")
+            progress(f"frame {number} ({index}/{len(job['frames'])}) rendered in {seconds:.2f} s")
         if want_video:
             from .video import write_video
 
