@@ -32,7 +32,7 @@ def path_format(folder: str, merged: bool = False) -> str:
     stem = "diffuse_merged_" if merged else "diffuse_"
     base = bpy.path.native_pathsep(str(folder)).rstrip("/\\")
     sep = "\\" if "\\" in base and "/" not in base else "/"
-    if hasattr(bpy.types, "FunctionNodeFormatString"):
+    if nodes.has_format_string():
         escaped = base.replace("{", "{{").replace("}", "}}")
         return f"{escaped}{sep}{stem}{{frame:04}}.ply"
     # Older Blender builds the padded number itself and appends ".ply".

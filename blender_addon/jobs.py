@@ -89,39 +89,95 @@ def convert_args(inputs: str, output: str, *, voxel_size: float | None = None,
     return args + list(extra)
 
 
-#: ``sph2vdb foam`` option for each foam setting (see ``properties.SPH2VDB_FoamSettings``).
-FOAM_OPTIONS = {
-    "trapped_air": ("--trapped-air", ("trapped_air_min", "trapped_air_max")),
-    "wave_crest": ("--wave-crest", ("wave_crest_min", "wave_crest_max")),
-    "energy": ("--kinetic-energy", ("energy_min", "energy_max")),
-    "k_trapped_air": ("--k-ta", ("k_trapped_air",)),
-    "k_wave_crest": ("--k-wc", ("k_wave_crest",)),
-    "lifetime": ("--lifetime", ("lifetime",)),
-    "buoyancy": ("--buoyancy", ("buoyancy",)),
-    "drag": ("--drag", ("drag",)),
-    "spray": ("--spray-below", ("spray_neighbours",)),
-    "bubble": ("--bubbles-above", ("bubble_neighbours",)),
-    "seed": ("--seed", ("seed",)),
-}
-_THRESHOLDS = ("trapped_air", "wave_crest", "energy")
+#: ``sph2vdb foam`` option and the foam settings it takes (``SPH2VDB_FoamSettings``).
+FOAM_OPTIONS = (
+    ("--trapped-air", ("trapped_air_min", "trapped_air_max")),
+    ("--wave-crest", ("wave_crest_min", "wave_crest_max")),
+    ("--kinetic", ("kinetic_min", "kinetic_max")),
+    ("--k-ta", ("k_ta",)),
+    ("--k-wc", ("k_wc",)),
+    ("--lifetime", ("lifetime_min", "lifetime_max")),
+    ("--k-b", ("k_b",)),
+    ("--k-d", ("k_d",)),
+    ("--spray-max", ("spray_max",)),
+    ("--bubble-min", ("bubble_min",)),
+    ("--radius", ("radius",)),
+    ("--seed", ("seed",)),
+)
+_THRESHOLD_FLAGS = ("--trapped-air", "--wave-crest", "--kinetic")
 
 
-def foam_args(folder: str, settings=None, *, particles: str | None = None) -> list[str]:
-    """Arguments of ``sph2vdb foam`` on an output folder with the panel's settings.
+def _changed(settings, attrs) -> bool:
+    """True if any of ``attrs`` differs from its property default (or has no RNA default)."""
+    rna = getattr(settings, "bl_rna", None)
+    for attr in attrs:
+        if rna is None or attr not in rna.properties:
+            return True
+        if getattr(settings, attr) != rna.properties[attr].default:
+            return True
+    return False
 
-    With automatic thresholds the three threshold ranges are left to the generator.
+
+def foam_args(particles: str, folder: str, settings=None) -> list[str]:
+    """Arguments of ``sph2vdb foam PARTICLES -o FOLDER`` with the panel's settings.
+
+    Only settings that differ from their defaults are passed, so a chosen preset supplies
+    the rest; threshold ranges are passed only with automatic thresholds off.
     """
-    args = ["foam", str(folder)]
-    if particles:
-        args += ["--particles", str(particles)]
+    args = ["foam", str(particles), "-o", str(folder)]
     if settings is None:
         return args
-    for key, (flag, attrs) in FOAM_OPTIONS.items():
-        if key in _THRESHOLDS and getattr(settings, "auto_thresholds", True):
+    preset = getattr(settings, "preset", "NONE")
+    if preset != "NONE":
+        args += ["--preset", preset]
+    auto = getattr(settings, "auto_thresholds", True)
+    args += ["--thresholds", "auto" if auto else "explicit"]
+    for flag, attrs in FOAM_OPTIONS:
+        if flag in _THRESHOLD_FLAGS and auto:
             continue
-        args.append(flag)
-        args += [_number(getattr(settings, a)) for a in attrs]
+        if flag == "--radius" and not getattr(settings, "radius", 0.0):
+            continue
+        if flag in _THRESHOLD_FLAGS or _changed(settings, attrs):
+            args.append(flag)
+            args += [_number(getattr(settings, a)) for a in attrs]
     return args
+
+
+def particle_source(folder: str, manifest: dict) -> str | None:
+    """The particle files a converted folder came from, as a glob, from its manifest.
+
+    Sources may be relative to where ``sph2vdb convert`` ran: they are tried against the
+    folder, its parent and the current directory.  None if no source file is found.
+    """
+    frames = manifest.get("frames") or []
+    sources = [f.get("source") for f in frames if isinstance(f, dict) and f.get("source")]
+    if not sources:
+        return None
+    first = Path(sources[0])
+    bases = [Path(), Path(folder), Path(folder).parent] if not first.is_absolute() else [Path()]
+    for base in bases:
+        candidate = (base / first).resolve()
+        if candidate.is_file():
+            return str(candidate) if len(sources) == 1 else sequence_glob(candidate)
+    return None
+
+
+#: Particle file suffixes the converter reads (longest first where they overlap).
+PARTICLE_SUFFIXES = (".bgeo.gz", ".bgeo.sc", ".vtk", ".vtp", ".vtu", ".bi4", ".ply", ".bgeo",
+                     ".csv", ".asc", ".xyz", ".txt", ".npz")
+
+
+def sequence_glob(path) -> str:
+    """``Part_0003.bi4`` -> ``Part_*.bi4``: the whole sequence a chosen file belongs to."""
+    path = Path(path)
+    name = path.name
+    suffix = next((s for s in PARTICLE_SUFFIXES if name.lower().endswith(s)), path.suffix)
+    stem = name[: len(name) - len(suffix)] if suffix else name
+    matches = list(re.finditer(r"\d+", stem))
+    if not matches:
+        return str(path)
+    last = matches[-1]
+    return str(path.with_name(stem[: last.start()] + "*" + stem[last.end():] + name[len(stem):]))
 
 
 def _number(value) -> str:

@@ -131,32 +131,57 @@ def add_backdrop(collection: bpy.types.Collection, name: str, bounds,
     return obj
 
 
+def _fits(corners, position, rotation, tan_x, tan_y) -> bool:
+    """True if every corner is in front of a camera at ``position`` and inside its view."""
+    inverse = rotation.to_matrix().transposed()
+    for corner in corners:
+        local = inverse @ (corner - position)
+        depth = -local.z
+        if depth <= 0 or abs(local.x) > tan_x * depth or abs(local.y) > tan_y * depth:
+            return False
+    return True
+
+
 def add_camera(collection: bpy.types.Collection, name: str, bounds, scene: bpy.types.Scene,
-               *, elevation: float = 25.0, azimuth: float = -60.0, margin: float = 1.15,
+               *, elevation: float = 25.0, azimuth: float = -60.0, margin: float = 1.1,
                lens: float = 40.0) -> bpy.types.Object:
-    """A camera looking at the centre of ``bounds`` from far enough to see all of it.
+    """A camera looking at the centre of ``bounds`` from just far enough to see all of it.
 
     ``azimuth`` is measured from +X around +Z (degrees); the default looks from the front-left
-    and a little above.  The camera becomes the scene camera.
+    and a little above.  The distance is the smallest at which the eight corners of the box
+    (grown by ``margin``) fit the image.  The camera becomes the scene camera.
     """
     lo, hi = Vector(bounds[0]), Vector(bounds[1])
     centre = 0.5 * (lo + hi)
-    radius = max(0.5 * (hi - lo).length, 1e-3) * margin
+    half = 0.5 * (hi - lo) * margin
+    radius = max(half.length, 1e-3)
+    corners = [centre + Vector((sx * half.x, sy * half.y, sz * half.z))
+               for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
     cam = bpy.data.cameras.new(name)
     cam.lens = lens
     obj = bpy.data.objects.new(name, cam)
     collection.objects.link(obj)
-    # The narrower field of view decides how far away the bounding sphere fits; with the
-    # automatic sensor fit ``cam.angle`` spans the longer image side.
-    aspect = scene.render.resolution_x / max(scene.render.resolution_y, 1)
-    ratio = max(aspect, 1.0 / max(aspect, 1e-6))
-    fov = 2.0 * math.atan(math.tan(0.5 * cam.angle) / ratio)
-    distance = radius / math.sin(0.5 * fov)
+
+    # With the automatic sensor fit ``cam.angle`` spans the longer image side.
+    aspect = scene.render.resolution_x * scene.render.pixel_aspect_x / max(
+        scene.render.resolution_y * scene.render.pixel_aspect_y, 1e-6)
+    tan_long = math.tan(0.5 * cam.angle)
+    tan_x, tan_y = (tan_long, tan_long / aspect) if aspect >= 1 else (tan_long * aspect,
+                                                                        tan_long)
     el, az = math.radians(elevation), math.radians(azimuth)
     direction = Vector((math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)))
-    obj.location = centre + direction * distance
-    obj.rotation_euler = (-direction).to_track_quat("-Z", "Y").to_euler()
-    cam.clip_start = max(distance - 4 * radius, distance * 1e-3)
-    cam.clip_end = distance + 20 * radius
+    rotation = (-direction).to_track_quat("-Z", "Y")
+    # Bisect the distance: the bounding sphere's distance always fits, a tiny one never does.
+    near, far = 1e-3 * radius, radius / math.sin(math.atan(min(tan_x, tan_y))) + radius
+    for _ in range(40):
+        mid = 0.5 * (near + far)
+        if _fits(corners, centre + direction * mid, rotation, tan_x, tan_y):
+            far = mid
+        else:
+            near = mid
+    obj.location = centre + direction * far
+    obj.rotation_euler = rotation.to_euler()
+    cam.clip_start = max(far - 4 * radius, far * 1e-3)
+    cam.clip_end = far + 20 * radius
     scene.camera = obj
     return obj

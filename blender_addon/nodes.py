@@ -35,6 +35,11 @@ def has_grid_nodes() -> bool:
     return bpy.app.version >= (5, 0, 0) and hasattr(bpy.types, "GeometryNodeGridToMesh")
 
 
+def has_format_string() -> bool:
+    """True when Geometry Nodes has a Format String node (Blender 5.0 and later)."""
+    return hasattr(bpy.types, "FunctionNodeFormatString")
+
+
 def has_import_ply_node() -> bool:
     """True when Geometry Nodes has an Import PLY node (Blender 4.3 and later)."""
     return hasattr(bpy.types, "GeometryNodeImportPLY")
@@ -242,7 +247,7 @@ def _sequence_frame(tree, gin, x, y):
 def _frame_path(tree, gin, number, x, y):
     """A string socket with the PLY path for ``number`` (Format String on 5.0, else padding)."""
     links = tree.links
-    if hasattr(bpy.types, "FunctionNodeFormatString"):
+    if has_format_string():
         fmt = _node(tree, "FunctionNodeFormatString", x, y, "File Path")
         fmt.format_items.new("INT", "frame")
         links.new(gin.outputs["Path Format"], fmt.inputs["Format"])
@@ -263,25 +268,28 @@ def _frame_path(tree, gin, number, x, y):
                   step.inputs["Switch"])
         pad = step
     join = _node(tree, "GeometryNodeStringJoin", x + 200, y)
-    links.new(gin.outputs["Path Format"], join.inputs["Strings"])
-    links.new(pad.outputs[0], join.inputs["Strings"])
-    links.new(text.outputs["String"], join.inputs["Strings"])
     suffix = _node(tree, "FunctionNodeInputString", x, y - 250, string=".ply")
-    links.new(suffix.outputs[0], join.inputs["Strings"])
+    # A multi-input socket lists its newest link first: link the parts last to first.
+    for part in (suffix.outputs[0], text.outputs["String"], pad.outputs[0],
+                 gin.outputs["Path Format"]):
+        links.new(part, join.inputs["Strings"])
     return join.outputs["String"]
 
 
 def diffuse_group() -> bpy.types.NodeTree:
     """Return the ``SPH2VDB Diffuse Points`` group, building it if needed (Blender 4.3+)."""
     tree = _current(DIFFUSE_GROUP, _DIFFUSE_VERSION)
-    if tree is not None:
+    if tree is not None and tree.get("sph2vdb_format_string", True) == has_format_string():
         return tree
     if not has_import_ply_node():
         raise RuntimeError("the diffuse points node group needs the Import PLY node")
     tree = _new_group(DIFFUSE_GROUP, _DIFFUSE_VERSION)
+    # The path input means a format ("…{frame:04}.ply") or, before 5.0, a prefix.
+    tree["sph2vdb_format_string"] = has_format_string()
     _socket(tree, "Geometry", "Geometry", out=True)
     _socket(tree, "Path Format", "String", default="//diffuse_{frame:04}.ply",
-            description="File path with {frame:04} where the file number goes")
+            description="File path with {frame:04} where the file number goes (before "
+                        "Blender 5.0: the path up to the number)")
     _socket(tree, "Frame Start", "Int", default=1)
     _socket(tree, "Frame Duration", "Int", default=1, lo=0)
     _socket(tree, "Frame Offset", "Int", default=0)

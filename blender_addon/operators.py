@@ -9,7 +9,6 @@ instead, so scripts can use them too.
 from __future__ import annotations
 
 import os
-import re
 from pathlib import Path
 
 import bpy
@@ -17,26 +16,12 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from bpy_extras.io_utils import ImportHelper
 
 from . import foam_points, importer, jobs, materials, nodes, properties
-from .sequence import SimulationImportError
+from .sequence import SimulationImportError, read_manifest
 
-PARTICLE_SUFFIXES = (".vtk", ".vtp", ".vtu", ".bi4", ".ply", ".bgeo", ".bgeo.gz", ".bgeo.sc",
-                     ".csv", ".asc", ".xyz", ".txt", ".npz")
+PARTICLE_SUFFIXES = jobs.PARTICLE_SUFFIXES
 
 #: The one background job of this Blender session (one at a time keeps the UI simple).
 _active: dict = {"job": None, "cancel": False}
-
-
-def _sequence_glob(path: Path) -> str:
-    """``Part_0003.bi4`` -> ``Part_*.bi4``: the whole sequence a chosen file belongs to."""
-    name = path.name
-    suffix = next((s for s in sorted(PARTICLE_SUFFIXES, key=len, reverse=True)
-                   if name.lower().endswith(s)), path.suffix)
-    stem = name[: len(name) - len(suffix)] if suffix else name
-    matches = list(re.finditer(r"\d+", stem))
-    if not matches:
-        return str(path)
-    last = matches[-1]
-    return str(path.with_name(stem[: last.start()] + "*" + stem[last.end():] + name[len(stem):]))
 
 
 def _has_particle_files(folder: Path) -> bool:
@@ -58,6 +43,7 @@ class _JobRunner:
 
     _timer = None
     _job: jobs.Job | None = None
+    _in_modal = False
 
     def start_job(self, context, args: list[str], label: str):
         if _active["job"] is not None and _active["job"].running:
@@ -89,7 +75,10 @@ class _JobRunner:
         return context.window is not None and not bpy.app.background
 
     def add_modal_handler(self, context):
-        context.window_manager.modal_handler_add(self)
+        # A job started from job_finished() runs under the handler already there.
+        if not self._in_modal:
+            context.window_manager.modal_handler_add(self)
+            self._in_modal = True
 
     def modal(self, context, event):
         if event.type == "ESC" or _active["cancel"]:
@@ -129,13 +118,18 @@ class _JobRunner:
             return {"CANCELLED"}
         if job.returncode != 0:
             status.message = job.error_message()
-            self.report({"ERROR"}, job.error_message())
-            return {"CANCELLED"}
+            return self.job_failed(context, job)
         status.progress, status.message = 1.0, f"{job.label}: done"
         return self.job_finished(context, job)
 
-    def job_finished(self, context, job):  # pragma: no cover - overridden
+    def job_finished(self, context, job):
+        """Called when the child exited with 0; may start another job."""
         return {"FINISHED"}
+
+    def job_failed(self, context, job):
+        """Called when the child failed; reports its error by default."""
+        self.report({"ERROR"}, job.error_message())
+        return {"CANCELLED"}
 
 
 class SPH2VDB_OT_cancel_job(bpy.types.Operator):
@@ -212,6 +206,9 @@ class SPH2VDB_OT_import_simulation(bpy.types.Operator, ImportHelper, _JobRunner)
                                        "particle files, in 'sph2vdb')")
     voxel_size: FloatProperty(name="Voxel Size", default=0.0, min=0.0, precision=4,
                               unit="LENGTH", description="0: the converter's default (dp/2)")
+    generate_foam: BoolProperty(name="Generate Foam", default=False,
+                                description="Also run 'sph2vdb foam' (default settings) "
+                                            "before importing")
 
     def draw(self, context):
         layout = self.layout
@@ -222,7 +219,7 @@ class SPH2VDB_OT_import_simulation(bpy.types.Operator, ImportHelper, _JobRunner)
             ("Foam and Volumes", ("foam", "foam_volume", "science_grid")),
             ("Lighting", ("lighting", "hdri", "backdrop", "camera", "caustics")),
             ("Motion Blur", ("motion_blur", "shutter")),
-            ("Particle Files", ("output", "voxel_size")),
+            ("Particle Files", ("output", "voxel_size", "generate_foam")),
         )
         for title, props in sections:
             box = layout.box()
@@ -262,14 +259,25 @@ class SPH2VDB_OT_import_simulation(bpy.types.Operator, ImportHelper, _JobRunner)
         if path.is_file() and path.suffix.lower() not in PARTICLE_SUFFIXES:
             self.report({"ERROR"}, f"not a .vdb, manifest or particle file: {path.name}")
             return {"CANCELLED"}
-        source = _sequence_glob(path) if path.is_file() else str(path)
+        source = jobs.sequence_glob(path) if path.is_file() else str(path)
         base = path.parent if path.is_file() else path
         self._out = Path(bpy.path.abspath(self.output)) if self.output else base / "sph2vdb"
+        self._source = source
         args = jobs.convert_args(source, str(self._out), voxel_size=self.voxel_size or None)
         return self.start_job(context, args, "sph2vdb convert")
 
     def job_finished(self, context, job):
+        if job.label == "sph2vdb convert" and self.generate_foam:
+            args = jobs.foam_args(self._source, str(self._out))
+            return self.start_job(context, args, "sph2vdb foam")
         return self._import(context, self._out)
+
+    def job_failed(self, context, job):
+        if job.label == "sph2vdb foam":
+            # The fluid converted fine: import it without foam rather than not at all.
+            self.report({"WARNING"}, f"foam failed, importing without it: {job.error_message()}")
+            return self._import(context, self._out)
+        return super().job_failed(context, job)
 
     def _import(self, context, path):
         try:
@@ -316,7 +324,15 @@ class SPH2VDB_OT_generate_foam(bpy.types.Operator, _JobRunner):
         if not folder or not os.path.isdir(folder):
             self.report({"ERROR"}, f"the fluid's folder does not exist: {folder}")
             return {"CANCELLED"}
-        args = jobs.foam_args(folder, root.sph2vdb.foam)
+        settings = root.sph2vdb.foam
+        particles = bpy.path.abspath(settings.particles) if settings.particles else None
+        if particles is None:
+            particles = jobs.particle_source(folder, read_manifest(Path(folder)))
+        if not particles:
+            self.report({"ERROR"}, "cannot find the fluid's particle files: set Particle Files "
+                                   "in the Foam panel")
+            return {"CANCELLED"}
+        args = jobs.foam_args(particles, folder, settings)
         return self.start_job(context, args, "sph2vdb foam")
 
     def job_finished(self, context, job):

@@ -117,15 +117,17 @@ class SPH2VDB_PT_fluid_foam(_FluidPanel, bpy.types.Panel):
         status = context.window_manager.sph2vdb_job
         col = layout.column()
         col.use_property_split = True
+        col.prop(foam, "particles")
+        col.prop(foam, "preset")
         col.prop(foam, "auto_thresholds")
         sub = col.column(align=True)
         sub.active = not foam.auto_thresholds
         for lo, hi in (("trapped_air_min", "trapped_air_max"), ("wave_crest_min", "wave_crest_max"),
-                       ("energy_min", "energy_max")):
+                       ("kinetic_min", "kinetic_max")):
             sub.prop(foam, lo)
             sub.prop(foam, hi, text="Max")
-        for prop in ("k_trapped_air", "k_wave_crest", "lifetime", "buoyancy", "drag",
-                     "spray_neighbours", "bubble_neighbours", "seed"):
+        for prop in ("k_ta", "k_wc", "lifetime_min", "lifetime_max", "k_b", "k_d", "spray_max",
+                     "bubble_min", "radius", "seed"):
             col.prop(foam, prop)
         row = layout.row()
         if status.running:

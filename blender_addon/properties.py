@@ -70,8 +70,22 @@ def _refraction_changed(self, context):
 
 
 class SPH2VDB_FoamSettings(bpy.types.PropertyGroup):
-    """Settings of ``sph2vdb foam`` (Ihmsen et al. 2012 diffuse material)."""
+    """Settings of ``sph2vdb foam`` (Ihmsen et al. 2012 diffuse material).
 
+    Defaults equal the generator's; only settings changed here are passed on, so a preset
+    keeps its own values for the rest.
+    """
+
+    particles: StringProperty(
+        name="Particle Files", subtype="FILE_PATH", default="",
+        description="Fluid particle files with velocities (file, folder or glob); empty: "
+                    "the sources listed in the folder's manifest.json")
+    preset: EnumProperty(
+        name="Preset", default="NONE",
+        items=[("NONE", "Default", "The generator's defaults (breaking waves)"),
+               ("calm", "Calm", "Little foam, short-lived"),
+               ("breaking", "Breaking Waves", "The defaults"),
+               ("violent", "Violent Impact", "Much foam, long-lived")])
     auto_thresholds: BoolProperty(
         name="Automatic Thresholds", default=True,
         description="Scale each potential's range to the sequence's own values (scale-free)")
@@ -79,19 +93,27 @@ class SPH2VDB_FoamSettings(bpy.types.PropertyGroup):
     trapped_air_max: FloatProperty(name="Trapped Air Max", default=20.0, min=0.0)
     wave_crest_min: FloatProperty(name="Wave Crest Min", default=2.0, min=0.0)
     wave_crest_max: FloatProperty(name="Wave Crest Max", default=8.0, min=0.0)
-    energy_min: FloatProperty(name="Kinetic Energy Min", default=5.0, min=0.0)
-    energy_max: FloatProperty(name="Kinetic Energy Max", default=50.0, min=0.0)
-    k_trapped_air: FloatProperty(name="Trapped Air Rate", default=40.0, min=0.0,
-                                 description="Diffuse particles emitted per unit potential")
-    k_wave_crest: FloatProperty(name="Wave Crest Rate", default=40.0, min=0.0)
-    lifetime: FloatProperty(name="Lifetime", default=2.0, min=0.0, unit="TIME_ABSOLUTE",
-                            description="Base lifetime of foam particles, in seconds")
-    buoyancy: FloatProperty(name="Buoyancy", default=0.8, min=0.0)
-    drag: FloatProperty(name="Drag", default=0.5, min=0.0, max=1.0)
-    spray_neighbours: IntProperty(name="Spray Below", default=6, min=0,
-                                  description="Fewer fluid neighbours than this: spray")
-    bubble_neighbours: IntProperty(name="Bubbles Above", default=9, min=0,
-                                   description="More fluid neighbours than this: bubbles")
+    kinetic_min: FloatProperty(name="Kinetic Energy Min", default=5.0, min=0.0,
+                               description="In J/kg (|v|^2 / 2)")
+    kinetic_max: FloatProperty(name="Kinetic Energy Max", default=50.0, min=0.0)
+    k_ta: FloatProperty(name="Trapped Air Rate", default=40.0, min=0.0,
+                        description="Particles per fluid particle per second at full trapped air")
+    k_wc: FloatProperty(name="Wave Crest Rate", default=40.0, min=0.0,
+                        description="Particles per fluid particle per second at a full crest")
+    lifetime_min: FloatProperty(name="Lifetime Min", default=1.0, min=0.0, unit="TIME_ABSOLUTE",
+                                description="Foam lifetime from the weakest sources, seconds")
+    lifetime_max: FloatProperty(name="Lifetime Max", default=4.0, min=0.0, unit="TIME_ABSOLUTE",
+                                description="Foam lifetime from the strongest sources, seconds")
+    k_b: FloatProperty(name="Buoyancy", default=0.8, min=0.0,
+                       description="Bubble buoyancy as a fraction of gravity")
+    k_d: FloatProperty(name="Drag", default=10.0, min=0.0,
+                       description="Bubble drag rate toward the fluid velocity, 1/s")
+    spray_max: IntProperty(name="Spray Below", default=6, min=0,
+                           description="Fewer fluid neighbours than this: spray")
+    bubble_min: IntProperty(name="Bubbles Above", default=20, min=0,
+                            description="More fluid neighbours than this: bubbles")
+    radius: FloatProperty(name="Radius", default=0.0, min=0.0, unit="LENGTH", precision=4,
+                          description="Mean diffuse particle radius; 0: a fifth of dp")
     seed: IntProperty(name="Seed", default=0, min=0)
 
 

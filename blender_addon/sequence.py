@@ -82,7 +82,8 @@ class FluidSequence:
         return found
 
 
-def _read_manifest(folder: Path) -> dict:
+def read_manifest(folder: Path) -> dict:
+    """The folder's ``manifest.json`` as a dict ({} if there is none)."""
     path = folder / "manifest.json"
     if not path.is_file():
         return {}
@@ -105,7 +106,7 @@ def scan(path) -> FluidSequence:
     folder = path if path.is_dir() else path.parent
     if not folder.is_dir():
         raise SimulationImportError(f"folder not found: {folder}")
-    manifest = _read_manifest(folder)
+    manifest = read_manifest(folder)
 
     by_prefix: dict[str, dict[int, Path]] = {}
     for entry in os.scandir(folder):

@@ -442,7 +442,34 @@ def test_command_discovery_and_arguments(tmp_path):
     assert jobs.sph2vdb_command(None)  # found on PATH, beside this Python, or importable
     assert jobs.convert_args("d/Part_*.bi4", "out", voxel_size=0.01) == [
         "convert", "d/Part_*.bi4", "-o", "out", "--voxel-size", "0.01"]
-    assert operators._sequence_glob(Path("/d/Part_0014.bi4")) == str(Path("/d/Part_*.bi4"))
+    assert jobs.sequence_glob(Path("/d/Part_0014.bi4")) == str(Path("/d/Part_*.bi4"))
+    assert jobs.sequence_glob("/d/run2_0007.bgeo.gz") == str(Path("/d/run2_*.bgeo.gz"))
+
+
+def test_foam_arguments_follow_the_panel_settings(addon, tmp_path):
+    bpy.ops.mesh.primitive_cube_add()
+    foam = bpy.context.object.sph2vdb.foam
+    assert jobs.foam_args("p/*.bi4", "out", foam) == [
+        "foam", "p/*.bi4", "-o", "out", "--thresholds", "auto"]
+    foam.auto_thresholds = False
+    foam.preset = "violent"
+    foam.k_ta = 80.0
+    foam.lifetime_max = 6.0
+    args = jobs.foam_args("p/*.bi4", "out", foam)
+    assert args[:8] == ["foam", "p/*.bi4", "-o", "out", "--preset", "violent", "--thresholds",
+                        "explicit"]
+    joined = " ".join(args)
+    assert "--trapped-air 5 20" in joined and "--kinetic 5 50" in joined
+    assert "--k-ta 80" in joined and "--lifetime 1 6" in joined and "--k-wc" not in joined
+    # The particle files a converted folder came from, from its manifest's sources.
+    (tmp_path / "data").mkdir()
+    for n in (3, 4):
+        (tmp_path / "data" / f"Part_{n:04d}.bi4").write_bytes(b"")
+    manifest = {"frames": [{"number": 3, "source": "data/Part_0003.bi4"},
+                           {"number": 4, "source": "data/Part_0004.bi4"}]}
+    found = jobs.particle_source(str(tmp_path / "out"), manifest)
+    assert found == str((tmp_path / "data" / "Part_*.bi4").resolve())
+    assert jobs.particle_source(str(tmp_path), {"frames": [{"source": "gone.vtk"}]}) is None
 
 
 def test_generate_foam_operator_runs_a_child_and_loads_the_points(addon, tmp_path, monkeypatch):
@@ -457,7 +484,8 @@ def test_generate_foam_operator_runs_a_child_and_loads_the_points(addon, tmp_pat
         from pathlib import Path
         from blender_fixtures import diffuse_points, write_ply
         import numpy as np
-        folder = Path(sys.argv[2])
+        assert sys.argv[1:3] == ["foam", "particles_*.vtk"] and sys.argv[3] == "-o", sys.argv
+        folder = Path(sys.argv[4])
         for i, n in enumerate((1, 2, 3), 1):
             centre = np.array({list(info.start)}) + np.array({list(info.step)}) * n
             write_ply(folder / f"diffuse_{{n:04d}}.ply",
@@ -465,6 +493,7 @@ def test_generate_foam_operator_runs_a_child_and_loads_the_points(addon, tmp_pat
             print(f"[{{i}}/3] frame {{n}} ok", flush=True)
     """))
     monkeypatch.setattr(jobs, "sph2vdb_command", lambda prefs=None: [sys.executable, str(child)])
+    made["volume"].sph2vdb.foam.particles = "particles_*.vtk"
     with bpy.context.temp_override(object=made["surface"]):
         assert bpy.ops.sph2vdb.generate_foam() == {"FINISHED"}
     foam = next(c for c in made["volume"].children if c.sph2vdb.role == "FOAM")
@@ -610,3 +639,16 @@ def test_fluid_panels_draw_the_sequence_water_motion_and_foam_settings(addon, se
                  "motion_blur_shutter", "auto_thresholds", "sph2vdb.generate_foam"):
         assert name in drawn
     assert "Frame 1 shows file 1" in drawn
+
+
+def test_foam_paths_without_the_format_string_node(addon, seq, monkeypatch):
+    """Blender 4.3-4.5 build the padded file name from Value to String and String Join."""
+    monkeypatch.setattr(nodes, "has_format_string", lambda: False)
+    made = importer.import_simulation(seq.folder, camera=False, backdrop=False)
+    tree = made["foam"].modifiers["SPH2VDB Diffuse"].node_group
+    assert "FunctionNodeFormatString" not in {n.bl_idname for n in tree.nodes}
+    for frame in (1, 4):
+        pos, _ = points_of(made["foam"], frame)
+        want = diffuse_points(seq.center(frame), seq.radius, seq.velocity, seed=frame)
+        assert np.sort(pos[:, 0]) == pytest.approx(np.sort(want[want["type"] == 1]["x"]),
+                                                   abs=1e-5)
