@@ -9,6 +9,7 @@ stopped and a rerun reproduces the same particles.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import sys
@@ -409,8 +410,13 @@ def run(args, stream=None) -> int:
 
     gen = FoamGenerator(settings)
     numbers = [f.number for f in frames]
+    chosen = _evenly(frames, settings.calibration_frames)
+    if settings.thresholds == "auto":
+        # Automatic ranges depend on the frames of the first pass: resume only a run with the same.
+        calibration = ",".join(str(f.number) for f in chosen)
+        gen.run_key = hashlib.sha256(f"{gen.run_key}|{calibration}".encode()).hexdigest()[:16]
     start, rows = 0, []
-    resumed = None if args.restart else resume_point(outdir, numbers, settings.simulation_hash())
+    resumed = None if args.restart else resume_point(outdir, numbers, gen.run_key)
     if resumed is not None:
         index, state = resumed
         gen.load_state_dict(state)
@@ -434,7 +440,6 @@ def run(args, stream=None) -> int:
             return None
 
     if settings.thresholds == "auto" and gen.thresholds is None and start < len(frames):
-        chosen = _evenly(frames, settings.calibration_frames)
         began = time.perf_counter()
 
         def calibration_frames():

@@ -164,6 +164,10 @@ class FoamGenerator:
             self._thresholds = explicit_thresholds(self.settings)
         self.case: CaseFacts | None = None
         self._state = _State()
+        # Saved with the state; a driver can fold in whatever else decides the
+        # particles (the command adds the calibration frames), so a resume
+        # only continues a run that would have made the same particles.
+        self.run_key = self.settings.simulation_hash()
 
     # ------------------------------------------------------------ properties
 
@@ -488,6 +492,7 @@ class FoamGenerator:
         meta = {
             "format": 1,
             "settings_hash": self.settings.simulation_hash(),
+            "run_key": self.run_key,
             "settings": self.settings.to_dict(),
             "thresholds": None if self._thresholds is None else self._thresholds.to_dict(),
             "case": None if self.case is None else self.case.to_dict(),
@@ -518,6 +523,7 @@ class FoamGenerator:
         if meta["thresholds"] is not None:
             self._thresholds = Thresholds.from_dict(meta["thresholds"])
         self.case = None if meta["case"] is None else CaseFacts.from_dict(meta["case"])
+        self.run_key = meta.get("run_key", self.run_key)
         bounds = meta.get("bounds")
         self._state = _State(
             particles=particles,

@@ -71,12 +71,13 @@ def saved_numbers(outdir: str | os.PathLike) -> list[int]:
     return sorted(int(m.group(1)) for m in found if m)
 
 
-def resume_point(outdir, numbers: list[int], settings_hash: str) -> tuple[int, dict] | None:
+def resume_point(outdir, numbers: list[int], run_key: str) -> tuple[int, dict] | None:
     """The latest usable state for a run over frame ``numbers``.
 
-    A state is usable when it was saved with the same settings hash after one
-    of the run's frames, and every earlier frame of the run has a state too (so
-    it belongs to this sequence, not to a run over other frames).
+    A state is usable when it was saved with the same run key (settings hash
+    and calibration frames) after one of the run's frames, and every earlier
+    frame of the run has a state too (so it belongs to this sequence, not to a
+    run over other frames).
 
     Returns
     -------
@@ -96,7 +97,7 @@ def resume_point(outdir, numbers: list[int], settings_hash: str) -> tuple[int, d
             best -= 1
             continue
         meta = state["meta"]
-        if meta.get("settings_hash") == settings_hash and meta.get("number") == numbers[best]:
+        if meta.get("run_key") == run_key and meta.get("number") == numbers[best]:
             return best, state
         return None
     return None
