@@ -73,8 +73,9 @@ def _node(tree, kind, x, y, name="", **inputs):
     return node
 
 
-def _new_material(name: str) -> bpy.types.Material:
-    mat = bpy.data.materials.get(name) or bpy.data.materials.new(name)
+def _new_material(name: str, into: bpy.types.Material | None = None) -> bpy.types.Material:
+    """A new material called ``name`` (Blender adds .001 on a clash), or ``into`` emptied."""
+    mat = into if into is not None else bpy.data.materials.new(name)
     _fresh_tree(mat)
     return mat
 
@@ -84,11 +85,12 @@ def _new_material(name: str) -> bpy.types.Material:
 
 
 def water_material(name: str = "SPH2VDB Water", preset: str = "clear",
-                   refraction: bool = True) -> bpy.types.Material:
-    """Build (or rebuild) the water material ``name`` with ``preset`` applied."""
+                   refraction: bool = True, *, into: bpy.types.Material | None = None
+                   ) -> bpy.types.Material:
+    """A new water material with ``preset`` applied; ``into`` rebuilds an existing one."""
     if preset not in WATER_PRESETS:
         raise ValueError(f"unknown water preset {preset!r}; choose from {sorted(WATER_PRESETS)}")
-    mat = _new_material(name)
+    mat = _new_material(name, into)
     tree = mat.node_tree
     links = tree.links
     out = _node(tree, "ShaderNodeOutputMaterial", 600, 0, "Output")

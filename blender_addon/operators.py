@@ -389,7 +389,7 @@ class SPH2VDB_OT_apply_water_preset(bpy.types.Operator):
         if mat is None:
             self.report({"ERROR"}, "this fluid has no water surface material")
             return {"CANCELLED"}
-        materials.water_material(mat.name, self.preset, root.sph2vdb.refraction)
+        materials.water_material(mat.name, self.preset, root.sph2vdb.refraction, into=mat)
         root.sph2vdb.water_preset = self.preset
         return {"FINISHED"}
 

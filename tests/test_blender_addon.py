@@ -31,7 +31,7 @@ from blender_fixtures import (  # noqa: E402
 )
 
 import blender_addon  # noqa: E402
-from blender_addon import importer, jobs, nodes, operators  # noqa: E402
+from blender_addon import importer, jobs, materials, nodes, operators  # noqa: E402
 from blender_addon.sequence import MissingFileError, SimulationImportError  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
@@ -689,3 +689,17 @@ def test_generate_foam_with_the_real_generator_on_the_sample(addon, tmp_path, mo
     data_eval = made["volume"].evaluated_get(bpy.context.evaluated_depsgraph_get()).data
     data_eval.grids.load()
     assert "foam" in {g.name for g in data_eval.grids}
+
+
+def test_importing_twice_keeps_the_two_fluids_apart(addon, seq):
+    first = importer.import_simulation(seq.folder, name="Sim", camera=False, backdrop=False)
+    second = importer.import_simulation(seq.folder, name="Sim", camera=False, backdrop=False)
+    assert first["volume"] != second["volume"] and first["surface"] != second["surface"]
+    assert first["materials"]["water"] != second["materials"]["water"]
+    second["volume"].sph2vdb.water_preset = "murky"
+    density = first["materials"]["water"].node_tree.nodes["Water Volume"].inputs["Density"]
+    assert density.default_value == pytest.approx(materials.WATER_PRESETS["clear"]["density"])
+    # Both still mesh their own volume.
+    for made in (first, second):
+        pos, _, _ = evaluated_mesh(made["surface"], 2)
+        assert len(pos) > 100
