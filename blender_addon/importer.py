@@ -268,6 +268,18 @@ def import_simulation(
         _set_frame_rate(scene, time_step, speed)
     vscale = _velocity_scale(scene, time_step)
 
+    # The world first: an unreadable HDRI fails before any object exists.
+    world = None
+    if lighting == "sky":
+        world = lighting_module.sky_world(scene)
+    elif lighting == "hdri":
+        try:
+            world = lighting_module.hdri_world(scene, hdri, strength=hdri_strength)
+        except FileNotFoundError as exc:
+            raise MissingFileError(str(exc)) from None
+        except ValueError as exc:
+            raise SimulationImportError(str(exc)) from None
+
     # Collection for everything of this import.
     collection = bpy.data.collections.new(name)
     scene.collection.children.link(collection)
@@ -295,8 +307,8 @@ def import_simulation(
         root.sph2vdb.refraction = refraction
 
     made = dict.fromkeys(RESULT_KEYS)
-    made.update(collection=collection, volume=root, materials={}, frames=seq.numbers,
-                warnings=found)
+    made.update(collection=collection, volume=root, world=world, materials={},
+                frames=seq.numbers, warnings=found)
 
     water = materials.water_material(f"{name} Water", material, refraction)
     made["materials"]["water"] = water
@@ -341,10 +353,6 @@ def import_simulation(
         made["materials"]["science"] = mat
 
     bounds = _bounds(seq, first_grids, last_grids)
-    if lighting == "sky":
-        made["world"] = lighting_module.sky_world(scene)
-    elif lighting == "hdri":
-        made["world"] = lighting_module.hdri_world(scene, hdri, strength=hdri_strength)
     if backdrop:
         obj = lighting_module.add_backdrop(collection, f"{name} Backdrop", bounds)
         _tag(obj, "BACKDROP", root, folder_str)

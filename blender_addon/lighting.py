@@ -72,6 +72,10 @@ def hdri_world(scene: bpy.types.Scene, path: str, *, strength: float = 1.0,
         image = bpy.data.images.load(full, check_existing=True)
     except RuntimeError as exc:
         raise ValueError(f"cannot read HDRI {path}: {exc}") from None
+    # Loading is lazy: asking for the size decodes the file, and 0 x 0 means it could not.
+    if tuple(image.size) == (0, 0):
+        bpy.data.images.remove(image)
+        raise ValueError(f"cannot read HDRI {path}: not an image Blender can open")
     world = _fresh_world(HDRI_WORLD)
     tree = world.node_tree
     coords = tree.nodes.new("ShaderNodeTexCoord")

@@ -186,3 +186,11 @@ def test_camera_frames_the_fluid_bounds(addon, seq):
         assert 0.0 <= u <= 1.0 and 0.0 <= v <= 1.0 and depth > 0
     # The backdrop lies just under the fluid.
     assert made["backdrop"].location.z == pytest.approx(lo[2], abs=0.2)
+
+
+def test_unreadable_hdri_is_refused_before_any_object_exists(addon, seq, tmp_path):
+    bad = tmp_path / "broken.hdr"
+    bad.write_bytes(b"not an image")
+    with pytest.raises(importer.SimulationImportError, match="cannot read HDRI"):
+        importer.import_simulation(seq.folder, hdri=str(bad))
+    assert not bpy.data.objects
