@@ -81,7 +81,9 @@ class _JobRunner:
             self._in_modal = True
 
     def modal(self, context, event):
-        if event.type == "ESC" or _active["cancel"]:
+        # Cancelled from the status bar's button (Esc is left to the rest of Blender: the UI
+        # stays usable while the job runs).
+        if _active["cancel"]:
             self._job.cancel()
         if event.type != "TIMER":
             return {"PASS_THROUGH"}
@@ -92,7 +94,7 @@ class _JobRunner:
         context.window_manager.progress_update(int(100 * self._job.fraction))
         if context.workspace is not None:
             context.workspace.status_text_set(
-                f"{self._job.label} {100 * self._job.fraction:.0f}%  (Esc to cancel)")
+                f"{self._job.label} {100 * self._job.fraction:.0f}%")
         for area in context.screen.areas if context.screen else ():
             if area.type == "PROPERTIES":
                 area.tag_redraw()

@@ -2,7 +2,8 @@
 
 The fluid panel (Object tab, "SPH Fluid") appears on every part of an imported simulation and
 shows the settings of the whole fluid: its sequence timing (the Volume's own properties), the
-water material, motion blur, and the foam generator with its "Generate Foam" button.
+water material, motion blur, and the foam generator with its "Generate Foam" button.  While a
+background job runs, the status bar shows its progress and a cancel button.
 """
 
 from __future__ import annotations
@@ -168,6 +169,16 @@ class SPH2VDB_PT_texture(bpy.types.Panel):
         self.layout.operator("sph2vdb.add_texture", icon="TEXTURE")
 
 
+def draw_status(self, context):
+    """Status bar: the running job's progress and a cancel button."""
+    status = context.window_manager.sph2vdb_job
+    if not status.running:
+        return
+    row = self.layout.row(align=True)
+    row.progress(factor=status.progress, text=status.message[:48] or "sph2vdb")
+    row.operator("sph2vdb.cancel_job", text="", icon="CANCEL")
+
+
 CLASSES = (
     SPH2VDB_PT_fluid,
     SPH2VDB_PT_fluid_sequence,
@@ -181,8 +192,10 @@ CLASSES = (
 def register():
     for cls in CLASSES:
         bpy.utils.register_class(cls)
+    bpy.types.STATUSBAR_HT_header.append(draw_status)
 
 
 def unregister():
+    bpy.types.STATUSBAR_HT_header.remove(draw_status)
     for cls in reversed(CLASSES):
         bpy.utils.unregister_class(cls)

@@ -13,6 +13,7 @@ import textwrap
 import time
 import zipfile
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -568,11 +569,16 @@ def test_modal_job_updates_progress_and_finishes(addon, tmp_path, monkeypatch):
     assert state == {"FINISHED"} and runner.finished
     assert seen == sorted(seen) and seen[-1] == 1.0
     assert operators._active["job"] is None
-    # Esc cancels a running child.
+    # The status bar's cancel button stops a running child.
     sleeper = _script(tmp_path, "import time; time.sleep(30)\n")
     runner = Runner()
     assert runner.start_job(context, sleeper[1:], "sleeper") == {"RUNNING_MODAL"}
-    runner.modal(context, Event("ESC"))
+    from blender_addon import panels
+
+    drawn = []
+    panels.draw_status(SimpleNamespace(layout=_Layout(drawn)), context)
+    assert drawn == ["progress", "sph2vdb.cancel_job"]
+    assert bpy.ops.sph2vdb.cancel_job() == {"FINISHED"}
     for _ in range(500):
         state = runner.modal(context, Event("TIMER"))
         if state != {"PASS_THROUGH"}:
@@ -620,8 +626,6 @@ class _Layout:
 
 
 def test_fluid_panels_draw_the_sequence_water_motion_and_foam_settings(addon, seq):
-    from types import SimpleNamespace
-
     from blender_addon import panels
 
     made = importer.import_simulation(seq.folder, camera=False, backdrop=False)
