@@ -83,6 +83,11 @@ def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
                      help="replace frames already written and earlier settings")
     run.add_argument("--keep-going", action="store_true",
                      help="convert the other frames when one fails; list failures at the end")
+    run.add_argument("--foam", action="store_true",
+                     help="then generate foam, spray and bubbles (as 'sph2vdb foam' with its "
+                     "defaults) into the same folder")
+    run.add_argument("--foam-preset", metavar="NAME",
+                     help="foam look for --foam: calm, breaking (default) or violent")
     run.add_argument("--config", metavar="FILE.toml",
                      help="read settings from a TOML file ([convert] table); options given here win")
 
@@ -127,7 +132,58 @@ def run_convert(args) -> int:
         progress=FrameProgress(total),
     )
     print_summary(summary)
-    return 1 if summary.failures else 0
+    status = 1 if summary.failures else 0
+    if args.foam:
+        status = max(status, run_foam_after_convert(args))
+    return status
+
+
+def foam_parser() -> argparse.ArgumentParser:
+    from .foam.command import add_arguments
+
+    parser = argparse.ArgumentParser(prog="sph2vdb foam")
+    add_arguments(parser)
+    return parser
+
+
+def run_foam_after_convert(args) -> int:
+    """``convert --foam``: the foam generator on the same frames, into the same folder."""
+    from .foam.command import run
+
+    argv = [args.input, "-o", args.output]
+    if args.frames:
+        argv += ["--frames", args.frames]
+    if args.foam_preset:
+        argv += ["--preset", args.foam_preset]
+    if args.keep_going:
+        argv += ["--keep-going"]
+    return run(foam_parser().parse_args(argv))
+
+
+def run_demo(args) -> int:
+    """The main job: convert with foam, then render a preview of the middle frame."""
+    from .render import render_preview
+
+    args.foam = True
+    status = run_convert(args)
+    if status:
+        return status
+    width, height = args.preview_size
+    preview = os.path.join(args.output, "preview.png")
+    print(f"rendering {preview} ({width}x{height}, {args.preview_samples} samples) ...",
+          file=sys.stderr)
+    render_preview(args.output, preview, resolution=(width, height),
+                   samples=args.preview_samples)
+    print(f"preview -> {preview}", file=sys.stderr)
+    return 0
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, not {text!r}") from None
+    return width, height
 
 
 def run_info(args) -> int:
@@ -188,6 +244,18 @@ def build_parser() -> argparse.ArgumentParser:
     info.add_argument("paths", nargs="+", help="files to describe")
     info.set_defaults(run=run_info)
 
+    demo = commands.add_parser(
+        "demo", help="the main job: convert + foam + a rendered preview",
+        description="Convert a particle sequence (default settings), generate foam into the "
+        "same folder, and render OUTPUT/preview.png of its middle frame.",
+    )
+    add_convert_arguments(demo)
+    demo.add_argument("--preview-size", type=_size, default=(480, 270), metavar="WxH",
+                      help="preview image size in pixels (default: 480x270)")
+    demo.add_argument("--preview-samples", type=int, default=16,
+                      help="Cycles samples for the preview (default: 16)")
+    demo.set_defaults(run=run_demo)
+
     bodies = commands.add_parser(
         "bodies", help="floating/moving bodies -> rigid transforms per frame (bodies.json)",
         description="Fit a rigid transform per frame to each DualSPHysics floating or moving "
@@ -204,6 +272,15 @@ def build_parser() -> argparse.ArgumentParser:
     bodies.set_defaults(run=run_bodies)
 
     from . import export, render
+    from .foam import command as foam_command
+
+    foam = commands.add_parser(
+        "foam", help="foam, spray and bubbles generated from a particle sequence",
+        description="Generate diffuse material after Ihmsen et al. 2012 (the seed's section V) "
+        "in post-processing: diffuse_NNNN.ply per frame and foam/spray/bubble fog grids.",
+    )
+    foam_command.add_arguments(foam)
+    foam.set_defaults(run=_delegate(".foam.command"))
 
     render_cmd = commands.add_parser(
         "render", help="headless Cycles render of a converted folder (PNG/EXR frames, MP4)",

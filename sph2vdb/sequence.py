@@ -156,8 +156,10 @@ def find_frames(
         around the number; the family with the most members is used, since the
         per-frame output outnumbers one-off files, and on a tie ``Part_*.bi4``
         (the solver's complete output) and then ``PartFluid_*`` (the fluid is
-        what gets meshed) win, then the alphabetically first.  Subfolders are
-        not searched.
+        what gets meshed) win, then the alphabetically first.  A folder with
+        no numbered files of its own is taken for a DualSPHysics case folder:
+        its ``data/`` (bi4) and then ``particles/`` (PartVTK) subfolders are
+        searched; no other subfolders are.
     frames : str or FrameRange, optional
         Keep only these frame numbers (see :func:`parse_frame_range`).
 
@@ -235,6 +237,9 @@ def _name_number(path: str, default: int | None = None) -> int | None:
     return int(match.group()) if match else default
 
 
+CASE_SUBFOLDERS = ("data", "particles")
+
+
 def _is_particle_file(name: str) -> bool:
     return name.lower().endswith(PARTICLE_SUFFIXES)
 
@@ -254,6 +259,14 @@ def _from_folder(folder: str) -> list[FrameFile]:
     if not families:
         if len(names) == 1:
             return [FrameFile(0, os.path.join(folder, names[0]))]
+        # A DualSPHysics case folder keeps its output in data/ (bi4) and particles/ (PartVTK).
+        for sub in CASE_SUBFOLDERS:
+            inner = os.path.join(folder, sub)
+            if os.path.isdir(inner):
+                try:
+                    return _from_folder(inner)
+                except InputError:
+                    pass
         raise InputError(folder, "holds no numbered particle files")
 
     def rank(key):

@@ -218,3 +218,11 @@ def test_frame_output_name():
     assert frame_output_name("fluid", 12345) == "fluid_12345.vdb"
     with pytest.raises(ValueError):
         frame_output_name("fluid", -1)
+
+
+def test_case_folder_finds_the_solver_output_in_data(sample_dir):
+    from sph2vdb.sequence import find_frames
+
+    frames = find_frames(sample_dir)
+    assert [f.number for f in frames] == list(range(14, 22))
+    assert all(f.path.endswith(".bi4") and "/data/" in f.path for f in frames)
