@@ -171,11 +171,24 @@ def contiguous_first_file(seq: FluidSequence) -> Path:
     first = seq.files[seq.first]
     if not seq.gaps:
         return first
-    hold = seq.folder / HOLD_FOLDER
-    hold.mkdir(exist_ok=True)
     digits = len(_NUMBERED.match(first.name)["digits"])
-    current = first
+    try:
+        hold = _fill(seq.folder / HOLD_FOLDER, seq, digits)
+    except OSError:
+        # A read-only output folder: keep the links in the temporary folder instead.
+        import hashlib
+        import tempfile
+
+        key = hashlib.sha1(str(seq.folder.resolve()).encode()).hexdigest()[:12]
+        hold = _fill(Path(tempfile.gettempdir()) / "sph2vdb_hold" / key, seq, digits)
+    return hold / f"{seq.prefix}{seq.first:0{digits}d}.vdb"
+
+
+def _fill(hold: Path, seq: FluidSequence, digits: int) -> Path:
+    """Write one link per number from first to last into ``hold``."""
+    hold.mkdir(parents=True, exist_ok=True)
+    current = seq.files[seq.first]
     for n in range(seq.first, seq.last + 1):
         current = seq.files.get(n, current)
-        _place(hold / f"{seq.prefix}{n:0{digits}d}.vdb", current)
-    return hold / f"{seq.prefix}{seq.first:0{digits}d}.vdb"
+        _place(hold / f"{seq.prefix}{n:0{digits}d}.vdb", current.resolve())
+    return hold

@@ -707,3 +707,25 @@ def test_importing_twice_keeps_the_two_fluids_apart(addon, seq):
     for made in (first, second):
         pos, _, _ = evaluated_mesh(made["surface"], 2)
         assert len(pos) > 100
+
+
+def test_gaps_in_a_read_only_folder_hold_through_a_temporary_folder(addon, tmp_path,
+                                                                    monkeypatch):
+    from blender_addon import sequence
+
+    info = make_sequence(tmp_path / "locked", frames=[1, 3], diffuse=False, manifest=False)
+    real_fill = sequence._fill
+
+    def refuse_the_output_folder(hold, seq, digits):
+        if hold.parent == info.folder:
+            raise PermissionError(13, "Permission denied")
+        return real_fill(hold, seq, digits)
+
+    monkeypatch.setattr(sequence, "_fill", refuse_the_output_folder)
+    with pytest.warns(importer.SequenceWarning):
+        made = importer.import_simulation(info.folder, camera=False, backdrop=False)
+    assert not (info.folder / sequence.HOLD_FOLDER).exists()
+    assert not made["volume"].data.filepath.startswith(str(info.folder))
+    pos, _, _ = evaluated_mesh(made["surface"], 2)
+    centre = 0.5 * (pos.min(axis=0) + pos.max(axis=0))
+    assert centre == pytest.approx(info.center(1), abs=info.voxel)
