@@ -658,20 +658,7 @@ def test_foam_paths_without_the_format_string_node(addon, seq, monkeypatch):
                                                    abs=1e-5)
 
 
-def _foam_command(tmp_path):
-    """How to run the real foam generator: ``sph2vdb foam``, or its module until it is wired."""
-    import subprocess
-
-    command = jobs.sph2vdb_command(None)
-    if subprocess.run(command + ["foam", "--help"], capture_output=True).returncode == 0:
-        return command
-    shim = tmp_path / "foam_shim.py"
-    shim.write_text("import sys\nfrom sph2vdb.foam.command import main\n"
-                    "assert sys.argv[1] == 'foam'\nsys.exit(main(sys.argv[2:]))\n")
-    return [sys.executable, str(shim)]
-
-
-def test_generate_foam_with_the_real_generator_on_the_sample(addon, tmp_path, monkeypatch):
+def test_generate_foam_with_the_real_generator_on_the_sample(addon, tmp_path):
     data = REPO / "samples" / "dambreak_box" / "data"
     out = tmp_path / "dam"
     job = jobs.Job(jobs.sph2vdb_command(None) + jobs.convert_args(
@@ -679,9 +666,8 @@ def test_generate_foam_with_the_real_generator_on_the_sample(addon, tmp_path, mo
     assert job.start().wait(timeout=300) == 0, job.error_message()
     made = importer.import_simulation(out, camera=False, backdrop=False)
     assert made["foam"] is None
-    command = _foam_command(tmp_path)
-    monkeypatch.setattr(jobs, "sph2vdb_command", lambda prefs=None: list(command))
-    # Particle Files left empty: the particle files are found from the manifest's sources.
+    # The real ``sph2vdb foam``; with Particle Files left empty the particle files are
+    # found from the manifest's sources.
     with bpy.context.temp_override(object=made["surface"]):
         assert bpy.ops.sph2vdb.generate_foam() == {"FINISHED"}
     assert sorted(p.name for p in out.glob("diffuse_0*.ply"))[-1] == "diffuse_0021.ply"
