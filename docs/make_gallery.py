@@ -7,9 +7,10 @@ particles, (b) the bare surface, (c) basic material and light, (d) a texture on
 the floating body, (e) the water material, (f) foam, (g) motion blur and
 (h) compositing. Each rung adds one feature to the one before.
 
-Without ``--vdb`` the sample is converted into ``out/gallery`` first (with
-``sph2vdb convert``), the floating box is fitted into ``bodies.json`` and, when
-``sph2vdb foam`` is available, foam is generated. The script runs itself as the
+Without ``--vdb`` the sample is converted first (with ``sph2vdb convert``, into
+``--work`` or a temporary folder), the floating box and the tank are fitted into
+``bodies.json`` and ``boundary.obj`` and, when ``sph2vdb foam`` is available, foam
+is generated. The script runs itself as the
 Blender child process (``--child JOB.json``), so the parent never loads Blender.
 """
 
@@ -28,7 +29,6 @@ import numpy as np
 REPO = Path(__file__).resolve().parent.parent
 SAMPLE = REPO / "samples" / "dambreak_box" / "data"
 GALLERY = REPO / "docs" / "gallery"
-WORK = REPO / "out" / "gallery"
 
 #: (file stem, what the rung adds), in the order of the seed's Fig. 2.
 RUNGS = (
@@ -43,7 +43,8 @@ RUNGS = (
 )
 MAX_BYTES = 200_000
 WATER = "ocean"  # the water preset of rungs (e) on
-CAMERA = {"elevation": 42.0, "azimuth": -65.0, "margin": 0.62}  # over the tank's near wall
+# Over the tank's near wall, its corners just outside the frame.
+CAMERA = {"elevation": 42.0, "azimuth": -65.0, "margin": 0.85}
 
 
 # --------------------------------------------------------------------------- parent side
@@ -77,7 +78,7 @@ def prepare_data(work: Path) -> list[str]:
     if not list(work.glob("diffuse_*.ply")):
         if _has_command("foam"):
             print("generating foam")
-            done = _sph2vdb("foam", str(work))
+            done = _sph2vdb("foam", str(SAMPLE), "-o", str(work))
             if done.returncode != 0:
                 notes.append(f"foam failed: {done.stderr.strip()}")
         else:
@@ -129,7 +130,8 @@ def gallery_job(vdb_dir: Path, out: Path, number: int, size, samples: int, parti
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--vdb", type=Path, help="converted folder (default: convert the sample)")
-    parser.add_argument("--work", type=Path, default=WORK, help="where the sample is converted")
+    parser.add_argument("--work", type=Path,
+                        help="where the sample is converted (default: a temporary folder)")
     parser.add_argument("--out", type=Path, default=GALLERY, help="where the PNGs go")
     parser.add_argument("--frame", type=int, help="source frame (default: the box in the flow)")
     parser.add_argument("--size", default="400x225", help="image size WxH")
@@ -139,21 +141,24 @@ def main(argv=None) -> int:
     from sph2vdb.blender_job import run_job
     from sph2vdb.render import list_vdb_frames, parse_resolution
 
-    notes = []
-    vdb_dir = args.vdb
-    if vdb_dir is None:
-        notes = prepare_data(args.work)
-        vdb_dir = args.work
-    frames = [f["number"] for f in list_vdb_frames(vdb_dir)]
-    # Late in the sample the front has picked the box up: the richest picture.
-    number = args.frame if args.frame is not None else frames[(3 * len(frames)) // 4]
-    size = parse_resolution(args.size)["size"]
-    args.out.mkdir(parents=True, exist_ok=True)
-    started = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="sph2vdb-gallery-") as tmp:
+        notes = []
+        vdb_dir = args.vdb
+        if vdb_dir is None:
+            vdb_dir = args.work or Path(tmp) / "sample"
+            notes = prepare_data(vdb_dir)
+        frames = [f["number"] for f in list_vdb_frames(vdb_dir)]
+        # Late in the sample the front has picked the box up: the richest picture.
+        number = args.frame if args.frame is not None else frames[(3 * len(frames)) // 4]
+        size = parse_resolution(args.size)["size"]
+        args.out.mkdir(parents=True, exist_ok=True)
+        started = time.perf_counter()
         job = gallery_job(vdb_dir, args.out, number, size, args.samples,
                           particles_file(vdb_dir, number, Path(tmp)))
-        run_job(__file__, job, progress=lambda line: print(line, flush=True))
+        # One child a rung: every picture starts from a fresh Blender, as a user's render would.
+        for stem, _ in RUNGS:
+            job["gallery"]["rungs"] = [stem]
+            run_job(__file__, job, progress=lambda line: print(line, flush=True))
     for stem, what in RUNGS:
         path = args.out / f"{stem}.png"
         kb = path.stat().st_size / 1000
@@ -294,7 +299,7 @@ def _add_particles(job: dict, scene, collection):
 
 
 def run_gallery(job: dict) -> None:
-    """Child side: one render per rung, each from a fresh import."""
+    """Child side: one render per rung of the job, each from a fresh import."""
     from blender_addon import render_setup
     from blender_addon.headless import check_vdb_files, progress
 

@@ -15,6 +15,7 @@ import collections
 import importlib.util
 import json
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -122,8 +123,15 @@ def run_job(
         raise ChildError(error, shell_status or 1)
     if status != 0:
         detail = " | ".join(line for line in tail if line.strip())
-        raise ChildError(f"Blender child process exited with status {status}: {detail}",
-                         shell_status)
+        how = f"exited with status {status}" if status > 0 else _signal_name(-status)
+        raise ChildError(f"Blender child process {how}: {detail}", shell_status)
+
+
+def _signal_name(number: int) -> str:
+    try:
+        return f"was killed by {signal.Signals(number).name}"
+    except ValueError:
+        return f"was killed by signal {number}"
 
 
 def _stream(cmd: list[str], progress, verbose: bool):
