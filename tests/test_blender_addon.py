@@ -509,9 +509,10 @@ def test_import_operator_converts_particle_files_with_the_real_converter(addon, 
     particle_file = sorted(data.glob("Part_*.bi4"))[0]
     out = tmp_path / "converted"
     result = bpy.ops.sph2vdb.import_simulation(filepath=str(particle_file), output=str(out),
-                                              voxel_size=0.02)
+                                              voxel_size=0.02, generate_foam=True)
     assert result == {"FINISHED"}
     assert (out / "manifest.json").is_file()
+    assert len(list(out.glob("diffuse_0*.ply"))) == len(list(data.glob("Part_*.bi4")))
     surface = bpy.context.view_layer.objects.active
     assert surface.sph2vdb.role == "SURFACE"
     root = surface.sph2vdb.root
@@ -521,6 +522,9 @@ def test_import_operator_converts_particle_files_with_the_real_converter(addon, 
     assert len(pos) > 100 and np.abs(attrs["velocity"]).max() > 0.1
     # The manifest's 0.04 s steps at 24 fps: blur scaled to the motion between frames.
     assert root.data.velocity_scale == pytest.approx(0.04 * 24, rel=0.01)
+    # Convert, then foam, then import: the foam objects came with it.
+    roles = {c.sph2vdb.role for c in root.children}
+    assert {"FOAM", "SPRAY", "BUBBLES"} <= roles
 
 
 def test_modal_job_updates_progress_and_finishes(addon, tmp_path, monkeypatch):
