@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import argparse
 import os
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
-from blender_fixtures import make_sequence
+from blender_fixtures import grow, make_sequence
 
 from sph2vdb import render as rn
 from sph2vdb.blender_job import ERROR_TAG, PROGRESS_TAG, run_job
@@ -172,8 +174,8 @@ def test_fluid_pixels_match_projected_geometry(sphere_seq, sharp):
     finally:
         bpy.ops.wm.read_factory_settings(use_empty=True)
     mask = _fill_rows(hits)
-    core = _erode(mask, 2)  # antialiasing and denoising soften the edge by a pixel or two
-    background = ~_dilate(mask, 3)
+    core = ~grow(~mask, 2)  # antialiasing and denoising soften the edge by a pixel or two
+    background = ~grow(mask, 3)
     assert core.sum() > 40 and background.sum() > 400
     alpha, rgb = image[..., 3], image[..., :3]
     assert np.mean(alpha[core] > 0.9) > 0.95, "no water where the fluid projects"
@@ -189,22 +191,6 @@ def _fill_rows(hits: np.ndarray) -> np.ndarray:
         if len(cols):
             mask[row, cols[0] : cols[-1] + 1] = True
     return mask
-
-
-def _dilate(mask: np.ndarray, steps: int) -> np.ndarray:
-    grown = mask.copy()
-    for _ in range(steps):
-        shifted = grown.copy()
-        shifted[1:] |= grown[:-1]
-        shifted[:-1] |= grown[1:]
-        shifted[:, 1:] |= grown[:, :-1]
-        shifted[:, :-1] |= grown[:, 1:]
-        grown = shifted
-    return grown
-
-
-def _erode(mask: np.ndarray, steps: int) -> np.ndarray:
-    return ~_dilate(~mask, steps)
 
 
 def test_motion_blur_changes_the_image(sphere_seq, sharp, tmp_path):
@@ -282,14 +268,20 @@ def test_video_refuses_odd_size(sphere_seq, tmp_path, capsys):
     assert not list(out.glob("frame_*")) and leftovers(out) == []
 
 
-def test_vdb_without_surface_fails_in_one_line(tmp_path, capsys):
+def test_vdb_without_surface_fails_in_one_line(tmp_path):
+    """Through the real ``sph2vdb`` command: one line, the child's status, nothing written."""
     info = make_sequence(tmp_path / "nosurf", frames=[1, 2], radius=0.2, surface=False,
                          diffuse=False)
     out = tmp_path / "frames"
-    # The child's own status for bad input (2) comes through.
-    assert cli([str(info.folder), "-o", str(out), "--resolution", "64x48", "--samples", "1"]) == 2
-    err = capsys.readouterr().err.strip()
+    done = subprocess.run(
+        [sys.executable, "-m", "sph2vdb.cli", "render", str(info.folder), "-o", str(out),
+         "--resolution", "64x48", "--samples", "1"],
+        capture_output=True, text=True, timeout=120,
+    )
+    assert done.returncode == 2  # the child's own status for bad input
+    err = done.stderr.strip()
     assert "\n" not in err and "no 'surface' grid" in err and "fluid_0001.vdb" in err
+    assert done.stdout == ""
     assert not out.exists() or not list(out.iterdir())
 
 
