@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import importlib
 
-# Registered in this order, unregistered in reverse.  Modules written by other parts of the
-# team (render_setup) are added here once they provide register().
+# Registered in this order, unregistered in reverse.  render_setup, export_scene and
+# job_scene drive headless jobs and register nothing, so they are not listed.
 _MODULES = (
     "properties",
     "operators",
