@@ -158,7 +158,8 @@ def main(argv=None) -> int:
         # One child a rung: every picture starts from a fresh Blender, as a user's render would.
         for stem, _ in RUNGS:
             job["gallery"]["rungs"] = [stem]
-            run_job(__file__, job, progress=lambda line: print(line, flush=True))
+            run_job(__file__, job, progress=lambda line: print(line, flush=True),
+                    output_dirs=(str(args.out),))
     for stem, what in RUNGS:
         path = args.out / f"{stem}.png"
         kb = path.stat().st_size / 1000

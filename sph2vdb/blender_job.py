@@ -12,9 +12,11 @@ kept only to explain a crash.
 from __future__ import annotations
 
 import collections
+import contextlib
 import importlib.util
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -91,6 +93,7 @@ def run_job(
     *,
     progress: Callable[[str], None] | None = _stderr_progress,
     verbose: bool = False,
+    output_dirs: tuple[str, ...] = (),
 ) -> None:
     """Run ``job`` in a Blender child and wait for it.
 
@@ -104,6 +107,9 @@ def run_job(
         Receives each progress line of the child (without its tag).
     verbose : bool
         Pass Blender's own output on to ``progress`` as well.
+    output_dirs : tuple of str
+        Folders the child writes into; ``.partial-*`` entries that appear there
+        during the run are removed afterwards, whatever became of the child.
 
     Raises
     ------
@@ -112,11 +118,18 @@ def run_job(
         last lines of its output when it died without one.
     """
     job = {"version": JOB_VERSION, **job}
-    with tempfile.TemporaryDirectory(prefix="sph2vdb-job-") as tmp:
-        job_path = os.path.join(tmp, "job.json")
-        with open(job_path, "w", encoding="utf-8") as fh:
-            json.dump(job, fh, indent=1)
-        error, status, tail = _stream(child_command(module, job_path), progress, verbose)
+    before = {folder: _partials(folder) for folder in output_dirs}
+    try:
+        with tempfile.TemporaryDirectory(prefix="sph2vdb-job-") as tmp:
+            job_path = os.path.join(tmp, "job.json")
+            with open(job_path, "w", encoding="utf-8") as fh:
+                json.dump(job, fh, indent=1)
+            error, status, tail = _stream(child_command(module, job_path), progress, verbose)
+    finally:
+        # A child that crashed or was killed cannot tidy up: drop what it left half-written.
+        for folder, existing in before.items():
+            for name in _partials(folder) - existing:
+                _remove(os.path.join(folder, name))
     # A child killed by signal N reports -N; shells say 128 + N.
     shell_status = status if status >= 0 else 128 - status
     if error is not None:
@@ -125,6 +138,24 @@ def run_job(
         detail = " | ".join(line for line in tail if line.strip())
         how = f"exited with status {status}" if status > 0 else _signal_name(-status)
         raise ChildError(f"Blender child process {how}: {detail}", shell_status)
+
+
+PARTIAL_PREFIX = ".partial-"  # the child's temporary names, renamed when complete
+
+
+def _partials(folder: str) -> set[str]:
+    try:
+        return {n for n in os.listdir(folder) if n.startswith(PARTIAL_PREFIX)}
+    except OSError:
+        return set()
+
+
+def _remove(path: str) -> None:
+    if os.path.isdir(path) and not os.path.islink(path):
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        with contextlib.suppress(OSError):
+            os.remove(path)
 
 
 def _signal_name(number: int) -> str:
@@ -162,9 +193,13 @@ def _stream(cmd: list[str], progress, verbose: bool):
                     progress(line)
         status = proc.wait()
     except BaseException:
-        # Ctrl-C or a failing callback: do not leave Blender rendering on its own.
-        proc.kill()
-        proc.wait()
+        # Ctrl-C or a failing callback: do not leave Blender rendering on its own. A Ctrl-C
+        # reached the child too; give it a moment to clean up before killing it.
+        try:
+            proc.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
         raise
     finally:
         proc.stdout.close()

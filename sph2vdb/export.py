@@ -103,8 +103,10 @@ def export_usd(vdb_dir, usd_path=None, *, progress=None, verbose=False, **option
     """
     job = export_job(vdb_dir, usd_path, **options)
     kwargs = {} if progress is None else {"progress": progress}
-    run_job(CHILD_MODULE, job, verbose=verbose, **kwargs)
-    return [Path(p) for p in (job["output"]["usd"], job["output"]["alembic"]) if p]
+    written = [Path(p) for p in (job["output"]["usd"], job["output"]["alembic"]) if p]
+    folders = tuple(sorted({str(p.parent) for p in written}))
+    run_job(CHILD_MODULE, job, verbose=verbose, output_dirs=folders, **kwargs)
+    return written
 
 
 def add_arguments(parser) -> None:

@@ -245,6 +245,14 @@ def render_job(
     }
 
 
+def _output_dirs(job: dict) -> tuple[str, ...]:
+    """Folders a render job writes into (frames, and the video's when elsewhere)."""
+    folders = {job["output"]["dir"]}
+    if job["output"].get("video"):
+        folders.add(os.path.dirname(job["output"]["video"]))
+    return tuple(sorted(folders))
+
+
 def render(vdb_dir, out_dir, *, progress=None, verbose=False, **options) -> list[Path]:
     """Render a converted VDB folder with Cycles in a Blender child process.
 
@@ -316,7 +324,7 @@ def render(vdb_dir, out_dir, *, progress=None, verbose=False, **options) -> list
     """
     job = render_job(vdb_dir, out_dir, **options)
     kwargs = {} if progress is None else {"progress": progress}
-    run_job(CHILD_MODULE, job, verbose=verbose, **kwargs)
+    run_job(CHILD_MODULE, job, verbose=verbose, output_dirs=_output_dirs(job), **kwargs)
     ext = ".exr" if job["output"]["exr"] else ".png"
     out = Path(job["output"]["dir"])
     return [out / (FRAME_NAME.format(number=f["number"]) + ext) for f in job["frames"]]
@@ -361,7 +369,7 @@ def render_preview(vdb_dir, png_path, frame=None, resolution=(320, 180), samples
     )
     # The child writes the still under its temporary name and renames it to this one.
     job["output"]["still"] = str(target.absolute())
-    run_job(CHILD_MODULE, job, progress=None)
+    run_job(CHILD_MODULE, job, progress=None, output_dirs=_output_dirs(job))
     return target
 
 

@@ -17,7 +17,7 @@ import pytest
 from blender_fixtures import grow, make_sequence
 
 from sph2vdb import render as rn
-from sph2vdb.blender_job import ERROR_TAG, PROGRESS_TAG, run_job
+from sph2vdb.blender_job import ERROR_TAG, PROGRESS_TAG, ChildError, run_job
 from sph2vdb.errors import InputError, Sph2VdbError
 
 SIZE = (64, 48)
@@ -323,3 +323,21 @@ def test_child_crash_reports_status(tmp_path):
     with pytest.raises(Sph2VdbError, match="job version"):
         run_job(rn.CHILD_MODULE, {"version": None, "task": "render"}, progress=None)
     assert os.listdir(tmp_path) == []
+
+
+def test_killed_child_leaves_no_partial_files(tmp_path):
+    """A child that dies mid-frame: its status is named and its half-written files go."""
+    out = tmp_path / "frames"
+    out.mkdir()
+    (out / "frame_0001.png").write_bytes(b"done earlier")
+    script = tmp_path / "dies.py"
+    script.write_text(
+        "import os, signal, sys\n"
+        f"open(os.path.join({str(out)!r}, '.partial-frame_0002.png'), 'w').write('half')\n"
+        f"os.mkdir(os.path.join({str(out)!r}, '.partial-scratch'))\n"
+        "os.kill(os.getpid(), signal.SIGKILL)\n"
+    )
+    with pytest.raises(ChildError, match="killed by SIGKILL") as caught:
+        run_job(str(script), {"task": "none"}, progress=None, output_dirs=(str(out),))
+    assert caught.value.status == 128 + 9
+    assert sorted(p.name for p in out.iterdir()) == ["frame_0001.png"]
