@@ -260,6 +260,15 @@ def test_unknown_look_is_one_line(sphere_seq, tmp_path, capsys):
     assert not out.exists() or not list(out.glob("frame_*"))
 
 
+def test_unknown_camera_lists_the_cameras(sphere_seq, tmp_path, capsys):
+    out = tmp_path / "cam"
+    assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "1", "--resolution", "64x48",
+                "--samples", "1", "--camera", "Nowhere"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "'Nowhere'" in err and "Camera" in err
+    assert not out.exists() or not list(out.glob("frame_*"))
+
+
 def test_video_refuses_odd_size(sphere_seq, tmp_path, capsys):
     out = tmp_path / "odd"
     assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "1", "--resolution", "65x48",
