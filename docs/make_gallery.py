@@ -127,6 +127,23 @@ def gallery_job(vdb_dir: Path, out: Path, number: int, size, samples: int, parti
     return job
 
 
+def write_index(out: Path, number: int, size, samples: int) -> Path:
+    """``README.md`` beside the pictures: one line and one image a rung."""
+    lines = [
+        "# Gallery: the seed paper's Fig. 2 ladder on the bundled sample",
+        "",
+        f"Frame {number} of `samples/dambreak_box` (DualSPHysics dam break with a floating box),",
+        f"{size[0]}x{size[1]}, {samples} Cycles samples, made by `python docs/make_gallery.py`.",
+        "Each picture adds one feature to the one before.",
+        "",
+    ]
+    for stem, what in RUNGS:
+        lines += [f"**({stem[0]})** {what}", "", f"![{stem}]({stem}.png)", ""]
+    path = out / "README.md"
+    path.write_text("\n".join(lines), encoding="utf-8")
+    return path
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--vdb", type=Path, help="converted folder (default: convert the sample)")
@@ -160,6 +177,7 @@ def main(argv=None) -> int:
             job["gallery"]["rungs"] = [stem]
             run_job(__file__, job, progress=lambda line: print(line, flush=True),
                     output_dirs=(str(args.out),))
+    write_index(args.out, number, size, args.samples)
     for stem, what in RUNGS:
         path = args.out / f"{stem}.png"
         kb = path.stat().st_size / 1000
