@@ -136,7 +136,7 @@ def export_usd(prepared, path: str, start: int, end: int) -> None:
     scene = prepared.scene
     # The Volume usually only feeds the surface and is hidden from render; the hand-off
     # wants its grids, so make it visible to the exporter's render evaluation.
-    for obj in job_scene.fluid_volumes():
+    for obj in {prepared.volume_object, *job_scene.fluid_volumes()}:
         obj.hide_render = False
     diffuse_as_points(scene)
     scene.frame_start, scene.frame_end = start, end

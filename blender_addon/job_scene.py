@@ -40,10 +40,17 @@ class PreparedScene:
 
 
 def fluid_volumes() -> list[bpy.types.Object]:
-    """Volume objects in the current file whose sequence reads ``fluid_NNNN.vdb`` files."""
+    """The fluid Volume objects of the current file.
+
+    Those the importer tagged as the fluid's Volume, and any other Volume whose
+    sequence reads ``fluid_NNNN.vdb`` files (a scene put together by hand).
+    """
     found = []
     for obj in bpy.data.objects:
-        if obj.type == "VOLUME" and _FLUID_FILE.search(bpy.path.abspath(obj.data.filepath)):
+        if obj.type != "VOLUME":
+            continue
+        tagged = obj.get("sph2vdb_role") == "VOLUME"
+        if tagged or _FLUID_FILE.search(bpy.path.abspath(obj.data.filepath)):
             found.append(obj)
     return found
 
@@ -70,7 +77,7 @@ def swap_sequence(job: dict) -> PreparedScene:
     if not volumes:
         raise JobError(f"{blend}: no Volume object reading fluid_NNNN.vdb files to swap")
     first, last = sequence_span(job)
-    first_file = os.path.join(job["vdb_dir"], f"fluid_{first:04d}.vdb")
+    first_file = job.get("first_file") or os.path.join(job["vdb_dir"], f"fluid_{first:04d}.vdb")
     for obj in volumes:
         vol = obj.data
         vol.filepath = first_file

@@ -51,6 +51,7 @@ def export_job(
         "task": "export",
         "frames": chosen,
         "sequence": [f["number"] for f in all_frames],
+        "first_file": all_frames[0]["file"],
         "vdb_dir": str(Path(vdb_dir).absolute()),
         "output": {
             "usd": str(Path(usd_path).absolute()) if usd_path else None,

@@ -218,6 +218,7 @@ def render_job(
         "task": "render",
         "frames": chosen,
         "sequence": [f["number"] for f in all_frames],
+        "first_file": all_frames[0]["file"],
         "vdb_dir": str(Path(vdb_dir).absolute()),
         "output": {
             "dir": str(out.absolute()),
