@@ -3,8 +3,9 @@
 A particle with fewer than ``spray_max`` fluid particles within the neighbour
 radius is spray (out in the air), one with more than ``bubble_min`` is a bubble
 (under water), and foam otherwise (at the surface).  The same search gives the
-fluid velocity at the particle, a Wendland-weighted mean over that radius,
-which carries foam and drags bubbles.
+fluid velocity at the particle, a weighted mean over that radius,
+which carries foam and drags bubbles; its weight ``(1 - r^2/R^2)^3`` needs
+no square root, which keeps the per-sub-step search cheap.
 
 The default radius is 2 dp, SPlisHSPlasH's ``4 r``.  Still water holds
 ``4/3 pi 2^3 = 33.5`` particles in it, a particle on a flat surface about half
@@ -16,72 +17,122 @@ surface particle then already counts as a bubble.)
 
 from __future__ import annotations
 
-import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
-from .columns import sort_with_queries
-from .potentials import soa
-from .shapes import wendland_shape
+from .columns import gather_columns
+from .querybins import bin_queries
 
 SPRAY, FOAM, BUBBLE = 0, 1, 2
 TYPE_NAMES = ("spray", "foam", "bubble")
 
 
 @njit(cache=True, parallel=True, fastmath=True)
-def _neighbourhood(qx, qy, qz, q_cell, x, y, z, u, v, w, runs, radius):
+def _neighbourhood(qx, qy, qz, q_order, q_cell, x, y, z, u, v, w, runs, radius):
     m = qx.shape[0]
     counts = np.zeros(m, np.int64)
     mean = np.zeros((m, 3), np.float32)
-    r2max = np.float32(radius * radius)
-    inv_half = np.float32(2.0 / radius)  # kernel support 2 h' = radius
-    for d in prange(m):
+    inv_r2 = np.float32(1.0 / (radius * radius))
+    zero = np.float32(0.0)
+    one = np.float32(1.0)
+    for t in prange(m):
+        d = q_order[t]  # cell order: neighbouring queries read the same fluid
         px, py, pz = np.float32(qx[d]), np.float32(qy[d]), np.float32(qz[d])
-        cell = q_cell[d]
-        c = np.int64(0)
-        sw = np.float32(0.0)
-        su = np.float32(0.0)
-        sv = np.float32(0.0)
-        sz = np.float32(0.0)
-        for col in range(9):
+        cell = q_cell[t]
+        # float32 accumulators only (the count too): mixed lane widths stop vectorisation.
+        c = zero
+        sw = zero
+        su = zero
+        sv = zero
+        sz = zero
+        for col in range(runs.shape[1]):
+            # Unsigned indices: no wraparound checks, so the loop vectorises.
             for j in range(np.uint64(runs[cell, col, 0]), np.uint64(runs[cell, col, 1])):
                 dx = px - x[j]
                 dy = py - y[j]
                 dz = pz - z[j]
-                r2 = dx * dx + dy * dy + dz * dz
-                c += 1 if r2 < r2max else 0
-                wt = wendland_shape(math.sqrt(r2) * inv_half)
+                a = max(zero, one - (dx * dx + dy * dy + dz * dz) * inv_r2)
+                c += one if a > zero else zero
+                wt = a * a * a  # (1 - r^2/R^2)^3: smooth, compact, and no square root
                 sw += wt
                 su += wt * u[j]
                 sv += wt * v[j]
                 sz += wt * w[j]
-        counts[d] = c
-        if sw > 0.0:
+        counts[d] = np.int64(c)
+        if sw > zero:
             mean[d, 0] = su / sw
             mean[d, 1] = sv / sw
             mean[d, 2] = sz / sw
     return counts, mean
 
 
-def fluid_neighbourhood(
-    queries: np.ndarray, fluid_positions: np.ndarray, fluid_velocities: np.ndarray, radius: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Count fluid particles within ``radius`` of each query point and average their velocity.
+class FluidSample(NamedTuple):
+    """What the fluid looks like at each query point.
+
+    Attributes
+    ----------
+    counts : ndarray of int64, shape (M,)
+        Fluid particles closer than the radius.
+    velocity : ndarray of float32, shape (M, 3)
+        Weighted mean fluid velocity (zero without neighbours).
+    query_order, fluid_order : ndarray of int64
+        The cell orders found; storing the queries in ``query_order`` and
+        passing ``fluid_order`` back as a hint makes the next search cheaper.
+    """
+
+    counts: np.ndarray
+    velocity: np.ndarray
+    query_order: np.ndarray
+    fluid_order: np.ndarray
+
+
+def sample_fluid(
+    queries: np.ndarray,
+    fluid_positions: np.ndarray,
+    fluid_velocities: np.ndarray,
+    radius: float,
+    *,
+    fluid_hint: np.ndarray | None = None,
+) -> FluidSample:
+    """Count fluid neighbours within ``radius`` of each query and average their velocity.
 
     Parameters
     ----------
     queries : ndarray, shape (M, 3)
-        Diffuse particle positions.
+        Diffuse particle positions (anywhere).
     fluid_positions, fluid_velocities : ndarray, shape (N, 3)
     radius : float
-        Search radius (m); also the support of the Wendland weight of the mean.
+        Search radius (m); also the support of the weight of the mean.
+    fluid_hint : ndarray of int64, optional
+        ``fluid_order`` of a previous call on nearly the same fluid.
 
     Returns
     -------
-    (ndarray of int64 (M,), ndarray of float32 (M, 3))
-        Neighbour counts (distance < radius) and weighted mean fluid velocity
-        (zero where there is no neighbour).
+    FluidSample
+    """
+    queries = np.asarray(queries, np.float64).reshape(-1, 3)
+    m = len(queries)
+    if m == 0 or len(fluid_positions) == 0:
+        empty = np.zeros(0, np.int64)
+        return FluidSample(np.zeros(m, np.int64), np.zeros((m, 3), np.float32),
+                           np.arange(m, dtype=np.int64), empty)  # fmt: skip
+    bins = bin_queries(fluid_positions, queries, radius, fluid_hint=fluid_hint)
+    order = bins.fluid_order
+    x, y, z = gather_columns(np.asarray(fluid_positions, np.float32), order)
+    u, v, w = gather_columns(np.asarray(fluid_velocities, np.float32), order)
+    qx, qy, qz = gather_columns(queries, np.arange(m, dtype=np.int64))
+    counts, mean = _neighbourhood(
+        qx, qy, qz, bins.query_order, bins.query_cell, x, y, z, u, v, w, bins.runs, float(radius)
+    )
+    return FluidSample(counts, mean, bins.query_order, order)
+
+
+def fluid_neighbourhood(
+    queries: np.ndarray, fluid_positions: np.ndarray, fluid_velocities: np.ndarray, radius: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Neighbour counts and mean fluid velocity at each query (:func:`sample_fluid`).
 
     Examples
     --------
@@ -91,17 +142,8 @@ def fluid_neighbourhood(
     >>> int(c[0]), v[0].tolist()
     (2, [1.0, 1.0, 1.0])
     """
-    queries = np.asarray(queries, np.float64).reshape(-1, 3)
-    if len(queries) == 0:
-        return np.zeros(0, np.int64), np.zeros((0, 3), np.float32)
-    if len(fluid_positions) == 0:
-        return np.zeros(len(queries), np.int64), np.zeros((len(queries), 3), np.float32)
-    cells, q_cell = sort_with_queries(fluid_positions, queries, radius)
-    order = cells.order
-    x, y, z = soa(np.asarray(fluid_positions)[order])
-    u, v, w = soa(np.asarray(fluid_velocities)[order])
-    qx, qy, qz = (np.ascontiguousarray(queries[:, k]) for k in range(3))
-    return _neighbourhood(qx, qy, qz, q_cell, x, y, z, u, v, w, cells.runs, float(radius))
+    sample = sample_fluid(queries, fluid_positions, fluid_velocities, radius)
+    return sample.counts, sample.velocity
 
 
 def classify_counts(counts: np.ndarray, spray_max: int, bubble_min: int) -> np.ndarray:

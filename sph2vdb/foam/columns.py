@@ -129,3 +129,37 @@ def sort_with_queries(
     np.cumsum(counts, out=start[1:])
     runs = column_runs(cells.neighbours, start)
     return SortedCells(order, runs, source_cell, cells.cell_size), cells.particle_cell[n:]
+
+
+@njit(cache=True, parallel=True)
+def _gather_columns(a, order, out):
+    for t in prange(order.shape[0]):
+        p = order[t]
+        for k in range(a.shape[1]):
+            out[k, t] = a[p, k]
+
+
+def gather_columns(a: np.ndarray, order: np.ndarray, dtype=np.float32):
+    """``a[order]`` split into contiguous columns, in one parallel pass.
+
+    Parameters
+    ----------
+    a : ndarray, shape (N, K)
+    order : ndarray of int64, shape (M,)
+    dtype : numpy dtype
+        Type of the columns.
+
+    Returns
+    -------
+    tuple of K ndarrays, shape (M,)
+
+    Examples
+    --------
+    >>> x, y = gather_columns(np.array([[1.0, 2.0], [3.0, 4.0]]), np.array([1, 0]))
+    >>> x.tolist(), y.tolist()
+    ([3.0, 1.0], [4.0, 2.0])
+    """
+    a = np.ascontiguousarray(a)
+    out = np.empty((a.shape[1], len(order)), dtype)
+    _gather_columns(a, np.ascontiguousarray(order, np.int64), out)
+    return tuple(out)

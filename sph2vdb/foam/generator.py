@@ -29,7 +29,7 @@ from ..frame import ParticleFrame
 from ..spacing import particle_volumes
 from .advection import advect
 from .case import CaseFacts, resolve_case
-from .classify import classify_counts, fluid_neighbourhood
+from .classify import classify_counts, sample_fluid
 from .emission import emission_counts, emission_rates, emit, initial_carry
 from .particles import DiffuseParticles
 from .potentials import Potentials, potentials_in_cell_order
@@ -61,8 +61,8 @@ class FoamResult:
     time : float
         Frame time (s).
     particles : DiffuseParticles
-        Every diffuse particle alive at ``time`` (a snapshot the generator
-        will not modify).
+        Every diffuse particle alive at ``time``, in order of birth (id); a
+        snapshot the generator will not modify.
     generated, expired, lost : int
         Particles born during the interval, removed at the end of their life,
         removed (or clamped, with ``boundary="clamp"``: 0) at the domain's edge.
@@ -71,7 +71,9 @@ class FoamResult:
     thresholds : Thresholds
         Ranges used for this frame.
     maxima : dict
-        Largest trapped-air, wave-crest and kinetic potential of the frame.
+        Largest trapped-air, wave-crest and kinetic potential of the frame
+        (trapped air and crest among the particles fast enough to emit, when
+        the ranges are fixed).
     fluid : int
         Fluid particles in the frame.
     """
@@ -268,7 +270,7 @@ class FoamGenerator:
             return number * dt
         return 0.0 if last is None else last + dt
 
-    def _potentials(self, frame: ParticleFrame) -> tuple[np.ndarray, Potentials]:
+    def _potentials(self, frame: ParticleFrame, min_kinetic=None) -> tuple[np.ndarray, Potentials]:
         s = self.settings
         volumes = particle_volumes(frame, self.case.dp)
         return potentials_in_cell_order(
@@ -279,6 +281,7 @@ class FoamGenerator:
             kernel_name=s.kernel,
             surface_threshold=s.surface_threshold,
             vn_min=s.vn_min,
+            min_kinetic=min_kinetic,
         )
 
     def _substeps(self, dt: float, velocity: np.ndarray) -> int:
@@ -353,9 +356,11 @@ class FoamGenerator:
             maxima=list(old.maxima),
             bounds=old.bounds,
         )
-        order, pots = self._potentials(frame)
-        maxima = frame_maxima(pots)
         thresholds = self._thresholds
+        # With known ranges, particles below tau_min of the kinetic energy cannot emit:
+        # their trapped air and crest need not be computed.
+        order, pots = self._potentials(frame, None if thresholds is None else thresholds.kinetic[0])
+        maxima = frame_maxima(pots)
         if thresholds is None:  # automatic mode without a calibration pass
             new.maxima.append(maxima)
             thresholds = auto_thresholds(new.maxima, s, self._floors(), "online")
@@ -381,11 +386,13 @@ class FoamGenerator:
             volumes = np.broadcast_to(particle_volumes(frame, case.dp), (len(frame),))[order]
             r_v = np.cbrt(3.0 * np.asarray(volumes, np.float64) / (4.0 * math.pi))
             h_sub = dt / substeps
+            hint = None
             for k in range(1, substeps + 1):
                 back = (substeps - k) * h_sub
                 fluid_at = positions - np.float32(back) * velocity
-                n_exp, n_lost = self._move(new.particles, fluid_at, velocity, h_sub, lo, hi)
-                new.particles = new.particles.select(new.particles.lifetime > 0)
+                new.particles, n_exp, n_lost, hint = self._move(
+                    new.particles, fluid_at, velocity, h_sub, lo, hi, hint
+                )
                 expired += n_exp
                 lost += n_lost
                 stream = new.clock.steps * _STREAMS_PER_STEP + k
@@ -433,15 +440,15 @@ class FoamGenerator:
         # Types at the frame's own time, against the frame's own fluid.
         p = new.particles
         if len(p):
-            counts, _ = fluid_neighbourhood(
-                p.positions, positions, velocity, s.neighbour_radius * case.dp
-            )
-            p.types = classify_counts(counts, s.spray_max, s.bubble_min)
+            sample = sample_fluid(p.positions, positions, velocity, s.neighbour_radius * case.dp)
+            p = p.select(sample.query_order)
+            p.types = classify_counts(sample.counts[sample.query_order], s.spray_max, s.bubble_min)
+            new.particles = p
         self._state = new
         return FoamResult(
             number,
             t,
-            p.copy(),
+            p.select(np.argsort(p.ids, kind="stable")),  # a snapshot, in order of birth
             generated,
             expired,
             lost,
@@ -452,20 +459,27 @@ class FoamGenerator:
             capped,
         )
 
-    def _move(self, p: DiffuseParticles, fluid_at, velocity, dt, lo, hi) -> tuple[int, int]:
-        """Classify, move and age the particles over one sub-step; mark the dead (in place)."""
+    def _move(self, p: DiffuseParticles, fluid_at, velocity, dt, lo, hi, hint):
+        """Classify, move and age the particles over one sub-step, and drop the dead.
+
+        Returns the survivors (stored in cell order, which keeps the next
+        search's sort almost linear and its memory reads local), the numbers
+        expired and lost, and the fluid order for the next search.
+        """
         if len(p) == 0:
-            return 0, 0
+            return p, 0, 0, hint
         s = self.settings
-        counts, fluid_vel = fluid_neighbourhood(
-            p.positions, fluid_at, velocity, s.neighbour_radius * self.case.dp
+        sample = sample_fluid(
+            p.positions, fluid_at, velocity, s.neighbour_radius * self.case.dp, fluid_hint=hint
         )
-        p.types = classify_counts(counts, s.spray_max, s.bubble_min)
+        order = sample.query_order
+        p = p.select(order)
+        p.types = classify_counts(sample.counts[order], s.spray_max, s.bubble_min)
         advect(
             p.positions,
             p.velocities,
             p.types,
-            fluid_vel,
+            sample.velocity[order],
             p.lifetime,
             dt,
             self.case.gravity,
@@ -473,16 +487,20 @@ class FoamGenerator:
             s.k_d,
         )
         expired = int(np.count_nonzero(p.lifetime <= 0))
-        outside = ((p.positions < lo) | (p.positions > hi)).any(axis=1) & (p.lifetime > 0)
+        lost = 0
         if s.boundary == "clamp":
             below, above = p.positions < lo, p.positions > hi
             # Stop the motion out of the box, keep the motion along its faces.
             p.velocities[below & (p.velocities < 0)] = 0.0
             p.velocities[above & (p.velocities > 0)] = 0.0
             np.clip(p.positions, lo, hi, out=p.positions)
-            return expired, 0
-        p.lifetime[outside] = 0.0
-        return expired, int(np.count_nonzero(outside))
+            keep = p.lifetime > 0
+        else:
+            inside = ((p.positions >= lo) & (p.positions <= hi)).all(axis=1)
+            alive = p.lifetime > 0
+            lost = int(np.count_nonzero(alive & ~inside))
+            keep = alive & inside
+        return p.select(keep), expired, lost, sample.fluid_order
 
     # ------------------------------------------------------------ state
 

@@ -5,8 +5,28 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit, prange
 
 from .classify import TYPE_NAMES
+
+
+@njit(cache=True, parallel=True)
+def _take(pos, vel, types, life, radius, ids, index):
+    m = index.shape[0]
+    out = (
+        np.empty((m, 3), pos.dtype), np.empty((m, 3), vel.dtype), np.empty(m, types.dtype),
+        np.empty(m, life.dtype), np.empty(m, radius.dtype), np.empty(m, ids.dtype),
+    )  # fmt: skip
+    for t in prange(m):
+        p = index[t]
+        for k in range(3):
+            out[0][t, k] = pos[p, k]
+            out[1][t, k] = vel[p, k]
+        out[2][t] = types[p]
+        out[3][t] = life[p]
+        out[4][t] = radius[p]
+        out[5][t] = ids[p]
+    return out
 
 
 @dataclass
@@ -55,8 +75,11 @@ class DiffuseParticles:
         return (self.positions, self.velocities, self.types, self.lifetime, self.radius, self.ids)
 
     def select(self, mask: np.ndarray) -> DiffuseParticles:
-        """The particles where ``mask`` is true."""
-        return DiffuseParticles(*(a[mask] for a in self._arrays()))
+        """The particles where ``mask`` is true, or at the indices ``mask`` holds, in that order."""
+        mask = np.asarray(mask)
+        index = np.flatnonzero(mask) if mask.dtype == bool else mask.astype(np.int64)
+        # One parallel gather of all arrays: numpy's fancy indexing is serial, per array.
+        return DiffuseParticles(*_take(*self._arrays(), np.ascontiguousarray(index)))
 
     def extend(self, other: DiffuseParticles) -> DiffuseParticles:
         """These particles followed by ``other``'s."""

@@ -34,11 +34,3 @@ def shape(kind, q):
     t = max(_ZERO, _ONE - np.float32(0.5) * q)
     t3 = t * t * t
     return t3 * t * (np.float32(2.0) * q + _ONE), np.float32(-5.0) * q * t3
-
-
-@njit(cache=True, fastmath=True, inline="always")
-def wendland_shape(q):
-    """Wendland C2 shape ``(1 - q/2)^4 (2q + 1)``, zero from ``q = 2`` on."""
-    t = max(_ZERO, _ONE - np.float32(0.5) * q)
-    t2 = t * t
-    return t2 * t2 * (np.float32(2.0) * q + _ONE)
