@@ -135,14 +135,18 @@ def test_foam_ages_and_dies_spray_and_bubbles_do_not():
     c = 7.5 * DP
     surface = top + 0.5 * DP
     gen.inject(particles([[c, c, surface], [c, c, top + 0.5], [c, c, 0.15]], 0.0, FOAM, 0.12))
-    r1 = gen.step(frame(fluid, time=0.05))
-    assert r1.particles.types.tolist() == [FOAM, SPRAY, BUBBLE]
-    r2 = gen.step(frame(fluid, time=0.10))
-    assert r2.particles.lifetime.tolist() == pytest.approx([0.02, 0.12, 0.12])
+    r1 = by_id(gen.step(frame(fluid, time=0.05)).particles)
+    assert r1.types.tolist() == [FOAM, SPRAY, BUBBLE]
+    r2 = by_id(gen.step(frame(fluid, time=0.10)).particles)
+    assert r2.lifetime.tolist() == pytest.approx([0.02, 0.12, 0.12])
     # The spray (0.5 m up) falls back meanwhile; only the foam has aged.
     r3 = gen.step(frame(fluid, time=0.15))
     assert r3.expired == 1 and len(r3.particles) == 2
-    assert r3.particles.ids.tolist() == [1, 2]
+    assert sorted(r3.particles.ids.tolist()) == [1, 2]
+
+
+def by_id(p: DiffuseParticles) -> DiffuseParticles:
+    return p.select(np.argsort(p.ids))
 
 
 def test_particles_leaving_the_domain_are_removed_or_clamped():

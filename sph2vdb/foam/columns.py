@@ -1,4 +1,4 @@
-"""Neighbour search over contiguous runs of cell-sorted particles.
+"""Neighbour search over contiguous runs of cell-sorted particles (fluid with fluid).
 
 The shared cell list sorts cells by key ``(i, j, k)`` with ``k`` fastest, so the
 three cells ``(i', j', k-1 .. k+1)`` of one column are adjacent in that order and
@@ -87,48 +87,6 @@ def sort_into_cells(positions: np.ndarray, cell_size: float) -> SortedCells:
     cells: CellList = build_cell_list(positions, cell_size)
     runs = column_runs(cells.neighbours, cells.cell_start)
     return SortedCells(cells.order, runs, cells.particle_cell, cells.cell_size)
-
-
-def sort_with_queries(
-    sources: np.ndarray, queries: np.ndarray, cell_size: float
-) -> tuple[SortedCells, np.ndarray]:
-    """Bin source particles so that arbitrary query points can search them.
-
-    Query points are binned together with the sources, so every query lies in
-    an occupied cell that has a neighbour table, even far from any source.
-    The runs then index only the sources.
-
-    Parameters
-    ----------
-    sources : ndarray, shape (N, 3)
-        Points to be found (the fluid).
-    queries : ndarray, shape (M, 3)
-        Points that search (the diffuse particles).
-    cell_size : float
-        At least the search radius.
-
-    Returns
-    -------
-    (SortedCells, ndarray of int64)
-        The sources' sorted cells (``order`` indexes ``sources``) and each
-        query's cell index into ``runs``.
-    """
-    n = len(sources)
-    both = np.concatenate(
-        [
-            np.asarray(sources, np.float32).reshape(-1, 3),
-            np.asarray(queries, np.float32).reshape(-1, 3),
-        ]
-    )
-    cells = build_cell_list(both, cell_size)
-    source_cell = cells.particle_cell[:n]
-    # Stable sort of the sources by cell reproduces the cell list's order restricted to them.
-    order = np.argsort(source_cell, kind="stable")
-    counts = np.bincount(source_cell, minlength=len(cells.cell_start) - 1)
-    start = np.zeros(len(counts) + 1, np.int64)
-    np.cumsum(counts, out=start[1:])
-    runs = column_runs(cells.neighbours, start)
-    return SortedCells(order, runs, source_cell, cells.cell_size), cells.particle_cell[n:]
 
 
 @njit(cache=True, parallel=True)

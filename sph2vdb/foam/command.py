@@ -448,8 +448,14 @@ def run(args, stream=None) -> int:
                 if frame is not None and frame.velocity is not None and len(frame):
                     yield frame
 
+        every = max(len(chosen) // 4, 1)
+
+        def progress(done, _frame):
+            if done % every == 0 or done == len(chosen):
+                print(f"foam: first pass (automatic thresholds) {done}/{len(chosen)}", file=err)
+
         try:
-            thresholds = gen.calibrate(calibration_frames())
+            thresholds = gen.calibrate(calibration_frames(), progress)
         except ValueError:
             raise InputError(args.input, "no usable frame for the automatic thresholds") from None
         print(
@@ -498,7 +504,7 @@ def run(args, stream=None) -> int:
     if start >= len(frames):
         print(f"foam: all {len(frames)} frames already done (use --restart to redo them)", file=out)
     if args.plot and rows:
-        plot_history(rows, args.plot, title=f"sph2vdb foam: {os.path.basename(args.input)}")
+        plot_history(rows, args.plot, title=f"sph2vdb foam: {args.input}")
         print(f"foam: plot written to {args.plot}", file=out)
     if failures:
         print(

@@ -61,8 +61,9 @@ class FoamResult:
     time : float
         Frame time (s).
     particles : DiffuseParticles
-        Every diffuse particle alive at ``time``, in order of birth (id); a
-        snapshot the generator will not modify.
+        Every diffuse particle alive at ``time``, a snapshot the generator
+        will not modify.  They are stored in a spatial (cell) order, which
+        keeps the searches fast; ``ids`` identify particles across frames.
     generated, expired, lost : int
         Particles born during the interval, removed at the end of their life,
         removed (or clamped, with ``boundary="clamp"``: 0) at the domain's edge.
@@ -448,7 +449,7 @@ class FoamGenerator:
         return FoamResult(
             number,
             t,
-            p.select(np.argsort(p.ids, kind="stable")),  # a snapshot, in order of birth
+            p.copy(),
             generated,
             expired,
             lost,

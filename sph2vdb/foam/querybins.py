@@ -60,7 +60,15 @@ class QueryBins(NamedTuple):
 def _keys(pos, inv_wide, inv_z, with_quadrant):
     n = pos.shape[0]
     keys = np.empty(n, np.int64)
+    limit = np.float64(_CENTRE - 2 * Z_SPLIT)
+    outside = 0
     for p in prange(n):
+        if (
+            abs(pos[p, 0] * inv_wide) >= limit
+            or abs(pos[p, 1] * inv_wide) >= limit
+            or abs(pos[p, 2] * inv_z) >= limit
+        ):
+            outside += 1
         # Coordinates in units of half a wide cell (= R): parity gives the quadrant.
         hx = np.int64(math.floor(np.float64(pos[p, 0]) * inv_wide * 2.0))
         hy = np.int64(math.floor(np.float64(pos[p, 1]) * inv_wide * 2.0))
@@ -71,7 +79,7 @@ def _keys(pos, inv_wide, inv_z, with_quadrant):
         if with_quadrant:
             key |= ((hx & 1) << (3 * _BITS + 1)) | ((hy & 1) << (3 * _BITS))
         keys[p] = key
-    return keys
+    return keys, outside
 
 
 @njit(cache=True)
@@ -129,13 +137,6 @@ def _sorted(keys: np.ndarray, hint: np.ndarray | None) -> np.ndarray:
     return np.argsort(keys, kind="stable")
 
 
-def _check_extent(points: np.ndarray, cell: float) -> None:
-    if len(points) and np.abs(points).max() / cell >= (_CENTRE - 2 * Z_SPLIT) / Z_SPLIT:
-        raise ValueError(
-            f"points lie more than {_CENTRE // Z_SPLIT - 2:,} search radii from the origin"
-        )
-
-
 def bin_queries(
     fluid: np.ndarray,
     queries: np.ndarray,
@@ -164,11 +165,14 @@ def bin_queries(
     QueryBins
     """
     radius = float(radius)
-    _check_extent(fluid, radius)
-    _check_extent(queries, radius)
     inv_wide, inv_z = 1.0 / (2.0 * radius), Z_SPLIT / radius
-    fkeys = _keys(fluid, inv_wide, inv_z, False)
-    qkeys = _keys(queries, inv_wide, inv_z, True)
+    fkeys, f_out = _keys(fluid, inv_wide, inv_z, False)
+    qkeys, q_out = _keys(queries, inv_wide, inv_z, True)
+    if f_out or q_out:
+        raise ValueError(
+            f"{f_out + q_out} points lie more than {_CENTRE // Z_SPLIT - 2:,} search radii "
+            "from the origin"
+        )
     forder = _sorted(fkeys, fluid_hint)
     qorder = _sorted(qkeys, query_hint)
     sorted_q = qkeys[qorder]
