@@ -231,3 +231,11 @@ def test_gravity_spacing_and_domain_come_from_the_case(dambreak):
     gen = FoamGenerator(FoamSettings(gravity=(0.0, 0.0, -1.62)))
     gen.step(splish)
     assert gen.case.gravity == (0.0, 0.0, -1.62)
+
+
+def test_emission_stops_at_max_particles(dambreak):
+    _, results = run(dambreak, FoamSettings(max_particles=150))
+    assert max(len(r.particles) for r in results) <= 150
+    assert any(r.capped for r in results)
+    _, free = run(dambreak)
+    assert len(free[-1].particles) > 150

@@ -445,8 +445,18 @@ def run(args, stream=None) -> int:
         def calibration_frames():
             for ff in chosen:
                 frame = read(ff)
-                if frame is not None and frame.velocity is not None and len(frame):
-                    yield frame
+                if frame is None:
+                    continue
+                try:
+                    gen.check_frame(frame)
+                except InputError as exc:
+                    # The stepping loop reports (or stops at) this frame; the first
+                    # pass only leaves it out.
+                    if not args.keep_going:
+                        raise
+                    print(f"foam: first pass leaves out frame {ff.number}: {exc}", file=err)
+                    continue
+                yield frame
 
         every = max(len(chosen) // 4, 1)
 

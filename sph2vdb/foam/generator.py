@@ -226,7 +226,7 @@ class FoamGenerator:
         """
         maxima = []
         for done, frame in enumerate(frames, start=1):
-            self._check(frame)
+            self.check_frame(frame)
             if self.case is None:
                 self.case = resolve_case(frame, self.settings)
             with threads_for(len(frame)):
@@ -245,7 +245,12 @@ class FoamGenerator:
 
     # ------------------------------------------------------------ stepping
 
-    def _check(self, frame: ParticleFrame) -> None:
+    def check_frame(self, frame: ParticleFrame) -> None:
+        """Raise :class:`InputError` for a frame the generator cannot use.
+
+        That is a frame without particles, without velocities, or with NaN or
+        infinite values.
+        """
         if len(frame) == 0:
             raise InputError(frame.source or "<frame>", "frame has no fluid particles")
         if frame.velocity is None:
@@ -325,7 +330,7 @@ class FoamGenerator:
             whose time is not after the previous frame's.  The generator's
             state is left as it was.
         """
-        self._check(frame)
+        self.check_frame(frame)
         case_is_new = self.case is None
         if case_is_new:
             self.case = resolve_case(frame, self.settings)
