@@ -30,12 +30,15 @@ class SortedCells(NamedTuple):
     particle_cell : ndarray of int64, shape (N,)
         Occupied-cell index of each particle, in original order.
     cell_size : float
+    neighbours : ndarray of int64, shape (C, 27)
+        The shared cell list's neighbour table (-1 for empty neighbours).
     """
 
     order: np.ndarray
     runs: np.ndarray
     particle_cell: np.ndarray
     cell_size: float
+    neighbours: np.ndarray
 
 
 @njit(cache=True, parallel=True)
@@ -86,7 +89,7 @@ def sort_into_cells(positions: np.ndarray, cell_size: float) -> SortedCells:
     """
     cells: CellList = build_cell_list(positions, cell_size)
     runs = column_runs(cells.neighbours, cells.cell_start)
-    return SortedCells(cells.order, runs, cells.particle_cell, cells.cell_size)
+    return SortedCells(cells.order, runs, cells.particle_cell, cells.cell_size, cells.neighbours)
 
 
 @njit(cache=True, parallel=True)

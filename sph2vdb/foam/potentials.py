@@ -68,6 +68,9 @@ class Potentials(NamedTuple):
 
 _TINY = np.float32(1e-30)
 _SWEEPS = {}
+# What a particle needs: nothing (no emitter within 2h), its colour field and
+# normal (a neighbour of an emitter), or everything (an emitter).
+_SKIP, _COLOUR, _FULL = 0, 1, 2
 
 
 def _sweeps(kind: int):
@@ -80,8 +83,8 @@ def _sweeps(kind: int):
         return _SWEEPS[kind]
 
     @njit(cache=True, parallel=True, fastmath=True)
-    def colour_and_trapped_air(x, y, z, u, v, w, vol, cell_of, runs, h, active):
-        """Colour field and its gradient for all, trapped air for the active particles."""
+    def colour_and_trapped_air(x, y, z, u, v, w, vol, cell_of, runs, h, mode):
+        """Colour field and gradient (mode >= 1) and trapped air (mode 2) per particle."""
         n = x.shape[0]
         colour = np.zeros(n, np.float32)
         grad = np.zeros((n, 3), np.float32)
@@ -97,11 +100,13 @@ def _sweeps(kind: int):
             gz = np.float32(0.0)
             ta = np.float32(0.0)
             cell = cell_of[i]
+            if mode[i] == _SKIP:
+                continue
             for col in range(9):
                 # Unsigned indices: no negative-index wraparound, so the loads stay
                 # contiguous and the loop vectorises.
                 start, stop = np.uint64(runs[cell, col, 0]), np.uint64(runs[cell, col, 1])
-                if active[i]:
+                if mode[i] == _FULL:
                     for j in range(start, stop):
                         dx = xi - x[j]
                         dy = yi - y[j]
@@ -142,7 +147,7 @@ def _sweeps(kind: int):
         return colour, grad, trapped
 
     @njit(cache=True, parallel=True, fastmath=True)
-    def convex_curvature(x, y, z, u, v, w, nx, ny, nz, surface, cell_of, runs, h, vn_min, active):
+    def convex_curvature(x, y, z, u, v, w, nx, ny, nz, surface, cell_of, runs, h, vn_min, mode):
         """Eq. (7)-(10) for active surface particles, summed over surface neighbours."""
         n = x.shape[0]
         curvature = np.zeros(n, np.float32)
@@ -150,7 +155,7 @@ def _sweeps(kind: int):
         inv_h = np.float32(1.0 / h)
         one, zero = np.float32(1.0), np.float32(0.0)
         for i in prange(n):
-            if surface[i] == 0.0 or not active[i]:
+            if surface[i] == 0.0 or mode[i] != _FULL:
                 continue
             xi, yi, zi = x[i], y[i], z[i]
             ni, mi, li = nx[i], ny[i], nz[i]
@@ -195,10 +200,17 @@ def _outward_normals(grad, colour, threshold):
     return normals, surface
 
 
-def soa(a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Split an (N, 3) array into three contiguous float32 columns."""
-    a = np.asarray(a, np.float32)
-    return tuple(np.ascontiguousarray(a[:, k]) for k in range(3))
+def _modes(kinetic, min_kinetic, cell_of, neighbours) -> np.ndarray:
+    """What each particle (in cell order) needs computed: _SKIP, _COLOUR or _FULL."""
+    if min_kinetic is None:
+        return np.full(len(kinetic), _FULL, np.uint8)
+    emits = kinetic > np.float32(min_kinetic)
+    cell_emits = np.zeros(len(neighbours), bool)
+    cell_emits[cell_of[emits]] = True
+    near = (cell_emits[np.maximum(neighbours, 0)] & (neighbours >= 0)).any(axis=1)
+    mode = np.where(near[cell_of], _COLOUR, _SKIP).astype(np.uint8)
+    mode[emits] = _FULL
+    return mode
 
 
 def potentials_in_cell_order(
@@ -219,8 +231,8 @@ def potentials_in_cell_order(
 
     ``min_kinetic`` (J/kg): particles with less kinetic energy cannot emit
     (their kinetic factor is 0), so their trapped air and wave crest are left
-    at 0 instead of computed; the colour field and normals are still computed
-    for all, since neighbours need them.
+    at 0 instead of computed, and so are the colour field and normal of
+    particles with no emitter in their 27 cells (no emitter needs them).
     """
     pos = np.ascontiguousarray(positions, np.float32).reshape(-1, 3)
     vel = np.ascontiguousarray(velocities, np.float32).reshape(-1, 3)
@@ -234,19 +246,16 @@ def potentials_in_cell_order(
     x, y, z = gather_columns(pos, order)
     u, v, w = gather_columns(vel, order)
     kinetic = np.float32(0.5) * (u * u + v * v + w * w)
-    if min_kinetic is None:
-        active = np.ones(n, np.bool_)
-    else:
-        active = kinetic > np.float32(min_kinetic)
     cell_of = cells.particle_cell[order]
+    mode = _modes(kinetic, min_kinetic, cell_of, cells.neighbours)
     colour, grad, trapped = colour_and_trapped_air(
-        x, y, z, u, v, w, np.ascontiguousarray(vol[order]), cell_of, cells.runs, float(h), active
+        x, y, z, u, v, w, np.ascontiguousarray(vol[order]), cell_of, cells.runs, float(h), mode
     )
     normals, surface = _outward_normals(grad, colour, np.float32(surface_threshold))
     nx, ny, nz = gather_columns(normals, np.arange(n, dtype=np.int64))
     curvature, crest = convex_curvature(
         x, y, z, u, v, w, nx, ny, nz, surface, cell_of, cells.runs, float(h),
-        np.float32(vn_min), active,
+        np.float32(vn_min), mode,
     )  # fmt: skip
     return order, Potentials(trapped, crest, kinetic, curvature, colour, normals, surface > 0)
 
