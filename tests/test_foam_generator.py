@@ -15,7 +15,7 @@ from test_foam_scenes import DAMBREAK, DP, frame, lattice
 from sph2vdb import InputError, read_particles
 from sph2vdb.foam.generator import FoamGenerator
 from sph2vdb.foam.settings import FoamSettings
-from sph2vdb.foam.state import load_state, save_state
+from sph2vdb.foam.state import load_state
 from sph2vdb.frame import ParticleFrame
 
 CASE = {"dp": 0.02, "h": 0.034641016151, "gravity": (0.0, 0.0, -9.81)}
@@ -150,9 +150,8 @@ def test_resuming_from_a_saved_state_gives_the_same_particles(dambreak, tmp_path
     first = FoamGenerator(FoamSettings(seed=5))
     for k in range(5):
         first.step(dambreak[k], k)
-    save_state(tmp_path / "state_0004.npz", first.state_dict())
-    second = FoamGenerator(FoamSettings(seed=5))
-    second.load_state_dict(load_state(tmp_path / "state_0004.npz"))
+    first.save(tmp_path / "state_0004.npz")
+    second = FoamGenerator.load(tmp_path / "state_0004.npz", FoamSettings(seed=5))
     resumed = [second.step(dambreak[k], k) for k in range(5, 9)]
     assert [fingerprint(r) for r in resumed] == [fingerprint(r) for r in straight[5:]]
     with pytest.raises(ValueError, match="other settings"):

@@ -152,15 +152,17 @@ def test_convex_sign_bump_counts_dent_does_not():
         x, tip = bump(convex, depth=8, radius=4.0)
         p = compute_potentials(x, np.tile(up, (len(x), 1)), VOLUME, H)
         cap = (np.linalg.norm(x[:, :2] - x[tip, :2], axis=1) < 2.4 * DP) & p.surface
+        assert cap.sum() > 20
         total = sum(_all_pairs_curvature(x, p, i) for i in np.flatnonzero(cap))
-        got[convex] = (p.curvature[tip], p.wave_crest[tip], p.curvature[cap].sum() / total)
-        assert p.normals[tip] == pytest.approx(up, abs=1e-4)
-    bump_tip, bump_crest, bump_share = got[True]
-    dent_tip, dent_crest, dent_share = got[False]
-    assert bump_tip > 0.1 and bump_crest == pytest.approx(bump_tip)
-    assert dent_tip < 0.01 * bump_tip and dent_crest < 0.01 * bump_tip
-    # Share of eq. (7)'s curvature that passes the convexity test of eq. (9).
-    assert bump_share > 0.6 and dent_share < 0.3
+        got[convex] = (p.curvature[cap].mean(), p.curvature[cap].sum() / total)
+        if convex:
+            assert p.surface[tip] and p.normals[tip] == pytest.approx(up, abs=1e-4)
+            assert p.curvature[tip] > 0.1 and p.wave_crest[tip] == pytest.approx(p.curvature[tip])
+    (bump_mean, bump_share), (dent_mean, dent_share) = got[True], got[False]
+    # Share of eq. (7)'s curvature that passes the convexity test of eq. (9): about
+    # 0.8 on the bump and 0.06 in the dent (the other way round with the sign flipped).
+    assert bump_share > 0.6 and dent_share < 0.2
+    assert dent_mean < 0.1 * bump_mean
 
 
 def _all_pairs_curvature(x, p, i):

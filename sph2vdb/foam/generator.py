@@ -532,6 +532,27 @@ class FoamGenerator:
         arrays["carry_values"] = st.carry_values
         return {"meta": meta, "arrays": arrays}
 
+    def save(self, path) -> None:
+        """Save the state to an ``.npz`` file (see :mod:`~sph2vdb.foam.state`)."""
+        from .state import save_state
+
+        save_state(path, self.state_dict())
+
+    @classmethod
+    def load(cls, path, settings: FoamSettings | None = None) -> FoamGenerator:
+        """A generator that continues from a state file saved with the same settings.
+
+        Examples
+        --------
+        >>> gen = FoamGenerator.load("out/foam_state/state_0041.npz", settings)  # doctest: +SKIP
+        >>> result = gen.step(next_frame, 42)                                      # doctest: +SKIP
+        """
+        from .state import load_state
+
+        gen = cls(settings)
+        gen.load_state_dict(load_state(path))
+        return gen
+
     def load_state_dict(self, state: dict) -> None:
         """Restore a :meth:`state_dict` (the settings must hash the same).
 
