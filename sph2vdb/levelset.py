@@ -1,0 +1,448 @@
+"""Narrow-band redistancing and smoothing of level sets stored as sparse 8^3 tiles.
+
+The splatter produces a raw function whose zero crossing is the free surface but
+whose slope is not 1 (the Zhu-Bridson function flattens to ``-r`` inside the
+fluid, the colour field is not a distance at all).  :func:`redistance` turns it
+into a signed distance in the narrow band while keeping the zero crossings where
+they were:
+
+1. voxels with a neighbour of the other sign (the *interface* voxels) get the
+   lesser of two distance estimates, both exact for a linear function: the
+   distance to the plane through the crossings found by linear interpolation
+   along each axis, ``1 / sqrt(sum_a 1 / d_a^2)``, and ``|phi0| / |grad phi0|``
+   by central differences; they are then held fixed;
+2. every other voxel within ``cap`` voxels is solved from them with the
+   first-order Godunov upwind Eikonal update, in sweeps that are Gauss-Seidel
+   inside a tile (alternating voxel orders, as in fast sweeping) and Jacobi
+   between tiles (a tile reads its neighbours' values from the previous
+   sweep), until nothing changes.
+
+Because tiles only read the previous sweep of their neighbours, the result does
+not depend on how tiles are split among threads.  Work is restricted to the tiles holding an
+interface voxel plus the tiles within ``cap`` of them, so the cost follows the
+surface area, not the fluid volume.
+
+Values are in voxel units; inside is negative.  A voxel in a tile that is not
+stored is assumed to have the sign of its stored neighbour and magnitude ``cap``:
+the splatter stores every tile within reach of a particle, so the voxels next to
+a missing tile are never at the interface.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .grids import TILE
+
+_BITS = 21
+_OFFSET = 1 << (_BITS - 1)
+
+
+def tile_keys(coords: np.ndarray) -> np.ndarray:
+    """Pack integer tile coordinates ``(T, 3)`` into sortable int64 keys (lexicographic order)."""
+    c = np.asarray(coords, np.int64) + _OFFSET
+    return (c[:, 0] << (2 * _BITS)) | (c[:, 1] << _BITS) | c[:, 2]
+
+
+def decode_keys(keys: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`tile_keys`: int64 keys to tile coordinates ``(T, 3)``."""
+    mask = (1 << _BITS) - 1
+    keys = np.asarray(keys, np.int64)
+    out = np.empty((len(keys), 3), np.int64)
+    out[:, 0] = (keys >> (2 * _BITS)) & mask
+    out[:, 1] = (keys >> _BITS) & mask
+    out[:, 2] = keys & mask
+    return out - _OFFSET
+
+
+@njit(cache=True, parallel=True)
+def _lookup_neighbours(keys, sorted_keys, sorted_index, reach):
+    # keys are packed (i, j, k); +-1 in a field is +-1 << shift since no field wraps
+    side = 2 * reach + 1
+    n = keys.shape[0]
+    m = sorted_keys.shape[0]
+    table = np.full((n, side * side * side), -1, np.int64)
+    for t in prange(n):
+        slot = 0
+        for di in range(-reach, reach + 1):
+            for dj in range(-reach, reach + 1):
+                for dk in range(-reach, reach + 1):
+                    key = keys[t] + (di << (2 * _BITS)) + (dj << _BITS) + dk
+                    at = np.searchsorted(sorted_keys, key)
+                    if at < m and sorted_keys[at] == key:
+                        table[t, slot] = sorted_index[at]
+                    slot += 1
+    return table
+
+
+def neighbour_table(coords: np.ndarray, among: np.ndarray | None = None, reach: int = 1):
+    """Indices of the tiles around each tile.
+
+    Parameters
+    ----------
+    coords : ndarray of int, shape (T, 3)
+        Tile coordinates (index-space origin / 8) to look around.
+    among : ndarray of int, shape (M, 3), optional
+        Tile coordinates to look for; defaults to ``coords`` itself.
+    reach : int
+        Neighbourhood half-width in tiles; the table has ``(2 reach + 1)^3``
+        columns ordered by ``(di, dj, dk)`` with ``dk`` fastest.
+
+    Returns
+    -------
+    ndarray of int64, shape (T, (2 reach + 1)^3)
+        Row index into ``among`` of each neighbour, or -1 where there is none.
+    """
+    coords = np.asarray(coords, np.int64).reshape(-1, 3)
+    among = coords if among is None else np.asarray(among, np.int64).reshape(-1, 3)
+    other = tile_keys(among)
+    order = np.argsort(other, kind="stable")
+    return _lookup_neighbours(tile_keys(coords), other[order], order.astype(np.int64), reach)
+
+
+@njit(cache=True, inline="always")
+def _at(phi, table, t, i, j, k):
+    """Value at voxel (i, j, k) of tile t where one index may step one voxel outside the tile.
+
+    Returns NaN when that tile is not stored.
+    """
+    di = 0
+    dj = 0
+    dk = 0
+    if i < 0:
+        di = -1
+    elif i >= TILE:
+        di = 1
+    if j < 0:
+        dj = -1
+    elif j >= TILE:
+        dj = 1
+    if k < 0:
+        dk = -1
+    elif k >= TILE:
+        dk = 1
+    if di == 0 and dj == 0 and dk == 0:
+        return phi[t, i, j, k]
+    other = table[t, (di + 1) * 9 + (dj + 1) * 3 + (dk + 1)]
+    if other < 0:
+        return np.nan
+    return phi[other, i - di * TILE, j - dj * TILE, k - dk * TILE]
+
+
+@njit(cache=True, parallel=True)
+def _interface_tiles(phi, table):
+    """True for tiles holding a voxel whose sign differs from one of its 6 neighbours."""
+    n = phi.shape[0]
+    found = np.zeros(n, np.bool_)
+    for t in prange(n):
+        hit = False
+        for i in range(TILE):
+            for j in range(TILE):
+                for k in range(TILE):
+                    inside = phi[t, i, j, k] < 0.0
+                    for axis in range(3):
+                        for step in (-1, 1):
+                            a = i + step if axis == 0 else i
+                            b = j + step if axis == 1 else j
+                            c = k + step if axis == 2 else k
+                            v = _at(phi, table, t, a, b, c)
+                            if not np.isnan(v) and (v < 0.0) != inside:
+                                hit = True
+                    if hit:
+                        break
+                if hit:
+                    break
+            if hit:
+                break
+        found[t] = hit
+    return found
+
+
+@njit(cache=True, parallel=True)
+def _initialise(phi0, table, cap, out, fixed):
+    """Distance estimate at interface voxels (held fixed); +-cap elsewhere."""
+    for t in prange(phi0.shape[0]):
+        for i in range(TILE):
+            for j in range(TILE):
+                for k in range(TILE):
+                    v = phi0[t, i, j, k]
+                    inside = v < 0.0
+                    inv2 = 0.0
+                    grad2 = 0.0
+                    touching = False
+                    zero = False
+                    for axis in range(3):
+                        best = 2.0
+                        below = np.nan
+                        above = np.nan
+                        for step in (-1, 1):
+                            a = i + step if axis == 0 else i
+                            b = j + step if axis == 1 else j
+                            c = k + step if axis == 2 else k
+                            n = _at(phi0, table, t, a, b, c)
+                            if step < 0:
+                                below = n
+                            else:
+                                above = n
+                            if not np.isnan(n) and (n < 0.0) != inside:
+                                frac = v / (v - n)  # crossing along this edge, in voxels
+                                best = min(best, frac)
+                        if best <= 1.0:
+                            touching = True
+                            if best <= 0.0:
+                                zero = True
+                            else:
+                                inv2 += 1.0 / (best * best)
+                        if np.isnan(below):
+                            slope = 0.0 if np.isnan(above) else above - v
+                        elif np.isnan(above):
+                            slope = v - below
+                        else:
+                            slope = 0.5 * (above - below)
+                        grad2 += slope * slope
+                    if not touching:
+                        out[t, i, j, k] = -cap if inside else cap
+                        fixed[t, i, j, k] = False
+                        continue
+                    if zero:
+                        d = 0.0
+                    else:
+                        # the plane through the axis crossings overestimates when a crossing
+                        # lies beyond the next voxel, v / |grad| does at kinks: take the lesser
+                        d = 1.0 / math.sqrt(inv2)
+                        if grad2 > 0.0:
+                            d = min(d, abs(v) / math.sqrt(grad2))
+                        d = min(d, cap)
+                    out[t, i, j, k] = -d if inside else d
+                    fixed[t, i, j, k] = True
+
+
+@njit(cache=True, inline="always")
+def _eikonal(a, b, c):
+    """Godunov update with unit spacing from the three smallest axis neighbours a, b, c."""
+    # sort ascending
+    if a > b:
+        a, b = b, a
+    if b > c:
+        b, c = c, b
+    if a > b:
+        a, b = b, a
+    u = a + 1.0
+    if u > b:
+        u = 0.5 * (a + b + math.sqrt(2.0 - (a - b) * (a - b)))
+        if u > c:
+            s = a + b + c
+            u = (s + math.sqrt(max(s * s - 3.0 * (a * a + b * b + c * c - 1.0), 0.0))) / 3.0
+    return u
+
+
+_INV_SQRT3 = np.float32(1.0 / math.sqrt(3.0))
+_SETTLED = np.float32(1e-3)  # voxels: a tile whose values moved less is settled
+
+# slots of the six face neighbours in a 27-neighbour table, as (axis, step) pairs
+_FACE_SLOTS = np.array([[4, 22], [10, 16], [12, 14]], np.int64)  # (-x, +x), (-y, +y), (-z, +z)
+
+
+@njit(cache=True, inline="always")
+def _padded_magnitudes(phi, table, t, cap, out):
+    """|phi| of tile t with a one-voxel rim from its face neighbours (cap where none)."""
+    out[:] = cap
+    for i in range(TILE):
+        for j in range(TILE):
+            for k in range(TILE):
+                out[i + 1, j + 1, k + 1] = abs(phi[t, i, j, k])
+    for axis in range(3):
+        for side in range(2):
+            other = table[t, _FACE_SLOTS[axis, side]]
+            if other < 0:
+                continue
+            src = TILE - 1 if side == 0 else 0  # the neighbour's layer touching this tile
+            dst = 0 if side == 0 else TILE + 1
+            for a in range(TILE):
+                for b in range(TILE):
+                    if axis == 0:
+                        out[dst, a + 1, b + 1] = abs(phi[other, src, a, b])
+                    elif axis == 1:
+                        out[a + 1, dst, b + 1] = abs(phi[other, a, src, b])
+                    else:
+                        out[a + 1, b + 1, dst] = abs(phi[other, a, b, src])
+
+
+@njit(cache=True, parallel=True)
+def _sweep(cur, nxt, fixed, table, cap, active, changed, order):
+    """One sweep of the upwind Eikonal update over the unfixed voxels of active tiles.
+
+    Inside a tile the sweep is Gauss-Seidel in the voxel order given by the
+    three signs of ``order`` (0..7), so information crosses a tile in one sweep;
+    the rim comes from the neighbours' previous values, which keeps the result
+    independent of how tiles are shared among threads.
+    """
+    si = 1 if order & 4 else -1
+    sj = 1 if order & 2 else -1
+    sk = 1 if order & 1 else -1
+    for t in prange(cur.shape[0]):
+        if not active[t]:
+            nxt[t] = cur[t]
+            changed[t] = False
+            continue
+        pad = np.empty((TILE + 2, TILE + 2, TILE + 2), np.float32)
+        _padded_magnitudes(cur, table, t, cap, pad)
+        moved = False
+        for a in range(TILE):
+            i = a if si > 0 else TILE - 1 - a
+            for b in range(TILE):
+                j = b if sj > 0 else TILE - 1 - b
+                for c in range(TILE):
+                    k = c if sk > 0 else TILE - 1 - c
+                    v = cur[t, i, j, k]
+                    nxt[t, i, j, k] = v
+                    if fixed[t, i, j, k]:
+                        continue
+                    # every neighbour of an unfixed voxel has its sign: magnitudes suffice
+                    ax = min(pad[i, j + 1, k + 1], pad[i + 2, j + 1, k + 1])
+                    ay = min(pad[i + 1, j, k + 1], pad[i + 1, j + 2, k + 1])
+                    az = min(pad[i + 1, j + 1, k], pad[i + 1, j + 1, k + 2])
+                    mag = abs(v)
+                    if min(ax, ay, az) + _INV_SQRT3 >= mag:
+                        continue  # the update is at least the nearest neighbour + 1/sqrt(3)
+                    u = _eikonal(ax, ay, az)
+                    if u < mag:
+                        pad[i + 1, j + 1, k + 1] = u
+                        nxt[t, i, j, k] = -u if v < 0.0 else u
+                        if mag - u > _SETTLED:
+                            moved = True
+        changed[t] = moved
+
+
+def _dilate(seed: np.ndarray, table: np.ndarray, rings: int) -> np.ndarray:
+    """Tiles within ``rings`` tile steps of a seed tile (through the 27-neighbour table)."""
+    mask = seed.copy()
+    for _ in range(rings):
+        near = table[mask].ravel()
+        mask[near[near >= 0]] = True
+    return mask
+
+
+def redistance(phi0: np.ndarray, table: np.ndarray, cap: float, max_sweeps: int | None = None):
+    """Signed distance (in voxels) to the zero crossing of ``phi0``, within ``cap`` voxels.
+
+    Parameters
+    ----------
+    phi0 : ndarray of float32, shape (T, 8, 8, 8)
+        Raw level-set function, negative inside; only its sign and its zero
+        crossings (by linear interpolation) are used.
+    table : ndarray of int64, shape (T, 27)
+        :func:`neighbour_table` of the tiles.
+    cap : float
+        Largest distance wanted, in voxels (the band's half width).
+    max_sweeps : int, optional
+        Upper bound on Jacobi sweeps; by default enough for ``cap``.
+
+    Returns
+    -------
+    tiles : ndarray of int64, shape (D,)
+        Indices of the tiles that may hold voxels within ``cap`` of the surface.
+    phi : ndarray of float32, shape (D, 8, 8, 8)
+        Signed distance in those tiles, clamped to ``[-cap, cap]``.
+    sub_table : ndarray of int64, shape (D, 27)
+        Neighbour table restricted to those tiles (for further passes).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> x = np.arange(8.0)[:, None, None] + np.zeros((1, 8, 8))
+    >>> phi0 = (3.0 * (x - 3.5))[None].astype(np.float32)   # slope 3, crossing at 3.5
+    >>> tiles, phi, _ = redistance(phi0, neighbour_table(np.zeros((1, 3), int)), 3.0)
+    >>> np.round(phi[0, :, 0, 0], 3)
+    array([-3. , -2.5, -1.5, -0.5,  0.5,  1.5,  2.5,  3. ], dtype=float32)
+    """
+    if len(phi0) == 0:
+        return np.zeros(0, np.int64), np.zeros((0,) + (TILE,) * 3, np.float32), table[:0]
+    seeds = _interface_tiles(phi0, table)
+    keep = _dilate(seeds, table, math.ceil(cap / TILE))
+    tiles = np.flatnonzero(keep)
+    remap = np.full(len(phi0) + 1, -1, np.int64)  # last slot maps "no tile" (-1) to -1
+    remap[tiles] = np.arange(len(tiles))
+    sub_table = remap[table[tiles]]
+    sub = np.ascontiguousarray(phi0[tiles])
+    return tiles, _solve(sub, sub_table, cap, max_sweeps), sub_table
+
+
+def _solve(phi0, table, cap, max_sweeps=None):
+    """Redistance tiles that already hold the whole band (see :func:`redistance`)."""
+    cur = np.empty_like(phi0)
+    fixed = np.empty(phi0.shape, np.bool_)
+    _initialise(phi0, table, np.float32(cap), cur, fixed)
+    nxt = np.empty_like(cur)
+    changed = np.zeros(len(cur), np.bool_)
+    # information moves one voxel a sweep; a diagonal path to distance cap takes cap*sqrt(3)
+    limit = max_sweeps if max_sweeps is not None else int(math.ceil(cap * math.sqrt(3.0))) + 2
+    active = np.ones(len(cur), np.bool_)
+    faces = table[:, _FACE_SLOTS.ravel()]
+    for sweep in range(limit):
+        # alternate opposite voxel orders, cycling through all eight
+        order = (7, 0, 3, 4, 5, 2, 6, 1)[sweep % 8]
+        _sweep(cur, nxt, fixed, table, np.float32(cap), active, changed, order)
+        cur, nxt = nxt, cur
+        if not changed.any():
+            break
+        # a tile can only change if it or a face neighbour changed in the last sweep
+        spread = np.append(changed, False)  # index -1 (no neighbour) reads False
+        active = changed | spread[faces].any(axis=1)
+    return cur
+
+
+@njit(cache=True, parallel=True)
+def _laplacian_step(phi, table, cap, out):
+    """Half a step towards the mean of the 6 neighbours, inside the band only."""
+    for t in prange(phi.shape[0]):
+        for i in range(TILE):
+            for j in range(TILE):
+                for k in range(TILE):
+                    v = phi[t, i, j, k]
+                    if abs(v) >= cap:
+                        out[t, i, j, k] = v
+                        continue
+                    total = 0.0
+                    for axis in range(3):
+                        for step in (-1, 1):
+                            a = i + step if axis == 0 else i
+                            b = j + step if axis == 1 else j
+                            c = k + step if axis == 2 else k
+                            n = _at(phi, table, t, a, b, c)
+                            total += v if np.isnan(n) else n
+                    # lambda = 1/2 also damps the checkerboard mode fully
+                    out[t, i, j, k] = 0.5 * v + 0.5 * (total / 6.0)
+
+
+def smooth(phi: np.ndarray, table: np.ndarray, cap: float, passes: int) -> np.ndarray:
+    """Mean-curvature smoothing of a signed distance in the band, re-normalised after each pass.
+
+    On a signed distance the Laplacian equals the mean curvature, so each pass
+    moves the surface by about ``kappa / 12`` voxels (``kappa`` in 1/voxel):
+    voxel-scale bumps go in a few passes while a sphere of radius 20 voxels
+    shrinks by under 0.01 voxel a pass.
+
+    Parameters
+    ----------
+    phi : ndarray of float32, shape (D, 8, 8, 8)
+        Signed distance in voxels (from :func:`redistance`).
+    table : ndarray of int64, shape (D, 27)
+        Neighbour table of those tiles.
+    cap : float
+        Band half width in voxels.
+    passes : int
+        Number of smoothing passes.
+
+    Returns
+    -------
+    ndarray of float32, shape (D, 8, 8, 8)
+    """
+    out = np.empty_like(phi)
+    for _ in range(passes):
+        _laplacian_step(phi, table, np.float32(cap), out)
+        phi = _solve(out, table, cap)
+    return phi
