@@ -1051,9 +1051,9 @@ def _surface(phi0, coords, origins, voxel_size, half_width, cap, shift, smoothin
     band = np.abs(phi) < half_width
     keep = band.reshape(len(phi), -1).any(axis=1)
     phi = phi[keep]
-    phi[~band[keep]] = half_width  # beyond the band: background, inactive
-    background = half_width * voxel_size
     phi *= np.float32(voxel_size)
+    background = half_width * voxel_size
+    phi[~band[keep]] = background  # beyond the band: exactly the background, so inactive
     return SparseGrid("surface", voxel_size, origins[tiles[keep]], phi, background, LEVEL_SET, 0.0)
 
 

@@ -1,0 +1,287 @@
+"""Benchmark: one particle frame to OpenVDB grids, beside Blender's and splashsurf's own tools.
+
+For each size a dam-break-like block (a jittered cubic lattice, dp = 0.01 m, twice
+as long as it is wide and high) is written once as a DualSPHysics-style legacy
+VTK file.  Then, each in its own subprocess so that peak memory is per tool:
+
+- ``sph2vdb``: read the file, splat ``surface`` (level set), ``density`` and
+  ``velocity`` at voxel = dp/2 with h = dp, write the ``.vdb``;
+- Blender 5.0 Geometry Nodes "Points to SDF Grid" (radius dp, voxel dp/2) and
+  "Grid to Mesh", run headless through ``bpy``;
+- Blender 5.0 Geometry Nodes "Points to Volume" (radius dp, voxel dp/2);
+- pysplashsurf ``reconstruct_surface`` (particle radius dp/2, smoothing length
+  2 and cube size 1 in particle radii: h = dp, cubes of dp/2).
+
+For the peers only the evaluation is timed (not building the mesh or loading
+Blender).  Not a test: it prints a table.
+
+Usage::
+
+    python benchmarks/bench_convert.py [--sizes 100k,1M,4M] [--quick] [--no-peers]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+DP = 0.01
+VOXEL = DP / 2
+PEERS = ("blender-sdf", "blender-volume", "splashsurf")
+
+
+# --------------------------------------------------------------------------- data
+
+
+def dam_break_block(n: int, seed: int = 0):
+    """About ``n`` particles in a 2:1:1 block, jittered by 5 % of dp, with a swirling velocity."""
+    side = max(int(round((n / 2) ** (1 / 3))), 1)
+    grid = np.stack(
+        np.meshgrid(np.arange(2 * side), np.arange(side), np.arange(side), indexing="ij"), -1
+    ).reshape(-1, 3)
+    rng = np.random.default_rng(seed)
+    pos = (grid + 0.5) * DP + rng.uniform(-0.05 * DP, 0.05 * DP, grid.shape)
+    centre = pos.mean(axis=0)
+    vel = np.cross(pos - centre, [0.0, 0.0, 1.0]) + [0.5, 0.0, -0.2]
+    return pos.astype(np.float32), vel.astype(np.float32)
+
+
+def write_partvtk(path: str, pos: np.ndarray, vel: np.ndarray) -> None:
+    """Write a legacy binary VTK file laid out like DualSPHysics' PartVTK output."""
+    n = len(pos)
+    big = ">f4"
+    with open(path, "wb") as f:
+        f.write(b"# vtk DataFile Version 3.0\nvtk output\nBINARY\nDATASET POLYDATA\n")
+        f.write(f"POINTS {n} float\n".encode())
+        f.write(pos.astype(big).tobytes())
+        f.write(f"\nVERTICES {n} {2 * n}\n".encode())
+        cells = np.empty((n, 2), ">i4")
+        cells[:, 0] = 1
+        cells[:, 1] = np.arange(n)
+        f.write(cells.tobytes())
+        f.write(f"\nPOINT_DATA {n}\nSCALARS Idp unsigned_int\nLOOKUP_TABLE default\n".encode())
+        f.write(np.arange(n, dtype=">u4").tobytes())
+        f.write(b"\nFIELD FieldData 5\n")
+        arrays = [
+            ("Vel", vel, "float"),
+            ("Rhop", np.full(n, 1000.0), "float"),
+            ("Mass", np.full(n, 1000.0 * DP**3), "float"),
+            ("Press", np.zeros(n), "float"),
+            ("Type", np.full(n, 3), "unsigned_char"),
+        ]
+        for name, values, kind in arrays:
+            comps = 3 if values.ndim == 2 else 1
+            f.write(f"{name} {comps} {n} {kind}\n".encode())
+            f.write(values.astype(big if kind == "float" else "u1").tobytes())
+            f.write(b"\n")
+
+
+# --------------------------------------------------------------------------- children
+
+
+def _peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
+
+
+def run_sph2vdb(path: str, out: str) -> dict:
+    from sph2vdb.io import read_particles
+    from sph2vdb.spacing import particle_volumes
+    from sph2vdb.splat import splat_frame
+    from sph2vdb.vdb import load_openvdb, write_vdb
+
+    load_openvdb()
+    # load the compiled kernels from Numba's cache before timing
+    warm = np.random.default_rng(1).uniform(0, 0.1, (2000, 3)).astype(np.float32)
+    splat_frame(warm, voxel_size=VOXEL, h=DP, volumes=DP**3, velocity=warm)
+
+    t0 = time.perf_counter()
+    frame = read_particles(path)
+    t1 = time.perf_counter()
+    grids = splat_frame(
+        frame.positions,
+        voxel_size=VOXEL,
+        h=DP,
+        volumes=particle_volumes(frame, DP),
+        velocity=frame.velocity,
+    )
+    t2 = time.perf_counter()
+    active = {name: _active_voxels(g) for name, g in grids.items()}
+    t3 = time.perf_counter()
+    write_vdb(out, list(grids.values()), {"frame": 0})
+    t4 = time.perf_counter()
+    return {
+        "read": t1 - t0,
+        "splat": t2 - t1,
+        "write": t4 - t3,
+        "particles": len(frame),
+        "active": sum(active.values()),
+        "detail": active,
+        "file_mb": os.path.getsize(out) / 1e6,
+    }
+
+
+def _active_voxels(grid) -> int:
+    """Voxels the writer will keep active: those differing from the background."""
+    values = grid.values
+    if grid.is_vector:
+        return int(np.count_nonzero(np.any(values != grid.background, axis=-1)))
+    return int(np.count_nonzero(values != np.float32(grid.background)))
+
+
+def run_blender(path: str, which: str) -> dict:
+    import bpy
+
+    from sph2vdb.io import read_particles
+
+    pos = read_particles(path).positions
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    mesh = bpy.data.meshes.new("points")
+    mesh.vertices.add(len(pos))
+    mesh.vertices.foreach_set("co", pos.ravel())
+    obj = bpy.data.objects.new("points", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    bpy.context.evaluated_depsgraph_get()  # evaluate the bare mesh outside the timing
+
+    tree = bpy.data.node_groups.new("bench", "GeometryNodeTree")
+    tree.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+    tree.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+    nodes, links = tree.nodes, tree.links
+    source = nodes.new("NodeGroupInput")
+    sink = nodes.new("NodeGroupOutput")
+    points = nodes.new("GeometryNodeMeshToPoints")
+    links.new(source.outputs[0], points.inputs["Mesh"])
+    if which == "blender-sdf":
+        grid = nodes.new("GeometryNodePointsToSDFGrid")
+        grid.inputs["Radius"].default_value = DP
+        grid.inputs["Voxel Size"].default_value = VOXEL
+        links.new(points.outputs["Points"], grid.inputs["Points"])
+        to_mesh = nodes.new("GeometryNodeGridToMesh")
+        to_mesh.inputs["Threshold"].default_value = 0.0
+        links.new(grid.outputs["SDF Grid"], to_mesh.inputs["Grid"])
+        links.new(to_mesh.outputs["Mesh"], sink.inputs[0])
+    else:
+        volume = nodes.new("GeometryNodePointsToVolume")
+        volume.inputs["Resolution Mode"].default_value = "Size"
+        volume.inputs["Voxel Size"].default_value = VOXEL
+        volume.inputs["Radius"].default_value = DP
+        links.new(points.outputs["Points"], volume.inputs["Points"])
+        links.new(volume.outputs["Volume"], sink.inputs[0])
+    modifier = obj.modifiers.new("bench", "NODES")
+    modifier.node_group = tree
+
+    t0 = time.perf_counter()
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    evaluated = obj.evaluated_get(depsgraph)
+    result = {"splat": time.perf_counter() - t0, "particles": len(pos)}
+    if which == "blender-sdf":
+        result["mesh_vertices"] = len(evaluated.data.vertices)
+    return result
+
+
+def run_splashsurf(path: str) -> dict:
+    import pysplashsurf
+
+    from sph2vdb.io import read_particles
+
+    pos = read_particles(path).positions
+    t0 = time.perf_counter()
+    # 0.14.1 takes smoothing length and cube size in particle radii, whatever its docstring
+    # says (absolute values gave a surface around every particle): h = dp, cube = dp / 2
+    surface = pysplashsurf.reconstruct_surface(
+        pos, particle_radius=DP / 2, smoothing_length=2.0, cube_size=1.0
+    )
+    elapsed = time.perf_counter() - t0
+    vertices = len(surface.mesh.vertices) if hasattr(surface, "mesh") else None
+    return {"splat": elapsed, "particles": len(pos), "mesh_vertices": vertices}
+
+
+def child(tool: str, path: str, out: str) -> None:
+    if tool == "sph2vdb":
+        result = run_sph2vdb(path, out)
+    elif tool == "splashsurf":
+        result = run_splashsurf(path)
+    else:
+        result = run_blender(path, tool)
+    result["rss_mb"] = _peak_rss_mb()
+    print("RESULT " + json.dumps(result))
+
+
+# --------------------------------------------------------------------------- driver
+
+
+def parse_size(text: str) -> int:
+    text = text.strip().lower()
+    scale = {"k": 1_000, "m": 1_000_000}.get(text[-1], 1)
+    return int(float(text[:-1] if text[-1] in "km" else text) * scale)
+
+
+def run_child(tool: str, path: str, out: str) -> dict:
+    cmd = [sys.executable, os.path.abspath(__file__), "--child", tool, path, out]
+    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    for line in done.stdout.splitlines():
+        if line.startswith("RESULT "):
+            return json.loads(line[7:])
+    tail = (done.stderr or done.stdout).strip().splitlines()[-3:]
+    return {"error": " / ".join(tail) or f"exit {done.returncode}"}
+
+
+def row(tool: str, n: int, r: dict) -> str:
+    if "error" in r:
+        return f"| {tool} | {n:,} | failed: {r['error'][:80]} |||||||"
+
+    def cell(key, fmt="{:.2f}"):
+        return fmt.format(r[key]) if r.get(key) is not None else "—"
+
+    total = sum(r.get(k, 0.0) for k in ("read", "splat", "write"))
+    rate = r["particles"] / total if total else 0.0
+    active = (
+        f"{r['active']:,}"
+        if "active" in r
+        else (f"({r['mesh_vertices']:,} mesh verts)" if r.get("mesh_vertices") else "—")
+    )
+    return (
+        f"| {tool} | {r['particles']:,} | {cell('read')} | {cell('splat')} | {cell('write')} | "
+        f"{total:.2f} | {rate / 1e6:.2f} M | {r['rss_mb']:.0f} | {active} | "
+        f"{cell('file_mb', '{:.0f}')} |"
+    )
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--sizes", default="100k,1M,4M", help="comma-separated particle counts")
+    parser.add_argument("--quick", action="store_true", help="only 100k particles")
+    parser.add_argument("--no-peers", action="store_true", help="only sph2vdb")
+    parser.add_argument("--child", nargs=3, metavar=("TOOL", "FILE", "OUT"), help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.child:
+        child(*args.child)
+        return 0
+    sizes = [100_000] if args.quick else [parse_size(s) for s in args.sizes.split(",")]
+    tools = ("sph2vdb",) if args.no_peers else ("sph2vdb",) + PEERS
+    print(f"dp = {DP} m, voxel = {VOXEL} m, h = dp; {os.cpu_count()} cores; seconds per frame")
+    print(
+        "| tool | particles | read s | splat s | write s | total s | particles/s | peak RSS MB "
+        "| active voxels | file MB |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    with tempfile.TemporaryDirectory(prefix="bench_convert_") as tmp:
+        for n in sizes:
+            path = os.path.join(tmp, f"block_{n}.vtk")
+            write_partvtk(path, *dam_break_block(n))
+            for tool in tools:
+                out = os.path.join(tmp, f"{tool}_{n}.vdb")
+                print(row(tool, n, run_child(tool, path, out)), flush=True)
+            os.remove(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

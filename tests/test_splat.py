@@ -1,0 +1,468 @@
+"""Tests of the splatter (sph2vdb.splat) and the narrow-band level-set tools (sph2vdb.levelset).
+
+The particle sets are cubic lattices of spacing dp, whose continuum ends half a
+spacing beyond the outermost centres.  "True surfaces" used below:
+
+- box: the lattice's extent plus half a spacing on every side;
+- ball: the lattice points with ``|x| < R`` fill the ball of radius ``R`` (their
+  count times dp^3 matches its volume to 0.5 %), so the true surface is that
+  sphere.  Its lattice boundary is a staircase of dp steps, which a kernel of
+  h = dp cannot fully smooth: crossings are checked one by one at voxel = dp
+  and on average at voxel = dp/2.
+
+Zero crossings are found by linear interpolation along every grid line.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from sph2vdb import levelset
+from sph2vdb.grids import FOG_VOLUME, LEVEL_SET, TILE, SparseGrid
+from sph2vdb.kernels import CUBIC_SPLINE, WENDLAND, kernel
+from sph2vdb.splat import SURFACES, _shape, flat_face_calibration, splat_fog, splat_frame
+
+DP = 0.02
+METHODS = sorted(SURFACES)
+KERNELS = ["wendland", "cubic"]
+OFFSET = np.array([0.0031, 0.0017, 0.0043])  # keeps lattice and voxels out of step
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def box_lattice(counts=(16, 12, 10), offset=OFFSET):
+    axes = [(np.arange(n) + 0.5) * DP for n in counts]
+    points = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    return points + offset, offset, offset + np.array(counts) * DP
+
+
+def ball_lattice(n=16, fraction=0.8, offset=OFFSET):
+    axis = (np.arange(-n, n) + 0.5) * DP
+    points = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+    radius = n * DP * fraction
+    return points[np.linalg.norm(points, axis=1) < radius] + offset, offset, radius
+
+
+def crossings(grid: SparseGrid) -> np.ndarray:
+    """World positions of the zero crossings along every grid line with both ends in the band."""
+    values, lo = grid.to_dense()
+    band = np.abs(values) < 0.999 * grid.background
+    found = []
+    for axis in range(3):
+        a = np.moveaxis(values, axis, 0)
+        inside = np.moveaxis(band, axis, 0)
+        v0, v1 = a[:-1], a[1:]
+        hit = ((v0 < 0) != (v1 < 0)) & inside[:-1] & inside[1:]
+        index = np.argwhere(hit).astype(float)
+        index[:, 0] += v0[hit] / (v0[hit] - v1[hit])
+        others = [x for x in range(3) if x != axis]
+        points = np.empty_like(index)
+        points[:, axis] = index[:, 0]
+        points[:, others[0]] = index[:, 1]
+        points[:, others[1]] = index[:, 2]
+        found.append((points + lo) * grid.voxel_size)
+    return np.concatenate(found)
+
+
+def gradient_norms(grid: SparseGrid) -> np.ndarray:
+    """|grad phi| by central differences at voxels whose six neighbours are all in the band."""
+    values, _ = grid.to_dense()
+    band = np.abs(values) < 0.999 * grid.background
+    inner = (slice(1, -1),) * 3
+    ok = band[inner].copy()
+    squared = np.zeros(ok.shape)
+    for axis in range(3):
+        plus = [slice(1, -1)] * 3
+        minus = [slice(1, -1)] * 3
+        plus[axis] = slice(2, None)
+        minus[axis] = slice(None, -2)
+        ok &= band[tuple(plus)] & band[tuple(minus)]
+        squared += ((values[tuple(plus)] - values[tuple(minus)]) / (2 * grid.voxel_size)) ** 2
+    return np.sqrt(squared[ok])
+
+
+def voxel_centres(grid: SparseGrid):
+    values, lo = grid.to_dense()
+    axes = [(np.arange(n) + lo[a]) * grid.voxel_size for a, n in enumerate(values.shape[:3])]
+    return values, np.stack(np.meshgrid(*axes, indexing="ij"), -1)
+
+
+def box_depth(points, lo, hi):
+    """Distance inside the box (negative outside, for points beyond a face)."""
+    return np.minimum(points - lo, hi - points).min(axis=-1)
+
+
+def digest(grids: dict) -> str:
+    h = hashlib.sha256()
+    for name in sorted(grids):
+        g = grids[name]
+        h.update(name.encode())
+        h.update(np.ascontiguousarray(g.origins).tobytes())
+        h.update(np.ascontiguousarray(g.values).tobytes())
+    return h.hexdigest()
+
+
+# --------------------------------------------------------------------------- kernels
+
+
+@pytest.mark.parametrize("kind", [WENDLAND, CUBIC_SPLINE])
+def test_vectorised_kernel_shapes_match_the_kernels_module(kind):
+    h = 1.7
+    for r in np.linspace(0.0, 2.2 * h, 57):
+        expected = kernel(kind, r, h) / kernel(kind, 0.0, h)
+        assert _shape(kind, np.float32(r / h)) == pytest.approx(expected, abs=2e-6)
+
+
+def test_flat_face_calibration_values():
+    zb, height = flat_face_calibration("wendland", 1.0, 1.0)
+    assert zb == pytest.approx(0.514, abs=2e-3)
+    assert height == pytest.approx(0.411, abs=2e-3)
+    # a wider kernel reaches deeper layers: the averaged position sinks
+    assert flat_face_calibration("cubic", 2.0)[0] > flat_face_calibration("cubic", 1.0)[0]
+
+
+# --------------------------------------------------------------------------- level set geometry
+
+
+@pytest.mark.parametrize("kernel_name", KERNELS)
+@pytest.mark.parametrize("method", METHODS)
+def test_box_faces_sit_half_a_spacing_beyond_the_lattice(method, kernel_name):
+    points, lo, hi = box_lattice()
+    voxel = DP / 2
+    grids = splat_frame(
+        points, voxel_size=voxel, h=DP, volumes=DP**3, kernel=kernel_name, surface=method
+    )
+    surface = grids["surface"]
+    assert surface.grid_class == LEVEL_SET
+    assert surface.background == pytest.approx(3 * voxel)
+    x = crossings(surface)
+    q = np.maximum(lo - x, x - hi)
+    signed = np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
+    # faces: crossings further than the kernel support from any edge of the box
+    on_face = np.sort(q, axis=1)[:, 1] < -2 * DP
+    error = signed[on_face] / voxel
+    assert on_face.sum() > 500
+    # the smooth methods land within 0.05 voxel, the bumpy union of spheres within 0.2
+    assert np.abs(error).max() < (0.2 if method == "spheres" else 0.05)
+    assert np.abs(signed / voxel).max() < 0.75  # edges and corners are rounded, not lost
+
+
+@pytest.mark.parametrize("kernel_name", KERNELS)
+@pytest.mark.parametrize("method", METHODS)
+def test_ball_surface_sign_and_slope(method, kernel_name):
+    points, centre, radius = ball_lattice()
+    voxel = DP / 2
+    grids = splat_frame(
+        points, voxel_size=voxel, h=DP, volumes=DP**3, kernel=kernel_name, surface=method
+    )
+    surface = grids["surface"]
+    error = (np.linalg.norm(crossings(surface) - centre, axis=1) - radius) / voxel
+    assert len(error) > 3000
+    assert abs(error.mean()) < 0.15  # on average; the staircase makes single crossings wander
+    assert np.abs(error).max() < (1.5 if method == "spheres" else 1.0)
+
+    # stored voxels: negative inside the sphere, positive outside, background beyond the band
+    values, where = voxel_centres(surface)
+    distance = np.linalg.norm(where - centre, axis=-1) - radius
+    band = values < 0.999 * surface.background
+    assert np.all(values[band & (distance > 1.5 * voxel)] > 0)
+    assert np.all(values[band & (distance < -1.5 * voxel)] < 0)
+    assert np.all(np.abs(values) <= surface.background * (1 + 1e-6))
+
+    slope = gradient_norms(surface)
+    within = np.abs(slope - 1) <= 0.1
+    if method == "spheres":
+        # a union of spheres has creases, where a distance's central differences drop below 1
+        assert np.median(slope) == pytest.approx(1.0, abs=0.05)
+        assert slope.max() < 1.15 and within.mean() > 0.8
+    else:
+        assert within.mean() > 0.95 and slope.max() < 1.25
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_ball_crossings_within_half_a_voxel_at_voxel_dp(method):
+    points, centre, radius = ball_lattice()
+    grids = splat_frame(points, voxel_size=DP, h=DP, volumes=DP**3, surface=method)
+    error = (np.linalg.norm(crossings(grids["surface"]) - centre, axis=1) - radius) / DP
+    assert np.abs(error).max() < 0.5
+
+
+@pytest.mark.parametrize("method", ["zhu-bridson", "colour-field"])
+def test_smoothing_makes_the_band_a_distance_without_moving_the_ball(method):
+    points, centre, radius = ball_lattice()
+    voxel = DP / 2
+    grids = splat_frame(points, voxel_size=voxel, h=DP, volumes=DP**3, surface=method, smoothing=2)
+    surface = grids["surface"]
+    slope = gradient_norms(surface)
+    assert np.mean(np.abs(slope - 1) <= 0.1) > 0.995
+    assert slope.min() > 0.8 and slope.max() < 1.1
+    error = (np.linalg.norm(crossings(surface) - centre, axis=1) - radius) / voxel
+    assert abs(error.mean()) < 0.2
+
+
+def test_flood_fill_through_openvdb_makes_the_centre_negative():
+    from sph2vdb.vdb import to_openvdb
+
+    points, centre, radius = ball_lattice()
+    voxel = DP / 2
+    grids = splat_frame(points, voxel_size=voxel, h=DP, volumes=DP**3)
+    surface = grids["surface"]
+    vdb = to_openvdb(surface)  # signedFloodFill happens here
+    accessor = vdb.getAccessor()
+    inside = tuple(int(round(c / voxel)) for c in centre)
+    outside = tuple(int(round((c + 3 * radius) / voxel)) for c in centre)
+    assert accessor.getValue(inside) == pytest.approx(-surface.background)
+    assert accessor.getValue(outside) == pytest.approx(surface.background)
+    low, high = vdb.evalMinMax()
+    assert -surface.background <= low < 0 < high <= surface.background
+    stored = np.count_nonzero(surface.values != np.float32(surface.background))
+    assert vdb.activeVoxelCount() == stored
+    del accessor, vdb
+
+
+# --------------------------------------------------------------------------- fog and averages
+
+
+@pytest.mark.parametrize("kernel_name,ripple", [("wendland", 0.04), ("cubic", 0.01)])
+def test_density_is_one_in_the_bulk_and_zero_outside(kernel_name, ripple):
+    points, lo, hi = box_lattice()
+    grids = splat_frame(
+        points, voxel_size=DP / 2, h=DP, volumes=DP**3, kernel=kernel_name, surface=None
+    )
+    assert set(grids) == {"density"}
+    fog = grids["density"]
+    assert fog.grid_class == FOG_VOLUME and fog.background == 0.0
+    values, where = voxel_centres(fog)
+    depth = box_depth(where, lo, hi)
+    bulk = values[depth > 2 * DP]
+    assert np.abs(bulk - 1).max() < ripple
+    assert np.all(values[depth < -(2 * DP + DP / 2)] == 0)  # beyond the support: nothing
+    assert np.all(values >= 0)
+    # stored tiles reach no further than the support (plus the tile's rounding)
+    reach = np.max(np.maximum(lo - fog.origins * fog.voxel_size, 0))
+    assert reach < 2 * DP + TILE * fog.voxel_size
+
+
+def test_fog_integrates_to_the_weights():
+    rng = np.random.default_rng(3)
+    points = rng.uniform(0, 0.3, (40, 3))
+    weights = rng.uniform(0.5, 2.0, 40)
+    voxel = 0.01
+    fog = splat_fog(points, weights, voxel_size=voxel, h=0.02, kernel="cubic", name="foam")
+    assert fog.name == "foam"
+    # W integrates to 1, so the fog's integral is the sum of the weights
+    assert fog.values.sum() * voxel**3 == pytest.approx(weights.sum(), rel=0.01)
+
+
+@pytest.mark.parametrize("kernel_name", KERNELS)
+def test_velocity_and_attributes_reproduce_uniform_rotating_and_linear_fields(kernel_name):
+    points, lo, hi = box_lattice()
+    centre = points.mean(axis=0)
+    omega = np.array([0.3, -0.5, 2.0])
+    spin = np.cross(omega, points - centre)
+    press = 1000 + 50 * points[:, 2] - 20 * points[:, 0]
+    uniform = np.tile([1.5, -0.25, 0.75], (len(points), 1))
+    common = dict(voxel_size=DP / 2, h=DP, volumes=DP**3, kernel=kernel_name)
+
+    grids = splat_frame(points, velocity=spin, attributes={"Press": press}, **common)
+    assert {"surface", "density", "velocity", "Press"} <= set(grids)
+    velocity, where = voxel_centres(grids["velocity"])
+    assert velocity.shape[-1] == 3 and grids["velocity"].is_vector
+    inner = box_depth(where, lo, hi) > 2 * DP + DP / 2
+    assert inner.sum() > 1000
+    exact = np.cross(omega, where - centre)
+    speed = np.linalg.norm(exact[inner], axis=-1).max()
+    assert np.linalg.norm(velocity - exact, axis=-1)[inner].max() < 0.005 * speed
+    pressure, _ = voxel_centres(grids["Press"])
+    exact_p = 1000 + 50 * where[..., 2] - 20 * where[..., 0]
+    assert np.abs(pressure - exact_p)[inner].max() < 0.02
+
+    grids = splat_frame(points, velocity=uniform, **common)
+    velocity, _ = voxel_centres(grids["velocity"])
+    density, _ = voxel_centres(grids["density"])
+    covered = density > 0
+    assert np.abs(velocity[covered] - uniform[0]).max() < 1e-5  # everywhere the fluid reaches
+    assert np.all(velocity[~covered] == 0)
+
+
+# --------------------------------------------------------------------------- lattice, determinism
+
+
+def test_shift_by_one_voxel_shifts_every_grid_by_one_index():
+    # dyadic spacing and offsets: the shifted positions are exact in float32
+    dp = 2.0**-6
+    voxel = dp / 2
+    axes = [(np.arange(n) + 0.5) * dp + 3 * 2.0**-11 for n in (12, 9, 7)]
+    points = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    rng = np.random.default_rng(5)
+    points[::7] += rng.integers(-50, 50, (len(points[::7]), 3)) * 2.0**-12
+    velocity = rng.normal(size=points.shape)
+    shift = np.array([voxel, 0.0, 0.0])
+    common = dict(voxel_size=voxel, h=dp, volumes=dp**3, velocity=velocity)
+    a = splat_frame(points, **common)
+    b = splat_frame(points + shift, **common)
+    for name in a:
+        da, lo_a = a[name].to_dense()
+        db, lo_b = b[name].to_dense()
+        # compare over the union of the two dense boxes
+        lo = np.minimum(lo_a, lo_b - [1, 0, 0])
+        hi = np.maximum(lo_a + da.shape[:3], lo_b - [1, 0, 0] + db.shape[:3])
+        tail = da.shape[3:]
+        fa = np.full(tuple(hi - lo) + tail, a[name].background, np.float32)
+        fb = np.full(tuple(hi - lo) + tail, b[name].background, np.float32)
+        sa = tuple(slice(o, o + n) for o, n in zip(lo_a - lo, da.shape[:3], strict=True))
+        sb = tuple(
+            slice(o, o + n) for o, n in zip(lo_b - [1, 0, 0] - lo, db.shape[:3], strict=True)
+        )
+        fa[sa] = da
+        fb[sb] = db
+        tolerance = 2e-3 * voxel if name == "surface" else 1e-5
+        assert np.abs(fa - fb).max() < tolerance, name
+
+
+def test_runs_are_identical_and_do_not_depend_on_the_thread_count():
+    script = textwrap.dedent(
+        """
+        import numpy as np
+        from sph2vdb.splat import splat_frame
+        import hashlib, sys
+        sys.path.insert(0, {here!r})
+        from test_splat import digest, ball_lattice
+        points, _, _ = ball_lattice(n=10)
+        rng = np.random.default_rng(7)
+        points = np.vstack([points, rng.normal(0.3, 0.05, (500, 3))])
+        vel = rng.normal(size=points.shape)
+        out = []
+        for method in ("zhu-bridson", "colour-field", "spheres"):
+            g = splat_frame(points, voxel_size=0.01, h=0.02, volumes=8e-6, velocity=vel,
+                            attributes={{"a": points[:, 0]}}, surface=method, smoothing=1)
+            out.append(digest(g))
+        print("DIGEST", " ".join(out))
+        """
+    ).format(here=os.path.dirname(os.path.abspath(__file__)))
+
+    def run(threads):
+        env = dict(os.environ, NUMBA_NUM_THREADS=str(threads))
+        done = subprocess.run(
+            [sys.executable, "-c", script],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+            check=True,
+        )
+        return [line for line in done.stdout.splitlines() if line.startswith("DIGEST")][0]
+
+    serial = run(1)
+    parallel = run(2)
+    assert serial == parallel
+    assert serial == run(2)  # and a second run is bit-identical too
+
+
+def test_a_stray_particle_far_away_adds_only_a_few_tiles():
+    points, _, _ = box_lattice()
+    common = dict(voxel_size=DP / 2, h=DP, volumes=DP**3)
+    alone = splat_frame(points, velocity=np.ones_like(points), **common)
+    stray = np.vstack([points, [[750.0, -320.0, 90.0]]])  # 75,000 voxels away
+    both = splat_frame(stray, velocity=np.ones_like(stray), **common)
+    for name in ("surface", "density", "velocity"):
+        assert 0 < len(both[name]) - len(alone[name]) <= 8, name
+    # the stray particle is a droplet: a closed band of its own
+    far = both["surface"].origins * both["surface"].voxel_size
+    assert np.any(np.linalg.norm(far - [750.0, -320.0, 90.0], axis=1) < 0.2)
+
+
+def test_empty_input_gives_empty_grids():
+    empty = np.zeros((0, 3))
+    grids = splat_frame(
+        empty,
+        voxel_size=0.01,
+        h=0.02,
+        volumes=1e-6,
+        velocity=empty,
+        attributes={"Press": np.zeros(0)},
+    )
+    assert set(grids) == {"surface", "density", "velocity", "Press"}
+    for grid in grids.values():
+        assert len(grid) == 0 and grid.values.shape[0] == 0
+    assert grids["surface"].background == pytest.approx(0.03)
+    assert grids["velocity"].is_vector
+    assert len(splat_fog(empty, 1.0, voxel_size=0.01, h=0.02, name="spray")) == 0
+
+
+def test_bad_input_is_refused():
+    points = np.zeros((3, 3))
+    with pytest.raises(ValueError, match="NaN"):
+        splat_frame(np.full((2, 3), np.nan), voxel_size=0.01, h=0.02, volumes=1e-6)
+    with pytest.raises(ValueError, match="volumes"):
+        splat_frame(points, voxel_size=0.01, h=0.02, volumes=np.ones(2))
+    with pytest.raises(ValueError, match="surface"):
+        splat_frame(points, voxel_size=0.01, h=0.02, volumes=1e-6, surface="metaballs")
+    with pytest.raises(ValueError, match="kernel"):
+        splat_frame(points, voxel_size=0.01, h=0.02, volumes=1e-6, kernel="gauss")
+    with pytest.raises(ValueError, match="particle_radius"):
+        splat_frame(
+            points, voxel_size=0.01, h=0.02, volumes=1e-6, surface="spheres", particle_radius=0.05
+        )
+
+
+# --------------------------------------------------------------------------- redistancing
+
+
+def analytic_ball(raw):
+    """A sphere of radius 20.3 voxels in tiles covering [-32, 32)^3, through a raw function."""
+    centre = np.array([0.31, 0.17, 0.42])
+    coords = np.stack(np.meshgrid(*[np.arange(-4, 4)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    i = np.arange(TILE)
+    x = coords[:, 0, None, None, None] * TILE + i[:, None, None] - centre[0]
+    y = coords[:, 1, None, None, None] * TILE + i[None, :, None] - centre[1]
+    z = coords[:, 2, None, None, None] * TILE + i[None, None, :] - centre[2]
+    r = np.sqrt(x * x + y * y + z * z)
+    return coords, raw(r - 20.3).astype(np.float32), r - 20.3, centre
+
+
+@pytest.mark.parametrize(
+    "raw,tolerance",
+    [(lambda d: 3 * d, 0.02), (lambda d: np.tanh(d / 3), 0.02), (lambda d: d + 0.05 * d**3, 0.02)],
+)
+def test_redistance_gives_slope_one_and_keeps_the_crossings(raw, tolerance):
+    coords, phi0, exact, centre = analytic_ball(raw)
+    table = levelset.neighbour_table(coords)
+    tiles, phi, _ = levelset.redistance(phi0, table, 3.0)
+    grid = SparseGrid("s", 1.0, coords[tiles] * TILE, phi, 3.0)
+    error = np.linalg.norm(crossings(grid) - centre, axis=1) - 20.3
+    assert np.abs(error).max() < tolerance
+    slope = gradient_norms(grid)
+    assert np.abs(slope - 1).max() < 0.1
+    inside = np.abs(phi) < 2.999
+    assert np.abs(phi - exact[tiles])[inside].max() < 0.15  # first-order upwind: a little long
+    assert np.all(np.abs(phi) <= 3.0)
+
+
+def test_smoothing_flattens_bumps_and_keeps_a_plane():
+    coords = np.stack(np.meshgrid(*[np.arange(-2, 2)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    i = np.arange(TILE)
+    x = coords[:, 0, None, None, None] * TILE + i[:, None, None] + 0.3 + 0 * i[None, :, None]
+    y = coords[:, 1, None, None, None] * TILE + i[None, :, None] + 0 * i[:, None, None]
+    bumpy = (x + 0.4 * np.sin(2 * np.pi * y / 4) + 0 * i[None, None, :]).astype(np.float32)
+    table = levelset.neighbour_table(coords)
+    tiles, phi, sub = levelset.redistance(bumpy, table, 3.0)
+    smooth = levelset.smooth(phi, sub, 3.0, 8)
+
+    def wiggle(values):
+        grid = SparseGrid("s", 1.0, coords[tiles] * TILE, values, 3.0)
+        points = crossings(grid)
+        return np.ptp(points[:, 0])
+
+    assert wiggle(smooth) < 0.5 * wiggle(phi)
+    plane = (x + 0 * i[None, None, :]).astype(np.float32)
+    tiles, phi, sub = levelset.redistance(plane, table, 3.0)
+    assert np.abs(levelset.smooth(phi, sub, 3.0, 3) - phi).max() < 1e-5
