@@ -5,7 +5,8 @@ as long as it is wide and high) is written once as a DualSPHysics-style legacy
 VTK file.  Then, each in its own subprocess so that peak memory is per tool:
 
 - ``sph2vdb``: read the file, splat ``surface`` (level set), ``density`` and
-  ``velocity`` at voxel = dp/2 with h = dp, write the ``.vdb``;
+  ``velocity`` at voxel = dp/2 with h = dp, release the particles, write the
+  ``.vdb`` with :func:`sph2vdb.vdb.write_vdb`;
 - Blender 5.0 Geometry Nodes "Points to SDF Grid" (radius dp, voxel dp/2) and
   "Grid to Mesh", run headless through ``bpy``;
 - Blender 5.0 Geometry Nodes "Points to Volume" (radius dp, voxel dp/2);
@@ -113,6 +114,8 @@ def run_sph2vdb(path: str, out: str) -> dict:
         velocity=frame.velocity,
     )
     t2 = time.perf_counter()
+    particles = len(frame)
+    del frame  # a frame loop has no use for the particles once splatted
     active = {name: _active_voxels(g) for name, g in grids.items()}
     t3 = time.perf_counter()
     write_vdb(out, list(grids.values()), {"frame": 0})
@@ -121,7 +124,7 @@ def run_sph2vdb(path: str, out: str) -> dict:
         "read": t1 - t0,
         "splat": t2 - t1,
         "write": t4 - t3,
-        "particles": len(frame),
+        "particles": particles,
         "active": sum(active.values()),
         "detail": active,
         "file_mb": os.path.getsize(out) / 1e6,

@@ -339,7 +339,7 @@ def redistance(phi0: np.ndarray, table: np.ndarray, cap: float, max_sweeps: int 
     cap : float
         Largest distance wanted, in voxels (the band's half width).
     max_sweeps : int, optional
-        Upper bound on Jacobi sweeps; by default enough for ``cap``.
+        Upper bound on sweeps; by default enough for ``cap``.
 
     Returns
     -------
@@ -359,6 +359,24 @@ def redistance(phi0: np.ndarray, table: np.ndarray, cap: float, max_sweeps: int 
     >>> np.round(phi[0, :, 0, 0], 3)
     array([-3. , -2.5, -1.5, -0.5,  0.5,  1.5,  2.5,  3. ], dtype=float32)
     """
+    tiles, sub, sub_table = band_domain(phi0, table, cap)
+    return tiles, solve(sub, sub_table, cap, max_sweeps), sub_table
+
+
+def band_domain(phi0: np.ndarray, table: np.ndarray, cap: float):
+    """The tiles that may hold voxels within ``cap`` voxels of the zero crossing of ``phi0``.
+
+    Those holding a sign change and the tiles within ``cap`` of them.
+
+    Returns
+    -------
+    tiles : ndarray of int64, shape (D,)
+        Their indices.
+    phi0 : ndarray of float32, shape (D, 8, 8, 8)
+        A copy of their raw values.
+    table : ndarray of int64, shape (D, 27)
+        The neighbour table restricted to them.
+    """
     if len(phi0) == 0:
         return np.zeros(0, np.int64), np.zeros((0,) + (TILE,) * 3, np.float32), table[:0]
     seeds = _interface_tiles(phi0, table)
@@ -366,13 +384,15 @@ def redistance(phi0: np.ndarray, table: np.ndarray, cap: float, max_sweeps: int 
     tiles = np.flatnonzero(keep)
     remap = np.full(len(phi0) + 1, -1, np.int64)  # last slot maps "no tile" (-1) to -1
     remap[tiles] = np.arange(len(tiles))
-    sub_table = remap[table[tiles]]
-    sub = np.ascontiguousarray(phi0[tiles])
-    return tiles, _solve(sub, sub_table, cap, max_sweeps), sub_table
+    return tiles, np.ascontiguousarray(phi0[tiles]), remap[table[tiles]]
 
 
-def _solve(phi0, table, cap, max_sweeps=None):
-    """Redistance tiles that already hold the whole band (see :func:`redistance`)."""
+def solve(phi0: np.ndarray, table: np.ndarray, cap: float, max_sweeps: int | None = None):
+    """Redistance tiles that already hold the whole band (see :func:`redistance`).
+
+    Parameters are those of :func:`redistance`, with ``phi0`` and ``table`` as
+    returned by :func:`band_domain`.  Returns the signed distance, shape of ``phi0``.
+    """
     cur = np.empty_like(phi0)
     fixed = np.empty(phi0.shape, np.bool_)
     _initialise(phi0, table, np.float32(cap), cur, fixed)
@@ -444,5 +464,5 @@ def smooth(phi: np.ndarray, table: np.ndarray, cap: float, passes: int) -> np.nd
     out = np.empty_like(phi)
     for _ in range(passes):
         _laplacian_step(phi, table, np.float32(cap), out)
-        phi = _solve(out, table, cap)
+        phi = solve(out, table, cap)
     return phi

@@ -471,14 +471,19 @@ def _finish(
     vel_out,
     attr_out,
 ):
-    """Write one voxel from its weight sum ``s`` and weighted sums of the quantities."""
-    density[t, i, j, k] = s
+    """Write one voxel from its weight sum ``s`` and weighted sums of the quantities.
+
+    Tiles beyond the fog arrays (``t >= len(density)``) lie outside every
+    support and only carry level-set values.
+    """
     inv = _F1 / s if s > _F0 else _F0
-    for a in range(sums.shape[0]):
-        if a < n_vel:
-            vel_out[t, i, j, k, a] = sums[a] * inv
-        else:
-            attr_out[a - n_vel, t, i, j, k] = sums[a] * inv
+    if t < density.shape[0]:
+        density[t, i, j, k] = s
+        for a in range(sums.shape[0]):
+            if a < n_vel:
+                vel_out[t, i, j, k, a] = sums[a] * inv
+            else:
+                attr_out[a - n_vel, t, i, j, k] = sums[a] * inv
     if method < 0:
         return
     if method == COLOUR_FIELD:
@@ -503,9 +508,11 @@ def _gather(
     first,
     last,
     u,
-    scale,
-    values,
-    n_vel,
+    order,
+    volume,
+    norm,
+    velocity,
+    attrs,
     h,
     kind,
     method,
@@ -520,11 +527,12 @@ def _gather(
 
     ``table``, ``ranges``, ``ring``, ``first`` and ``last`` locate the particles
     that may reach each tile (see :func:`_layout` and :func:`_sub_in_reach`).
-    ``u`` (N, 3) holds positions, ``scale`` (N,) the volume times the kernel
-    normalisation, ``values`` (N, C) the quantities to average: velocity in the
-    first ``n_vel`` (0 or 3) columns, then attributes.  Writes ``density``
-    (T, 8, 8, 8), ``phi`` (raw level set, or empty when ``method`` < 0),
-    ``vel_out`` (T, 8, 8, 8, 3) or empty, and ``attr_out`` (C - n_vel, T, 8, 8, 8).
+    ``u`` (N, 3) holds the sorted positions and ``order`` their indices in the
+    caller's arrays: ``volume`` (N,) or (1,) for all, ``velocity`` (N, 3) or
+    (0, 3), ``attrs`` (N, m).  ``norm`` is the kernel's ``W(0, h)`` over the
+    voxel volume.  Writes ``density`` (T, 8, 8, 8), ``phi`` (raw level set, or
+    empty when ``method`` < 0), ``vel_out`` (T, 8, 8, 8, 3) or empty, and
+    ``attr_out`` (m, T, 8, 8, 8).
 
     Each tile gathers the particles within the support of its voxels, bucketed
     by voxel slab along z; each 2 x 2 group of voxel columns keeps those within
@@ -538,7 +546,9 @@ def _gather(
     top = np.float32(TILE - 1) + support
     reach = int(math.ceil(SUPPORT * h))
     buckets = TILE + 2 * reach  # floor(z) of a candidate lies in [-reach, TILE + reach)
-    n_val = values.shape[1]
+    n_vel = 3 if velocity.shape[0] > 0 else 0
+    n_val = n_vel + attrs.shape[1]
+    uniform = volume.shape[0] == 1
     offsets = method == ZHU_BRIDSON
     nearest = method == SPHERES
     for t in prange(tile_coords.shape[0]):
@@ -623,10 +633,12 @@ def _gather(
                     gq[g] = q
                     g += 1 if dx * dx + dy * dy < support2 else 0
                 for r in range(g):
-                    p = sp[gq[r]]
-                    gs[r] = scale[p]
-                    for a in range(n_val):
-                        gv[a, r] = values[p, a]
+                    q = order[sp[gq[r]]]  # index in the caller's arrays
+                    gs[r] = (volume[0] if uniform else volume[q]) * norm
+                    for a in range(n_vel):
+                        gv[a, r] = velocity[q, a]
+                    for a in range(n_vel, n_val):
+                        gv[a, r] = attrs[q, a - n_vel]
                 # 3. each 2 x 2 block of voxels sums over the slabs its support spans
                 lo = 0
                 hi = 0
@@ -769,11 +781,11 @@ def _as_positions(positions):
 
 
 def _per_particle(values, n, name):
-    """Broadcast a scalar or check an (N,) array; returns float64 (N,)."""
-    arr = np.asarray(values, dtype=np.float64)
+    """A scalar as a 1-element float32 array, or an (N,) array checked and made float32."""
+    arr = np.asarray(values, dtype=np.float32)
     if arr.ndim == 0:
-        return np.full(n, float(arr))
-    arr = arr.reshape(-1)
+        return arr.reshape(1)
+    arr = np.ascontiguousarray(arr.reshape(-1))
     if len(arr) != n:
         raise ValueError(f"{name} has {len(arr)} values for {n} particles")
     return arr
@@ -957,7 +969,7 @@ def _splat(
     attributes = dict(attributes or {})
     h_vox = h / voxel_size
     support = SUPPORT * h_vox
-    spacing = float(np.cbrt(vol.mean())) / voxel_size if n else 1.0
+    spacing = float(np.cbrt(vol.mean(dtype=np.float64))) / voxel_size if n else 1.0
 
     # raw radius and how far the band reaches beyond the particles, in voxels
     shift = 0.0
@@ -987,18 +999,17 @@ def _splat(
     t = len(coords)
     _, first, last = _reach(support)
     names = list(attributes)
-    n_vel = 3 if velocity is not None else 0
-    values = np.empty((n, n_vel + len(names)), np.float32)
-    if n_vel:
-        values[:, :3] = velocity[order]
+    attrs = np.empty((n, len(names)), np.float32)
     for a, key in enumerate(names):
-        values[:, n_vel + a] = _per_particle(attributes[key], n, key)[order]
-    # volume in voxel^3 times the kernel's 1 / h^3 normalisation (both shapes are 1 at q = 0)
-    scale = (vol[order] * (_centre_value(kind, h_vox) / voxel_size**3)).astype(np.float32)
-    dens = np.empty((t, TILE, TILE, TILE), np.float32)
+        attrs[:, a] = _per_particle(attributes[key], n, key)
+    vel_in = velocity if velocity is not None else np.zeros((0, 3), np.float32)
+    # the kernel's normalisation over the voxel volume (both shapes are 1 at q = 0)
+    norm = _centre_value(kind, h_vox) / voxel_size**3
+    # fog arrays hold the kernel-reached tiles only; the level set holds them all
+    dens = np.empty((n_near, TILE, TILE, TILE), np.float32)
     phi = np.empty((t if method >= 0 else 0, TILE, TILE, TILE), np.float32)
-    vel_out = np.empty((t if n_vel else 0, TILE, TILE, TILE, 3), np.float32)
-    attr_out = np.empty((len(names), t, TILE, TILE, TILE), np.float32)
+    vel_out = np.empty((n_near if velocity is not None else 0, TILE, TILE, TILE, 3), np.float32)
+    attr_out = np.empty((len(names), n_near, TILE, TILE, TILE), np.float32)
     _gather(
         coords,
         table,
@@ -1007,9 +1018,11 @@ def _splat(
         first,
         last,
         u,
-        scale,
-        values,
-        n_vel,
+        order,
+        vol,
+        norm,
+        vel_in,
+        attrs,
         h_vox,
         kind,
         method,
@@ -1020,32 +1033,37 @@ def _splat(
         vel_out,
         attr_out,
     )
-    del u, scale, values, order
+    del u, order, attrs
 
     origins = coords * TILE
     grids = {}
     if method >= 0:
+        table = levelset.neighbour_table(coords)
+        tiles, phi, table = levelset.band_domain(phi, table, cap)  # drops the full raw array
         grids["surface"] = _surface(
-            phi, coords, origins, voxel_size, half_width, cap, shift, smoothing
+            phi, table, origins[tiles], voxel_size, half_width, cap, shift, smoothing
         )
     del phi
-    # the leading n_near tiles are those a kernel reaches: views, not copies
-    near = origins[:n_near]
+    near = origins[:n_near]  # the leading tiles are those a kernel reaches
     if density:
-        grids["density"] = SparseGrid("density", voxel_size, near, dens[:n_near], 0.0, FOG_VOLUME)
+        grids["density"] = SparseGrid("density", voxel_size, near, dens, 0.0, FOG_VOLUME)
     if velocity is not None:
-        grids["velocity"] = SparseGrid("velocity", voxel_size, near, vel_out[:n_near], 0.0, UNKNOWN)
+        grids["velocity"] = SparseGrid("velocity", voxel_size, near, vel_out, 0.0, UNKNOWN)
     for a, key in enumerate(names):
-        grids[key] = SparseGrid(key, voxel_size, near, attr_out[a, :n_near])
+        grids[key] = SparseGrid(key, voxel_size, near, attr_out[a])
     return grids
 
 
-def _surface(phi0, coords, origins, voxel_size, half_width, cap, shift, smoothing):
-    """Redistance the raw level set, keep the tiles holding band voxels, scale to world units."""
-    table = levelset.neighbour_table(coords)
-    tiles, phi, sub_table = levelset.redistance(phi0, table, cap)
+def _surface(phi0, table, origins, voxel_size, half_width, cap, shift, smoothing):
+    """Redistance the raw level set of the band's tiles, keep those holding band voxels.
+
+    ``phi0`` and ``table`` come from :func:`sph2vdb.levelset.band_domain`; values
+    are returned in world units with everything beyond the band at the background.
+    """
+    phi = levelset.solve(phi0, table, cap)
+    del phi0
     if smoothing:
-        phi = levelset.smooth(phi, sub_table, cap, smoothing)
+        phi = levelset.smooth(phi, table, cap, smoothing)
     if shift:
         phi += np.float32(shift)
     band = np.abs(phi) < half_width
@@ -1054,7 +1072,7 @@ def _surface(phi0, coords, origins, voxel_size, half_width, cap, shift, smoothin
     phi *= np.float32(voxel_size)
     background = half_width * voxel_size
     phi[~band[keep]] = background  # beyond the band: exactly the background, so inactive
-    return SparseGrid("surface", voxel_size, origins[tiles[keep]], phi, background, LEVEL_SET, 0.0)
+    return SparseGrid("surface", voxel_size, origins[keep], phi, background, LEVEL_SET, 0.0)
 
 
 def _empty(voxel_size, method, half_width, with_velocity, attributes, density):
