@@ -366,6 +366,66 @@ def _weights4(kind, fi, fj, fk, gx, gy, gz, gs, inv_h, w00, w01, w10, w11):
 
 
 @njit(cache=True, fastmath=True, inline="always")
+def _weights4_offsets(kind, fi, fj, fk, gx, gy, gz, gs, inv_h, w00, w01, w10, w11, mean):
+    """:func:`_weights4` that also sums the weighted positions into ``mean[voxel, axis]``.
+
+    Fused because the positions are loaded for the weights anyway.
+    """
+    s00 = _F0
+    s01 = _F0
+    s10 = _F0
+    s11 = _F0
+    x00 = y00 = z00 = _F0
+    x01 = y01 = z01 = _F0
+    x10 = y10 = z10 = _F0
+    x11 = y11 = z11 = _F0
+    for p in range(gx.shape[0]):
+        px = gx[p]
+        py = gy[p]
+        pz = gz[p]
+        dx0 = fi - px
+        dx1 = dx0 + _F1
+        dy0 = fj - py
+        dy1 = dy0 + _F1
+        dz = fk - pz
+        dz2 = dz * dz
+        r0 = dx0 * dx0 + dz2
+        r1 = dx1 * dx1 + dz2
+        q0 = dy0 * dy0
+        q1 = dy1 * dy1
+        m = gs[p]
+        a = m * _shape(kind, math.sqrt(r0 + q0) * inv_h)
+        b = m * _shape(kind, math.sqrt(r0 + q1) * inv_h)
+        c = m * _shape(kind, math.sqrt(r1 + q0) * inv_h)
+        d = m * _shape(kind, math.sqrt(r1 + q1) * inv_h)
+        w00[p] = a
+        w01[p] = b
+        w10[p] = c
+        w11[p] = d
+        s00 += a
+        s01 += b
+        s10 += c
+        s11 += d
+        x00 += a * px
+        y00 += a * py
+        z00 += a * pz
+        x01 += b * px
+        y01 += b * py
+        z01 += b * pz
+        x10 += c * px
+        y10 += c * py
+        z10 += c * pz
+        x11 += d * px
+        y11 += d * py
+        z11 += d * pz
+    mean[0, 0], mean[0, 1], mean[0, 2] = x00, y00, z00
+    mean[1, 0], mean[1, 1], mean[1, 2] = x01, y01, z01
+    mean[2, 0], mean[2, 1], mean[2, 2] = x10, y10, z10
+    mean[3, 0], mean[3, 1], mean[3, 2] = x11, y11, z11
+    return s00, s01, s10, s11
+
+
+@njit(cache=True, fastmath=True, inline="always")
 def _dot4(w00, w01, w10, w11, v):
     """Four weighted sums of one per-candidate quantity."""
     a = _F0
@@ -657,9 +717,15 @@ def _gather(
                     w01 = wt[1, lo:hi]
                     w10 = wt[2, lo:hi]
                     w11 = wt[3, lo:hi]
-                    s00, s01, s10, s11 = _weights4(
-                        kind, fi, fj, fk, x, y, z, gs[lo:hi], inv_h, w00, w01, w10, w11
-                    )
+                    m = gs[lo:hi]
+                    if offsets:
+                        s00, s01, s10, s11 = _weights4_offsets(
+                            kind, fi, fj, fk, x, y, z, m, inv_h, w00, w01, w10, w11, mean
+                        )
+                    else:
+                        s00, s01, s10, s11 = _weights4(
+                            kind, fi, fj, fk, x, y, z, m, inv_h, w00, w01, w10, w11
+                        )
                     start = 0
                     if n_vel == 3:
                         vx, vy, vz = gv[0, lo:hi], gv[1, lo:hi], gv[2, lo:hi]
@@ -669,8 +735,6 @@ def _gather(
                         sums[0, a], sums[1, a], sums[2, a], sums[3, a] = _dot4(
                             w00, w01, w10, w11, gv[a, lo:hi]
                         )
-                    if offsets:
-                        _dot4x3(w00, w01, w10, w11, x, y, z, mean, 0)
                     if nearest:
                         n00, n01, n10, n11 = _nearest4(fi, fj, fk, x, y, z)
                     else:
