@@ -46,9 +46,13 @@ continuum the particles sample; ``dp`` is the cube root of the mean volume):
     to ``-rbar``: negative, though no distance until redistanced.  ``rbar`` is
     the mean ``|x - xbar|`` on the continuum boundary of a semi-infinite
     lattice (:func:`flat_face_calibration`; 0.514 dp for Wendland C2 at
-    h = dp, 0.525 dp for the cubic spline).  Isolated particles stay visible
-    as droplets of radius ``rbar``, and the result does not depend on the
-    volumes' scale.
+    h = dp, 0.525 dp for the cubic spline).  Where particles clump (solver
+    output pairs them up), ``xbar`` can stray from ``x`` in the gaps although
+    the colour field is full: where ``phi > 0`` but ``c > 1/2`` the
+    colour field's estimate ``(1/2 - c) / slope`` (:func:`face_slope`, negative
+    there) is used instead, which removed 80-98 % of the bubbles inside the
+    DualSPHysics dam break.  Isolated particles stay visible as droplets of
+    radius ``rbar``.
 ``"colour-field"``
     The ``c = 1/2`` iso-surface, which is the continuum boundary by symmetry.
     Needs correct volumes; isolated particles (``c < 1/2``) vanish.
@@ -59,8 +63,10 @@ continuum the particles sample; ``dp`` is the cube root of the mean volume):
     an OpenVDB user would with an offset filter.  Bumpy at the particle scale.
 
 Measured on the project's tests (voxel = dp/2, h = dp): flat faces within
-0.03 voxel for all three methods, a lattice-filled sphere within 0.1 voxel on
-average; the methods cost about the same (colour-field 5 % less).
+0.03 voxel (0.2 for spheres), a lattice-filled sphere within 0.15 voxel on
+average; the three methods cost about the same.  On real solver output whose
+particles clump, h = dp leaves small bubbles inside the fluid with every
+method; h = 1.25 dp removes them at about 1.9 times the cost.
 
 How it runs
 -----------
@@ -76,7 +82,7 @@ compiled with ``cache=True``.
 from __future__ import annotations
 
 import math
-from functools import lru_cache
+from functools import cache, lru_cache
 
 import numpy as np
 from numba import njit, prange
@@ -300,6 +306,7 @@ _F1 = np.float32(1.0)
 _F2 = np.float32(2.0)
 _HALF = np.float32(0.5)
 _QUARTER = np.float32(0.25)
+_BULK = _HALF  # colour field above which a Zhu-Bridson "outside" is a gap
 _GROUP = 2  # voxel columns are gathered in 2 x 2 groups sharing one candidate list
 
 
@@ -525,6 +532,7 @@ def _finish(
     n_vel,
     method,
     radius,
+    slope,
     cap,
     density,
     phi,
@@ -554,7 +562,12 @@ def _finish(
         ax = i - mean_pos[0] * inv
         ay = j - mean_pos[1] * inv
         az = k - mean_pos[2] * inv
-        phi[t, i, j, k] = math.sqrt(ax * ax + ay * ay + az * az) - radius
+        averaged = math.sqrt(ax * ax + ay * ay + az * az) - radius
+        if averaged > _F0 and s > _BULK:
+            # a gap between clumped particles, where the averaged position strays from x
+            # although the colour field is well inside: inside, as the colour field says
+            averaged = (_HALF - s) / slope
+        phi[t, i, j, k] = averaged
     else:
         phi[t, i, j, k] = math.sqrt(near2) - radius
 
@@ -577,6 +590,7 @@ def _gather(
     kind,
     method,
     radius,
+    slope,
     cap,
     density,
     phi,
@@ -752,6 +766,7 @@ def _gather(
                             n_vel,
                             method,
                             radius,
+                            slope,
                             cap,
                             density,
                             phi,
@@ -809,6 +824,29 @@ def _flat_face(kind, h, radius, samples):
 def _centre_value(kind, h):
     """``W(0, h)``, the kernel's normalisation: both shapes in :func:`_weights` are 1 at q = 0."""
     return kernel(kind, 0.0, h)
+
+
+def face_slope(kernel_name: str, h: float) -> float:
+    """Slope of the colour field across a flat face of a uniform fluid, per unit of length.
+
+    It is the kernel integrated over the plane through its centre,
+    ``2 pi int_0^2h W(r) r dr``, so ``(1/2 - c) / slope`` approximates the
+    signed distance near the surface.  ``h`` is in the unit of the result's
+    reciprocal (voxels in the splatter).
+
+    Examples
+    --------
+    >>> round(face_slope("wendland", 1.0), 4), round(face_slope("cubic", 1.0), 4)
+    (0.75, 0.7)
+    """
+    return _unit_face_slope(kernel_id(kernel_name)) / h
+
+
+@cache
+def _unit_face_slope(kind: int) -> float:
+    r = np.linspace(0.0, SUPPORT, 4001)
+    w = np.array([_centre_value(kind, 1.0) * _shape(kind, np.float32(x)) for x in r])
+    return float(2.0 * math.pi * np.trapz(w * r, r))
 
 
 @lru_cache(maxsize=64)
@@ -948,7 +986,8 @@ def splat_frame(
         Splatting smoothing length (support ``2 h``).  This is a rendering
         choice, not the solver's ``h``: ``h = dp`` keeps the density ripple of a
         particle lattice under 4 % (Wendland) and the footprint at 4 voxels when
-        ``voxel_size = dp / 2``; cost grows as ``(h / voxel_size)^3``.
+        ``voxel_size = dp / 2``; 1.25 dp smooths the clumps of real solver
+        output (no bubbles inside the fluid).  Cost grows as ``(h / voxel_size)^3``.
     volumes : float or ndarray, shape (N,)
         Particle volumes ``m / rho`` (or ``dp^3`` when mass or density are
         missing).
@@ -1091,6 +1130,7 @@ def _splat(
         kind,
         method,
         radius,
+        face_slope(kernel, h_vox),
         cap,
         dens,
         phi,

@@ -228,6 +228,50 @@ def test_flood_fill_through_openvdb_makes_the_centre_negative():
     del accessor, vdb
 
 
+def enclosed_positive_voxels(grid: SparseGrid) -> int:
+    """Band voxels outside the surface but cut off from the outside: bubbles inside the fluid."""
+    values, _ = grid.to_dense()
+    open_ = np.pad(values > 0, 1, constant_values=True)  # stored background counts as open
+    reached = np.zeros_like(open_)
+    reached[[0, -1]] = reached[:, [0, -1]] = reached[:, :, [0, -1]] = True
+    while True:
+        grown = reached.copy()
+        for axis in range(3):
+            grown |= np.roll(reached, 1, axis) | np.roll(reached, -1, axis)
+        grown &= open_
+        if grown.sum() == reached.sum():
+            break
+        reached = grown
+    band = np.pad((values > 0) & (values < 0.999 * grid.background), 1)
+    return int(np.count_nonzero(band & ~reached))
+
+
+def test_real_dam_break_has_no_gaps_inside_where_the_colour_field_is_full(shared_data):
+    """DualSPHysics output pairs particles up (nearest neighbours at 0.56 dp by frame 12)."""
+    from sph2vdb.io import read_particles
+
+    frame = read_particles(shared_data / "dualsphysics/dambreak_v54/particles/PartFluid_0012.vtk")
+    dp = 0.02  # from the case XML
+    common = dict(voxel_size=dp / 2, volumes=frame.arrays["Mass"] / frame.arrays["Rhop"])
+    grids = splat_frame(frame.positions, h=dp, **common)
+    level, fog = grids["surface"], grids["density"]
+    phi_of = {tuple(o): v for o, v in zip(level.origins.tolist(), level.values, strict=True)}
+    outside_in_full = 0
+    for origin, colour in zip(fog.origins.tolist(), fog.values, strict=True):
+        phi = phi_of.get(tuple(origin))
+        if phi is not None:
+            band = (phi > 0) & (phi < 0.999 * level.background)
+            outside_in_full += np.count_nonzero(band & (colour > 0.6))
+    assert outside_in_full == 0  # without the colour-field guard: about 6,800 voxels
+    # bubbles left where even the colour field dips below 1/2 (about 750 voxels without the
+    # guard); a splatting h of 1.25 dp smooths the clumps away
+    assert enclosed_positive_voxels(level) < 300
+    wider = splat_frame(
+        frame.positions, h=1.25 * dp, surface="zhu-bridson", density=False, **common
+    )
+    assert enclosed_positive_voxels(wider["surface"]) == 0
+
+
 # --------------------------------------------------------------------------- fog and averages
 
 
