@@ -27,7 +27,15 @@ import pytest
 from sph2vdb import levelset
 from sph2vdb.grids import FOG_VOLUME, LEVEL_SET, TILE, SparseGrid
 from sph2vdb.kernels import CUBIC_SPLINE, WENDLAND, kernel
-from sph2vdb.splat import SURFACES, _shape, flat_face_calibration, splat_fog, splat_frame
+from sph2vdb.splat import (
+    SURFACES,
+    _shape,
+    _stable_argsort,
+    _voxel_coords,
+    flat_face_calibration,
+    splat_fog,
+    splat_frame,
+)
 
 DP = 0.02
 METHODS = sorted(SURFACES)
@@ -409,6 +417,17 @@ def test_runs_are_identical_and_do_not_depend_on_the_thread_count():
     parallel = run(2)
     assert serial == parallel
     assert serial == run(2)  # and a second run is bit-identical too
+
+
+@pytest.mark.parametrize("scrambled", [False, True])
+def test_binning_sort_is_numpys_stable_sort(scrambled):
+    points, _, _ = box_lattice((80, 70, 60))  # 336,000 particles: the radix path when scrambled
+    rng = np.random.default_rng(11)
+    points = np.vstack([points, [[750.0, -320.0, 90.0]]])
+    if scrambled:
+        points = points[rng.permutation(len(points))]
+    _, keys = _voxel_coords(points.astype(np.float32), 1.0 / (DP / 2))
+    np.testing.assert_array_equal(_stable_argsort(keys), np.argsort(keys, kind="stable"))
 
 
 def test_a_stray_particle_far_away_adds_only_a_few_tiles():
