@@ -18,7 +18,7 @@ Blender).  Not a test: it prints a table.
 
 Usage::
 
-    python benchmarks/bench_convert.py [--sizes 100k,1M,4M] [--quick] [--no-peers]
+    python benchmarks/bench_convert.py [--sizes 100k,1M,4M] [--quick] [--no-peers] [--repeat N]
 """
 
 from __future__ import annotations
@@ -236,6 +236,12 @@ def run_child(tool: str, path: str, out: str) -> dict:
     return {"error": " / ".join(tail) or f"exit {done.returncode}"}
 
 
+def _total(r: dict) -> float:
+    if "error" in r:
+        return float("inf")
+    return sum(r.get(k, 0.0) for k in ("read", "splat", "write"))
+
+
 def row(tool: str, n: int, r: dict) -> str:
     if "error" in r:
         return f"| {tool} | {n:,} | failed: {r['error'][:80]} |||||||"
@@ -243,7 +249,7 @@ def row(tool: str, n: int, r: dict) -> str:
     def cell(key, fmt="{:.2f}"):
         return fmt.format(r[key]) if r.get(key) is not None else "—"
 
-    total = sum(r.get(k, 0.0) for k in ("read", "splat", "write"))
+    total = _total(r)
     rate = r["particles"] / total if total else 0.0
     active = (
         f"{r['active']:,}"
@@ -262,6 +268,9 @@ def main(argv=None) -> int:
     parser.add_argument("--sizes", default="100k,1M,4M", help="comma-separated particle counts")
     parser.add_argument("--quick", action="store_true", help="only 100k particles")
     parser.add_argument("--no-peers", action="store_true", help="only sph2vdb")
+    parser.add_argument(
+        "--repeat", type=int, default=1, help="runs per tool, interleaved; the fastest is shown"
+    )
     parser.add_argument("--child", nargs=3, metavar=("TOOL", "FILE", "OUT"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child:
@@ -269,7 +278,10 @@ def main(argv=None) -> int:
         return 0
     sizes = [100_000] if args.quick else [parse_size(s) for s in args.sizes.split(",")]
     tools = ("sph2vdb",) if args.no_peers else ("sph2vdb",) + PEERS
-    print(f"dp = {DP} m, voxel = {VOXEL} m, h = dp; {os.cpu_count()} cores; seconds per frame")
+    print(
+        f"dp = {DP} m, voxel = {VOXEL} m, h = dp; {os.cpu_count()} cores; seconds per frame; "
+        f"load average {os.getloadavg()[0]:.2f}; fastest of {max(args.repeat, 1)}"
+    )
     print(
         "| tool | particles | read s | splat s | write s | total s | particles/s | peak RSS MB "
         "| active voxels | file MB |"
@@ -279,10 +291,17 @@ def main(argv=None) -> int:
         for n in sizes:
             path = os.path.join(tmp, f"block_{n}.vtk")
             write_partvtk(path, *dam_break_block(n))
+            best = {}
+            for _ in range(max(args.repeat, 1)):  # interleaved, so load spikes hit every tool
+                for tool in tools:
+                    out = os.path.join(tmp, f"{tool}_{n}.vdb")
+                    result = run_child(tool, path, out)
+                    if tool not in best or _total(result) < _total(best[tool]):
+                        best[tool] = result
             for tool in tools:
-                out = os.path.join(tmp, f"{tool}_{n}.vdb")
-                print(row(tool, n, run_child(tool, path, out)), flush=True)
+                print(row(tool, n, best[tool]), flush=True)
             os.remove(path)
+    print(f"load average after the run: {os.getloadavg()[0]:.2f}")
     return 0
 
 
