@@ -361,7 +361,7 @@ _F2 = np.float32(2.0)
 _HALF = np.float32(0.5)
 _QUARTER = np.float32(0.25)
 _BULK = _HALF  # colour field above which a Zhu-Bridson "outside" is a gap
-_GROUP = 2  # voxel columns are gathered in 2 x 2 groups sharing one candidate list
+_GROUP = 2  # 2 x 2 voxel columns share a candidate list; the *4 loops below assume 2
 
 
 # The loops below run from 0 over slices: with a runtime start index Numba's
