@@ -58,7 +58,7 @@ class ParticleFrame:
         return len(self.positions)
 
     def select(self, mask: np.ndarray) -> ParticleFrame:
-        """Return a new frame with only the particles where ``mask`` is true (or at the given indices)."""
+        """A new frame with only the particles where ``mask`` is true (or at given indices)."""
         return ParticleFrame(
             positions=self.positions[mask],
             velocity=None if self.velocity is None else self.velocity[mask],

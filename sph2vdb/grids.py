@@ -61,7 +61,7 @@ class SparseGrid:
         return len(self.origins)
 
     def to_dense(self):
-        """Return ``(array, ijk_min)``: a dense copy covering every tile (for tests and small grids)."""
+        """``(array, ijk_min)``: a dense copy covering every tile (for tests and small grids)."""
         shape_tail = (3,) if self.is_vector else ()
         if len(self.origins) == 0:
             return np.full((0, 0, 0) + shape_tail, self.background, np.float32), np.zeros(3, int)

@@ -15,7 +15,7 @@ def _is_diffuse_ply(path: str) -> bool:
 
 
 def describe(path: str) -> str:
-    """Describe one file: a ``.vdb`` file's grids, a diffuse file's counts, a particle file's arrays."""
+    """Describe a ``.vdb`` file's grids, a diffuse file's counts or a particle file's arrays."""
     if path.lower().endswith(".vdb"):
         return describe_vdb_file(path)
     if _is_diffuse_ply(path):
@@ -53,12 +53,16 @@ def _fmt(value) -> str:
 def describe_particle_file(path: str) -> str:
     frame = read_particles(path, particles="all")
     n = len(frame)
-    lines = [f"{path}: {n:,} particles" + (f", time {frame.time:g} s" if frame.time is not None else "")]
+    lines = [
+        f"{path}: {n:,} particles" + (f", time {frame.time:g} s" if frame.time is not None else "")
+    ]
     if n:
         lo, hi = frame.positions.min(axis=0), frame.positions.max(axis=0)
         lines.append(f"  bounds {np.round(lo, 6).tolist()} .. {np.round(hi, 6).tolist()}")
     if n > 1:
-        lines.append(f"  nearest-neighbour spacing {nearest_neighbour_spacing(frame.positions):.6g}")
+        lines.append(
+            f"  nearest-neighbour spacing {nearest_neighbour_spacing(frame.positions):.6g}"
+        )
     columns = {"velocity": frame.velocity} if frame.velocity is not None else {}
     columns.update(frame.arrays)
     for name, values in columns.items():

@@ -30,8 +30,10 @@ class FrameProgress:
         bar = "#" * filled + "-" * (self.width - filled)
         rate = self.particles / elapsed if elapsed > 0 else 0.0
         left = elapsed / done * (self.total - done) if done else 0.0
-        status = "failed" if getattr(result, "error", None) else (
-            "skipped" if getattr(result, "skipped", False) else "ok"
+        status = (
+            "failed"
+            if getattr(result, "error", None)
+            else ("skipped" if getattr(result, "skipped", False) else "ok")
         )
         line = (
             f"[{done:>{len(str(self.total))}}/{self.total}] {bar} {fraction:4.0%}  "

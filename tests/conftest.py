@@ -12,8 +12,11 @@ SAMPLE = REPO / "samples" / "dambreak_box"
 
 
 def _find_shared_data() -> Path | None:
-    candidates = [os.environ.get("SPH2VDB_SHARED_DATA"), REPO.parent / "shared" / "data",
-                  "/work/shared/data"]
+    candidates = [
+        os.environ.get("SPH2VDB_SHARED_DATA"),
+        REPO.parent / "shared" / "data",
+        "/work/shared/data",
+    ]
     for candidate in candidates:
         if candidate and (Path(candidate) / "dualsphysics").is_dir():
             return Path(candidate)
@@ -22,7 +25,7 @@ def _find_shared_data() -> Path | None:
 
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
-    """The real DualSPHysics / SPlisHSPlasH output the tests read (fails, never skips, when absent)."""
+    """The real DualSPHysics / SPlisHSPlasH output (fails, never skips, when absent)."""
     found = _find_shared_data()
     if found is None:
         pytest.fail(

@@ -1,4 +1,4 @@
-"""Particle file readers: one module a format, all returning a :class:`~sph2vdb.frame.ParticleFrame`."""
+"""Particle file readers: one module a format, each returning a ParticleFrame."""
 
 from __future__ import annotations
 
@@ -40,7 +40,9 @@ def reader_for(path: str | os.PathLike):
     return import_module(f".{module}", __name__)
 
 
-def read_particles(path: str | os.PathLike, *, particles: str = "fluid", **options) -> ParticleFrame:
+def read_particles(
+    path: str | os.PathLike, *, particles: str = "fluid", **options
+) -> ParticleFrame:
     """Read one particle file.
 
     Parameters
