@@ -60,8 +60,9 @@ def time_native(folder: Path, count: int, repeat: int) -> list[float]:
     for _ in range(repeat):
         bpy.ops.wm.read_factory_settings(use_empty=True)
         start = time.perf_counter()
-        bpy.ops.object.volume_import(filepath=str(folder / files[0]["name"]),
-                                     directory=str(folder), files=files)
+        bpy.ops.object.volume_import(
+            filepath=str(folder / files[0]["name"]), directory=str(folder), files=files
+        )
         times.append(time.perf_counter() - start)
     return times
 
@@ -87,8 +88,11 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=200)
     parser.add_argument("--repeat", type=int, default=5)
-    parser.add_argument("--copies", action="store_true",
-                        help="real copies instead of symbolic links (same bytes per file)")
+    parser.add_argument(
+        "--copies",
+        action="store_true",
+        help="real copies instead of symbolic links (same bytes per file)",
+    )
     args = parser.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
         folder = make_many_frames(Path(tmp) / "seq", args.frames, link=not args.copies)
@@ -97,12 +101,15 @@ def main(argv=None) -> int:
         native = time_native(folder, args.frames, args.repeat)
         changes = frame_changes(folder, [0, 1, 57, 123, args.frames - 1])
     kind = "copies" if args.copies else "links to one file"
-    print(f"{args.frames} frames ({kind}), one file {size / 1024:.0f} KiB, "
-          f"{args.repeat} runs each")
-    print(f"import_simulation      median {statistics.median(ours) * 1e3:7.1f} ms"
-          f"  (min {min(ours) * 1e3:.1f}, max {max(ours) * 1e3:.1f})")
-    print(f"object.volume_import   median {statistics.median(native) * 1e3:7.1f} ms"
-          f"  (Blender's own importer, same files)")
+    print(f"{args.frames} frames ({kind}), one file {size / 1024:.0f} KiB, {args.repeat} runs each")
+    print(
+        f"import_simulation      median {statistics.median(ours) * 1e3:7.1f} ms"
+        f"  (min {min(ours) * 1e3:.1f}, max {max(ours) * 1e3:.1f})"
+    )
+    print(
+        f"object.volume_import   median {statistics.median(native) * 1e3:7.1f} ms"
+        f"  (Blender's own importer, same files)"
+    )
     for frame, elapsed, read in changes:
         detail = "" if read is None else f", read {read / 1024:.0f} KiB ({read / size:.2f} files)"
         print(f"frame change to {frame:4d}: {elapsed * 1e3:6.1f} ms{detail}")

@@ -33,8 +33,11 @@ _FRAME_TIME = re.compile(r"rendered in ([\d.]+) s")
 
 def converted_sample(folder: Path) -> Path:
     """Convert the bundled sample into ``folder`` (untimed)."""
-    done = subprocess.run([sys.executable, "-m", "sph2vdb.cli", "convert", str(SAMPLE), "-o",
-                           str(folder)], capture_output=True, text=True)
+    done = subprocess.run(
+        [sys.executable, "-m", "sph2vdb.cli", "convert", str(SAMPLE), "-o", str(folder)],
+        capture_output=True,
+        text=True,
+    )
     if done.returncode != 0:
         raise SystemExit(f"bench_render: convert failed: {done.stderr.strip()}")
     return folder
@@ -49,8 +52,13 @@ def time_preview(vdb_dir: Path, png: Path, size, samples: int) -> tuple[float, f
     # The same job render_preview builds, run with a progress hook to read the frame time.
     frames = list_vdb_frames(vdb_dir)
     number = frames[len(frames) // 2]["number"]
-    job = render_job(vdb_dir, png.parent, frames=FrameRange(number, number + 1),
-                     samples=samples, resolution=tuple(size))
+    job = render_job(
+        vdb_dir,
+        png.parent,
+        frames=FrameRange(number, number + 1),
+        samples=samples,
+        resolution=tuple(size),
+    )
     job["output"]["still"] = str(png)
     lines = []
     started = time.perf_counter()
@@ -82,18 +90,23 @@ def main(argv=None) -> int:
         vdb_dir = args.vdb or converted_sample(Path(tmp) / "sample")
         walls, frames = [], []
         for index in range(args.repeat):
-            wall, frame = time_preview(vdb_dir, Path(tmp) / f"preview_{index}.png", size,
-                                       args.samples)
+            wall, frame = time_preview(
+                vdb_dir, Path(tmp) / f"preview_{index}.png", size, args.samples
+            )
             walls.append(wall)
             frames.append(frame)
         floor = min(time_bpy_import() for _ in range(args.repeat))
     wall, frame = statistics.median(walls), statistics.median(frames)
-    print(f"preview of the sample, {size[0]}x{size[1]}, {args.samples} samples, Cycles CPU, "
-          f"median of {args.repeat}:")
+    print(
+        f"preview of the sample, {size[0]}x{size[1]}, {args.samples} samples, Cycles CPU, "
+        f"median of {args.repeat}:"
+    )
     print(f"  total         {wall:6.2f} s  (min {min(walls):.2f}, max {max(walls):.2f})")
     print(f"  frame         {frame:6.2f} s  (.vdb read, surface meshed, Cycles, denoise, PNG)")
-    print(f"  start-up      {wall - frame:6.2f} s  (python + import bpy alone: {floor:.2f} s; "
-          "then the import)")
+    print(
+        f"  start-up      {wall - frame:6.2f} s  (python + import bpy alone: {floor:.2f} s; "
+        "then the import)"
+    )
     return 0
 
 
