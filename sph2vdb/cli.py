@@ -47,6 +47,9 @@ def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
                       "else nearest-neighbour distance of the first frame)")
     grid.add_argument("--voxel-size", type=_positive_float,
                       help="voxel edge in m (default: dp/2)")
+    grid.add_argument("--velocity-voxel", dest="velocity_voxel_size", type=_positive_float,
+                      help="voxel edge of the velocity grid in m (default: 2 x the voxel size; "
+                      "give the voxel size for full resolution)")
     grid.add_argument("--smoothing-length", "--h", dest="smoothing_length", type=_positive_float,
                       help="splatting kernel h in m, support 2h (default: dp)")
     grid.add_argument("--radius", dest="particle_radius", type=_positive_float,
@@ -93,8 +96,8 @@ def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 _SETTING_OPTIONS = (
-    "dp", "voxel_size", "smoothing_length", "particle_radius", "kernel", "surface", "half_width",
-    "smoothing", "attributes", "velocity", "particles", "half", "name",
+    "dp", "voxel_size", "velocity_voxel_size", "smoothing_length", "particle_radius", "kernel",
+    "surface", "half_width", "smoothing", "attributes", "velocity", "particles", "half", "name",
 )
 
 

@@ -110,6 +110,7 @@ def grids_for_frame(frame: ParticleFrame, settings: ConvertSettings):
         half_width=settings.half_width,
         smoothing=settings.smoothing,
         particle_radius=settings.particle_radius,
+        velocity_voxel_size=settings.velocity_voxel_size,
     )
     return list(grids.values()), notes
 
@@ -135,6 +136,7 @@ def convert_frame(
         result.particles = len(frame)
         result.time = frame_time(frame, frame_file.number)
         grids, result.warnings = grids_for_frame(frame, settings)
+        del frame  # the particles are done with: free them before the grids are copied
         metadata = {
             "frame": frame_file.number,
             "time": result.time,
@@ -143,7 +145,7 @@ def convert_frame(
             "h": settings.smoothing_length,
             "units": "m",
         }
-        write_vdb(target, grids, metadata, half=settings.half)
+        write_vdb(target, grids, metadata, half=settings.half, release=True)
     except Sph2VdbError as exc:
         result.error = str(exc)
         result.file = None

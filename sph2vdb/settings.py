@@ -28,6 +28,10 @@ class ConvertSettings:
         nearest-neighbour distance in the first frame).
     voxel_size : float or None
         Voxel edge in metres; default dp / 2.
+    velocity_voxel_size : float or None
+        Voxel edge of the velocity grid in metres; default 2 x voxel_size.
+        Motion blur needs no finer velocity, and the grid is then 8 times
+        smaller to store and write; set it to voxel_size for the full lattice.
     smoothing_length : float or None
         Splatting kernel h in metres (support 2 h); default dp.  This is a
         rendering setting, not the solver's h, which is much larger.
@@ -55,6 +59,7 @@ class ConvertSettings:
 
     dp: float | None = None
     voxel_size: float | None = None
+    velocity_voxel_size: float | None = None
     smoothing_length: float | None = None
     particle_radius: float | None = None
     kernel: str = "wendland"
@@ -71,12 +76,15 @@ class ConvertSettings:
     def validate(self) -> None:
         """Raise ValueError for settings that cannot work."""
         if self.surface not in SURFACE_METHODS:
-            raise ValueError(f"surface method must be one of {SURFACE_METHODS}, not {self.surface!r}")
+            raise ValueError(
+                f"surface method must be one of {SURFACE_METHODS}, not {self.surface!r}"
+            )
         if self.velocity not in VELOCITY_MODES:
             raise ValueError(f"velocity must be one of {VELOCITY_MODES}, not {self.velocity!r}")
         if self.kernel not in ("wendland", "cubic"):
             raise ValueError(f"kernel must be 'wendland' or 'cubic', not {self.kernel!r}")
-        for name in ("dp", "voxel_size", "smoothing_length", "particle_radius"):
+        for name in ("dp", "voxel_size", "velocity_voxel_size", "smoothing_length",
+                     "particle_radius"):
             value = getattr(self, name)
             if value is not None and not value > 0:
                 raise ValueError(f"{name} must be positive, not {value}")
@@ -93,9 +101,13 @@ class ConvertSettings:
             try:
                 out.dp, out.dp_source = particle_spacing(first)
             except ValueError as exc:
-                raise InputError(first.source, f"cannot estimate the particle spacing: {exc}") from exc
+                raise InputError(
+                    first.source, f"cannot estimate the particle spacing: {exc}"
+                ) from exc
         if out.voxel_size is None:
             out.voxel_size = out.dp / 2.0
+        if out.velocity_voxel_size is None:
+            out.velocity_voxel_size = 2.0 * out.voxel_size
         if out.smoothing_length is None:
             out.smoothing_length = out.dp
         return out
@@ -119,7 +131,7 @@ class ConvertSettings:
 
 
 def load_config(path: str) -> dict:
-    """Read a TOML config file; keys are ConvertSettings fields (dashes allowed), under [convert] or top level."""
+    """Read a TOML file of ConvertSettings fields (dashes allowed), [convert] or top level."""
     try:
         with open(path, "rb") as handle:
             data = tomllib.load(handle)

@@ -551,6 +551,21 @@ def _dot4x3(w00, w01, w10, w11, u, v, w, a, col):
 
 
 @njit(cache=True, fastmath=True, inline="always")
+def _dot1x3(w, u, v, x, a):
+    """One voxel's weighted sums of three per-candidate quantities, into ``a[0, 0:3]``."""
+    s0 = _F0
+    s1 = _F0
+    s2 = _F0
+    for p in range(u.shape[0]):
+        s0 += w[p] * u[p]
+        s1 += w[p] * v[p]
+        s2 += w[p] * x[p]
+    a[0, 0] = s0
+    a[0, 1] = s1
+    a[0, 2] = s2
+
+
+@njit(cache=True, fastmath=True, inline="always")
 def _nearest4(fi, fj, fk, gx, gy, gz):
     """Squared distance from each of the 2 x 2 voxels to its nearest candidate."""
     inf = np.float32(np.inf)
@@ -584,6 +599,8 @@ def _finish(
     mean_pos,
     near2,
     n_vel,
+    stride,
+    write_vel,
     method,
     radius,
     slope,
@@ -596,14 +613,16 @@ def _finish(
     """Write one voxel from its weight sum ``s`` and weighted sums of the quantities.
 
     Tiles beyond the fog arrays (``t >= len(density)``) lie outside every
-    support and only carry level-set values.
+    support and only carry level-set values.  The velocity is written only when
+    ``write_vel`` (voxels on the velocity lattice), at ``(i, j, k) // stride``.
     """
     inv = _F1 / s if s > _F0 else _F0
     if t < density.shape[0]:
         density[t, i, j, k] = s
         for a in range(sums.shape[0]):
             if a < n_vel:
-                vel_out[t, i, j, k, a] = sums[a] * inv
+                if write_vel:
+                    vel_out[t, i // stride, j // stride, k // stride, a] = sums[a] * inv
             else:
                 attr_out[a - n_vel, t, i, j, k] = sums[a] * inv
     if method < 0:
@@ -639,6 +658,7 @@ def _gather(
     volume,
     norm,
     velocity,
+    stride,
     attrs,
     h,
     kind,
@@ -659,8 +679,11 @@ def _gather(
     caller's arrays: ``volume`` (N,) or (1,) for all, ``velocity`` (N, 3) or
     (0, 3), ``attrs`` (N, m).  ``norm`` is the kernel's ``W(0, h)`` over the
     voxel volume.  Writes ``density`` (T, 8, 8, 8), ``phi`` (raw level set, or
-    empty when ``method`` < 0), ``vel_out`` (T, 8, 8, 8, 3) or empty, and
-    ``attr_out`` (m, T, 8, 8, 8).
+    empty when ``method`` < 0), ``vel_out`` (T, 8 / stride, 8 / stride,
+    8 / stride, 3) or empty, and ``attr_out`` (m, T, 8, 8, 8).  The velocity
+    is the Shepard average at the voxels whose indices are multiples of
+    ``stride`` (1, 2, 4 or 8): the points of the coarser lattice of voxel
+    ``stride`` voxels, from the weights computed anyway.
 
     Each tile gathers the particles within the support of its voxels, bucketed
     by voxel slab along z; each 2 x 2 group of voxel columns keeps those within
@@ -795,9 +818,16 @@ def _gather(
                             kind, fi, fj, fk, x, y, z, m, inv_h, w00, w01, w10, w11
                         )
                     start = 0
+                    on_lattice = True  # voxel (gi, gj, k) lies on the velocity lattice
                     if n_vel == 3:
                         vx, vy, vz = gv[0, lo:hi], gv[1, lo:hi], gv[2, lo:hi]
-                        _dot4x3(w00, w01, w10, w11, vx, vy, vz, sums, 0)
+                        if stride == 1:
+                            _dot4x3(w00, w01, w10, w11, vx, vy, vz, sums, 0)
+                        else:  # only (gi, gj, k) can be on it: stride is even
+                            on_lattice = (gi % stride == 0) and (gj % stride == 0)
+                            on_lattice = on_lattice and k % stride == 0
+                            if on_lattice:
+                                _dot1x3(w00, vx, vy, vz, sums)
                         start = 3
                     for a in range(start, n_val):
                         sums[0, a], sums[1, a], sums[2, a], sums[3, a] = _dot4(
@@ -818,6 +848,8 @@ def _gather(
                             mean[v],
                             n_,
                             n_vel,
+                            stride,
+                            on_lattice and (stride == 1 or v == 0),
                             method,
                             radius,
                             slope,
@@ -1027,6 +1059,7 @@ def splat_frame(
     smoothing: int = 0,
     particle_radius: float | None = None,
     density: bool = True,
+    velocity_voxel_size: float | None = None,
 ) -> dict[str, SparseGrid]:
     """Splat one particle frame into surface, density, velocity and attribute grids.
 
@@ -1065,6 +1098,13 @@ def splat_frame(
         :func:`flat_face_calibration`).  Ignored by ``"colour-field"``.
     density : bool
         Also return the ``density`` fog grid.
+    velocity_voxel_size : float, optional
+        Voxel edge of the ``velocity`` grid (default ``voxel_size``), on its own
+        world-anchored lattice: voxel ``(i, j, k)`` at ``(i, j, k) *
+        velocity_voxel_size``.  At 2, 4 or 8 times ``voxel_size`` it is the
+        Shepard average at every 2nd (4th, 8th) voxel of the gather, at almost
+        no cost (a coarse velocity grid is 8 times smaller to store and
+        write); other sizes take a gather of their own.
 
     Returns
     -------
@@ -1094,6 +1134,7 @@ def splat_frame(
         smoothing=smoothing,
         particle_radius=particle_radius,
         density=density,
+        velocity_voxel_size=velocity_voxel_size,
     )
 
 
@@ -1111,6 +1152,7 @@ def _splat(
     smoothing,
     particle_radius,
     density,
+    velocity_voxel_size=None,
 ):
     _check_common(voxel_size, h)
     n = len(positions)
@@ -1149,8 +1191,30 @@ def _splat(
     cap = float(half_width) + max(shift, 0.0)
 
     velocity = None if velocity is None else np.asarray(velocity, np.float32).reshape(n, 3)
+    stride, velocity_voxel = _velocity_lattice(voxel_size, velocity_voxel_size)
     if n == 0:
-        return _empty(voxel_size, method, half_width, velocity is not None, attributes, density)
+        with_velocity = velocity is not None
+        return _empty(
+            voxel_size, method, half_width, with_velocity, attributes, density, velocity_voxel
+        )
+    apart = None
+    if velocity is not None and stride == 0:  # not a lattice of this gather: a gather of its own
+        apart = _splat(
+            positions,
+            volumes,
+            voxel_size=velocity_voxel,
+            h=h,
+            kernel=kernel,
+            velocity=velocity,
+            attributes=None,
+            surface=None,
+            half_width=0,
+            smoothing=0,
+            particle_radius=None,
+            density=False,
+        )["velocity"]
+        velocity = None
+        stride = 1
 
     order, u, ranges, coords, table, ring, n_near = _layout(positions, voxel_size, pad, support)
     t = len(coords)
@@ -1165,7 +1229,8 @@ def _splat(
     # fog arrays hold the kernel-reached tiles only; the level set holds them all
     dens = np.empty((n_near, TILE, TILE, TILE), np.float32)
     phi = np.empty((t if method >= 0 else 0, TILE, TILE, TILE), np.float32)
-    vel_out = np.empty((n_near if velocity is not None else 0, TILE, TILE, TILE, 3), np.float32)
+    side = TILE // stride
+    vel_out = np.empty((n_near if velocity is not None else 0, side, side, side, 3), np.float32)
     attr_out = np.empty((len(names), n_near, TILE, TILE, TILE), np.float32)
     _gather(
         coords,
@@ -1179,6 +1244,7 @@ def _splat(
         vol,
         norm,
         vel_in,
+        stride,
         attrs,
         h_vox,
         kind,
@@ -1206,10 +1272,49 @@ def _splat(
     if density:
         grids["density"] = SparseGrid("density", voxel_size, near, dens, 0.0, FOG_VOLUME)
     if velocity is not None:
-        grids["velocity"] = SparseGrid("velocity", voxel_size, near, vel_out, 0.0, UNKNOWN)
+        if stride > 1:
+            near, vel_out = _coarse_tiles(near, vel_out, stride)
+        grids["velocity"] = SparseGrid("velocity", velocity_voxel, near, vel_out, 0.0, UNKNOWN)
+    elif apart is not None:
+        grids["velocity"] = apart
     for a, key in enumerate(names):
         grids[key] = SparseGrid(key, voxel_size, near, attr_out[a])
     return grids
+
+
+def _velocity_lattice(voxel_size, velocity_voxel_size):
+    """``(stride, voxel)`` of the velocity lattice.
+
+    ``stride`` is 1, 2, 4 or 8 when the velocity voxel is that many gather
+    voxels (within 1e-6), and 0 when it needs a gather of its own.
+    """
+    if velocity_voxel_size is None:
+        return 1, voxel_size
+    if not velocity_voxel_size > 0:
+        raise ValueError("velocity_voxel_size must be positive")
+    ratio = velocity_voxel_size / voxel_size
+    stride = int(round(ratio))
+    if stride in (1, 2, 4, 8) and abs(ratio - stride) < 1e-6 * stride:
+        return stride, voxel_size * stride
+    return 0, float(velocity_voxel_size)
+
+
+def _coarse_tiles(origins, blocks, stride):
+    """Tiles of the coarse lattice from the ``(8 / stride)^3`` blocks of the fine tiles.
+
+    ``origins`` are the fine tiles' index origins; each fine tile's block holds
+    the coarse voxels ``origin / stride + (0 .. 8 / stride - 1)``, so ``stride^3``
+    fine tiles make one coarse tile.  Voxels no block covers are 0 (background).
+    """
+    side = TILE // stride
+    start = origins // stride  # coarse index of each block's first voxel
+    tile = (start // TILE) * TILE
+    keys, which = np.unique(levelset.tile_keys(tile // TILE), return_inverse=True)
+    slot = (start - tile) // side  # the block's place in its coarse tile, 0 .. stride - 1
+    values = np.zeros((len(keys), stride, side, stride, side, stride, side, 3), np.float32)
+    values[which.reshape(-1), slot[:, 0], :, slot[:, 1], :, slot[:, 2]] = blocks
+    coarse = levelset.decode_keys(keys) * TILE
+    return coarse, values.reshape(len(keys), TILE, TILE, TILE, 3)
 
 
 def _surface(phi0, table, origins, voxel_size, half_width, cap, shift, smoothing):
@@ -1233,7 +1338,7 @@ def _surface(phi0, table, origins, voxel_size, half_width, cap, shift, smoothing
     return SparseGrid("surface", voxel_size, origins[keep], phi, background, LEVEL_SET, 0.0)
 
 
-def _empty(voxel_size, method, half_width, with_velocity, attributes, density):
+def _empty(voxel_size, method, half_width, with_velocity, attributes, density, velocity_voxel):
     """Grids of an empty frame: the same names, no tiles."""
     origins = np.zeros((0, 3), np.int64)
     scalar = np.zeros((0, TILE, TILE, TILE), np.float32)
@@ -1246,7 +1351,7 @@ def _empty(voxel_size, method, half_width, with_velocity, attributes, density):
         grids["density"] = SparseGrid("density", voxel_size, origins, fog, 0.0, FOG_VOLUME)
     if with_velocity:
         vector = np.zeros((0, TILE, TILE, TILE, 3), np.float32)
-        grids["velocity"] = SparseGrid("velocity", voxel_size, origins, vector)
+        grids["velocity"] = SparseGrid("velocity", velocity_voxel, origins, vector)
     for key in attributes:
         grids[key] = SparseGrid(key, voxel_size, origins, scalar.copy())
     return grids

@@ -18,7 +18,7 @@ import numpy as np
 
 from . import __version__
 from .errors import InputError, OutputError, Sph2VdbError
-from .grids import FOG_VOLUME, LEVEL_SET, SparseGrid
+from .grids import FOG_VOLUME, LEVEL_SET, TILE, SparseGrid
 
 INSTALL_HINT = "OpenVDB's Python module was not found: install it with 'pip install bpy==5.0.1'"
 CREATOR = f"sph2vdb {__version__}"  # never "Houdini...": Blender would rotate the file as Y-up
@@ -75,7 +75,7 @@ def load_openvdb():
 
 
 def _metadata_value(value):
-    """OpenVDB metadata takes bool, int, float, str and 3-tuples; everything else becomes a string."""
+    """OpenVDB metadata takes bool, int, float, str and 3-tuples; anything else becomes a string."""
     if isinstance(value, (bool, int, float, str)):
         return value
     if isinstance(value, np.generic):
@@ -85,7 +85,49 @@ def _metadata_value(value):
     return str(value)
 
 
-def to_openvdb(grid: SparseGrid, *, half: bool = False, metadata: dict | None = None):
+# Tiles are copied in blocks of up to _BLOCK^3 tiles (64^3 voxels, 1 MB of floats): one
+# copyFromArray of a block costs about a quarter of copying its tiles one call each (each call
+# carries some 10 us of set-up, as much as copying the 512 voxels), so blocks that are at least
+# _FILL full of tiles are copied at once, with the missing tiles at the background (inactive).
+_BLOCK = 8
+_FILL = 0.5
+
+
+def _copy_tiles(out, grid: SparseGrid, tolerance) -> None:
+    """Copy the tiles of ``grid`` into the OpenVDB grid ``out`` (see :data:`_BLOCK`)."""
+    values = np.ascontiguousarray(grid.values, dtype=np.float32)
+    origins = np.asarray(grid.origins, np.int64)
+    if len(origins) == 0:
+        return
+    tail = values.shape[4:]
+    background = np.float32(grid.background)
+    # tiles entirely at the background add nothing (they would be pruned)
+    differs = (values != background).reshape(len(values), -1).any(axis=1)
+    if not differs.all():
+        values, origins = values[differs], origins[differs]
+    tiles = origins // TILE
+    block = tiles // _BLOCK
+    key = (block - block.min(axis=0)) @ np.array([1 << 42, 1 << 21, 1], np.int64)
+    order = np.argsort(key, kind="stable")
+    starts = np.flatnonzero(np.r_[True, key[order][1:] != key[order][:-1], True])
+    for a, b in zip(starts[:-1], starts[1:], strict=True):
+        members = order[a:b]
+        lo = tiles[members].min(axis=0)
+        span = tiles[members].max(axis=0) - lo + 1
+        if len(members) == 1 or len(members) < _FILL * span.prod():
+            for t in members.tolist():
+                out.copyFromArray(values[t], ijk=tuple(origins[t].tolist()), tolerance=tolerance)
+            continue
+        dense = np.full((span[0], TILE, span[1], TILE, span[2], TILE) + tail, background)
+        at = tiles[members] - lo
+        dense[at[:, 0], :, at[:, 1], :, at[:, 2]] = values[members]
+        dense = dense.reshape((span[0] * TILE, span[1] * TILE, span[2] * TILE) + tail)
+        out.copyFromArray(dense, ijk=tuple((lo * TILE).tolist()), tolerance=tolerance)
+
+
+def to_openvdb(
+    grid: SparseGrid, *, half: bool = False, metadata: dict | None = None, release: bool = False
+):
     """Build an OpenVDB grid from a :class:`~sph2vdb.grids.SparseGrid`.
 
     Level sets get ``signedFloodFill`` so that inactive voxels inside the band
@@ -98,6 +140,9 @@ def to_openvdb(grid: SparseGrid, *, half: bool = False, metadata: dict | None = 
         Store floating-point values as 16-bit halves in the file.
     metadata : dict, optional
         Extra metadata for this grid (frame, time, ...).
+    release : bool
+        Empty ``grid`` (no tiles) once its values are copied, so that its
+        arrays can be freed while the OpenVDB grid lives on.
     """
     vdb = load_openvdb()
     if grid.is_vector:
@@ -113,9 +158,10 @@ def to_openvdb(grid: SparseGrid, *, half: bool = False, metadata: dict | None = 
         out.gridClass = vdb.GridClass.LEVEL_SET
     elif grid.grid_class == FOG_VOLUME:
         out.gridClass = vdb.GridClass.FOG_VOLUME
-    values = np.ascontiguousarray(grid.values, dtype=np.float32)
-    for origin, tile in zip(grid.origins.tolist(), values, strict=True):
-        out.copyFromArray(tile, ijk=tuple(origin), tolerance=tolerance)
+    _copy_tiles(out, grid, tolerance)
+    if release:
+        grid.origins = grid.origins[:0].copy()
+        grid.values = grid.values[:0].copy()
     if grid.grid_class == LEVEL_SET:
         out.signedFloodFill()
     out.prune(tolerance)
@@ -148,6 +194,7 @@ def write_vdb(
     metadata: dict | None = None,
     *,
     half: bool = False,
+    release: bool = False,
 ) -> None:
     """Write grids to one ``.vdb`` file atomically (temporary file, then rename).
 
@@ -160,6 +207,11 @@ def write_vdb(
         Metadata set on every grid and on the file (frame, time, source, dp, h ...).
     half : bool
         Store float values as 16-bit halves.
+    release : bool
+        Empty every SparseGrid (no tiles left) as soon as its OpenVDB grid is
+        built, so that its arrays are freed before the next grid is built and
+        the file written (peak memory holds one copy of the grids, not two).
+        For callers that have no further use for them.
 
     Raises
     ------
@@ -168,7 +220,7 @@ def write_vdb(
     """
     path = os.fspath(path)
     metadata = {k: v for k, v in (metadata or {}).items() if v is not None}
-    vdb_grids = [to_openvdb(g, half=half, metadata=metadata) for g in grids]
+    vdb_grids = [to_openvdb(g, half=half, metadata=metadata, release=release) for g in grids]
     file_metadata = {k: _metadata_value(v) for k, v in metadata.items()}
     file_metadata["creator"] = CREATOR
     try:

@@ -345,6 +345,78 @@ def test_velocity_and_attributes_reproduce_uniform_rotating_and_linear_fields(ke
     assert np.all(velocity[~covered] == 0)
 
 
+def trilinear(grid: SparseGrid, points: np.ndarray):
+    """Trilinear samples of a vector grid at world points, and whether all 8 corners are stored."""
+    values, lo = grid.to_dense()
+    u = points / grid.voxel_size - lo
+    base = np.floor(u).astype(int)
+    f = u - base
+    out = np.zeros((len(points), 3))
+    covered = np.ones(len(points), bool)
+    for corner in np.ndindex(2, 2, 2):
+        weight = np.prod(np.where(corner, f, 1 - f), axis=1)
+        v = values[tuple((base + corner).T)]
+        covered &= np.any(v != 0, axis=-1)
+        out += weight[:, None] * v
+    return out, covered
+
+
+@pytest.mark.parametrize("kernel_name", KERNELS)
+def test_velocity_on_a_coarser_lattice_reproduces_a_rotation_and_has_its_own_voxel(
+    kernel_name, tmp_path
+):
+    from sph2vdb.vdb import load_openvdb, write_vdb
+
+    points, lo, hi = box_lattice()
+    centre = points.mean(axis=0)
+    omega = np.array([0.3, -0.5, 2.0])
+    spin = np.cross(omega, points - centre)
+    voxel = DP / 2
+    common = dict(voxel_size=voxel, h=DP, volumes=DP**3, kernel=kernel_name, velocity=spin)
+    grids = splat_frame(points, velocity_voxel_size=2 * voxel, **common)
+    coarse = grids["velocity"]
+    assert coarse.is_vector and coarse.voxel_size == pytest.approx(2 * voxel)
+    assert np.all(coarse.origins % TILE == 0)
+    assert grids["density"].voxel_size == pytest.approx(voxel)
+
+    # inside: the rigid rotation within 0.5 % of the top speed, as on the full lattice
+    velocity, where = voxel_centres(coarse)  # voxel (i, j, k) at (i, j, k) * 2 voxel
+    inner = box_depth(where, lo, hi) > 2 * DP + DP / 2
+    assert inner.sum() > 300
+    exact = np.cross(omega, where - centre)
+    speed = np.linalg.norm(exact[inner], axis=-1).max()
+    assert np.linalg.norm(velocity - exact, axis=-1)[inner].max() < 0.005 * speed
+    # the same Shepard averages as the full lattice at the points the two share
+    fine, fine_lo = splat_frame(points, **common)["velocity"].to_dense()
+    stored = np.argwhere(np.any(velocity != 0, axis=-1))
+    same = fine[tuple((2 * (stored + coarse.to_dense()[1]) - fine_lo).T)]
+    assert np.abs(velocity[tuple(stored.T)] - same).max() < 1e-5 * speed
+    # it covers the band: sampled at the surface as Blender's Sample Grid does, every crossing
+    # has all 8 corners stored; the error there is the Shepard average's own bias at a free
+    # surface (5 % of the top speed there on the full lattice, 6 % here)
+    on_surface = crossings(grids["surface"])
+    sampled, covered = trilinear(coarse, on_surface)
+    assert len(on_surface) > 3000 and covered.all()
+    there = np.cross(omega, on_surface - centre)
+    error = np.linalg.norm(sampled - there, axis=1)
+    assert error.max() < 0.07 * np.linalg.norm(there, axis=1).max()
+
+    # written and read back, the grid keeps its voxel size, lattice and values
+    path = tmp_path / "coarse.vdb"
+    write_vdb(path, list(grids.values()), {"frame": 1})
+    vdb = load_openvdb()
+    read = {g.name: g for g in vdb.readAll(str(path))[0]}
+    assert read["velocity"].transform.voxelSize()[0] == pytest.approx(2 * voxel)
+    assert read["density"].transform.voxelSize()[0] == pytest.approx(voxel)
+    assert read["velocity"].transform.indexToWorld((3, 0, 0))[0] == pytest.approx(6 * voxel)
+    assert read["velocity"].activeVoxelCount() == len(stored)
+    accessor = read["velocity"].getAccessor()
+    for index in stored[:: max(len(stored) // 50, 1)]:
+        ijk = tuple(int(v) for v in index + coarse.to_dense()[1])
+        assert accessor.getValue(ijk) == pytest.approx(tuple(velocity[tuple(index)]), abs=1e-6)
+    del accessor, read
+
+
 # --------------------------------------------------------------------------- lattice, determinism
 
 
