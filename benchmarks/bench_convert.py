@@ -4,9 +4,13 @@ For each size a dam-break-like block (a jittered cubic lattice, dp = 0.01 m, twi
 as long as it is wide and high) is written once as a DualSPHysics-style legacy
 VTK file.  Then, each in its own subprocess so that peak memory is per tool:
 
-- ``sph2vdb``: read the file, splat ``surface`` (level set), ``density`` and
-  ``velocity`` at voxel = dp/2 with h = dp, release the particles, write the
-  ``.vdb`` with :func:`sph2vdb.vdb.write_vdb`;
+- ``sph2vdb``: read the file, splat ``surface`` (level set) and ``density`` at
+  voxel = dp/2 and ``velocity`` at voxel = dp (the converter's default) with
+  h = dp, release the particles, write the ``.vdb`` with
+  :func:`sph2vdb.vdb.write_vdb` (releasing each grid's tiles once copied, as
+  the converter does);
+- ``sph2vdb-fullvel``: the same with ``velocity`` at voxel = dp/2 too
+  (``--velocity-voxel`` equal to the voxel size);
 - Blender 5.0 Geometry Nodes "Points to SDF Grid" (radius dp, voxel dp/2) and
   "Grid to Mesh", run headless through ``bpy``;
 - Blender 5.0 Geometry Nodes "Points to Volume" (radius dp, voxel dp/2);
@@ -37,6 +41,7 @@ import numpy as np
 DP = 0.01
 VOXEL = DP / 2
 PEERS = ("blender-sdf", "blender-volume", "splashsurf")
+OURS = ("sph2vdb", "sph2vdb-fullvel")
 
 
 # --------------------------------------------------------------------------- data
@@ -92,7 +97,7 @@ def _peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # kB on Linux
 
 
-def run_sph2vdb(path: str, out: str) -> dict:
+def run_sph2vdb(path: str, out: str, velocity_voxel: float = 2 * VOXEL) -> dict:
     from sph2vdb.io import read_particles
     from sph2vdb.spacing import particle_volumes
     from sph2vdb.splat import splat_frame
@@ -101,7 +106,14 @@ def run_sph2vdb(path: str, out: str) -> dict:
     load_openvdb()
     # load the compiled kernels from Numba's cache before timing
     warm = np.random.default_rng(1).uniform(0, 0.1, (2000, 3)).astype(np.float32)
-    splat_frame(warm, voxel_size=VOXEL, h=DP, volumes=DP**3, velocity=warm)
+    splat_frame(
+        warm,
+        voxel_size=VOXEL,
+        h=DP,
+        volumes=DP**3,
+        velocity=warm,
+        velocity_voxel_size=velocity_voxel,
+    )
 
     t0 = time.perf_counter()
     frame = read_particles(path)
@@ -112,13 +124,14 @@ def run_sph2vdb(path: str, out: str) -> dict:
         h=DP,
         volumes=particle_volumes(frame, DP),
         velocity=frame.velocity,
+        velocity_voxel_size=velocity_voxel,
     )
     t2 = time.perf_counter()
     particles = len(frame)
     del frame  # a frame loop has no use for the particles once splatted
     active = {name: _active_voxels(g) for name, g in grids.items()}
     t3 = time.perf_counter()
-    write_vdb(out, list(grids.values()), {"frame": 0})
+    write_vdb(out, list(grids.values()), {"frame": 0}, release=True)
     t4 = time.perf_counter()
     return {
         "read": t1 - t0,
@@ -209,6 +222,8 @@ def run_splashsurf(path: str) -> dict:
 def child(tool: str, path: str, out: str) -> None:
     if tool == "sph2vdb":
         result = run_sph2vdb(path, out)
+    elif tool == "sph2vdb-fullvel":
+        result = run_sph2vdb(path, out, velocity_voxel=VOXEL)
     elif tool == "splashsurf":
         result = run_splashsurf(path)
     else:
@@ -277,7 +292,7 @@ def main(argv=None) -> int:
         child(*args.child)
         return 0
     sizes = [100_000] if args.quick else [parse_size(s) for s in args.sizes.split(",")]
-    tools = ("sph2vdb",) if args.no_peers else ("sph2vdb",) + PEERS
+    tools = OURS if args.no_peers else OURS + PEERS
     print(
         f"dp = {DP} m, voxel = {VOXEL} m, h = dp; {os.cpu_count()} cores; seconds per frame; "
         f"load average {os.getloadavg()[0]:.2f}; fastest of {max(args.repeat, 1)}"
