@@ -366,23 +366,159 @@ def _read_obj(path: str) -> list[tuple[str, list, list]]:
 
 
 def boundary_material(name: str = "SPH2VDB Boundary"):
-    """A plain light-grey material for tank walls and obstacles."""
+    """A light concrete-grey material for obstacles (and tank walls shown in full)."""
     material = bpy.data.materials.get(name)
     if material is None:
         material = _node_material(name)
         principled = material.node_tree.nodes.get("Principled BSDF")
-        principled.inputs["Base Color"].default_value = (0.55, 0.55, 0.53, 1.0)
+        principled.inputs["Base Color"].default_value = (0.60, 0.57, 0.52, 1.0)
         principled.inputs["Roughness"].default_value = 0.7
     return material
 
 
-def import_boundary(path: str, *, collection=None, material=None) -> list:
+def _vector_math(tree, operation, a, b=None, x=0, y=0):
+    """A Vector Math node fed from sockets or constant vectors; returns its first output."""
+    node = tree.nodes.new("ShaderNodeVectorMath")
+    node.operation = operation
+    node.location = (x, y)
+    for sock, value in zip(node.inputs, (a, b), strict=False):
+        if value is None:
+            continue
+        if isinstance(value, tuple | list | Vector):
+            sock.default_value = tuple(value)
+        else:
+            tree.links.new(value, sock)
+    out = "Value" if operation == "DOT_PRODUCT" else "Vector"
+    return node.outputs[out]
+
+
+def _math(tree, operation, a, b=None, x=0, y=0):
+    """A float Math node fed from sockets or constants; returns its output."""
+    node = tree.nodes.new("ShaderNodeMath")
+    node.operation = operation
+    node.location = (x, y)
+    for sock, value in zip(node.inputs, (a, b), strict=False):
+        if value is None:
+            continue
+        if isinstance(value, int | float):
+            sock.default_value = value
+        else:
+            tree.links.new(value, sock)
+    return node.outputs[0]
+
+
+def cutaway_material(lo, hi, *, name: str = "SPH2VDB Tank", wall: float | None = None):
+    """Tank walls that the camera sees through where they stand between it and the water.
+
+    A shading point is cut away for camera rays when it lies within ``wall`` metres of one
+    of the four vertical sides of the tank's box ``lo``..``hi`` and its face's plane has the
+    camera on one side and the tank's centre on the other.  So the walls nearest the camera
+    vanish while the far walls and the floor stay, from any camera position, whichever way
+    the faces' normals point and whether the walls are thin outlines or thick voxel slabs.
+    Other rays (shadows, reflections, refraction) still see every wall.
+
+    Parameters
+    ----------
+    lo, hi : sequence of 3 floats
+        World-space corners of the tank (its mesh is static).
+    wall : float, optional
+        Thickness of the shell treated as wall; default 8 % of the tank's shorter side.
+    """
+    lo, hi = Vector(lo), Vector(hi)
+    size = hi - lo
+    if wall is None:
+        wall = 0.08 * max(min(size.x, size.y), 1e-6)
+    material = _node_material(name)
+    material["sph2vdb_cutaway"] = True
+    tree = material.node_tree
+    nodes, links = tree.nodes, tree.links
+    principled = nodes.get("Principled BSDF")
+    principled.name = principled.label = "Tank BSDF"
+    principled.inputs["Base Color"].default_value = (0.40, 0.41, 0.42, 1.0)
+    principled.inputs["Roughness"].default_value = 0.75
+    output = nodes.get("Material Output")
+    output.location = (900, 0)
+
+    geometry = nodes.new("ShaderNodeNewGeometry")
+    geometry.location = (-1200, 0)
+    path = nodes.new("ShaderNodeLightPath")
+    path.location = (-200, 400)
+    position, normal = geometry.outputs["Position"], geometry.outputs["True Normal"]
+    # Which side of the face's plane the viewer and the tank's centre are on.
+    viewer = _vector_math(tree, "DOT_PRODUCT", normal, geometry.outputs["Incoming"], -900, 200)
+    to_centre = _vector_math(tree, "SUBTRACT", tuple(0.5 * (lo + hi)), position, -1000, 0)
+    centre = _vector_math(tree, "DOT_PRODUCT", normal, to_centre, -800, 0)
+    opposite = _math(tree, "LESS_THAN", _math(tree, "MULTIPLY", viewer, centre, -600, 100),
+                     0.0, -400, 100)
+    # Near a vertical side: distance to the box's x or y sides below ``wall``.
+    separate = nodes.new("ShaderNodeSeparateXYZ")
+    separate.location = (-1000, -300)
+    links.new(position, separate.inputs[0])
+    near = None
+    for i, axis in enumerate("XY"):
+        coordinate = separate.outputs[axis]
+        to_lo = _math(tree, "SUBTRACT", coordinate, float(lo[i]), -800, -300 - 200 * i)
+        to_hi = _math(tree, "SUBTRACT", float(hi[i]), coordinate, -800, -400 - 200 * i)
+        gap = _math(tree, "MINIMUM", to_lo, to_hi, -600, -300 - 200 * i)
+        side = _math(tree, "LESS_THAN", gap, float(wall), -400, -300 - 200 * i)
+        near = side if near is None else _math(tree, "MAXIMUM", near, side, -200, -400)
+    cut = _math(tree, "MULTIPLY", _math(tree, "MULTIPLY", opposite, near, 0, 0),
+                path.outputs["Is Camera Ray"], 200, 200)
+    cut.node.name = cut.node.label = "Cutaway"
+    clear = nodes.new("ShaderNodeBsdfTransparent")
+    clear.location = (300, -200)
+    mix = nodes.new("ShaderNodeMixShader")
+    mix.name = mix.label = "Cutaway Mix"
+    mix.location = (600, 0)
+    links.new(cut, mix.inputs[0])
+    links.new(principled.outputs[0], mix.inputs[1])
+    links.new(clear.outputs[0], mix.inputs[2])
+    links.new(mix.outputs[0], output.inputs["Surface"])
+    return material
+
+
+def _box_of(vertices) -> tuple[Vector, Vector]:
+    points = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+    return Vector(points.min(axis=0)), Vector(points.max(axis=0))
+
+
+def is_container(lo, hi, fluid_bounds) -> bool:
+    """Whether a boundary object with box ``lo``..``hi`` is the tank holding the fluid.
+
+    True when the fluid's horizontal centre lies inside the object's horizontal extent and
+    the fluid is no wider than the object (10 % slack for the narrow band around it).
+    """
+    if fluid_bounds is None:
+        return False
+    flo, fhi = Vector(fluid_bounds[0]), Vector(fluid_bounds[1])
+    centre = 0.5 * (flo + fhi)
+    for i in range(2):
+        extent = hi[i] - lo[i]
+        if not lo[i] <= centre[i] <= hi[i] or (fhi[i] - flo[i]) > 1.1 * extent + 1e-9:
+            return False
+        if extent < 0.5 * (fhi[i] - flo[i]):
+            return False
+    return True
+
+
+def import_boundary(path: str, *, collection=None, material=None, fluid_bounds=None,
+                    cutaway: bool = True) -> list:
     """Import ``boundary.obj`` (the static tank and obstacles) as one mesh object per Mk.
 
     Parameters
     ----------
     path : str
         The OBJ, or the output folder holding ``boundary.obj``.
+    collection : bpy.types.Collection, optional
+        Where the objects go (default: the scene's collection).
+    material : bpy.types.Material, optional
+        For every object (default :func:`boundary_material`, and, with ``cutaway``, a
+        :func:`cutaway_material` on the tank).
+    fluid_bounds : (min, max), optional
+        The fluid's world box; an object around it is the tank (:func:`is_container`),
+        tagged ``sph2vdb_role = "TANK"`` (obstacles are ``"BOUNDARY"``).
+    cutaway : bool
+        Let the camera see through the tank walls between it and the water.
 
     Raises
     ------
@@ -395,14 +531,19 @@ def import_boundary(path: str, *, collection=None, material=None) -> list:
     if not os.path.isfile(path):
         raise FileNotFoundError(f"{path}: no boundary mesh (sph2vdb bodies writes it)")
     collection = collection or bpy.context.scene.collection
-    material = material or boundary_material()
+    plain = material or boundary_material()
     objects = []
     for name, vertices, faces in _read_obj(path):
         mesh = bpy.data.meshes.new(name)
         mesh.from_pydata(vertices, [], faces)
         mesh.update()
-        mesh.materials.append(material)
+        tank = bool(vertices) and is_container(*_box_of(vertices), fluid_bounds)
+        if tank and cutaway and material is None:
+            mesh.materials.append(cutaway_material(*_box_of(vertices), name=f"{name} Tank"))
+        else:
+            mesh.materials.append(plain)
         obj = bpy.data.objects.new(name, mesh)
+        obj["sph2vdb_role"] = "TANK" if tank else "BOUNDARY"
         collection.objects.link(obj)
         objects.append(obj)
     return objects

@@ -10,6 +10,8 @@ One call turns an sph2vdb output folder into a scene:
 * ``<name> Foam`` / ``Spray`` / ``Bubbles`` — points from ``diffuse_NNNN.ply``;
 * optional ``<name> Foam Volume`` (the foam fog grids) and ``<name> Science`` (a grid through
   a colour ramp), both sharing the Volume's datablock and sequence settings;
+* the static tank and obstacles of ``boundary.obj`` (when the folder has one), the tank's
+  walls on the camera's side cut away for camera rays so the water stays in view;
 * a world (physical sky or HDRI), an optional backdrop plane, camera and sun.
 
 Other add-on modules and ``sph2vdb render`` build on this function; its keyword arguments and
@@ -22,7 +24,9 @@ import os
 import warnings
 
 import bpy
+from mathutils import Vector
 
+from . import bodies as bodies_module  # the name `boundary` is a keyword argument
 from . import foam_points, gridinfo, materials, nodes
 from . import lighting as lighting_module  # the name `lighting` is a keyword argument
 from .sequence import MissingFileError, SimulationImportError, contiguous_first_file, scan
@@ -31,11 +35,17 @@ __all__ = ["import_simulation", "SimulationImportError", "MissingFileError", "RE
 
 SURFACE_MODIFIER = "SPH2VDB Surface"
 LIGHTING_CHOICES = ("sky", "hdri", "none")
+#: Default render size of diffuse particles relative to their physical radius: the 2-6 mm
+#: particles stand for clusters of smaller ones, and at preview size they would be specks.
+FOAM_SCALE = 2.5
+#: Default mean-filter passes on the level set: removes the particle-layer stripes of
+#: h = dp splatting while moving the surface by well under a voxel.
+SMOOTHING = 2
 
 #: Keys of the dict :func:`import_simulation` returns (objects are None when not created).
 RESULT_KEYS = (
     "collection", "volume", "surface", "foam", "spray", "bubbles", "foam_volume", "science",
-    "camera", "backdrop", "sun", "world", "materials", "frames", "warnings",
+    "camera", "backdrop", "sun", "world", "materials", "frames", "warnings", "boundary",
 )
 
 
@@ -98,6 +108,15 @@ def _volume_material_slot(obj, material):
     slot.material = material
 
 
+def _box(objects):
+    """World box (min, max) of mesh objects, or None for no objects."""
+    corners = [obj.matrix_world @ Vector(corner) for obj in objects for corner in obj.bound_box]
+    if not corners:
+        return None
+    return (tuple(min(c[i] for c in corners) for i in range(3)),
+            tuple(max(c[i] for c in corners) for i in range(3)))
+
+
 def _new_object(name, data, collection, parent=None):
     obj = bpy.data.objects.new(name, data)
     collection.objects.link(obj)
@@ -139,9 +158,12 @@ def import_simulation(
     refraction: bool = True,
     foam: bool = True,
     foam_merged: bool = False,
+    foam_scale: float = FOAM_SCALE,
     foam_volume: bool = False,
     science_grid: str | None = None,
-    smoothing: int = 0,
+    boundary: bool = True,
+    cutaway: bool = True,
+    smoothing: int = SMOOTHING,
     adaptivity: float = 0.0,
     motion_blur: bool = True,
     shutter: float = 0.5,
@@ -174,12 +196,20 @@ def import_simulation(
     foam : bool
         Add foam, spray and bubble point objects if ``diffuse_NNNN.ply`` files exist
         (``foam_merged`` uses ``diffuse_merged_NNNN.ply``).
+    foam_scale : float
+        Render radius of the diffuse points relative to the radius in the files
+        (default :data:`FOAM_SCALE`); the "Size" of each point object in the Foam panel.
     foam_volume : bool
         Add a Volume object rendering the ``foam``/``spray``/``bubble`` fog grids, if present.
     science_grid : str, optional
         Add a Volume object colouring this grid (e.g. ``"density"`` or an attribute) by a ramp.
+    boundary, cutaway : bool
+        Import the static tank and obstacles from ``boundary.obj`` when the folder has one;
+        with ``cutaway`` the tank's walls between the camera and the water are invisible to
+        camera rays (they still cast shadows and show in reflections).
     smoothing, adaptivity : int, float
-        Mean-filter passes on the level set before meshing; mesh adaptivity (0..1).
+        Mean-filter passes on the level set before meshing (default :data:`SMOOTHING`;
+        0 meshes the raw level set); mesh adaptivity (0..1).
     motion_blur, shutter : bool, float
         Scene motion blur and shutter (in frames).
     lighting : {"sky", "hdri", "none"}
@@ -216,6 +246,8 @@ def import_simulation(
     if sequence_mode not in nodes.SEQUENCE_MODES:
         choices = ", ".join(nodes.SEQUENCE_MODES)
         raise SimulationImportError(f"sequence_mode must be one of {choices}")
+    if foam_scale <= 0:
+        raise SimulationImportError("foam_scale must be positive")
     if material not in materials.WATER_PRESETS:
         raise SimulationImportError(
             f"unknown material {material!r}; choose from {', '.join(materials.WATER_PRESETS)}")
@@ -321,7 +353,8 @@ def import_simulation(
         plys = seq.diffuse_files(merged=foam_merged)
         if plys and nodes.has_import_ply_node():
             parts = foam_points.add_diffuse_objects(collection, name, folder_str, root,
-                                                    velocity_scale=vscale, merged=foam_merged)
+                                                    velocity_scale=vscale, merged=foam_merged,
+                                                    radius_scale=float(foam_scale))
             for kind, obj in parts.items():
                 _tag(obj, kind.upper(), root, folder_str)
                 made[kind] = obj
@@ -353,13 +386,25 @@ def import_simulation(
         made["materials"]["science"] = mat
 
     bounds = _bounds(seq, first_grids, last_grids)
+    made["boundary"] = []
+    obj_file = seq.folder / bodies_module.BOUNDARY_FILE
+    if boundary and obj_file.is_file():
+        try:
+            made["boundary"] = bodies_module.import_boundary(
+                str(obj_file), collection=collection, fluid_bounds=bounds, cutaway=cutaway)
+        except (OSError, ValueError, IndexError) as exc:
+            found.append(f"{obj_file.name} not imported: {exc}")
+    obstacles = [o for o in made["boundary"] if o.get("sph2vdb_role") != "TANK"]
+    # The camera frames the fluid and the obstacles in it; the floor goes under everything.
+    framed = gridinfo.union([b for b in (bounds, _box(obstacles)) if b]) or bounds
+    ground = gridinfo.union([b for b in (bounds, _box(made["boundary"])) if b]) or bounds
     if backdrop:
-        obj = lighting_module.add_backdrop(collection, f"{name} Backdrop", bounds)
+        obj = lighting_module.add_backdrop(collection, f"{name} Backdrop", ground)
         _tag(obj, "BACKDROP", root, folder_str)
         made["backdrop"] = obj
         made["materials"]["backdrop"] = obj.active_material
     if camera:
-        obj = lighting_module.add_camera(collection, f"{name} Camera", bounds, scene)
+        obj = lighting_module.add_camera(collection, f"{name} Camera", framed, scene)
         _tag(obj, "CAMERA", root, folder_str)
         made["camera"] = obj
     if caustics:

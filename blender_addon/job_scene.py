@@ -109,7 +109,13 @@ def import_sequence(job: dict, **options) -> PreparedScene:
         "motion_blur": settings.get("motion_blur", True),
         "shutter": settings.get("shutter", 0.5),
         "backdrop": settings.get("backdrop", True),
+        # The tank and obstacles of boundary.obj, the tank's near walls cut away.
+        "boundary": settings.get("boundary", True),
+        "cutaway": settings.get("cutaway", True),
     }
+    for key in ("foam_scale", "smoothing"):
+        if settings.get(key) is not None:
+            kwargs[key] = settings[key]
     if settings.get("hdri"):
         kwargs["hdri"] = settings["hdri"]
     kwargs.update(options)
@@ -124,9 +130,11 @@ def import_sequence(job: dict, **options) -> PreparedScene:
     bodies = []
     if settings.get("bodies", True):
         bodies = add_bodies(job["vdb_dir"], made.get("collection"))
-    boundary = []
-    if settings.get("boundary", False):  # opt-in: a closed tank hides the fluid from most views
-        boundary = add_boundary(job["vdb_dir"], made.get("collection"))
+    boundary = list(made.get("boundary") or [])
+    if boundary:
+        tanks = sum(o.get("sph2vdb_role") == "TANK" for o in boundary)
+        progress(f"static boundary from boundary.obj ({len(boundary)} object(s), "
+                 f"{tanks} tank(s){' cut away' if kwargs['cutaway'] and tanks else ''})")
     return PreparedScene(bpy.context.scene, made["volume"], bodies, boundary)
 
 

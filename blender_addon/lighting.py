@@ -147,13 +147,14 @@ def _fits(corners, position, rotation, tan_x, tan_y) -> bool:
 
 
 def add_camera(collection: bpy.types.Collection, name: str, bounds, scene: bpy.types.Scene,
-               *, elevation: float = 25.0, azimuth: float = -60.0, margin: float = 1.1,
+               *, elevation: float = 22.0, azimuth: float = -55.0, margin: float = 1.03,
                lens: float = 40.0) -> bpy.types.Object:
     """A camera looking at the centre of ``bounds`` from just far enough to see all of it.
 
-    ``azimuth`` is measured from +X around +Z (degrees); the default looks from the front-left
-    and a little above.  The distance is the smallest at which the eight corners of the box
-    (grown by ``margin``) fit the image.  The camera becomes the scene camera.
+    ``azimuth`` is measured from +X around +Z (degrees); the default is a three-quarter view
+    from the front-left and a little above, low enough to see the water's side.  The
+    distance is the smallest at which the eight corners of the box (grown by ``margin``)
+    fit the image.  The camera becomes the scene camera.
     """
     lo, hi = Vector(bounds[0]), Vector(bounds[1])
     centre = 0.5 * (lo + hi)

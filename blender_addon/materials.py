@@ -167,20 +167,26 @@ def diffuse_material(kind: str, name: str | None = None) -> bpy.types.Material:
     bsdf = _node(tree, "ShaderNodeBsdfPrincipled", 0, 0, "Diffuse BSDF")
     bsdf.inputs["Base Color"].default_value = (0.95, 0.97, 1.0, 1.0)
     if kind == "foam":
-        # Dense white foam: rough, slightly translucent.
-        bsdf.inputs["Roughness"].default_value = 0.45
-        bsdf.inputs["Subsurface Weight"].default_value = 0.3
+        # Dense white foam: many tiny bubbles scatter light, so it is a rough, bright,
+        # slightly translucent white (short subsurface paths, no emission).
+        bsdf.inputs["Base Color"].default_value = (0.97, 0.98, 1.0, 1.0)
+        bsdf.inputs["Roughness"].default_value = 0.6
+        bsdf.inputs["Subsurface Weight"].default_value = 0.5
+        bsdf.inputs["Subsurface Radius"].default_value = (1.0, 1.0, 1.0)
+        bsdf.inputs["Subsurface Scale"].default_value = 0.003
+        bsdf.inputs["Specular IOR Level"].default_value = 0.3
     elif kind == "spray":
-        # Droplets: part refractive, part white from many small interfaces.
-        bsdf.inputs["Roughness"].default_value = 0.15
+        # Droplets: part refractive, mostly white from many small interfaces.
+        bsdf.inputs["Roughness"].default_value = 0.2
         bsdf.inputs["IOR"].default_value = WATER_IOR
-        bsdf.inputs["Transmission Weight"].default_value = 0.6
+        bsdf.inputs["Transmission Weight"].default_value = 0.35
     else:
-        # Air in water: refraction with the inverted relative index.
+        # Air in water: refraction with the inverted relative index, and some white from
+        # the clouds of smaller bubbles around each, so they read through the water.
         bsdf.inputs["Base Color"].default_value = (1.0, 1.0, 1.0, 1.0)
-        bsdf.inputs["Roughness"].default_value = 0.0
+        bsdf.inputs["Roughness"].default_value = 0.1
         bsdf.inputs["IOR"].default_value = BUBBLE_IOR
-        bsdf.inputs["Transmission Weight"].default_value = 1.0
+        bsdf.inputs["Transmission Weight"].default_value = 0.5
     tree.links.new(bsdf.outputs[0], out.inputs["Surface"])
     return mat
 

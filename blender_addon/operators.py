@@ -178,16 +178,26 @@ class SPH2VDB_OT_import_simulation(bpy.types.Operator, ImportHelper, _JobRunner)
     material: EnumProperty(name="Water", items=properties.PRESET_ITEMS, default="clear")
     refraction: BoolProperty(name="Refraction", default=True,
                              description="Off: see objects inside the water undistorted")
-    smoothing: IntProperty(name="Smoothing", default=0, min=0, max=20,
+    smoothing: IntProperty(name="Smoothing", default=importer.SMOOTHING, min=0, max=20,
                            description="Mean-filter passes on the level set before meshing")
     adaptivity: FloatProperty(name="Adaptivity", default=0.0, min=0.0, max=1.0)
     # Foam and volumes
     foam: BoolProperty(name="Foam, Spray, Bubbles", default=True,
                        description="Points from diffuse_NNNN.ply, if the folder has them")
+    foam_scale: FloatProperty(name="Foam Size", default=importer.FOAM_SCALE, min=0.01, max=20.0,
+                              description="Render radius of foam, spray and bubbles relative "
+                                          "to the radius in the files")
     foam_volume: BoolProperty(name="Foam Volume", default=False,
                               description="Render the foam/spray/bubble fog grids as a volume")
     science_grid: StringProperty(name="Scientific Grid", default="",
                                  description="Grid to show through a colour ramp, e.g. density")
+    # Static boundary
+    boundary: BoolProperty(name="Tank and Obstacles", default=True,
+                           description="Import boundary.obj (static tank and obstacles) if "
+                                       "the folder has one")
+    cutaway: BoolProperty(name="Cut Away Near Walls", default=True,
+                          description="The camera sees through the tank walls between it and "
+                                      "the water (shadows and reflections keep them)")
     # Lighting and camera
     lighting: EnumProperty(
         name="Lighting", default="sky",
@@ -218,7 +228,8 @@ class SPH2VDB_OT_import_simulation(bpy.types.Operator, ImportHelper, _JobRunner)
         sections = (
             ("Sequence", ("frame_offset", "sequence_mode")),
             ("Water", ("material", "refraction", "smoothing", "adaptivity")),
-            ("Foam and Volumes", ("foam", "foam_volume", "science_grid")),
+            ("Foam and Volumes", ("foam", "foam_scale", "foam_volume", "science_grid")),
+            ("Boundary", ("boundary", "cutaway")),
             ("Lighting", ("lighting", "hdri", "backdrop", "camera", "caustics")),
             ("Motion Blur", ("motion_blur", "shutter")),
             ("Particle Files", ("output", "voxel_size", "generate_foam")),
@@ -232,6 +243,8 @@ class SPH2VDB_OT_import_simulation(bpy.types.Operator, ImportHelper, _JobRunner)
                     row.enabled = self.lighting == "hdri"
                 if prop == "shutter":
                     row.enabled = self.motion_blur
+                if prop == "cutaway":
+                    row.enabled = self.boundary
                 row.prop(self, prop)
 
     def _options(self) -> dict:
@@ -239,6 +252,7 @@ class SPH2VDB_OT_import_simulation(bpy.types.Operator, ImportHelper, _JobRunner)
             "frame_offset": self.frame_offset, "sequence_mode": self.sequence_mode,
             "material": self.material, "refraction": self.refraction,
             "smoothing": self.smoothing, "adaptivity": self.adaptivity, "foam": self.foam,
+            "foam_scale": self.foam_scale, "boundary": self.boundary, "cutaway": self.cutaway,
             "foam_volume": self.foam_volume, "science_grid": self.science_grid or None,
             "lighting": self.lighting, "hdri": self.hdri if self.lighting == "hdri" else None,
             "backdrop": self.backdrop, "camera": self.camera, "caustics": self.caustics,

@@ -43,8 +43,9 @@ RUNGS = (
 )
 MAX_BYTES = 200_000
 WATER = "ocean"  # the water preset of rungs (e) on
-# Over the tank's near wall, its corners just outside the frame.
-CAMERA = {"elevation": 42.0, "azimuth": -65.0, "margin": 0.85}
+#: Shutter (frames) of the motion-blur rungs: longer than the render default (0.5) so the
+#: blur of the front running along the tank reads at gallery size.
+SHUTTER = 1.5
 
 
 # --------------------------------------------------------------------------- parent side
@@ -134,7 +135,9 @@ def write_index(out: Path, number: int, size, samples: int) -> Path:
         "",
         f"Frame {number} of `samples/dambreak_box` (DualSPHysics dam break with a floating box),",
         f"{size[0]}x{size[1]}, {samples} Cycles samples, made by `python docs/make_gallery.py`.",
-        "Each picture adds one feature to the one before.",
+        "Each picture adds one feature to the one before. The tank and the building come",
+        "from `boundary.obj`; the tank walls between the camera and the water are cut away",
+        f"for camera rays. Rungs (g) and (h) use a {SHUTTER:g}-frame shutter.",
         "",
     ]
     for stem, what in RUNGS:
@@ -244,26 +247,6 @@ def _particle_object(collection, name, points, radius, material):
     return obj
 
 
-def _look_into_the_tank(scene, prepared) -> None:
-    """Replace the importer's camera by one that looks over the tank's near wall.
-
-    The importer frames the fluid's bounding sphere from low down, where the
-    tank's front wall would hide the water; this camera frames the tank from higher up.
-    """
-    from mathutils import Vector
-
-    from blender_addon import lighting
-
-    objects = prepared.boundary or [prepared.volume_object]
-    corners = [o.matrix_world @ Vector(c) for o in objects for c in o.bound_box]
-    lo = [min(c[i] for c in corners) for i in range(3)]
-    hi = [max(c[i] for c in corners) for i in range(3)]
-    old = scene.camera
-    collection = old.users_collection[0]
-    lighting.add_camera(collection, "Gallery Camera", (lo, hi), scene, **CAMERA)
-    old.hide_render = True
-
-
 def _surface_material(surface, material) -> None:
     """Replace the water material, which the importer sets inside the surface's node tree."""
     from blender_addon import importer, nodes
@@ -279,13 +262,13 @@ def _rung_scene(job: dict, stem: str):
     order = [s for s, _ in RUNGS]
     level = order.index(stem)
     at = {s: level >= order.index(s) for s in order}
+    # The importer's own camera and cut-away tank, as ``sph2vdb render`` shows them.
     job["scene"].update(preset=WATER, foam=at["f_foam"], motion_blur=at["g_motion_blur"],
                         backdrop=at["c_basic"] or stem == "a_particles", bodies=at["c_basic"],
-                        boundary=True)
+                        boundary=True, shutter=SHUTTER)
     prepared = job_scene.import_sequence(
         job, lighting="sky" if at["c_basic"] or stem == "a_particles" else "none")
     scene = prepared.scene
-    _look_into_the_tank(scene, prepared)
     surface = next(o for o in scene.objects if o.get("sph2vdb_role") == "SURFACE")
     if stem == "a_particles":
         surface.hide_render = True

@@ -11,6 +11,7 @@ numbered with the source frame numbers, and optionally an MP4.
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import re
@@ -185,7 +186,10 @@ def render_job(
     hdri: str | os.PathLike | None = None,
     foam: bool = True,
     backdrop: bool = True,
-    boundary: bool = False,
+    boundary: bool = True,
+    cutaway: bool = True,
+    foam_scale: float | None = None,
+    smoothing: int | None = None,
     transparent: bool = False,
     motion_blur: bool = True,
     shutter: float = 0.5,
@@ -203,6 +207,10 @@ def render_job(
         raise Sph2VdbError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
     if samples < 1:
         raise Sph2VdbError(f"samples must be at least 1, got {samples}")
+    if foam_scale is not None and not foam_scale > 0:
+        raise Sph2VdbError(f"foam scale must be positive, got {foam_scale}")
+    if smoothing is not None and not 0 <= smoothing <= 20:
+        raise Sph2VdbError(f"smoothing must be 0-20 passes, got {smoothing}")
     if isinstance(resolution, str):
         resolution = parse_resolution(resolution)
     elif resolution is not None:
@@ -235,6 +243,9 @@ def render_job(
             "foam": bool(foam),
             "backdrop": bool(backdrop),
             "boundary": bool(boundary),
+            "cutaway": bool(cutaway),
+            "foam_scale": None if foam_scale is None else float(foam_scale),
+            "smoothing": None if smoothing is None else int(smoothing),
             "transparent": bool(transparent),
             "motion_blur": bool(motion_blur),
             "shutter": float(shutter),
@@ -290,8 +301,17 @@ def render(vdb_dir, out_dir, *, progress=None, verbose=False, **options) -> list
         the velocity grid.
     boundary : bool
         Show the static tank and obstacles of ``boundary.obj`` (written by
-        ``sph2vdb bodies``); off by default, as a closed tank hides the fluid
-        from the default camera.
+        ``sph2vdb bodies`` and ``convert`` of DualSPHysics cases), when the
+        folder has one; on by default.
+    cutaway : bool
+        Make the tank's walls between the camera and the water invisible to
+        the camera (they still cast shadows); ``False`` shows every wall.
+    foam_scale : float, optional
+        Render radius of foam, spray and bubbles relative to the radius in
+        the files; default the add-on's (2.5).
+    smoothing : int, optional
+        Mean-filter passes on the level set before meshing; default the
+        add-on's (2), 0 for the raw surface.
     transparent : bool
         Render the background transparent (RGBA PNG), for compositing elsewhere.
     shutter : float
@@ -404,8 +424,19 @@ def add_arguments(parser) -> None:
                         help="leave the diffuse particles out")
     parser.add_argument("--no-backdrop", dest="backdrop", action="store_false",
                         help="no floor plane under the fluid")
-    parser.add_argument("--boundary", action="store_true",
-                        help="show the static tank and obstacles (boundary.obj)")
+    parser.add_argument("--boundary", action=argparse.BooleanOptionalAction, default=True,
+                        help="show the static tank and obstacles of boundary.obj when the "
+                             "folder has one (default); --no-boundary leaves them out")
+    parser.add_argument("--no-cutaway", dest="cutaway", action="store_false",
+                        help="show every tank wall (default: the walls between the camera "
+                             "and the water are invisible to the camera, floor and far walls "
+                             "stay)")
+    parser.add_argument("--foam-scale", type=float, metavar="FACTOR",
+                        help="render radius of foam/spray/bubbles relative to the radius in "
+                             "the files (default 2.5)")
+    parser.add_argument("--smoothing", type=int, metavar="PASSES",
+                        help="mean-filter passes on the level set before meshing "
+                             "(default 2; 0: raw surface)")
     parser.add_argument("--transparent", action="store_true",
                         help="transparent background (RGBA PNG)")
     parser.add_argument("--no-denoise", dest="denoise", action="store_false",
@@ -434,6 +465,9 @@ def run(args) -> int:
             foam=args.foam,
             backdrop=args.backdrop,
             boundary=args.boundary,
+            cutaway=args.cutaway,
+            foam_scale=args.foam_scale,
+            smoothing=args.smoothing,
             transparent=args.transparent,
             motion_blur=args.motion_blur,
             shutter=args.shutter,

@@ -208,7 +208,7 @@ def test_surface_matches_level_set_and_carries_velocity(addon, seq):
 def test_foam_spray_bubbles_are_separate_points_with_radius_and_velocity(addon, seq):
     from blender_fixtures import diffuse_points as expected_points
 
-    made = importer.import_simulation(seq.folder, camera=False, backdrop=False)
+    made = importer.import_simulation(seq.folder, camera=False, backdrop=False, foam_scale=1.0)
     for kind, type_value in (("spray", 0), ("foam", 1), ("bubbles", 2)):
         for frame in (2, 5):
             pos, attrs = points_of(made[kind], frame)
@@ -220,6 +220,19 @@ def test_foam_spray_bubbles_are_separate_points_with_radius_and_velocity(addon, 
             assert attrs["velocity"] == pytest.approx(
                 np.tile(seq.velocity, (len(want), 1)), abs=1e-4)
             assert np.sort(pos[:, 0]) == pytest.approx(np.sort(want["x"]), abs=1e-5)
+
+
+def test_foam_scale_sets_the_render_radius(addon, seq):
+    from blender_fixtures import diffuse_points as expected_points
+
+    made = importer.import_simulation(seq.folder, camera=False, backdrop=False)
+    pos, attrs = points_of(made["foam"], 2)
+    want = expected_points(seq.center(2), seq.radius, seq.velocity, seed=2)
+    want = want[want["type"] == 1]
+    assert np.sort(attrs["radius"]) == pytest.approx(
+        np.sort(want["radius"]) * importer.FOAM_SCALE, rel=1e-5)
+    with pytest.raises(importer.SimulationImportError, match="foam_scale"):
+        importer.import_simulation(seq.folder, foam_scale=0.0)
 
 
 def test_foam_follows_the_volume_sequence_settings(addon, seq):
@@ -719,3 +732,72 @@ def test_gaps_in_a_read_only_folder_hold_through_a_temporary_folder(addon, tmp_p
     pos, _, _ = evaluated_mesh(made["surface"], 2)
     centre = 0.5 * (pos.min(axis=0) + pos.max(axis=0))
     assert centre == pytest.approx(info.center(1), abs=info.voxel)
+
+
+def _write_tank(folder: Path, lo, hi, obstacle_lo, obstacle_hi) -> Path:
+    """``boundary.obj`` with an open-topped tank (5 faces, normals out) and a closed box."""
+    lines = ["# test boundary"]
+    count = 0
+    for name, (a, b), faces in (
+        ("tank", (lo, hi), [(1, 3, 7, 5), (1, 5, 6, 2), (7, 3, 4, 8), (5, 7, 8, 6),
+                            (1, 2, 4, 3)]),
+        ("obstacle", (obstacle_lo, obstacle_hi), [(1, 3, 7, 5), (1, 5, 6, 2), (7, 3, 4, 8),
+                                                  (5, 7, 8, 6), (1, 2, 4, 3), (2, 6, 8, 4)]),
+    ):
+        lines.append(f"o {name}")
+        for x in (a[0], b[0]):
+            for y in (a[1], b[1]):
+                for z in (a[2], b[2]):
+                    lines.append(f"v {x} {y} {z}")
+        lines += ["f " + " ".join(str(count + i) for i in face) for face in faces]
+        count += 8
+    path = folder / "boundary.obj"
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def test_boundary_is_imported_with_the_near_walls_cut_away(addon, tmp_path):
+    info = make_sequence(tmp_path / "tank", frames=range(1, 3), diffuse=False)
+    # Walls twice as high as the water: from the default camera they hide it entirely.
+    _write_tank(info.folder, (-0.8, -0.7, 0.0), (1.3, 0.7, 2.4), (-0.7, 0.4, 0.0),
+                (-0.5, 0.6, 0.4))
+    scene = bpy.context.scene
+    scene.render.resolution_x, scene.render.resolution_y = 64, 48  # the renders' size
+    scene.render.resolution_percentage = 100
+    made = importer.import_simulation(info.folder, backdrop=False, foam=False,
+                                      material="murky")
+    roles = {obj.name: obj["sph2vdb_role"] for obj in made["boundary"]}
+    assert roles == {"tank": "TANK", "obstacle": "BOUNDARY"}
+    tank = bpy.data.objects["tank"]
+    assert tank.active_material.get("sph2vdb_cutaway")
+    assert not bpy.data.objects["obstacle"].active_material.get("sph2vdb_cutaway")
+    scene.render.use_motion_blur = False
+    scene.frame_set(1)
+    mask = projected_mask(made["surface"], 1)
+    inner = mask & ~grow(~mask, 1)
+    assert inner.sum() > 50
+
+    def water_seen():
+        with_fluid = render(tmp_path, "fluid")
+        made["surface"].hide_render = True
+        without = render(tmp_path, "dry")
+        made["surface"].hide_render = False
+        return np.mean(np.abs(with_fluid - without)[..., :3].sum(axis=-1)[inner] > 0.02)
+
+    assert water_seen() > 0.6  # through the cut-away near walls (4 samples: noisy)
+    assert made["boundary"][0].visible_camera
+    full = importer.import_simulation(info.folder, name="Full", backdrop=False, foam=False,
+                                      camera=False, cutaway=False)
+    assert not any(o.active_material.get("sph2vdb_cutaway") for o in full["boundary"])
+    for obj in made["boundary"]:
+        obj.hide_render = True
+    full["surface"].hide_render = True
+    assert water_seen() < 0.2  # the whole tank hides the water
+
+
+def test_boundary_can_be_left_out(addon, tmp_path):
+    info = make_sequence(tmp_path / "tank", frames=range(1, 2), diffuse=False)
+    _write_tank(info.folder, (-0.8, -0.7, 0.0), (1.3, 0.7, 2.4), (-0.7, 0.4, 0.0),
+                (-0.5, 0.6, 0.4))
+    made = importer.import_simulation(info.folder, boundary=False, camera=False)
+    assert made["boundary"] == [] and "tank" not in bpy.data.objects
