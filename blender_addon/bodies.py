@@ -342,7 +342,9 @@ def _read_obj(path: str) -> list[tuple[str, list, list]]:
     """The objects of a Wavefront OBJ as (name, vertices, faces); faces index per object."""
     objects: list[tuple[str, list, list]] = []
     vertices: list = []
-    for raw in open(path, encoding="utf-8"):
+    with open(path, encoding="utf-8") as stream:
+        lines = stream.read().splitlines()
+    for raw in lines:
         parts = raw.split()
         if not parts or parts[0].startswith("#"):
             continue

@@ -111,6 +111,15 @@ def test_job_holds_what_the_child_needs(sphere_seq, tmp_path):
     assert job["render"]["resolution"] == {"percentage": 50}
     assert job["output"]["video"].endswith("animation.mp4")
     assert job["output"]["fps"] == pytest.approx(24.0)
+    # The tank and obstacles come in by default, the near walls cut away; add-on defaults.
+    assert job["scene"]["boundary"] and job["scene"]["cutaway"]
+    assert job["scene"]["foam_scale"] is None and job["scene"]["smoothing"] is None
+    job = rn.render_job(sphere_seq.folder, tmp_path, boundary=False, cutaway=False,
+                        foam_scale=4.0, smoothing=0)
+    assert not job["scene"]["boundary"] and not job["scene"]["cutaway"]
+    assert (job["scene"]["foam_scale"], job["scene"]["smoothing"]) == (4.0, 0)
+    with pytest.raises(rn.Sph2VdbError, match="foam scale"):
+        rn.render_job(sphere_seq.folder, tmp_path, foam_scale=0.0)
 
 
 @pytest.mark.parametrize(
