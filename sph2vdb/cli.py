@@ -12,25 +12,8 @@ import sys
 import warnings
 
 from . import __version__
+from .argtypes import frame_range, positive_float
 from .errors import Sph2VdbError
-
-
-def _positive_float(text: str) -> float:
-    value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be positive, not {text}")
-    return value
-
-
-def frame_range(text: str) -> str:
-    """Check ``START:STOP[:STEP]`` while parsing, so a typo is a usage error, not a traceback."""
-    from .sequence import parse_frame_range
-
-    try:
-        parse_frame_range(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    return text
 
 
 def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
@@ -42,62 +25,141 @@ def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("-o", "--output", required=True, help="output folder (created if missing)")
     grid = parser.add_argument_group("grids")
-    grid.add_argument("--dp", type=_positive_float,
-                      help="particle spacing in m (default: case XML, else (Mass/rho0)^(1/3), "
-                      "else nearest-neighbour distance of the first frame)")
-    grid.add_argument("--voxel-size", type=_positive_float,
-                      help="voxel edge in m (default: dp/2)")
-    grid.add_argument("--velocity-voxel", dest="velocity_voxel_size", type=_positive_float,
-                      help="voxel edge of the velocity grid in m (default: 2 x the voxel size; "
-                      "give the voxel size for full resolution)")
-    grid.add_argument("--smoothing-length", "--h", dest="smoothing_length", type=_positive_float,
-                      help="splatting kernel h in m, support 2h (default: dp)")
-    grid.add_argument("--radius", dest="particle_radius", type=_positive_float,
-                      help="particle radius in m for the surface (default: the method's own, "
-                      "about dp)")
-    grid.add_argument("--kernel", choices=("wendland", "cubic"),
-                      help="SPH kernel (default: wendland, the seed's eq. 4)")
-    grid.add_argument("--surface", choices=("zhu-bridson", "spheres", "colour-field"),
-                      help="level-set method (default: zhu-bridson)")
-    grid.add_argument("--half-width", type=int,
-                      help="narrow-band half width of the level set in voxels (default: 3)")
-    grid.add_argument("--smooth", dest="smoothing", type=int,
-                      help="smoothing passes on the level set (default: 0)")
-    grid.add_argument("--attribute", dest="attributes", action="append", metavar="NAME",
-                      help="also write particle array NAME (e.g. Press) as a float grid; repeatable")
-    grid.add_argument("--velocity", choices=("auto", "require", "off"),
-                      help="velocity grid: auto writes it when the files have velocities "
-                      "(default: auto)")
-    grid.add_argument("--particles",
-                      choices=("fluid", "boundary", "fixed", "moving", "floating", "all"),
-                      help="DualSPHysics particles to convert (default: fluid)")
-    grid.add_argument("--half", action="store_true", default=None,
-                      help="store floats as 16-bit halves (smaller files)")
+    grid.add_argument(
+        "--dp",
+        type=positive_float,
+        help="particle spacing in m (default: case XML, else (Mass/rho0)^(1/3), "
+        "else nearest-neighbour distance of the first frame)",
+    )
+    grid.add_argument("--voxel-size", type=positive_float, help="voxel edge in m (default: dp/2)")
+    grid.add_argument(
+        "--velocity-voxel",
+        dest="velocity_voxel_size",
+        type=positive_float,
+        help="voxel edge of the velocity grid in m (default: 2 x the voxel size; "
+        "give the voxel size for full resolution)",
+    )
+    grid.add_argument(
+        "--smoothing-length",
+        "--h",
+        dest="smoothing_length",
+        type=positive_float,
+        help="splatting kernel h in m, support 2h (default: dp)",
+    )
+    grid.add_argument(
+        "--radius",
+        dest="particle_radius",
+        type=positive_float,
+        help="particle radius in m for the surface (default: the method's own, about dp)",
+    )
+    grid.add_argument(
+        "--kernel",
+        choices=("wendland", "cubic"),
+        help="SPH kernel (default: wendland, the seed's eq. 4)",
+    )
+    grid.add_argument(
+        "--surface",
+        choices=("zhu-bridson", "spheres", "colour-field"),
+        help="level-set method (default: zhu-bridson)",
+    )
+    grid.add_argument(
+        "--half-width",
+        type=int,
+        help="narrow-band half width of the level set in voxels (default: 3)",
+    )
+    grid.add_argument(
+        "--smooth",
+        dest="smoothing",
+        type=int,
+        help="smoothing passes on the level set (default: 0)",
+    )
+    grid.add_argument(
+        "--attribute",
+        dest="attributes",
+        action="append",
+        metavar="NAME",
+        help="also write particle array NAME (e.g. Press) as a float grid; repeatable",
+    )
+    grid.add_argument(
+        "--velocity",
+        choices=("auto", "require", "off"),
+        help="velocity grid: auto writes it when the files have velocities (default: auto)",
+    )
+    grid.add_argument(
+        "--particles",
+        choices=("fluid", "boundary", "fixed", "moving", "floating", "all"),
+        help="DualSPHysics particles to convert (default: fluid)",
+    )
+    grid.add_argument(
+        "--half",
+        action="store_true",
+        default=None,
+        help="store floats as 16-bit halves (smaller files)",
+    )
     grid.add_argument("--name", help="output file prefix: NAME_0000.vdb (default: fluid)")
     run = parser.add_argument_group("run")
-    run.add_argument("--frames", metavar="START:STOP[:STEP]", type=frame_range,
-                     help="source frame numbers to convert, STOP excluded (default: all)")
-    run.add_argument("--jobs", "-j", type=int, default=1,
-                     help="frames converted at once in separate processes (default: 1)")
-    run.add_argument("--scheduler", metavar="ADDRESS",
-                     help="run frames on Dask: 'local' for a local cluster or a scheduler address "
-                     "such as tcp://host:8786 (default: no Dask)")
-    run.add_argument("--overwrite", action="store_true",
-                     help="replace frames already written and earlier settings")
-    run.add_argument("--keep-going", action="store_true",
-                     help="convert the other frames when one fails; list failures at the end")
-    run.add_argument("--foam", action="store_true",
-                     help="then generate foam, spray and bubbles (as 'sph2vdb foam' with its "
-                     "defaults) into the same folder")
-    run.add_argument("--foam-preset", metavar="NAME",
-                     help="foam look for --foam: calm, breaking (default) or violent")
-    run.add_argument("--config", metavar="FILE.toml",
-                     help="read settings from a TOML file ([convert] table); options given here win")
+    run.add_argument(
+        "--frames",
+        metavar="START:STOP[:STEP]",
+        type=frame_range,
+        help="source frame numbers to convert, STOP excluded (default: all)",
+    )
+    run.add_argument(
+        "--jobs",
+        "-j",
+        type=int,
+        default=1,
+        help="frames converted at once in separate processes (default: 1)",
+    )
+    run.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run frames on Dask: 'local' for a local cluster or a scheduler address "
+        "such as tcp://host:8786 (default: no Dask)",
+    )
+    run.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace frames already written and earlier settings",
+    )
+    run.add_argument(
+        "--keep-going",
+        action="store_true",
+        help="convert the other frames when one fails; list failures at the end",
+    )
+    run.add_argument(
+        "--foam",
+        action="store_true",
+        help="then generate foam, spray and bubbles (as 'sph2vdb foam' with its "
+        "defaults) into the same folder",
+    )
+    run.add_argument(
+        "--foam-preset",
+        metavar="NAME",
+        help="foam look for --foam: calm, breaking (default) or violent",
+    )
+    run.add_argument(
+        "--config",
+        metavar="FILE.toml",
+        help="read settings from a TOML file ([convert] table); options given here win",
+    )
 
 
 _SETTING_OPTIONS = (
-    "dp", "voxel_size", "velocity_voxel_size", "smoothing_length", "particle_radius", "kernel",
-    "surface", "half_width", "smoothing", "attributes", "velocity", "particles", "half", "name",
+    "dp",
+    "voxel_size",
+    "velocity_voxel_size",
+    "smoothing_length",
+    "particle_radius",
+    "kernel",
+    "surface",
+    "half_width",
+    "smoothing",
+    "attributes",
+    "velocity",
+    "particles",
+    "half",
+    "name",
 )
 
 
@@ -173,10 +235,11 @@ def run_demo(args) -> int:
         return status
     width, height = args.preview_size
     preview = os.path.join(args.output, "preview.png")
-    print(f"rendering {preview} ({width}x{height}, {args.preview_samples} samples) ...",
-          file=sys.stderr)
-    render_preview(args.output, preview, resolution=(width, height),
-                   samples=args.preview_samples)
+    print(
+        f"rendering {preview} ({width}x{height}, {args.preview_samples} samples) ...",
+        file=sys.stderr,
+    )
+    render_preview(args.output, preview, resolution=(width, height), samples=args.preview_samples)
     print(f"preview -> {preview}", file=sys.stderr)
     return 0
 
@@ -200,16 +263,22 @@ def run_info(args) -> int:
 def run_bodies(args) -> int:
     from .bodies import bodies_from_sequence
 
-    result = bodies_from_sequence(args.input, args.output, frames=args.frames,
-                                  particles=args.particles, mk=args.mk)
+    result = bodies_from_sequence(
+        args.input, args.output, frames=args.frames, particles=args.particles, mk=args.mk
+    )
     for track in result["tracks"]:
-        print(f"{track.name}: {track.count} particles, {len(track.numbers)} frames, "
-              f"worst RMS {max(track.rms):.2e} m", file=sys.stderr)
+        print(
+            f"{track.name}: {track.count} particles, {len(track.numbers)} frames, "
+            f"worst RMS {max(track.rms):.2e} m",
+            file=sys.stderr,
+        )
     if not result["tracks"]:
         print(f"sph2vdb: {args.input}: no {args.particles} body particles found", file=sys.stderr)
     if result["boundary"]:
-        print(f"static boundary ({result['boundary_source']}) -> {result['boundary']}",
-              file=sys.stderr)
+        print(
+            f"static boundary ({result['boundary_source']}) -> {result['boundary']}",
+            file=sys.stderr,
+        )
     return 0 if result["tracks"] else 1
 
 
@@ -232,7 +301,8 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     convert = commands.add_parser(
-        "convert", help="particle files -> per-frame .vdb (surface, density, velocity)",
+        "convert",
+        help="particle files -> per-frame .vdb (surface, density, velocity)",
         description="Convert a particle sequence into one .vdb per frame: a narrow-band level "
         "set 'surface', a fog 'density' and a 'velocity' grid.",
     )
@@ -240,7 +310,8 @@ def build_parser() -> argparse.ArgumentParser:
     convert.set_defaults(run=run_convert)
 
     info = commands.add_parser(
-        "info", help="describe particle, diffuse or .vdb files",
+        "info",
+        help="describe particle, diffuse or .vdb files",
         description="Print a particle file's count, arrays, bounds and spacing, or a VDB file's "
         "grids.",
     )
@@ -248,29 +319,48 @@ def build_parser() -> argparse.ArgumentParser:
     info.set_defaults(run=run_info)
 
     demo = commands.add_parser(
-        "demo", help="the main job: convert + foam + a rendered preview",
+        "demo",
+        help="the main job: convert + foam + a rendered preview",
         description="Convert a particle sequence (default settings), generate foam into the "
         "same folder, and render OUTPUT/preview.png of its middle frame.",
     )
     add_convert_arguments(demo)
-    demo.add_argument("--preview-size", type=_size, default=(480, 270), metavar="WxH",
-                      help="preview image size in pixels (default: 480x270)")
-    demo.add_argument("--preview-samples", type=int, default=16,
-                      help="Cycles samples for the preview (default: 16)")
+    demo.add_argument(
+        "--preview-size",
+        type=_size,
+        default=(480, 270),
+        metavar="WxH",
+        help="preview image size in pixels (default: 480x270)",
+    )
+    demo.add_argument(
+        "--preview-samples",
+        type=int,
+        default=16,
+        help="Cycles samples for the preview (default: 16)",
+    )
     demo.set_defaults(run=run_demo)
 
     bodies = commands.add_parser(
-        "bodies", help="floating/moving bodies -> rigid transforms per frame (bodies.json)",
+        "bodies",
+        help="floating/moving bodies -> rigid transforms per frame (bodies.json)",
         description="Fit a rigid transform per frame to each DualSPHysics floating or moving "
         "body (Kabsch, matched by Idp) and write bodies.json, plus the static boundary as "
         "boundary.obj, for the Blender add-on.",
     )
     bodies.add_argument("input", help="Part_*.bi4 folder or PartFloating_*.vtk files")
     bodies.add_argument("-o", "--output", required=True, help="output folder")
-    bodies.add_argument("--frames", type=frame_range, metavar="START:STOP[:STEP]",
-                        help="source frame numbers (default: all)")
-    bodies.add_argument("--particles", choices=("floating", "moving", "boundary"),
-                        default="floating", help="which bodies (default: floating)")
+    bodies.add_argument(
+        "--frames",
+        type=frame_range,
+        metavar="START:STOP[:STEP]",
+        help="source frame numbers (default: all)",
+    )
+    bodies.add_argument(
+        "--particles",
+        choices=("floating", "moving", "boundary"),
+        default="floating",
+        help="which bodies (default: floating)",
+    )
     bodies.add_argument("--mk", type=int, action="append", help="only this Mk; repeatable")
     bodies.set_defaults(run=run_bodies)
 
@@ -278,7 +368,8 @@ def build_parser() -> argparse.ArgumentParser:
     from .foam import command as foam_command
 
     foam = commands.add_parser(
-        "foam", help="foam, spray and bubbles generated from a particle sequence",
+        "foam",
+        help="foam, spray and bubbles generated from a particle sequence",
         description="Generate diffuse material after Ihmsen et al. 2012 (the seed's section V) "
         "in post-processing: diffuse_NNNN.ply per frame and foam/spray/bubble fog grids.",
     )
@@ -286,14 +377,16 @@ def build_parser() -> argparse.ArgumentParser:
     foam.set_defaults(run=_delegate(".foam.command"))
 
     render_cmd = commands.add_parser(
-        "render", help="headless Cycles render of a converted folder (PNG/EXR frames, MP4)",
+        "render",
+        help="headless Cycles render of a converted folder (PNG/EXR frames, MP4)",
         description="Render a converted folder with Blender (bpy) in a child process.",
     )
     render.add_arguments(render_cmd)
     render_cmd.set_defaults(run=_delegate(".render"))
 
     usd = commands.add_parser(
-        "export-usd", help="the imported scene as USD (and the surface as Alembic)",
+        "export-usd",
+        help="the imported scene as USD (and the surface as Alembic)",
         description="Write the scene the add-on builds as USD for Houdini, Maya or Nuke.",
     )
     export.add_arguments(usd)

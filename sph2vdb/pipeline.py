@@ -87,7 +87,9 @@ def grids_for_frame(frame: ParticleFrame, settings: ConvertSettings):
         velocity = None
     elif velocity is None:
         if settings.velocity == "require":
-            raise InputError(frame.source, "has no velocity array, but a velocity grid was asked for")
+            raise InputError(
+                frame.source, "has no velocity array, but a velocity grid was asked for"
+            )
         notes.append(f"{frame.source}: no velocity array, so no velocity grid")
     attributes = {}
     for name in settings.attributes:
@@ -198,7 +200,7 @@ def write_manifest(output: str, settings: ConvertSettings, results: list[FrameRe
 
 
 def prepare_output(output: str, settings: ConvertSettings, overwrite: bool) -> None:
-    """Create the output folder, check it is writable and that earlier output used the same settings."""
+    """Create the output folder; check it is writable and earlier output used these settings."""
     try:
         os.makedirs(output, exist_ok=True)
         with tempfile.TemporaryFile(dir=output):
@@ -254,7 +256,8 @@ def _run_local(tasks, settings, output, overwrite, jobs, on_result):
 
 def _run_dask(tasks, settings, output, overwrite, scheduler, jobs, on_result):
     try:
-        from dask.distributed import Client, LocalCluster, as_completed as dask_completed
+        from dask.distributed import Client, LocalCluster
+        from dask.distributed import as_completed as dask_completed
     except ImportError:
         raise Sph2VdbError(
             "Dask is not installed: pip install 'dask[distributed]' to use --scheduler"
@@ -411,7 +414,7 @@ def _resolve_from_first_readable(tasks, settings, keep_going):
 
 
 def print_summary(summary: ConvertSummary, stream=sys.stderr) -> None:
-    """Print the end-of-run summary: frames written, skipped and failed, with the failures listed."""
+    """Print the end-of-run summary: frames written, skipped and failed, failures listed."""
     s = summary.settings
     particles = sum(f.particles for f in summary.written)
     rate = particles / summary.seconds if summary.seconds else 0.0

@@ -83,8 +83,13 @@ class ConvertSettings:
             raise ValueError(f"velocity must be one of {VELOCITY_MODES}, not {self.velocity!r}")
         if self.kernel not in ("wendland", "cubic"):
             raise ValueError(f"kernel must be 'wendland' or 'cubic', not {self.kernel!r}")
-        for name in ("dp", "voxel_size", "velocity_voxel_size", "smoothing_length",
-                     "particle_radius"):
+        for name in (
+            "dp",
+            "voxel_size",
+            "velocity_voxel_size",
+            "smoothing_length",
+            "particle_radius",
+        ):
             value = getattr(self, name)
             if value is not None and not value > 0:
                 raise ValueError(f"{name} must be positive, not {value}")

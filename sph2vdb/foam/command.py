@@ -1,6 +1,6 @@
 """``sph2vdb foam INPUT -o OUTDIR``: diffuse material for a particle sequence.
 
-The lead wires :func:`add_arguments` and :func:`run` into ``sph2vdb/cli.py``.
+``sph2vdb/cli.py`` wires :func:`add_arguments` and :func:`run` in.
 A run resumes from the last saved generator state in ``OUTDIR/foam_state``
 when the settings are the same, so an interrupted sequence continues where it
 stopped and a rerun reproduces the same particles.
@@ -17,34 +17,11 @@ import time
 
 import numpy as np
 
+from ..argtypes import frame_range, non_negative_float, positive_float
 from ..errors import InputError, OutputError, Sph2VdbError
 from .settings import PRESET_ALIASES, PRESETS, FoamSettings
 
 _D = FoamSettings()  # defaults, quoted in the help texts so they never drift
-
-
-def _positive(text: str) -> float:
-    value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be positive, not {text}")
-    return value
-
-
-def _non_negative(text: str) -> float:
-    value = float(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must not be negative, not {text}")
-    return value
-
-
-def _frame_range(text: str) -> str:
-    from ..sequence import parse_frame_range
-
-    try:
-        parse_frame_range(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    return text
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -79,7 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     th.add_argument(
         "--trapped-air",
         nargs=2,
-        type=_non_negative,
+        type=non_negative_float,
         metavar=("MIN", "MAX"),
         help=f"trapped-air range in m/s (default explicit: {_D.trapped_air[0]:g} "
         f"{_D.trapped_air[1]:g}, the seed's)",
@@ -87,7 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     th.add_argument(
         "--wave-crest",
         nargs=2,
-        type=_non_negative,
+        type=non_negative_float,
         metavar=("MIN", "MAX"),
         help=f"wave-crest range, dimensionless (default explicit: "
         f"{_D.wave_crest[0]:g} {_D.wave_crest[1]:g})",
@@ -95,7 +72,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     th.add_argument(
         "--kinetic",
         nargs=2,
-        type=_non_negative,
+        type=non_negative_float,
         metavar=("MIN", "MAX"),
         help=f"kinetic-energy range in J/kg, i.e. |v|^2/2 (default explicit: "
         f"{_D.kinetic[0]:g} {_D.kinetic[1]:g})",
@@ -103,7 +80,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     th.add_argument(
         "--auto-range",
         nargs=2,
-        type=_non_negative,
+        type=non_negative_float,
         metavar=("LOW", "HIGH"),
         help="auto mode: tau_min, tau_max as fractions of the mean per-frame maximum "
         f"(default: {_D.auto_low:g} {_D.auto_high:g})",
@@ -118,26 +95,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     em = parser.add_argument_group("emission")
     em.add_argument(
         "--k-ta",
-        type=_non_negative,
+        type=non_negative_float,
         help=f"particles per fluid particle per second at full trapped air (default: {_D.k_ta:g})",
     )
     em.add_argument(
         "--k-wc",
-        type=_non_negative,
+        type=non_negative_float,
         help=f"particles per fluid particle per second at a full wave crest (default: {_D.k_wc:g})",
     )
     em.add_argument(
         "--spread",
-        type=_non_negative,
+        type=non_negative_float,
         help="sideways speed at the emission cylinder's rim, fraction of the fluid "
         f"speed (default: {_D.spread:g})",
     )
     em.add_argument(
-        "--radius", type=_positive, help="mean diffuse particle radius in m (default: 0.2 dp)"
+        "--radius", type=positive_float, help="mean diffuse particle radius in m (default: 0.2 dp)"
     )
     em.add_argument(
         "--radius-jitter",
-        type=_non_negative,
+        type=non_negative_float,
         help=f"relative random spread of radii (default: {_D.radius_jitter:g})",
     )
     em.add_argument("--seed", type=int, help=f"random seed (default: {_D.seed})")
@@ -160,31 +137,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     mo.add_argument(
         "--neighbour-radius",
-        type=_positive,
+        type=positive_float,
         help="radius of the neighbour count and fluid-velocity average, in particle "
         f"spacings dp (default: {_D.neighbour_radius:g})",
     )
     mo.add_argument(
         "--k-b",
-        type=_non_negative,
+        type=non_negative_float,
         help=f"bubble buoyancy, fraction of gravity (default: {_D.k_b:g})",
     )
     mo.add_argument(
         "--k-d",
-        type=_non_negative,
+        type=non_negative_float,
         help=f"bubble drag rate toward the fluid velocity in 1/s (default: {_D.k_d:g})",
     )
     mo.add_argument(
         "--lifetime",
         nargs=2,
-        type=_non_negative,
+        type=non_negative_float,
         metavar=("MIN", "MAX"),
         help="foam lifetime in s of particles from the weakest and strongest sources "
         f"(default: {_D.lifetime_min:g} {_D.lifetime_max:g})",
     )
     mo.add_argument(
         "--lifetime-jitter",
-        type=_non_negative,
+        type=non_negative_float,
         help=f"relative random spread of lifetimes (default: {_D.lifetime_jitter:g})",
     )
     mo.add_argument(
@@ -205,7 +182,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     mo.add_argument(
         "--margin",
-        type=_non_negative,
+        type=non_negative_float,
         help="margin in m around the fluid's bounds when no domain is known "
         "(default: max(10 dp, 0.25 x first frame's extent))",
     )
@@ -218,13 +195,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     sc = parser.add_argument_group("scale and time")
     sc.add_argument(
         "--dp",
-        type=_positive,
+        type=positive_float,
         help="particle spacing in m (default: case XML, else (Mass/rho0)^(1/3), else "
         "nearest-neighbour distance of the first frame)",
     )
     sc.add_argument(
         "--h",
-        type=_positive,
+        type=positive_float,
         help="smoothing length of the potentials in m, support 2h (default: the "
         "case's, else sqrt(3) dp)",
     )
@@ -235,7 +212,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     sc.add_argument(
         "--dt",
-        type=_positive,
+        type=positive_float,
         help="time between frames in s, for files without time (default: the case's TimeOut)",
     )
     sc.add_argument(
@@ -248,16 +225,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     out = parser.add_argument_group("output")
     out.add_argument(
         "--merge-distance",
-        type=_non_negative,
+        type=non_negative_float,
         help="merge spheres closer than this in m; 0 writes no merged file (default: 2 x radius)",
     )
     out.add_argument(
         "--voxel-size",
-        type=_positive,
+        type=positive_float,
         help="fog grid voxel in m (default: the converter's in OUTDIR/manifest.json, else dp/2)",
     )
     out.add_argument(
-        "--splat-h", type=_positive, help="fog grid smoothing length in m, support 2h (default: dp)"
+        "--splat-h",
+        type=positive_float,
+        help="fog grid smoothing length in m, support 2h (default: dp)",
     )
     out.add_argument("--no-fog", action="store_true", help="write no foam/spray/bubble grids")
     out.add_argument(
@@ -268,7 +247,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument(
         "--frames",
         metavar="START:STOP[:STEP]",
-        type=_frame_range,
+        type=frame_range,
         help="source frame numbers, STOP excluded (default: all)",
     )
     run.add_argument(
