@@ -38,8 +38,10 @@ LIGHTING_CHOICES = ("sky", "hdri", "none")
 #: Default render size of diffuse particles relative to their physical radius: the 2-6 mm
 #: particles stand for clusters of smaller ones, and at preview size they would be specks.
 FOAM_SCALE = 2.5
-#: Default mean-filter passes on the level set: removes the particle-layer stripes of
-#: h = dp splatting while moving the surface by well under a voxel.
+#: Default mean-filter passes on the level set without motion blur: removes most of the
+#: particle-layer stripes of h = dp splatting while moving the surface by well under a voxel.
+#: With motion blur the default is 0: in Blender 5.0.1 the SDF Grid Mean/Laplacian nodes
+#: crash Cycles intermittently (SIGSEGV) when the scene is evaluated at motion-blur steps.
 SMOOTHING = 2
 
 #: Keys of the dict :func:`import_simulation` returns (objects are None when not created).
@@ -163,7 +165,7 @@ def import_simulation(
     science_grid: str | None = None,
     boundary: bool = True,
     cutaway: bool = True,
-    smoothing: int = SMOOTHING,
+    smoothing: int | None = None,
     adaptivity: float = 0.0,
     motion_blur: bool = True,
     shutter: float = 0.5,
@@ -208,8 +210,8 @@ def import_simulation(
         with ``cutaway`` the tank's walls between the camera and the water are invisible to
         camera rays (they still cast shadows and show in reflections).
     smoothing, adaptivity : int, float
-        Mean-filter passes on the level set before meshing (default :data:`SMOOTHING`;
-        0 meshes the raw level set); mesh adaptivity (0..1).
+        Mean-filter passes on the level set before meshing (default :data:`SMOOTHING`
+        without motion blur, 0 with it; 0 meshes the raw level set); mesh adaptivity (0..1).
     motion_blur, shutter : bool, float
         Scene motion blur and shutter (in frames).
     lighting : {"sky", "hdri", "none"}
@@ -246,6 +248,8 @@ def import_simulation(
     if sequence_mode not in nodes.SEQUENCE_MODES:
         choices = ", ".join(nodes.SEQUENCE_MODES)
         raise SimulationImportError(f"sequence_mode must be one of {choices}")
+    if smoothing is None:
+        smoothing = 0 if motion_blur else SMOOTHING
     if foam_scale <= 0:
         raise SimulationImportError("foam_scale must be positive")
     if material not in materials.WATER_PRESETS:

@@ -178,7 +178,7 @@ class SPH2VDB_OT_import_simulation(bpy.types.Operator, ImportHelper, _JobRunner)
     material: EnumProperty(name="Water", items=properties.PRESET_ITEMS, default="clear")
     refraction: BoolProperty(name="Refraction", default=True,
                              description="Off: see objects inside the water undistorted")
-    smoothing: IntProperty(name="Smoothing", default=importer.SMOOTHING, min=0, max=20,
+    smoothing: IntProperty(name="Smoothing", default=0, min=0, max=20,
                            description="Mean-filter passes on the level set before meshing")
     adaptivity: FloatProperty(name="Adaptivity", default=0.0, min=0.0, max=1.0)
     # Foam and volumes
