@@ -6,8 +6,11 @@ Prints one table:
   (cell list, colour field, normals, trapped air, curvature, kinetic energy,
   clamping, counts and placement of new particles);
 * advection: diffuse particles moved per second in one sub-step (neighbour
-  count and fluid velocity at every particle, type, motion, ageing), without
-  and with binning the fluid for that sub-step;
+  count and fluid velocity at every particle, type, motion, ageing, domain
+  test), without and with binning the fluid at that sub-step's time, as the
+  generator runs it (the particles in the cell order a frame leaves them in);
+* per frame, once for all its sub-steps: setting up the fluid grid, and
+  sorting and typing the survivors at the frame's end;
 * a whole generator step (frame to frame, every sub-step) for reference.
 
 Run: ``python benchmarks/bench_foam.py [--sizes 100000 1000000] [--repeat 3]``.
@@ -25,14 +28,13 @@ import time
 import numpy as np
 
 from sph2vdb import read_particles
-from sph2vdb.foam.advection import advect
-from sph2vdb.foam.classify import _neighbourhood, classify_counts, sample_fluid
-from sph2vdb.foam.columns import gather_columns
+from sph2vdb.foam.advection import advance, sample
+from sph2vdb.foam.classify import classify_counts
 from sph2vdb.foam.emission import emission_counts, emission_rates, emit
+from sph2vdb.foam.fluidgrid import FluidGrid
 from sph2vdb.foam.generator import FoamGenerator
 from sph2vdb.foam.particles import DiffuseParticles
 from sph2vdb.foam.potentials import potentials_in_cell_order
-from sph2vdb.foam.querybins import bin_queries
 from sph2vdb.foam.settings import FoamSettings
 from sph2vdb.foam.thresholds import auto_thresholds, clamp_potential, floors, frame_maxima
 from sph2vdb.frame import ParticleFrame
@@ -100,34 +102,50 @@ def diffuse_near_surface(f: ParticleFrame, m: int, radius: float, seed: int = 0)
     rng = np.random.default_rng(seed)
     pick = rng.integers(0, len(f), m)
     pos = f.positions[pick].astype(np.float64) + rng.uniform(-2 * DP, 2 * DP, (m, 3))
-    first = bin_queries(f.positions, pos, radius).query_order
+    grid = FluidGrid(f.positions, f.velocity, radius)
+    first = grid.order(pos)
     return pos[first], f.velocity[pick].astype(np.float64)[first]
 
 
-def advection_kernel(f: ParticleFrame, pos, vel, life, radius, s: FoamSettings):
-    """One sub-step's search, classification and motion, with the bins already built."""
-    bins = bin_queries(f.positions, pos, radius)
-    fluid = gather_columns(f.positions, bins.fluid_order) + gather_columns(
-        f.velocity, bins.fluid_order
-    )
-    query = gather_columns(pos, np.arange(len(pos)))
+SUB_DT = 1e-4  # short sub-steps: the particles stay where they are over the repeats
+BACK = 0.0125  # how far back the fluid is moved (a sub-step of a frame of 4)
+BOX = (np.full(3, -1e3), np.full(3, 1e3))
+
+
+def advection_kernel(f: ParticleFrame, pos, vel, types, life, radius, s: FoamSettings):
+    """One sub-step's search, classification, motion and domain test, the fluid binned."""
+    grid = FluidGrid(f.positions, f.velocity, radius, 3 * BACK)
+    grid.bin(BACK)
 
     def run():
-        counts, fv = _neighbourhood(*query, bins.query_order, bins.query_cell, *fluid,
-                                    bins.runs, radius)  # fmt: skip
-        types = classify_counts(counts, s.spray_max, s.bubble_min)
-        advect(pos, vel, types, fv, life, 1e-4, G, s.k_b, s.k_d)
+        advance(pos, vel, types, life, grid, SUB_DT, G, s.k_b, s.k_d, s.spray_max,
+                s.bubble_min, BOX, False)  # fmt: skip
 
     return run
 
 
-def advection_with_binning(f: ParticleFrame, pos, vel, life, radius, s: FoamSettings):
-    """One sub-step as the generator runs it: bin fluid and particles, search, classify, move."""
+def advection_substep(f: ParticleFrame, pos, vel, types, life, radius, s: FoamSettings):
+    """One sub-step as the generator runs it: bin the fluid at its time, then the kernel."""
+    grid = FluidGrid(f.positions, f.velocity, radius, 3 * BACK)
 
     def run():
-        sample = sample_fluid(pos, f.positions, f.velocity, radius)
-        types = classify_counts(sample.counts, s.spray_max, s.bubble_min)
-        advect(pos, vel, types, sample.velocity, life, 1e-4, G, s.k_b, s.k_d)
+        grid.bin(BACK)
+        advance(pos, vel, types, life, grid, SUB_DT, G, s.k_b, s.k_d, s.spray_max,
+                s.bubble_min, BOX, False)  # fmt: skip
+
+    return run
+
+
+def frame_overhead(f: ParticleFrame, pos, radius, s: FoamSettings):
+    """Once a frame: set up the grid, sort the particles by cell, type them at the frame."""
+    keep = np.ones(len(pos), bool)
+
+    def run():
+        grid = FluidGrid(f.positions, f.velocity, radius, 3 * BACK)
+        grid.bin(0.0)
+        order = grid.order(pos, keep)
+        counts, _ = sample(grid, pos[order])
+        classify_counts(counts, s.spray_max, s.bubble_min)
 
     return run
 
@@ -169,20 +187,25 @@ def main(argv=None) -> int:
     print(f"sph2vdb foam benchmark: dam break frame 10 tiled, {numba.get_num_threads()} threads, "
           f"best of {args.repeat}; load average {os.getloadavg()[0]:.1f}")  # fmt: skip
     print(f"{'fluid':>10} {'potentials+emission':>20} {'diffuse':>10} {'advection':>11} "
-          f"{'advection+binning':>18} {'whole step':>14}")  # fmt: skip
+          f"{'advection+binning':>18} {'per frame':>10} {'whole step':>14}")  # fmt: skip
     print(f"{'particles':>10} {'fluid particles/s':>20} {'particles':>10} {'diffuse/s':>11} "
-          f"{'diffuse/s':>18} {'s (sub-steps)':>14}")  # fmt: skip
+          f"{'diffuse/s':>18} {'ms':>10} {'s (sub-steps)':>14}")  # fmt: skip
     generation(tiled(base, 20_000), thresholds, settings)  # compile outside the timing
     for n in args.sizes:
         f = tiled(base, n)
         t_gen = best(lambda f=f: generation(f, thresholds, settings), args.repeat)
         pos, vel = diffuse_near_surface(f, n, radius)
-        life = np.full(n, 3.0)
-        t_adv = best(advection_kernel(f, pos, vel, life, radius, settings), args.repeat)
-        t_bin = best(advection_with_binning(f, pos, vel, life, radius, settings), args.repeat)
+        types, life = np.ones(n, np.uint8), np.full(n, 3.0)
+        kernel = advection_kernel(f, pos, vel, types, life, radius, settings)
+        substep = advection_substep(f, pos, vel, types, life, radius, settings)
+        kernel(), substep()  # compile, and touch the buffers, outside the timing
+        t_adv = best(kernel, args.repeat)
+        t_bin = best(substep, args.repeat)
+        t_frame = best(frame_overhead(f, pos, radius, settings), args.repeat)
         t_step, substeps = whole_step(f, pos, vel, thresholds)
         print(f"{n:>10,} {n / t_gen / 1e6:>14.2f} M/s {n:>10,} {n / t_adv / 1e6:>7.2f} M/s "
-              f"{n / t_bin / 1e6:>14.2f} M/s {t_step:>9.2f} ({substeps})")  # fmt: skip
+              f"{n / t_bin / 1e6:>14.2f} M/s {t_frame * 1e3:>10.0f} "
+              f"{t_step:>9.2f} ({substeps})")  # fmt: skip
     print(
         f"reference: the seed's C++/OpenMP simulator, about {SEED_CPP / 1e6:.2f} M fluid "
         "particle-frames/s on this machine with 2 threads (quoted from DESIGN.md; not rebuilt)"

@@ -27,11 +27,12 @@ import numpy as np
 from ..errors import InputError
 from ..frame import ParticleFrame
 from ..spacing import particle_volumes
-from .advection import advect
+from .advection import advance, sample
 from .case import CaseFacts, resolve_case
-from .classify import classify_counts, sample_fluid
+from .classify import classify_counts
 from .emission import emission_counts, emission_rates, emit, initial_carry
-from .particles import DiffuseParticles
+from .fluidgrid import FluidGrid
+from .particles import DiffuseParticles, ParticlePool
 from .potentials import Potentials, potentials_in_cell_order
 from .settings import FoamSettings
 from .threads import threads_for
@@ -354,7 +355,6 @@ class FoamGenerator:
             )
         # Work on a new state; it replaces the old one only when the step succeeds.
         new = _State(
-            particles=old.particles.copy(),
             clock=_Clock(t, number, old.clock.steps),
             next_id=old.next_id,
             carry_keys=old.carry_keys,
@@ -375,10 +375,15 @@ class FoamGenerator:
         keys, have_ids = frame_keys(frame)
         keys = keys[order]
         lo, hi = self._domain(new, positions)
+        radius = s.neighbour_radius * case.dp
+        pool = ParticlePool(old.particles)
 
         generated = expired = lost = substeps = 0
         capped = False
-        if old.clock.time is not None:
+        if old.clock.time is None:
+            grid = FluidGrid(positions, velocity, radius)
+            grid.bin(0.0)
+        else:
             dt = t - old.clock.time
             substeps = self._substeps(dt, velocity)
             rate, intensity = emission_rates(
@@ -392,20 +397,19 @@ class FoamGenerator:
             volumes = np.broadcast_to(particle_volumes(frame, case.dp), (len(frame),))[order]
             r_v = np.cbrt(3.0 * np.asarray(volumes, np.float64) / (4.0 * math.pi))
             h_sub = dt / substeps
-            hint = None
+            # One grid for the frame, filled anew each sub-step (the fluid moves).
+            grid = FluidGrid(positions, velocity, radius, (substeps - 1) * h_sub)
             for k in range(1, substeps + 1):
                 back = (substeps - k) * h_sub
-                fluid_at = positions - np.float32(back) * velocity
-                new.particles, n_exp, n_lost, hint = self._move(
-                    new.particles, fluid_at, velocity, h_sub, lo, hi, hint
-                )
+                fluid_at = grid.bin(back)
+                n_exp, n_lost = self._move(pool, grid, h_sub, lo, hi)
                 expired += n_exp
                 lost += n_lost
                 stream = new.clock.steps * _STREAMS_PER_STEP + k
                 counts, carry = emission_counts(
                     rate, h_sub, carry, seed=s.seed, stream=stream, keys=keys
                 )
-                counts, hit_cap = _cap(counts, s.max_particles - len(new.particles))
+                counts, hit_cap = _cap(counts, s.max_particles - pool.alive)
                 capped |= hit_cap
                 born = emit(
                     fluid_at,
@@ -427,29 +431,20 @@ class FoamGenerator:
                 ids = np.arange(new.next_id, new.next_id + m, dtype=np.int64)
                 new.next_id += m
                 generated += m
-                new.particles = new.particles.extend(
-                    DiffuseParticles(
-                        born.positions,
-                        born.velocities,
-                        np.ones(m, np.uint8),
-                        born.lifetime,
-                        born.radius,
-                        ids,
-                    )
-                )
+                pool.append(born.positions, born.velocities, born.lifetime, born.radius, ids)
             if have_ids:
                 sort = np.argsort(keys, kind="stable")
                 new.carry_keys, new.carry_values = keys[sort], carry[sort]
             new.clock.steps += 1
         if capped:
             log.warning("foam: emission capped at max_particles=%d", s.max_particles)
-        # Types at the frame's own time, against the frame's own fluid.
-        p = new.particles
+        # The survivors in cell order (fast searches next frame), typed at the
+        # frame's own time: the grid holds the frame's own fluid now (back = 0).
+        p = pool.take(grid.order(pool.views()[0], pool.alive_mask()))
         if len(p):
-            sample = sample_fluid(p.positions, positions, velocity, s.neighbour_radius * case.dp)
-            p = p.select(sample.query_order)
-            p.types = classify_counts(sample.counts[sample.query_order], s.spray_max, s.bubble_min)
-            new.particles = p
+            counts, _ = sample(grid, p.positions)
+            p.types = classify_counts(counts, s.spray_max, s.bubble_min)
+        new.particles = p
         self._state = new
         return FoamResult(
             number,
@@ -465,48 +460,21 @@ class FoamGenerator:
             capped,
         )
 
-    def _move(self, p: DiffuseParticles, fluid_at, velocity, dt, lo, hi, hint):
-        """Classify, move and age the particles over one sub-step, and drop the dead.
+    def _move(self, pool: ParticlePool, grid: FluidGrid, dt: float, lo, hi) -> tuple[int, int]:
+        """Classify, move and age the particles over one sub-step; flag the dead.
 
-        Returns the survivors (stored in cell order, which keeps the next
-        search's sort almost linear and its memory reads local), the numbers
-        expired and lost, and the fluid order for the next search.
+        Returns the numbers expired and lost.
         """
-        if len(p) == 0:
-            return p, 0, 0, hint
+        if pool.alive == 0:
+            return 0, 0
         s = self.settings
-        sample = sample_fluid(
-            p.positions, fluid_at, velocity, s.neighbour_radius * self.case.dp, fluid_hint=hint
-        )
-        order = sample.query_order
-        p = p.select(order)
-        p.types = classify_counts(sample.counts[order], s.spray_max, s.bubble_min)
-        advect(
-            p.positions,
-            p.velocities,
-            p.types,
-            sample.velocity[order],
-            p.lifetime,
-            dt,
-            self.case.gravity,
-            s.k_b,
-            s.k_d,
-        )
-        expired = int(np.count_nonzero(p.lifetime <= 0))
-        lost = 0
-        if s.boundary == "clamp":
-            below, above = p.positions < lo, p.positions > hi
-            # Stop the motion out of the box, keep the motion along its faces.
-            p.velocities[below & (p.velocities < 0)] = 0.0
-            p.velocities[above & (p.velocities > 0)] = 0.0
-            np.clip(p.positions, lo, hi, out=p.positions)
-            keep = p.lifetime > 0
-        else:
-            inside = ((p.positions >= lo) & (p.positions <= hi)).all(axis=1)
-            alive = p.lifetime > 0
-            lost = int(np.count_nonzero(alive & ~inside))
-            keep = alive & inside
-        return p.select(keep), expired, lost, sample.fluid_order
+        pos, vel, types, life, _, _ = pool.views()
+        expired, lost, removed = advance(
+            pos, vel, types, life, grid, dt, self.case.gravity, s.k_b, s.k_d,
+            s.spray_max, s.bubble_min, (lo, hi), s.boundary == "clamp",
+        )  # fmt: skip
+        pool.removed(removed)
+        return expired, lost
 
     # ------------------------------------------------------------ state
 

@@ -1,4 +1,10 @@
-"""The diffuse particles themselves: a struct of arrays with a persistent id each."""
+"""The diffuse particles themselves: a struct of arrays with a persistent id each.
+
+:class:`ParticlePool` holds them through one frame's sub-steps: arrays with
+room for the newborn, where particles that die are only flagged, so a
+sub-step neither copies nor reallocates the particles; the frame's end
+gathers the survivors once.
+"""
 
 from __future__ import annotations
 
@@ -7,7 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
-from .classify import TYPE_NAMES
+from .classify import DEAD, TYPE_NAMES
 
 
 @njit(cache=True, parallel=True)
@@ -111,3 +117,74 @@ class DiffuseParticles:
         if len({len(a) for a in p._arrays()}) != 1:
             raise ValueError("diffuse particle arrays differ in length")
         return p
+
+
+class ParticlePool:
+    """Working copy of the diffuse particles during one frame's sub-steps.
+
+    Parameters
+    ----------
+    particles : DiffuseParticles
+        Copied (the originals stay untouched, so a failed step changes nothing).
+
+    Attributes
+    ----------
+    n : int
+        Slots in use (alive or dead).
+    alive : int
+        Particles not removed.
+    """
+
+    def __init__(self, particles: DiffuseParticles):
+        n = len(particles)
+        self._grow_to(n, None)
+        self.n = self.alive = n
+        for mine, theirs in zip(self._arrays, particles._arrays(), strict=True):
+            mine[:n] = theirs
+        self._arrays[2][:n] = 0  # any type but DEAD: every sub-step classifies afresh
+
+    def _grow_to(self, capacity: int, old) -> None:
+        capacity = max(capacity, 1024)
+        arrays = (
+            np.empty((capacity, 3)), np.empty((capacity, 3)), np.empty(capacity, np.uint8),
+            np.empty(capacity), np.empty(capacity, np.float32), np.empty(capacity, np.int64),
+        )  # fmt: skip
+        if old is not None:
+            for new, a in zip(arrays, old, strict=True):
+                new[: self.n] = a[: self.n]
+        self._arrays = arrays
+
+    def views(self) -> tuple:
+        """Positions, velocities, types, lifetime, radius and ids of the used slots."""
+        return tuple(a[: self.n] for a in self._arrays)
+
+    def append(self, positions, velocities, lifetime, radius, ids) -> None:
+        """Add newborn particles (type foam) after the used slots."""
+        m = len(ids)
+        if m == 0:
+            return
+        if self.n + m > len(self._arrays[5]):
+            # Half again as much room: few reallocations over a growing run.
+            self._grow_to(max(self.n + m, self.n * 3 // 2), self._arrays)
+        end = self.n + m
+        pos, vel, types, life, rad, ident = self._arrays
+        pos[self.n : end] = positions
+        vel[self.n : end] = velocities
+        types[self.n : end] = 1
+        life[self.n : end] = lifetime
+        rad[self.n : end] = radius
+        ident[self.n : end] = ids
+        self.n = end
+        self.alive += m
+
+    def removed(self, count: int) -> None:
+        """Note ``count`` more particles flagged dead."""
+        self.alive -= count
+
+    def alive_mask(self) -> np.ndarray:
+        """Which used slots hold live particles."""
+        return self._arrays[2][: self.n] != DEAD
+
+    def take(self, index: np.ndarray) -> DiffuseParticles:
+        """The particles at ``index`` (slot numbers), as new arrays."""
+        return DiffuseParticles(*_take(*self.views(), np.ascontiguousarray(index, np.int64)))

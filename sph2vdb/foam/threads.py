@@ -11,6 +11,7 @@ the thread count (see rng.py), only the speed does.
 from __future__ import annotations
 
 import contextlib
+from concurrent.futures import ThreadPoolExecutor
 
 import numba
 
@@ -29,3 +30,36 @@ def threads_for(work: int):
         yield
     finally:
         numba.set_num_threads(before)
+
+
+MIN_PART = 2_048  # items; smaller parts cost more in hand-over than they save
+_PARTS_PER_THREAD = 4  # uneven parts (empty air, dense water) even out over several
+_pools: dict[int, ThreadPoolExecutor] = {}
+
+
+def in_parts(kernel, n: int, *args) -> list:
+    """Run ``kernel(start, stop, *args)`` over ``[0, n)`` in parts, on Numba's thread count.
+
+    For kernels compiled with ``nogil=True`` and without ``parallel``: Numba
+    compiles the body of a ``prange`` loop as a separate function, and with
+    fast-math flags such a function runs code that differs between a fresh
+    compile and one loaded from the cache (the sums of a vectorised reduction
+    come out in another order), so a resumed run would not repeat an
+    uninterrupted one bit for bit.  A serial kernel called from Python is the
+    same code either way; Python threads run its parts side by side.
+
+    Returns
+    -------
+    list
+        The kernel's results, in the order of the parts.
+    """
+    threads = numba.get_num_threads()
+    parts = min(threads * _PARTS_PER_THREAD, n // MIN_PART)
+    if threads <= 1 or parts <= 1:
+        return [kernel(0, n, *args)]
+    pool = _pools.get(threads)
+    if pool is None:
+        pool = _pools[threads] = ThreadPoolExecutor(threads, thread_name_prefix="sph2vdb-foam")
+    bounds = [n * k // parts for k in range(parts + 1)]
+    futures = [pool.submit(kernel, bounds[k], bounds[k + 1], *args) for k in range(parts)]
+    return [f.result() for f in futures]
