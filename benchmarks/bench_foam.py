@@ -144,7 +144,7 @@ def frame_overhead(f: ParticleFrame, pos, radius, s: FoamSettings):
         grid = FluidGrid(f.positions, f.velocity, radius, 3 * BACK)
         grid.bin(0.0)
         order = grid.order(pos, keep)
-        counts, _ = sample(grid, pos[order])
+        counts, _ = sample(grid, pos[order], velocity=False)
         classify_counts(counts, s.spray_max, s.bubble_min)
 
     return run

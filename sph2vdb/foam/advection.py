@@ -24,33 +24,28 @@ from .fluidgrid import BLOCK, FluidGrid, cell_index
 from .threads import in_parts
 
 
-@njit(cache=True)
-def _move(pos, vel, life, d, kind, fx, fy, fz, dt, g, k_b, k_d, decay, carry):
-    """Particle ``d``'s step by its type's rule (``f*``: the fluid velocity there)."""
+@njit(cache=True, fastmath=False)  # explicit: a callee inherits its caller's fast-math
+def _axis(kind, x, v, f, g, dt, k_b, k_d, decay, carry):
+    """One coordinate's step by the type's rule: new position and velocity.
+
+    ``f`` is the fluid velocity there and ``g`` gravity along this axis.
+    Scalars in and out, and compiled without fast-math, so the fused sub-step
+    and :func:`advect` compute exactly the same.
+    """
     if kind == SPRAY:
-        for a in range(3):
-            pos[d, a] += vel[d, a] * dt + 0.5 * g[a] * dt * dt
-            vel[d, a] += g[a] * dt
-    elif kind == FOAM:
-        f = (fx, fy, fz)
-        for a in range(3):
-            vel[d, a] = f[a]
-            pos[d, a] += vel[d, a] * dt
-        life[d] -= dt
-    elif kind == BUBBLE:
-        f = (fx, fy, fz)
-        for a in range(3):
-            if k_d > 0.0:
-                v_inf = f[a] - k_b * g[a] / k_d
-                excess = vel[d, a] - v_inf
-                pos[d, a] += v_inf * dt + excess * carry
-                vel[d, a] = v_inf + excess * decay
-            else:
-                pos[d, a] += vel[d, a] * dt - 0.5 * k_b * g[a] * dt * dt
-                vel[d, a] -= k_b * g[a] * dt
+        return x + (v * dt + 0.5 * g * dt * dt), v + g * dt
+    if kind == FOAM:
+        return x + f * dt, f
+    if kind == BUBBLE:
+        if k_d > 0.0:
+            v_inf = f - k_b * g / k_d
+            excess = v - v_inf
+            return x + (v_inf * dt + excess * carry), v_inf + excess * decay
+        return x + (v * dt - 0.5 * k_b * g * dt * dt), v - k_b * g * dt
+    return x, v
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=False)
 def _rates(dt, k_d):
     decay = math.exp(-k_d * dt)
     # Integral of exp(-k_d t) over the step: what the velocity excess moves the particle.
@@ -60,11 +55,14 @@ def _rates(dt, k_d):
 
 @njit(cache=True, parallel=True)
 def _advect(pos, vel, types, fluid_vel, life, dt, gx, gy, gz, k_b, k_d):
-    g = (gx, gy, gz)
     decay, carry = _rates(dt, k_d)
     for d in prange(pos.shape[0]):
-        _move(pos, vel, life, d, types[d], fluid_vel[d, 0], fluid_vel[d, 1], fluid_vel[d, 2],
-              dt, g, k_b, k_d, decay, carry)  # fmt: skip
+        kind = types[d]
+        for a, g in ((0, gx), (1, gy), (2, gz)):
+            pos[d, a], vel[d, a] = _axis(kind, pos[d, a], vel[d, a], fluid_vel[d, a], g, dt,
+                                         k_b, k_d, decay, carry)  # fmt: skip
+        if kind == FOAM:
+            life[d] -= dt  # only foam ages
 
 
 def advect(
@@ -127,16 +125,17 @@ def advect(
 # Enough to vectorise the search's sums (reassociation, fused multiply-add) and
 # nothing that assumes finite values: the NaN and domain tests stay exact.
 FASTMATH = {"reassoc", "nsz", "contract"}
+COUNT, SAMPLE, ADVANCE = 0, 1, 2  # what _sweep computes
 
 
 @njit(cache=True, nogil=True, fastmath=FASTMATH)
-def _sweep(first, stop, advancing, pos, vel, types, life, counts, mean,
+def _sweep(first, stop, mode, pos, vel, types, life, counts, mean,
            lo, inv, dims, reach, radius, start, soa,
            dt, gx, gy, gz, k_b, k_d, spray_max, bubble_min, box_lo, box_hi, clamp):  # fmt: skip
-    """Points ``first .. stop``: their fluid neighbourhood, and with ``advancing`` the sub-step.
+    """Points ``first .. stop``: their fluid neighbourhood, and in mode ``ADVANCE`` the sub-step.
 
-    Without ``advancing`` it only writes ``counts`` and ``mean``; with it, it
-    classifies, moves (:func:`_move`, compiled apart without fast-math, so the
+    ``COUNT`` writes ``counts``, ``SAMPLE`` also ``mean``; ``ADVANCE``
+    classifies, moves (:func:`_axis`, compiled apart without fast-math, so the
     motion is exact) and checks each live particle against the domain.  The
     search is written out here, not in a helper: arrays passed to an inlined
     helper cost reference counting per call, which doubled the time.
@@ -146,11 +145,11 @@ def _sweep(first, stop, advancing, pos, vel, types, life, counts, mean,
     inv_r2 = np.float32(1.0 / (radius * radius))
     x, y, z, u, v, w = soa[0], soa[1], soa[2], soa[3], soa[4], soa[5]
     ni, nj, nk = dims[0], dims[1], dims[2]
-    g = (gx, gy, gz)
     decay, carry = _rates(dt, k_d)
     expired = 0
     lost = 0
     removed = 0
+    advancing = mode == ADVANCE
     for d in range(first, stop):
         if advancing and types[d] == DEAD:
             continue
@@ -174,7 +173,15 @@ def _sweep(first, stop, advancing, pos, vel, types, life, counts, mean,
                     if a1 <= a0:
                         continue
                     done = a0 + (a1 - a0 + BLOCK - 1) // BLOCK * BLOCK  # whole passes
-                    # Unsigned indices: no wraparound checks, so the loop vectorises.
+                    # Unsigned indices: no wraparound checks, so the loops vectorise.
+                    if mode == COUNT:  # half the loads: no velocities
+                        for j in range(np.uint64(a0), np.uint64(done)):
+                            dx = px - x[j]
+                            dy = py - y[j]
+                            dz = pz - z[j]
+                            a = max(zero, one - (dx * dx + dy * dy + dz * dz) * inv_r2)
+                            c += one if a > zero else zero
+                        continue
                     for j in range(np.uint64(a0), np.uint64(done)):
                         dx = px - x[j]
                         dy = py - y[j]
@@ -189,7 +196,7 @@ def _sweep(first, stop, advancing, pos, vel, types, life, counts, mean,
         count = np.int64(c)
         if not advancing:
             counts[d] = count
-            if sw > zero:
+            if mode == SAMPLE and sw > zero:
                 mean[d, 0] = su / sw
                 mean[d, 1] = sv / sw
                 mean[d, 2] = sz / sw
@@ -202,7 +209,11 @@ def _sweep(first, stop, advancing, pos, vel, types, life, counts, mean,
         fx = fy = fz = 0.0
         if sw > zero:
             fx, fy, fz = np.float64(su / sw), np.float64(sv / sw), np.float64(sz / sw)
-        _move(pos, vel, life, d, kind, fx, fy, fz, dt, g, k_b, k_d, decay, carry)
+        pos[d, 0], vel[d, 0] = _axis(kind, qx, vel[d, 0], fx, gx, dt, k_b, k_d, decay, carry)
+        pos[d, 1], vel[d, 1] = _axis(kind, qy, vel[d, 1], fy, gy, dt, k_b, k_d, decay, carry)
+        pos[d, 2], vel[d, 2] = _axis(kind, qz, vel[d, 2], fz, gz, dt, k_b, k_d, decay, carry)
+        if kind == FOAM:
+            life[d] -= dt  # only foam ages
         types[d] = kind
         if life[d] <= 0.0:
             expired += 1
@@ -239,7 +250,9 @@ _NO_MEAN = np.zeros((0, 3), np.float32)
 _ORIGIN = np.zeros(3)
 
 
-def sample(grid: FluidGrid, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def sample(
+    grid: FluidGrid, points: np.ndarray, velocity: bool = True
+) -> tuple[np.ndarray, np.ndarray]:
     """Fluid neighbour counts and weighted mean fluid velocity at each point.
 
     Parameters
@@ -248,6 +261,9 @@ def sample(grid: FluidGrid, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]
         The fluid, binned (:meth:`~.fluidgrid.FluidGrid.bin`).
     points : ndarray, shape (M, 3)
         Anywhere (non-finite points have no neighbours).
+    velocity : bool
+        Also average the velocity (else the mean is left zero, and the search
+        is faster).
 
     Returns
     -------
@@ -259,8 +275,10 @@ def sample(grid: FluidGrid, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]
     q = np.ascontiguousarray(points, np.float64).reshape(-1, 3)
     counts = np.zeros(len(q), np.int64)
     mean = np.zeros((len(q), 3), np.float32)
-    in_parts(_sweep, len(q), False, q, _NO_VECTORS, _NO_TYPES, _NO_SCALARS, counts, mean,
-             *grid.args(), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, _ORIGIN, _ORIGIN, False)  # fmt: skip
+    in_parts(
+        _sweep, len(q), SAMPLE if velocity else COUNT, q, _NO_VECTORS, _NO_TYPES, _NO_SCALARS,
+        counts, mean, *grid.args(), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, 0, _ORIGIN, _ORIGIN, False,
+    )  # fmt: skip
     return counts, mean
 
 
@@ -313,7 +331,7 @@ def advance(
     gx, gy, gz = (float(c) for c in gravity)
     lo, hi = (np.ascontiguousarray(b, np.float64) for b in box)
     parts = in_parts(
-        _sweep, len(positions), True, positions, velocities, types, lifetime, _NO_COUNTS,
+        _sweep, len(positions), ADVANCE, positions, velocities, types, lifetime, _NO_COUNTS,
         _NO_MEAN, *grid.args(), float(dt), gx, gy, gz, float(k_b), float(k_d),
         int(spray_max), int(bubble_min), lo, hi, bool(clamp),
     )  # fmt: skip

@@ -16,9 +16,10 @@ across would mean more, shorter runs, which cost more than the extra
 candidates of these.
 
 The search itself (:mod:`.advection`) runs its loop vectorised 8 lanes wide
-and 4 deep, 32 candidates a pass; a shorter run would fall to the scalar
-remainder, which costs about three times as much per candidate.  So runs are
-rounded up to whole passes (:data:`BLOCK`): the extra candidates are real
+and 2 deep, 16 candidates a pass; what is left of a run after whole passes
+falls to a scalar remainder, which costs about three times as much per
+candidate.  So runs are rounded up to whole passes (:data:`BLOCK`; any
+value is correct, this one is fastest here): the extra candidates are real
 fluid particles of the next cells, or sentinels far away after the last one
 (:attr:`FluidGrid.soa` has room for them), and the distance test rejects
 them; a run that reaches into the query's next run continues after it, so no
@@ -38,7 +39,7 @@ import numba
 import numpy as np
 from numba import njit, prange
 
-BLOCK = 32  # candidates per pass of the vectorised search loop
+BLOCK = 16  # candidates per pass of the search's vector loop as compiled here: 8 lanes, 2 deep
 _XY, _Z = 2.0, 0.25  # cell edges in search radii
 _CELLS_PER_POINT = 4  # at most this many cells per fluid particle (else the cells grow)
 _MIN_CELLS = 1 << 16
@@ -227,7 +228,7 @@ class FluidGrid:
         ncell = int(np.prod(self.dims))
         parts = max(1, min(numba.get_num_threads(), _MAX_CHUNKS))
         self._counts = np.empty((parts, ncell), np.int32)
-        self._cell = np.empty(n, np.int64)
+        self._cell = np.empty(n, np.int32)
         self.start = np.zeros(ncell + 1, np.int32)
         self.soa = np.empty((6, n + BLOCK), np.float32)
         self.soa[:, n:] = _SENTINEL

@@ -442,7 +442,7 @@ class FoamGenerator:
         # frame's own time: the grid holds the frame's own fluid now (back = 0).
         p = pool.take(grid.order(pool.views()[0], pool.alive_mask()))
         if len(p):
-            counts, _ = sample(grid, p.positions)
+            counts, _ = sample(grid, p.positions, velocity=False)
             p.types = classify_counts(counts, s.spray_max, s.bubble_min)
         new.particles = p
         self._state = new
