@@ -23,11 +23,12 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..kernels import SUPPORT, kernel, kernel_id
 from .columns import gather_columns, sort_into_cells
 from .shapes import shape
+from .threads import in_parts
 
 
 class Potentials(NamedTuple):
@@ -78,20 +79,21 @@ def _sweeps(kind: int):
 
     The kernel id is a closure constant, so each kernel gets its own machine
     code without a branch in the inner loop (18 % faster than passing it in).
+    They are serial over particles ``first .. stop`` and run in parts by
+    :func:`~.threads.in_parts`: a ``prange`` body with fast-math is compiled
+    differently fresh and from the cache, which changed the results.
     """
     if kind in _SWEEPS:
         return _SWEEPS[kind]
 
-    @njit(cache=True, parallel=True, fastmath=True)
-    def colour_and_trapped_air(x, y, z, u, v, w, vol, cell_of, runs, h, mode):
+    @njit(cache=True, nogil=True, fastmath=True)
+    def colour_and_trapped_air(
+        first, stop, x, y, z, u, v, w, vol, cell_of, runs, h, mode, colour, grad, trapped
+    ):
         """Colour field and gradient (mode >= 1) and trapped air (mode 2) per particle."""
-        n = x.shape[0]
-        colour = np.zeros(n, np.float32)
-        grad = np.zeros((n, 3), np.float32)
-        trapped = np.zeros(n, np.float32)
         inv_h = np.float32(1.0 / h)
         w0 = np.float32(kernel(kind, 0.0, h))
-        for i in prange(n):
+        for i in range(first, stop):
             xi, yi, zi = x[i], y[i], z[i]
             ui, vi, wi = u[i], v[i], w[i]
             c = np.float32(0.0)
@@ -144,17 +146,16 @@ def _sweeps(kind: int):
             grad[i, 1] = gy * w0 * inv_h
             grad[i, 2] = gz * w0 * inv_h
             trapped[i] = ta
-        return colour, grad, trapped
 
-    @njit(cache=True, parallel=True, fastmath=True)
-    def convex_curvature(x, y, z, u, v, w, nx, ny, nz, surface, cell_of, runs, h, vn_min, mode):
+    @njit(cache=True, nogil=True, fastmath=True)
+    def convex_curvature(
+        first, stop, x, y, z, u, v, w, nx, ny, nz, surface, cell_of, runs, h, vn_min, mode,
+        curvature, crest,
+    ):  # fmt: skip
         """Eq. (7)-(10) for active surface particles, summed over surface neighbours."""
-        n = x.shape[0]
-        curvature = np.zeros(n, np.float32)
-        crest = np.zeros(n, np.float32)
         inv_h = np.float32(1.0 / h)
         one, zero = np.float32(1.0), np.float32(0.0)
-        for i in prange(n):
+        for i in range(first, stop):
             if surface[i] == 0.0 or mode[i] != _FULL:
                 continue
             xi, yi, zi = x[i], y[i], z[i]
@@ -177,18 +178,14 @@ def _sweeps(kind: int):
             speed = math.sqrt(u[i] * u[i] + v[i] * v[i] + w[i] * w[i])
             if speed > 0.0 and (u[i] * ni + v[i] * mi + w[i] * li) >= vn_min * speed:
                 crest[i] = k
-        return curvature, crest
 
     _SWEEPS[kind] = (colour_and_trapped_air, convex_curvature)
     return _SWEEPS[kind]
 
 
-@njit(cache=True, parallel=True, fastmath=True)
-def _outward_normals(grad, colour, threshold):
-    n = grad.shape[0]
-    normals = np.zeros((n, 3), np.float32)
-    surface = np.zeros(n, np.float32)
-    for i in prange(n):
+@njit(cache=True, nogil=True, fastmath=True)
+def _outward_normals(first, stop, grad, colour, threshold, normals, surface):
+    for i in range(first, stop):
         g = math.sqrt(grad[i, 0] ** 2 + grad[i, 1] ** 2 + grad[i, 2] ** 2)
         if g > 0.0:
             # The gradient points into the fluid; the outward normal is its opposite.
@@ -197,7 +194,6 @@ def _outward_normals(grad, colour, threshold):
             normals[i, 2] = -grad[i, 2] / g
             if colour[i] < threshold:
                 surface[i] = 1.0
-    return normals, surface
 
 
 def _modes(kinetic, min_kinetic, cell_of, neighbours) -> np.ndarray:
@@ -248,14 +244,19 @@ def potentials_in_cell_order(
     kinetic = np.float32(0.5) * (u * u + v * v + w * w)
     cell_of = cells.particle_cell[order]
     mode = _modes(kinetic, min_kinetic, cell_of, cells.neighbours)
-    colour, grad, trapped = colour_and_trapped_air(
-        x, y, z, u, v, w, np.ascontiguousarray(vol[order]), cell_of, cells.runs, float(h), mode
-    )
-    normals, surface = _outward_normals(grad, colour, np.float32(surface_threshold))
+    colour, trapped = np.zeros(n, np.float32), np.zeros(n, np.float32)
+    grad = np.zeros((n, 3), np.float32)
+    in_parts(
+        colour_and_trapped_air, n, x, y, z, u, v, w, np.ascontiguousarray(vol[order]), cell_of,
+        cells.runs, float(h), mode, colour, grad, trapped,
+    )  # fmt: skip
+    normals, surface = np.zeros((n, 3), np.float32), np.zeros(n, np.float32)
+    in_parts(_outward_normals, n, grad, colour, np.float32(surface_threshold), normals, surface)
     nx, ny, nz = gather_columns(normals, np.arange(n, dtype=np.int64))
-    curvature, crest = convex_curvature(
-        x, y, z, u, v, w, nx, ny, nz, surface, cell_of, cells.runs, float(h),
-        np.float32(vn_min), mode,
+    curvature, crest = np.zeros(n, np.float32), np.zeros(n, np.float32)
+    in_parts(
+        convex_curvature, n, x, y, z, u, v, w, nx, ny, nz, surface, cell_of, cells.runs,
+        float(h), np.float32(vn_min), mode, curvature, crest,
     )  # fmt: skip
     return order, Potentials(trapped, crest, kinetic, curvature, colour, normals, surface > 0)
 
