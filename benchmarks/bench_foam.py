@@ -151,7 +151,11 @@ def frame_overhead(f: ParticleFrame, pos, radius, s: FoamSettings):
 
 
 def whole_step(f: ParticleFrame, pos, vel, thresholds) -> tuple[float, int]:
-    """A generator step over 0.05 s with m particles alive at its start."""
+    """A generator step over 0.05 s with about m particles alive at its start.
+
+    The m particles go through one untimed step first, as in a running
+    sequence, where the working arrays of the last frame are there to reuse.
+    """
     settings = FoamSettings(
         thresholds="explicit",
         trapped_air=thresholds.trapped_air,
@@ -160,15 +164,19 @@ def whole_step(f: ParticleFrame, pos, vel, thresholds) -> tuple[float, int]:
         domain=((-1e3,) * 3, (1e3,) * 3),
     )
     gen = FoamGenerator(settings)
-    gen.step(ParticleFrame(f.positions, f.velocity, arrays=f.arrays, time=0.45, meta=f.meta))
+
+    def frame_at(t):
+        return ParticleFrame(f.positions, f.velocity, arrays=f.arrays, time=t, meta=f.meta)
+
+    gen.step(frame_at(0.40))
     m = len(pos)
     gen.inject(
         DiffuseParticles(pos.copy(), vel.copy(), np.ones(m, np.uint8), np.full(m, 3.0),
                          np.full(m, 0.004, np.float32), np.arange(m))
     )  # fmt: skip
-    later = ParticleFrame(f.positions, f.velocity, arrays=f.arrays, time=0.5, meta=f.meta)
+    gen.step(frame_at(0.45))
     began = time.perf_counter()
-    result = gen.step(later)
+    result = gen.step(frame_at(0.5))
     return time.perf_counter() - began, result.substeps
 
 

@@ -39,6 +39,8 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from .scratch import fresh
+
 BLOCK = 16  # candidates per pass of the search's vector loop as compiled here: 8 lanes, 2 deep
 _XY, _Z = 2.0, 0.25  # cell edges in search radii
 _CELLS_PER_POINT = 4  # at most this many cells per fluid particle (else the cells grow)
@@ -185,6 +187,9 @@ class FluidGrid:
     back_max : float
         Longest time the fluid will be moved back (s); the grid covers the
         fluid at every ``positions - b velocities``, ``0 <= b <= back_max``.
+    scratch : Scratch, optional
+        Where to take the working arrays from (those of an earlier grid that
+        is no longer used); new arrays without it.
 
     Attributes
     ----------
@@ -202,7 +207,7 @@ class FluidGrid:
     (2, [1.0, 1.0, 1.0])
     """
 
-    def __init__(self, positions, velocities, radius: float, back_max: float = 0.0):
+    def __init__(self, positions, velocities, radius: float, back_max: float = 0.0, scratch=None):
         self.positions = np.ascontiguousarray(positions, np.float32).reshape(-1, 3)
         self.velocities = np.ascontiguousarray(velocities, np.float32).reshape(-1, 3)
         n = len(self.positions)
@@ -227,12 +232,14 @@ class FluidGrid:
         self.reach = self.radius * (1.0 + 1e-5) + 2.0**-21 * (size + self.radius)
         ncell = int(np.prod(self.dims))
         parts = max(1, min(numba.get_num_threads(), _MAX_CHUNKS))
-        self._counts = np.empty((parts, ncell), np.int32)
-        self._cell = np.empty(n, np.int32)
-        self.start = np.zeros(ncell + 1, np.int32)
-        self.soa = np.empty((6, n + BLOCK), np.float32)
+        take = fresh if scratch is None else scratch.take
+        self._counts = take("grid counts", parts * ncell, np.int32).reshape(parts, ncell)
+        self._cell = take("grid cell", n, np.int32)
+        self.start = take("grid start", ncell + 1, np.int32)
+        self.start[:] = 0  # stays so without fluid
+        self.soa = take("grid soa", 6 * (n + BLOCK), np.float32).reshape(6, n + BLOCK)
         self.soa[:, n:] = _SENTINEL
-        self.moved = np.empty((n, 3), np.float32)
+        self.moved = take("grid moved", 3 * n, np.float32).reshape(n, 3)
 
     def bin(self, back: float) -> np.ndarray:
         """Sort the fluid at ``positions - back velocities`` into the grid.

@@ -34,6 +34,7 @@ from .emission import emission_counts, emission_rates, emit, initial_carry
 from .fluidgrid import FluidGrid
 from .particles import DiffuseParticles, ParticlePool
 from .potentials import Potentials, potentials_in_cell_order
+from .scratch import Scratch
 from .settings import FoamSettings
 from .threads import threads_for
 from .thresholds import (
@@ -168,6 +169,7 @@ class FoamGenerator:
             self._thresholds = explicit_thresholds(self.settings)
         self.case: CaseFacts | None = None
         self._state = _State()
+        self._scratch = Scratch()  # the sub-steps' working arrays, kept between frames
         # Saved with the state; a driver can fold in whatever else decides the
         # particles (the command adds the calibration frames), so a resume
         # only continues a run that would have made the same particles.
@@ -376,12 +378,12 @@ class FoamGenerator:
         keys = keys[order]
         lo, hi = self._domain(new, positions)
         radius = s.neighbour_radius * case.dp
-        pool = ParticlePool(old.particles)
+        pool = ParticlePool(old.particles, self._scratch)
 
         generated = expired = lost = substeps = 0
         capped = False
         if old.clock.time is None:
-            grid = FluidGrid(positions, velocity, radius)
+            grid = FluidGrid(positions, velocity, radius, scratch=self._scratch)
             grid.bin(0.0)
         else:
             dt = t - old.clock.time
@@ -398,7 +400,7 @@ class FoamGenerator:
             r_v = np.cbrt(3.0 * np.asarray(volumes, np.float64) / (4.0 * math.pi))
             h_sub = dt / substeps
             # One grid for the frame, filled anew each sub-step (the fluid moves).
-            grid = FluidGrid(positions, velocity, radius, (substeps - 1) * h_sub)
+            grid = FluidGrid(positions, velocity, radius, (substeps - 1) * h_sub, self._scratch)
             for k in range(1, substeps + 1):
                 back = (substeps - k) * h_sub
                 fluid_at = grid.bin(back)

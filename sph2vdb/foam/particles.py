@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit, prange
 
 from .classify import DEAD, TYPE_NAMES
+from .scratch import fresh
 
 
 @njit(cache=True, parallel=True)
@@ -126,6 +127,8 @@ class ParticlePool:
     ----------
     particles : DiffuseParticles
         Copied (the originals stay untouched, so a failed step changes nothing).
+    scratch : Scratch, optional
+        Where to take the arrays from (an earlier frame's, no longer used).
 
     Attributes
     ----------
@@ -135,20 +138,27 @@ class ParticlePool:
         Particles not removed.
     """
 
-    def __init__(self, particles: DiffuseParticles):
+    def __init__(self, particles: DiffuseParticles, scratch=None):
         n = len(particles)
-        self._grow_to(n, None)
+        self._take = fresh if scratch is None else scratch.take
+        # Room for the newborn from the start: growing copies every particle.
+        self._grow_to(n + n // 2, None)
         self.n = self.alive = n
         for mine, theirs in zip(self._arrays, particles._arrays(), strict=True):
             mine[:n] = theirs
         self._arrays[2][:n] = 0  # any type but DEAD: every sub-step classifies afresh
 
     def _grow_to(self, capacity: int, old) -> None:
-        capacity = max(capacity, 1024)
+        capacity = max(capacity, 4096)
+        take = self._take if old is None else fresh  # growing: the old arrays are still read
         arrays = (
-            np.empty((capacity, 3)), np.empty((capacity, 3)), np.empty(capacity, np.uint8),
-            np.empty(capacity), np.empty(capacity, np.float32), np.empty(capacity, np.int64),
-        )  # fmt: skip
+            take("pool positions", 3 * capacity, np.float64).reshape(capacity, 3),
+            take("pool velocities", 3 * capacity, np.float64).reshape(capacity, 3),
+            take("pool types", capacity, np.uint8),
+            take("pool lifetime", capacity, np.float64),
+            take("pool radius", capacity, np.float32),
+            take("pool ids", capacity, np.int64),
+        )
         if old is not None:
             for new, a in zip(arrays, old, strict=True):
                 new[: self.n] = a[: self.n]
@@ -164,8 +174,7 @@ class ParticlePool:
         if m == 0:
             return
         if self.n + m > len(self._arrays[5]):
-            # Half again as much room: few reallocations over a growing run.
-            self._grow_to(max(self.n + m, self.n * 3 // 2), self._arrays)
+            self._grow_to((self.n + m) * 3 // 2, self._arrays)
         end = self.n + m
         pos, vel, types, life, rad, ident = self._arrays
         pos[self.n : end] = positions
