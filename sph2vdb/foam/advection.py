@@ -10,6 +10,14 @@
   fraction per solver step; here it is a rate in 1/s.)
 
 Only foam ages: its lifetime counts down while it is foam.
+
+The generator runs a sub-step as one pass over the particles (:func:`advance`):
+each particle searches the fluid grid of the sub-step (:mod:`.fluidgrid`),
+takes its type from the neighbour count, moves with the weighted mean fluid
+velocity, and is checked against the domain, without arrays in between.  The
+pass is a serial kernel that :func:`~.threads.in_parts` runs in parts on
+several threads, so its results are the same on any number of threads and
+whether Numba compiled it afresh or loaded it from its cache.
 """
 
 from __future__ import annotations
@@ -137,8 +145,9 @@ def _sweep(first, stop, mode, pos, vel, types, life, counts, mean,
     ``COUNT`` writes ``counts``, ``SAMPLE`` also ``mean``; ``ADVANCE``
     classifies, moves (:func:`_axis`, compiled apart without fast-math, so the
     motion is exact) and checks each live particle against the domain.  The
-    search is written out here, not in a helper: arrays passed to an inlined
-    helper cost reference counting per call, which doubled the time.
+    search is written out here: as an inlined helper taking the grid's arrays
+    it ran at half the speed (reference counting of the arrays per call, as
+    far as the machine code shows).
     """
     zero = np.float32(0.0)
     one = np.float32(1.0)

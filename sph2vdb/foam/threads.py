@@ -1,4 +1,4 @@
-"""Run small workloads on one thread.
+"""Run small workloads on one thread, and fast-math kernels in parts on threads.
 
 A parallel region costs a few microseconds on an idle machine, but when the
 cores are shared every region waits for the slowest thread, which may be
@@ -6,6 +6,9 @@ descheduled for a whole time slice (measured: 16 ms spikes for a 500-element
 loop).  A frame of a small case runs dozens of regions, so below a size where
 threads pay off the foam kernels run on one thread.  Results do not depend on
 the thread count (see rng.py), only the speed does.
+
+:func:`in_parts` runs the kernels with vectorised sums (the searches and
+potentials) without ``prange``; see there why.
 """
 
 from __future__ import annotations
@@ -42,11 +45,14 @@ def in_parts(kernel, n: int, *args) -> list:
 
     For kernels compiled with ``nogil=True`` and without ``parallel``: Numba
     compiles the body of a ``prange`` loop as a separate function, and with
-    fast-math flags such a function runs code that differs between a fresh
-    compile and one loaded from the cache (the sums of a vectorised reduction
-    come out in another order), so a resumed run would not repeat an
-    uninterrupted one bit for bit.  A serial kernel called from Python is the
-    same code either way; Python threads run its parts side by side.
+    fast-math flags such a function ran code that differed between a fresh
+    compile and one loaded from the cache (sums of a vectorised reduction in
+    another order, so curvatures and mean velocities differed in the last
+    bits): a run continued in a new process would not repeat an uninterrupted
+    one, and a fresh checkout failed the thread-count test, whose two
+    processes compile and load.  A serial kernel called from Python came out
+    the same both ways; Python threads run its parts side by side, and any
+    parts give the same result, as each item is computed on its own.
 
     Returns
     -------
