@@ -35,8 +35,8 @@ def threads_for(work: int):
         numba.set_num_threads(before)
 
 
-MIN_PART = 2_048  # items; smaller parts cost more in hand-over than they save
-_PARTS_PER_THREAD = 4  # uneven parts (empty air, dense water) even out over several
+MIN_PART = 1_024  # items; smaller parts cost more in hand-over than they save
+_PARTS_PER_THREAD = 8  # uneven parts (emitters in a few places, empty air) even out
 _pools: dict[int, ThreadPoolExecutor] = {}
 
 
