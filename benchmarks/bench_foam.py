@@ -9,8 +9,9 @@ Prints one table:
   count and fluid velocity at every particle, type, motion, ageing, domain
   test), without and with binning the fluid at that sub-step's time, as the
   generator runs it (the particles in the cell order a frame leaves them in);
-* per frame, once for all its sub-steps: setting up the fluid grid, and
-  sorting and typing the survivors at the frame's end;
+* per frame, once for all its sub-steps: copying the particles into the
+  working pool, setting up the fluid grid, and sorting, gathering and typing
+  the survivors at the frame's end;
 * a whole generator step (frame to frame, every sub-step) for reference.
 
 Run: ``python benchmarks/bench_foam.py [--sizes 100000 1000000] [--repeat 3]``.
@@ -33,8 +34,9 @@ from sph2vdb.foam.classify import classify_counts
 from sph2vdb.foam.emission import emission_counts, emission_rates, emit
 from sph2vdb.foam.fluidgrid import FluidGrid
 from sph2vdb.foam.generator import FoamGenerator
-from sph2vdb.foam.particles import DiffuseParticles
+from sph2vdb.foam.particles import DiffuseParticles, ParticlePool
 from sph2vdb.foam.potentials import potentials_in_cell_order
+from sph2vdb.foam.scratch import Scratch
 from sph2vdb.foam.settings import FoamSettings
 from sph2vdb.foam.thresholds import auto_thresholds, clamp_potential, floors, frame_maxima
 from sph2vdb.frame import ParticleFrame
@@ -136,15 +138,23 @@ def advection_substep(f: ParticleFrame, pos, vel, types, life, radius, s: FoamSe
     return run
 
 
-def frame_overhead(f: ParticleFrame, pos, radius, s: FoamSettings):
-    """Once a frame: set up the grid, sort the particles by cell, type them at the frame."""
-    keep = np.ones(len(pos), bool)
+def frame_overhead(f: ParticleFrame, pos, vel, radius, s: FoamSettings):
+    """Once a frame, as the generator does it: copy the particles into the working pool,
+    set up the grid, and at the end sort the survivors by cell, gather and type them
+    (the grid of the last sub-step is the frame's own fluid: no binning of its own)."""
+    m = len(pos)
+    particles = DiffuseParticles(pos, vel, np.ones(m, np.uint8), np.full(m, 3.0),
+                                 np.full(m, 0.004, np.float32), np.arange(m))  # fmt: skip
+    scratch = Scratch()
+    warm = FluidGrid(f.positions, f.velocity, radius, 3 * BACK, scratch)
+    warm.bin(0.0)  # as the sub-steps leave it (and the working arrays in use)
+    ParticlePool(particles, scratch)
 
     def run():
-        grid = FluidGrid(f.positions, f.velocity, radius, 3 * BACK)
-        grid.bin(0.0)
-        order = grid.order(pos, keep)
-        counts, _ = sample(grid, pos[order], velocity=False)
+        pool = ParticlePool(particles, scratch)
+        grid = FluidGrid(f.positions, f.velocity, radius, 3 * BACK, scratch)
+        p = pool.take(grid.order(pool.views()[0], pool.alive_mask()))
+        counts, _ = sample(warm, p.positions, velocity=False)
         classify_counts(counts, s.spray_max, s.bubble_min)
 
     return run
@@ -209,7 +219,7 @@ def main(argv=None) -> int:
         kernel(), substep()  # compile, and touch the buffers, outside the timing
         t_adv = best(kernel, args.repeat)
         t_bin = best(substep, args.repeat)
-        t_frame = best(frame_overhead(f, pos, radius, settings), args.repeat)
+        t_frame = best(frame_overhead(f, pos, vel, radius, settings), args.repeat)
         t_step, substeps = whole_step(f, pos, vel, thresholds)
         print(f"{n:>10,} {n / t_gen / 1e6:>14.2f} M/s {n:>10,} {n / t_adv / 1e6:>7.2f} M/s "
               f"{n / t_bin / 1e6:>14.2f} M/s {t_frame * 1e3:>10.0f} "
