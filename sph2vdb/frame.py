@@ -58,11 +58,32 @@ class ParticleFrame:
         return len(self.positions)
 
     def select(self, mask: np.ndarray) -> ParticleFrame:
-        """A new frame with only the particles where ``mask`` is true (or at given indices)."""
+        """A new frame with only the particles where ``mask`` is true (or at given indices).
+
+        The new frame owns its arrays (copies), whatever ``mask`` selects.
+        """
+        index = np.asarray(mask)
+        n = len(self.positions)
+        if index.dtype == np.bool_:
+            if index.shape != (n,):
+                raise IndexError(f"mask of shape {index.shape} for {n} particles")
+            # Indices once, then one take per array: boolean indexing redoes the
+            # mask for every array and is 2-3 times slower on a million particles.
+            index = np.flatnonzero(index)
+            if len(index) and index[-1] - index[0] + 1 == len(index):
+                index = slice(int(index[0]), int(index[-1]) + 1)  # one block: plain copies
+        elif index.size == 0:
+            index = np.zeros(0, np.intp)
+
+        def pick(values: np.ndarray) -> np.ndarray:
+            if isinstance(index, slice):
+                return values[index].copy()
+            return np.take(values, index, axis=0)
+
         return ParticleFrame(
-            positions=self.positions[mask],
-            velocity=None if self.velocity is None else self.velocity[mask],
-            arrays={k: v[mask] for k, v in self.arrays.items()},
+            positions=pick(self.positions),
+            velocity=None if self.velocity is None else pick(self.velocity),
+            arrays={k: pick(v) for k, v in self.arrays.items()},
             time=self.time,
             source=self.source,
             meta=dict(self.meta),

@@ -236,6 +236,151 @@ def test_vtk_agrees_with_the_vtk_library_on_complete_files(ds, shared_data):
             np.testing.assert_array_equal(theirs, ours["point_data"][name])
 
 
+def _legacy_vtk_files(shared_data):
+    ds = shared_data / "dualsphysics"
+    found = sorted(ds.glob("*/particles/*.vtk")) + sorted(ds.glob("piston2d_v50/vtk/*.vtk"))
+    return found + sorted((shared_data / "splashsurf").glob("*.vtk"))
+
+
+def test_every_real_vtk_file_agrees_with_the_vtk_library(shared_data):
+    """The direct-to-array reads and skipped cell blocks give vtk's values on every real file."""
+    vtk = pytest.importorskip("vtk")
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    paths = _legacy_vtk_files(shared_data)
+    assert len(paths) > 90
+    for path in paths:
+        reader = vtk.vtkGenericDataObjectReader()
+        reader.SetFileName(str(path))
+        reader.Update()
+        data = reader.GetOutput()
+        ours = parse(path)
+        theirs = vtk_to_numpy(data.GetPoints().GetData())
+        assert ours["points"].dtype == theirs.dtype and ours["points"].dtype.isnative, path
+        np.testing.assert_array_equal(theirs, ours["points"])
+        point_data = data.GetPointData()
+        for i in range(point_data.GetNumberOfArrays()):
+            name = point_data.GetArrayName(i)
+            theirs = vtk_to_numpy(point_data.GetArray(name))
+            assert ours["point_data"][name].dtype == theirs.dtype, (path, name)
+            np.testing.assert_array_equal(theirs, ours["point_data"][name])
+        assert len(ours["point_data"]) == point_data.GetNumberOfArrays(), path
+
+
+def _partvtk_bytes(pos, vel, kinds, ids, rhop, mk) -> bytes:
+    """A binary PartVTK-style file (POINTS, VERTICES, Idp, then a FIELD block) in big-endian."""
+    n = len(pos)
+    cells = np.empty((n, 2), ">i4")
+    cells[:, 0], cells[:, 1] = 1, np.arange(n)
+    out = [b"# vtk DataFile Version 3.0\nvtk output\nBINARY\nDATASET POLYDATA\n"]
+    out += [f"POINTS {n} float\n".encode(), pos.astype(">f4").tobytes()]
+    out += [f"\nVERTICES {n} {2 * n}\n".encode(), cells.tobytes()]
+    out += [f"\nPOINT_DATA {n}\nSCALARS Idp unsigned_int\nLOOKUP_TABLE default\n".encode()]
+    out += [ids.astype(">u4").tobytes(), b"\nFIELD FieldData 4\n"]
+    for name, values, type_name, dtype in [
+        ("Vel", vel, "float", ">f4"),
+        ("Rhop", rhop, "float", ">f4"),
+        ("Type", kinds, "unsigned_char", "u1"),
+        ("Mk", mk, "unsigned_short", ">u2"),
+    ]:
+        comps = 3 if values.ndim == 2 else 1
+        out += [f"{name} {comps} {n} {type_name}\n".encode(), values.astype(dtype).tobytes(), b"\n"]
+    return b"".join(out)
+
+
+@pytest.mark.parametrize("layout", ["scattered", "blocks", "fluid only", "no fluid"])
+def test_partvtk_type_mix_selects_exactly_the_reference(tmp_path, layout):
+    rng = np.random.default_rng(7)
+    n = 5000
+    kinds = {
+        "scattered": rng.choice(np.array([0, 1, 2, 3], np.uint8), n, p=[0.2, 0.05, 0.05, 0.7]),
+        "blocks": np.repeat(np.array([0, 2, 3], np.uint8), [1200, 300, n - 1500]),
+        "fluid only": np.full(n, 3, np.uint8),
+        "no fluid": np.repeat(np.array([0, 2], np.uint8), [n - 100, 100]),
+    }[layout]
+    pos = rng.normal(size=(n, 3)).astype(np.float32)
+    vel = rng.normal(size=(n, 3)).astype(np.float32)
+    ids = rng.permutation(n).astype(np.uint32)
+    rhop = rng.uniform(990, 1010, n).astype(np.float32)
+    mk = rng.integers(0, 70, n).astype(np.uint16)
+    path = tmp_path / "PartMixed_0001.vtk"
+    path.write_bytes(_partvtk_bytes(pos, vel, kinds, ids, rhop, mk))
+    reference = {"Idp": ids, "Rhop": rhop, "Type": kinds, "Mk": mk}
+    for particles, codes in [("fluid", (3,)), ("all", (0, 1, 2, 3)), ("boundary", (0, 1, 2)),
+                             ("floating", (2,))]:  # fmt: skip
+        keep = np.isin(kinds, codes)
+        if particles == "fluid" and not keep.any():
+            keep[:] = True  # a file without fluid is read whole
+        if not keep.any():
+            with pytest.raises(InputError, match=f"no {particles} particles"):
+                read_particles(path, particles=particles)
+            continue
+        frame = read_particles(path, particles=particles)
+        np.testing.assert_array_equal(frame.positions, pos[keep])
+        np.testing.assert_array_equal(frame.velocity, vel[keep])
+        assert sorted(frame.arrays) == sorted(reference)
+        for name, values in reference.items():
+            got = frame.arrays[name]
+            assert got.dtype == values.dtype and got.dtype.isnative, name
+            np.testing.assert_array_equal(got, values[keep])
+        assert frame.positions.flags.writeable and frame.positions.flags.c_contiguous
+
+
+def test_truncated_inside_arrays_and_skipped_blocks(ds, tmp_path):
+    """Cuts inside a skipped cell block or a FIELD array report the section and the shortfall."""
+    data = (ds / "dambreak_v54/particles/PartFluid_0000.vtk").read_bytes()
+    broken = tmp_path / "cut.vtk"
+    for section, header, needed in [
+        ("VERTICES", b"VERTICES 9600 19200\n", 76800),
+        ("array Idp", b"LOOKUP_TABLE default\n", 38400),
+        ("array Vel", b"Vel 3 9600 float\n", 115200),
+        ("array Type", b"Type 1 9600 unsigned_char\n", 9600),
+    ]:
+        start = data.index(header) + len(header)
+        left = min(999, needed - 1)
+        broken.write_bytes(data[: start + left])
+        message = f"truncated: {section} needs {needed} bytes, {left} left"
+        with pytest.raises(InputError, match=message):
+            read_particles(broken)
+    bi4 = (ds / "dambreak_v54/data/Part_0007.bi4").read_bytes()
+    cut = tmp_path / "data" / "Part_0007.bi4"
+    cut.parent.mkdir()
+    start = bi4.index(b"\x03\x00\x00\x00Pos") + 4 + 3 + 4 + 4 + 4 + 4  # name, hide, type, sizes
+    cut.write_bytes(bi4[: start + 5000])
+    message = r"truncated: array 'Pos' \(\d+ values\) needs \d+ bytes, 5000 left"
+    with pytest.raises(InputError, match=message):
+        read_particles(cut)
+
+
+def test_section_headers_found_only_where_the_counts_put_them(ds, tmp_path):
+    """A wrong count moves the next header off its place; that is an error, not a rescan."""
+    data = (ds / "dambreak_v54/particles/PartFluid_0000.vtk").read_bytes()
+    broken = tmp_path / "bad.vtk"
+    for old, new in [
+        (b"VERTICES 9600 19200", b"VERTICES 9600 19000"),  # block shorter than written
+        (b"VERTICES 9600 19200", b"VERTICES 9600 19400"),  # longer
+        (b"POINTS 9600 float", b"POINTS 9599 float"),
+    ]:
+        broken.write_bytes(data.replace(old, new))
+        with pytest.raises(InputError, match="corrupt: unknown section") as caught:
+            read_particles(broken)
+        assert "\n" not in str(caught.value)
+    # Header text inside a binary block is data, not a header.
+    n = 4
+    pos = np.frombuffer(b"\nPOINT_DATA 4\nSCALARS x float\n".ljust(48, b" "), ">f4").reshape(n, 3)
+    path = tmp_path / "tricky.vtk"
+    path.write_bytes(
+        b"# vtk DataFile Version 3.0\nx\nBINARY\nDATASET POLYDATA\nPOINTS 4 float\n"
+        + pos.tobytes()
+        + b"\nPOINT_DATA 4\nSCALARS Rhop float\nLOOKUP_TABLE default\n"
+        + np.arange(4, dtype=">f4").tobytes()
+        + b"\n"
+    )
+    frame = read_particles(path)
+    np.testing.assert_array_equal(frame.positions, pos.astype(np.float32))
+    assert frame.arrays["Rhop"].tolist() == [0, 1, 2, 3]
+
+
 # --------------------------------------------------------------------------- case facts
 
 

@@ -80,12 +80,17 @@ def type_mask(path: str, kinds: np.ndarray, particles: str) -> np.ndarray | None
     InputError
         When an explicit selection matches no particle.
     """
-    present = np.unique(kinds)
-    if particles == "all" or (particles == "fluid" and FLUID not in present):
+    if particles == "all":
         return None
-    keep = np.isin(kinds, SELECTIONS[particles])
-    if len(kinds) and not keep.any():
-        codes = ", ".join(str(int(c)) for c in present)
+    codes = SELECTIONS[particles]
+    # One comparison pass for the usual one-code selection; np.unique would sort.
+    keep = kinds == codes[0] if len(codes) == 1 else np.isin(kinds, codes)
+    if keep.all():
+        return None
+    if not keep.any():
+        if particles == "fluid":
+            return None
+        codes = ", ".join(str(int(c)) for c in np.unique(kinds))
         raise InputError(path, f"no {particles} particles in the file (its Type codes: {codes})")
     return keep
 
@@ -142,36 +147,58 @@ class JbdItem:
 
 
 class _Reader:
-    """A bounds-checked cursor over a JBD file's bytes; every overrun is an InputError."""
+    """A bounds-checked cursor over an open JBD file; every overrun is an InputError.
 
-    def __init__(self, path: str, data: bytes, endian: str, wide: bool):
+    The small definitions are read piece by piece through the file's buffer, and
+    each array goes straight from the file into its own native-order array: one
+    copy of the bytes, where reading the whole file first would make two.
+    """
+
+    def __init__(self, path: str, handle, size: int, endian: str, wide: bool):
         self.path = path
-        self.data = data
-        self.pos = _HEADER_SIZE
+        self.file = handle
+        self.pos = handle.tell()  # kept here: the file's tell() costs more than a read
+        self.end = size
         self.endian = endian
         self.wide = wide
 
     def fail(self, problem: str) -> InputError:
         return InputError(self.path, problem)
 
-    def take(self, size: int, what: str) -> int:
-        """Reserve ``size`` bytes for ``what`` and return where they start."""
-        left = len(self.data) - self.pos
+    def reserve(self, size: int, what: str) -> None:
+        """Check that ``size`` bytes for ``what`` follow, without reading them."""
+        left = self.end - self.pos
         if size > left:
             raise self.fail(f"truncated: {what} needs {size} bytes, {left} left")
-        start = self.pos
+
+    def take(self, size: int, what: str) -> bytes:
+        """Read the ``size`` bytes of ``what``."""
+        self.reserve(size, what)
+        raw = self.file.read(size)
+        if len(raw) != size:  # the file shrank since it was opened
+            raise self.fail(f"truncated: {what} needs {size} bytes, {len(raw)} left")
         self.pos += size
-        return start
+        return raw
+
+    def array(self, count: int, dtype: np.dtype, what: str) -> np.ndarray:
+        """Read ``count`` values of ``dtype`` for ``what`` into a new native-order array."""
+        nbytes = count * dtype.itemsize
+        self.reserve(nbytes, what)
+        out = np.empty(count, dtype.newbyteorder("="))
+        got = self.file.readinto(out.view(np.uint8))
+        if got != nbytes:
+            raise self.fail(f"truncated: {what} needs {nbytes} bytes, {got} left")
+        self.pos += nbytes
+        if not dtype.isnative:
+            out.byteswap(inplace=True)
+        return out
 
     def scalar(self, code: str, what: str):
-        size = struct.calcsize(code)
-        start = self.take(size, what)
-        return struct.unpack_from(self.endian + code, self.data, start)[0]
+        return struct.unpack(self.endian + code, self.take(struct.calcsize(code), what))[0]
 
     def text(self, what: str) -> str:
         length = self.scalar("I", what)
-        start = self.take(length, what)
-        return self.data[start : start + length].decode("latin-1")
+        return self.take(length, what).decode("latin-1")
 
     def size(self, what: str) -> int:
         return self.scalar("Q" if self.wide else "I", what)
@@ -217,9 +244,15 @@ def read_jbd(path: str | os.PathLike, code: str | None = None) -> list[JbdItem]:
     path = os.fspath(path)
     try:
         with open(path, "rb") as handle:
-            data = handle.read()
+            return _read_open(path, handle, code)
     except OSError as exc:
-        raise InputError(path, f"cannot be read ({exc.strerror})") from None
+        raise InputError(path, f"cannot be read ({exc.strerror or exc})") from None
+
+
+def _read_open(path: str, handle, code: str | None) -> list[JbdItem]:
+    """:func:`read_jbd` on an open file."""
+    size = os.fstat(handle.fileno()).st_size
+    data = handle.read(_HEADER_SIZE)
     if not data.startswith(b"#FileJBD "):
         raise InputError(path, f"not a DualSPHysics JBD file (starts with {data[:20]!r})")
     if len(data) < _HEADER_SIZE:
@@ -234,9 +267,9 @@ def read_jbd(path: str | os.PathLike, code: str | None = None) -> list[JbdItem]:
         order -= 10
     if order not in (0, 1):
         raise InputError(path, f"corrupt: byte-order code {data[60]} in the header")
-    reader = _Reader(path, data, "<" if order == 0 else ">", wide)
+    reader = _Reader(path, handle, size, "<" if order == 0 else ">", wide)
     roots = []
-    while reader.pos < len(data):
+    while reader.pos < size:
         roots.append(_read_item(reader))
     if not roots:
         raise InputError(path, "truncated: the file holds a header but no data")
@@ -246,8 +279,7 @@ def read_jbd(path: str | os.PathLike, code: str | None = None) -> list[JbdItem]:
 def _read_item(reader: _Reader) -> JbdItem:
     def_size = reader.scalar("I", "an item definition")
     begin = reader.pos
-    reader.take(def_size, "an item definition")
-    reader.pos = begin
+    reader.reserve(def_size, "an item definition")
     reader.expect("\nITEM\n", "an item definition")
     item = JbdItem(reader.text("an item name"))
     reader.scalar("i", "item flags")
@@ -261,8 +293,7 @@ def _read_item(reader: _Reader) -> JbdItem:
         raise reader.fail(f"corrupt: definition of item {item.name!r} has the wrong size")
     if values_size:
         end = begin + def_size + values_size
-        reader.take(values_size, f"the values of item {item.name!r}")
-        reader.pos = begin + def_size
+        reader.reserve(values_size, f"the values of item {item.name!r}")
         reader.expect("\nVALUES", f"the values of item {item.name!r}")
         for _ in range(reader.scalar("I", "a value count")):
             name, value = _read_value(reader, item.name)
@@ -286,8 +317,8 @@ def _read_value(reader: _Reader, owner: str):
         raise reader.fail(f"corrupt: value {name!r} has unknown type code {kind}")
     scalar, parts = _JBD_TYPES[kind]
     dtype = np.dtype(reader.endian + scalar)
-    start = reader.take(dtype.itemsize * parts, f"value {name!r}")
-    numbers = np.frombuffer(reader.data, dtype, parts, start).tolist()
+    raw = reader.take(dtype.itemsize * parts, f"value {name!r}")
+    numbers = np.frombuffer(raw, dtype, parts).tolist()
     if kind == _BOOL:
         return name, numbers[0] != 0
     return name, tuple(numbers) if parts == 3 else numbers[0]
@@ -296,8 +327,7 @@ def _read_value(reader: _Reader, owner: str):
 def _read_array(reader: _Reader, owner: str):
     def_size = reader.scalar("I", f"an array definition in item {owner!r}")
     begin = reader.pos
-    reader.take(def_size, f"an array definition in item {owner!r}")
-    reader.pos = begin
+    reader.reserve(def_size, f"an array definition in item {owner!r}")
     reader.expect("\nARRAY", f"an array definition in item {owner!r}")
     name = reader.text("an array name")
     reader.scalar("i", f"array {name!r}")
@@ -308,8 +338,7 @@ def _read_array(reader: _Reader, owner: str):
         raise reader.fail(f"corrupt: definition of array {name!r} has the wrong size")
     if kind == _TEXT:
         end = reader.pos + nbytes
-        reader.take(nbytes, f"array {name!r}")
-        reader.pos = end - nbytes
+        reader.reserve(nbytes, f"array {name!r}")
         strings = [reader.text(f"array {name!r}") for _ in range(count)]
         if reader.pos != end:
             raise reader.fail(f"corrupt: array {name!r} has the wrong size")
@@ -323,12 +352,9 @@ def _read_array(reader: _Reader, owner: str):
             f"corrupt: array {name!r} declares {nbytes} bytes for {count} values of "
             f"{parts * dtype.itemsize} bytes"
         )
-    start = reader.take(nbytes, f"array {name!r} ({count} values)")
-    values = np.frombuffer(reader.data, dtype, count * parts, start)
+    values = reader.array(count * parts, dtype, f"array {name!r} ({count} values)")
     if kind == _BOOL:
         values = values != 0
-    # Native byte order and an owned copy, so the file's bytes can be freed.
-    values = values.astype(values.dtype.newbyteorder("="))
     return name, values.reshape(count, 3) if parts == 3 else values
 
 
@@ -592,10 +618,12 @@ def read(
         meta=meta,
     )
     if particles != "all":
-        keep = np.isin(kinds, SELECTIONS[particles])
+        codes = SELECTIONS[particles]
+        keep = kinds == codes[0] if len(codes) == 1 else np.isin(kinds, codes)
         if n and not keep.any():
             raise InputError(path, f"no {particles} particles in the file")
-        frame = frame.select(keep)
+        if not keep.all():  # a file of one kind needs no copy
+            frame = frame.select(keep)
     return frame
 
 

@@ -65,72 +65,95 @@ _CELL_SECTIONS = ("VERTICES", "LINES", "POLYGONS", "TRIANGLE_STRIPS", "CELLS")
 
 
 class _Cursor:
-    """Reads keyword lines and data blocks from a legacy VTK file's bytes, checking bounds."""
+    """Reads keyword lines and data blocks from an open legacy VTK file, checking bounds.
 
-    def __init__(self, path: str, data: bytes, binary: bool, pos: int):
+    Binary blocks are read straight from the file into their final native-order
+    arrays (one copy, then an in-place byte swap), and blocks nobody keeps (cell
+    lists, cell types, lookup tables) are skipped with a seek: reading the whole
+    file first and converting each array after it costs twice the memory traffic.
+    """
+
+    def __init__(self, path: str, handle, size: int, binary: bool):
         self.path = path
-        self.data = data
+        self.file = handle
+        self.size = size
         self.binary = binary
-        self.pos = pos
 
     def fail(self, problem: str) -> InputError:
         return InputError(self.path, problem)
 
     def line(self) -> list[str]:
         """Return the next non-blank line split into words (empty list at the end)."""
-        while self.pos < len(self.data):
-            end = self.data.find(b"\n", self.pos)
-            end = len(self.data) if end < 0 else end
-            text = self.data[self.pos : end]
-            self.pos = end + 1
+        while True:
+            text = self.file.readline()
+            if not text:
+                return []
             if text.strip():
                 return text.decode("latin-1").split()
-        return []
 
     def peek_word(self) -> str:
-        saved = self.pos
+        saved = self.file.tell()
         words = self.line()
-        self.pos = saved
+        self.file.seek(saved)
         return words[0].upper() if words else ""
 
     def skip_block(self) -> None:
         """Skip a METADATA block: text lines up to a blank line."""
-        while self.pos < len(self.data):
-            end = self.data.find(b"\n", self.pos)
-            end = len(self.data) if end < 0 else end
-            text = self.data[self.pos : end]
-            self.pos = end + 1
-            if not text.strip():
+        while True:
+            text = self.file.readline()
+            if not text or not text.strip():
                 return
 
-    def values(self, count: int, type_name: str, what: str) -> np.ndarray:
-        """Read ``count`` numbers of a legacy type for ``what`` (a section or array name)."""
+    def _dtype(self, count: int, type_name: str, what: str) -> np.dtype:
         key = type_name.lower()
         if key not in _DTYPES:
             raise self.fail(f"{what} has unsupported data type {type_name!r}")
-        dtype = np.dtype(_DTYPES[key])
         if count < 0:
             raise self.fail(f"corrupt: {what} declares {count} values")
-        if key == "bit":
+        return np.dtype(_DTYPES[key])
+
+    def _reserve(self, nbytes: int, what: str) -> None:
+        left = self.size - self.file.tell()
+        if nbytes > left:
+            raise self.fail(f"truncated: {what} needs {nbytes} bytes, {max(left, 0)} left")
+
+    def values(self, count: int, type_name: str, what: str) -> np.ndarray:
+        """Read ``count`` numbers of a legacy type for ``what`` (a section or array name)."""
+        dtype = self._dtype(count, type_name, what)
+        if type_name.lower() == "bit":
             return self._bits(count, what)
-        if self.binary:
-            nbytes = count * dtype.itemsize
-            left = len(self.data) - self.pos
-            if nbytes > left:
-                raise self.fail(f"truncated: {what} needs {nbytes} bytes, {max(left, 0)} left")
-            out = np.frombuffer(self.data, dtype, count, self.pos)
-            self.pos += nbytes
-            return out.astype(dtype.newbyteorder("="))
-        return self._text_values(count, dtype, what)
+        if not self.binary:
+            return self._text_values(count, dtype, what)
+        nbytes = count * dtype.itemsize
+        self._reserve(nbytes, what)
+        out = np.empty(count, dtype.newbyteorder("="))
+        got = self.file.readinto(out.view(np.uint8))
+        if got != nbytes:  # the file shrank since it was opened
+            raise self.fail(f"truncated: {what} needs {nbytes} bytes, {got} left")
+        if not dtype.isnative:
+            out.byteswap(inplace=True)
+        return out
+
+    def skip(self, count: int, type_name: str, what: str) -> None:
+        """Check and pass over ``count`` numbers that nobody keeps (cell lists, lookup tables)."""
+        dtype = self._dtype(count, type_name, what)
+        if not self.binary or type_name.lower() == "bit":
+            self.values(count, type_name, what)
+            return
+        nbytes = count * dtype.itemsize
+        self._reserve(nbytes, what)
+        self.file.seek(nbytes, os.SEEK_CUR)
 
     def _text_values(self, count: int, dtype: np.dtype, what: str) -> np.ndarray:
         if count == 0:
             return np.zeros(0, dtype.newbyteorder("="))
-        tokens = self.data[self.pos :].split(None, count)
+        start = self.file.tell()
+        rest = self.file.read()
+        tokens = rest.split(None, count)
         if len(tokens) < count:
             raise self.fail(f"truncated: {what} needs {count} values, {len(tokens)} left")
-        rest = tokens[count] if len(tokens) > count else b""
-        self.pos = len(self.data) - len(rest)
+        after = tokens[count] if len(tokens) > count else b""
+        self.file.seek(start + len(rest) - len(after))
         tokens = tokens[:count]
         try:
             numbers = np.array(tokens, dtype=np.float64 if dtype.kind == "f" else np.int64)
@@ -146,12 +169,11 @@ class _Cursor:
         if not self.binary:
             return self._text_values(count, np.dtype("u1"), what)
         nbytes = (count + 7) // 8
-        left = len(self.data) - self.pos
-        if nbytes > left:
-            raise self.fail(f"truncated: {what} needs {nbytes} bytes, {max(left, 0)} left")
-        packed = np.frombuffer(self.data, np.uint8, nbytes, self.pos)
-        self.pos += nbytes
-        return np.unpackbits(packed)[:count]
+        self._reserve(nbytes, what)
+        packed = self.file.read(nbytes)
+        if len(packed) != nbytes:
+            raise self.fail(f"truncated: {what} needs {nbytes} bytes, {len(packed)} left")
+        return np.unpackbits(np.frombuffer(packed, np.uint8))[:count]
 
 
 def _is_number(token: bytes) -> bool:
@@ -175,21 +197,23 @@ def _words(cursor: _Cursor, words: list[str], count: int, what: str) -> list[str
     return words
 
 
-def _header(path: str, data: bytes) -> tuple[float, bool, int]:
-    """Check the three header lines; return (version, binary, position after them)."""
-    lines = data.split(b"\n", 3)
+def _header(path: str, handle) -> tuple[float, bool]:
+    """Check the three header lines (read from ``handle``); return (version, binary)."""
+    lines = [handle.readline() for _ in range(3)]
     if not lines[0].startswith(b"# vtk DataFile Version"):
-        raise InputError(path, f"not a legacy VTK file (starts with {data[:30]!r})")
-    if len(lines) < 4:
+        handle.seek(0)
+        raise InputError(path, f"not a legacy VTK file (starts with {handle.read(30)!r})")
+    if not lines[2].endswith(b"\n"):
         raise InputError(path, "truncated: the header ends before the data")
     try:
         version = float(lines[0].split()[-1])
     except ValueError:
-        raise InputError(path, f"corrupt: version line {lines[0][:40]!r}") from None
+        first = lines[0].rstrip(b"\n")[:40]
+        raise InputError(path, f"corrupt: version line {first!r}") from None
     mode = lines[2].strip().upper()
     if mode not in (b"ASCII", b"BINARY"):
         raise InputError(path, f"corrupt: third line should be ASCII or BINARY, not {mode[:20]!r}")
-    return version, mode == b"BINARY", len(lines[0]) + len(lines[1]) + len(lines[2]) + 3
+    return version, mode == b"BINARY"
 
 
 def _read_cells(cursor: _Cursor, words: list[str], version: float) -> int:
@@ -205,9 +229,9 @@ def _read_cells(cursor: _Cursor, words: list[str], version: float) -> int:
                 raise cursor.fail(
                     f"corrupt: {section} should be followed by {part}, not {line[0]!r}"
                 )
-            cursor.values(count, line[1], f"{section} {part}")
+            cursor.skip(count, line[1], f"{section} {part}")
         return max(first - 1, 0)
-    cursor.values(second, "int", section)
+    cursor.skip(second, "int", section)
     return first
 
 
@@ -241,7 +265,7 @@ def _read_attribute(cursor: _Cursor, words: list[str], count: int, what: str):
         _words(cursor, words, 3, kind)
         size = _int(cursor, words[2], kind)
         type_name = "unsigned_char" if cursor.binary else "float"
-        cursor.values(size * 4, type_name, f"lookup table {words[1]}")
+        cursor.skip(size * 4, type_name, f"lookup table {words[1]}")
         return None
     if kind == "FIELD":
         return _read_field(cursor, words, count, what)
@@ -307,11 +331,16 @@ def parse(path: str | os.PathLike) -> dict:
     path = os.fspath(path)
     try:
         with open(path, "rb") as handle:
-            data = handle.read()
+            return _parse_open(path, handle)
     except OSError as exc:
-        raise InputError(path, f"cannot be read ({exc.strerror})") from None
-    version, binary, start = _header(path, data)
-    cursor = _Cursor(path, data, binary, start)
+        raise InputError(path, f"cannot be read ({exc.strerror or exc})") from None
+
+
+def _parse_open(path: str, handle) -> dict:
+    """:func:`parse` on an open file."""
+    size = os.fstat(handle.fileno()).st_size
+    version, binary = _header(path, handle)
+    cursor = _Cursor(path, handle, size, binary)
     words = cursor.line()
     if len(words) < 2 or words[0].upper() != "DATASET":
         raise cursor.fail(f"corrupt: expected DATASET, found {' '.join(words)[:40]!r}")
@@ -340,7 +369,7 @@ def parse(path: str | os.PathLike) -> dict:
             n_types = _int(cursor, words[1], key)
             if n_cells is not None and n_types != n_cells:
                 raise cursor.fail(f"corrupt: CELL_TYPES has {n_types} values for {n_cells} cells")
-            cursor.values(n_types, "int", key)
+            cursor.skip(n_types, "int", key)
             n_cells = None
         elif key in ("POINT_DATA", "CELL_DATA"):
             _words(cursor, words, 2, key)
