@@ -13,11 +13,10 @@ they were:
    by central differences; they are then held fixed;
 2. every other voxel within ``cap`` voxels is solved from them with the
    first-order Godunov upwind Eikonal update, in sweeps that are Gauss-Seidel
-   inside a tile (alternating voxel orders, as in fast sweeping) and Jacobi
-   between tiles (a tile reads its neighbours' values from the previous
-   sweep), until nothing changes.
+   inside a tile (alternating voxel orders, as in fast sweeping) and between
+   the two colours of a checkerboard of tiles, until nothing changes.
 
-Because tiles only read the previous sweep of their neighbours, the result does
+Because the tiles of one colour only read tiles of the other, the result does
 not depend on how tiles are split among threads.  Work is restricted to the tiles holding an
 interface voxel plus the tiles within ``cap`` of them, so the cost follows the
 surface area, not the fluid volume.
@@ -39,6 +38,9 @@ from .grids import TILE
 
 _BITS = 21
 _OFFSET = 1 << (_BITS - 1)
+
+# slots of the six face neighbours in a 27-neighbour table, as (axis, step) pairs
+_FACE_SLOTS = np.array([[4, 22], [10, 16], [12, 14]], np.int64)  # (-x, +x), (-y, +y), (-z, +z)
 
 
 def tile_keys(coords: np.ndarray) -> np.ndarray:
@@ -132,64 +134,102 @@ def _at(phi, table, t, i, j, k):
     return phi[other, i - di * TILE, j - dj * TILE, k - dk * TILE]
 
 
+@njit(cache=True, inline="always")
+def _face_value(phi, other, axis, side, a, b):
+    """Voxel ``(a, b)`` of the layer of tile ``other`` that touches a tile on its ``side``."""
+    src = TILE - 1 if side == 0 else 0
+    if axis == 0:
+        return phi[other, src, a, b]
+    if axis == 1:
+        return phi[other, a, src, b]
+    return phi[other, a, b, src]
+
+
 @njit(cache=True, parallel=True)
 def _interface_tiles(phi, table):
-    """True for tiles holding a voxel whose sign differs from one of its 6 neighbours."""
+    """True for tiles holding a voxel whose sign differs from one of its 6 neighbours.
+
+    A tile with both signs holds one; a tile of one sign holds one only where a
+    face neighbour's touching layer has the other sign.
+    """
     n = phi.shape[0]
     found = np.zeros(n, np.bool_)
     for t in prange(n):
-        hit = False
+        negative = 0
         for i in range(TILE):
             for j in range(TILE):
                 for k in range(TILE):
-                    inside = phi[t, i, j, k] < 0.0
-                    for axis in range(3):
-                        for step in (-1, 1):
-                            a = i + step if axis == 0 else i
-                            b = j + step if axis == 1 else j
-                            c = k + step if axis == 2 else k
-                            v = _at(phi, table, t, a, b, c)
-                            if not np.isnan(v) and (v < 0.0) != inside:
-                                hit = True
-                    if hit:
-                        break
-                if hit:
-                    break
-            if hit:
-                break
-        found[t] = hit
+                    negative += phi[t, i, j, k] < 0.0
+        if 0 < negative < TILE**3:
+            found[t] = True
+            continue
+        inside = negative > 0
+        for axis in range(3):
+            for side in range(2):
+                other = table[t, _FACE_SLOTS[axis, side]]
+                if other < 0 or found[t]:
+                    continue
+                for a in range(TILE):
+                    for b in range(TILE):
+                        if (_face_value(phi, other, axis, side, a, b) < 0.0) != inside:
+                            found[t] = True
     return found
+
+
+@njit(cache=True, inline="always")
+def _padded(phi, table, t, rim, out):
+    """Tile t with a one-voxel rim from its face neighbours (``rim`` where there is none).
+
+    Edges and corners of the rim are left at ``rim``: only axis neighbours are read.
+    """
+    out[:] = rim
+    out[1 : TILE + 1, 1 : TILE + 1, 1 : TILE + 1] = phi[t]
+    for axis in range(3):
+        for side in range(2):
+            other = table[t, _FACE_SLOTS[axis, side]]
+            if other < 0:
+                continue
+            dst = 0 if side == 0 else TILE + 1
+            for a in range(TILE):
+                for b in range(TILE):
+                    v = _face_value(phi, other, axis, side, a, b)
+                    if axis == 0:
+                        out[dst, a + 1, b + 1] = v
+                    elif axis == 1:
+                        out[a + 1, dst, b + 1] = v
+                    else:
+                        out[a + 1, b + 1, dst] = v
 
 
 @njit(cache=True, parallel=True)
 def _initialise(phi0, table, cap, out, fixed):
     """Distance estimate at interface voxels (held fixed); +-cap elsewhere."""
     for t in prange(phi0.shape[0]):
+        pad = np.empty((TILE + 2, TILE + 2, TILE + 2), np.float32)
+        _padded(phi0, table, t, np.float32(np.nan), pad)
         for i in range(TILE):
             for j in range(TILE):
                 for k in range(TILE):
-                    v = phi0[t, i, j, k]
+                    v = pad[i + 1, j + 1, k + 1]
                     inside = v < 0.0
                     inv2 = 0.0
                     grad2 = 0.0
                     touching = False
                     zero = False
                     for axis in range(3):
+                        if axis == 0:
+                            below = pad[i, j + 1, k + 1]
+                            above = pad[i + 2, j + 1, k + 1]
+                        elif axis == 1:
+                            below = pad[i + 1, j, k + 1]
+                            above = pad[i + 1, j + 2, k + 1]
+                        else:
+                            below = pad[i + 1, j + 1, k]
+                            above = pad[i + 1, j + 1, k + 2]
                         best = 2.0
-                        below = np.nan
-                        above = np.nan
-                        for step in (-1, 1):
-                            a = i + step if axis == 0 else i
-                            b = j + step if axis == 1 else j
-                            c = k + step if axis == 2 else k
-                            n = _at(phi0, table, t, a, b, c)
-                            if step < 0:
-                                below = n
-                            else:
-                                above = n
+                        for n in (below, above):
                             if not np.isnan(n) and (n < 0.0) != inside:
-                                frac = v / (v - n)  # crossing along this edge, in voxels
-                                best = min(best, frac)
+                                best = min(best, v / (v - n))  # crossing along this edge, in voxels
                         if best <= 1.0:
                             touching = True
                             if best <= 0.0:
@@ -242,54 +282,26 @@ def _eikonal(a, b, c):
 _INV_SQRT3 = np.float32(1.0 / math.sqrt(3.0))
 _SETTLED = np.float32(1e-3)  # voxels: a tile whose values moved less is settled
 
-# slots of the six face neighbours in a 27-neighbour table, as (axis, step) pairs
-_FACE_SLOTS = np.array([[4, 22], [10, 16], [12, 14]], np.int64)  # (-x, +x), (-y, +y), (-z, +z)
-
-
-@njit(cache=True, inline="always")
-def _padded_magnitudes(phi, table, t, cap, out):
-    """|phi| of tile t with a one-voxel rim from its face neighbours (cap where none)."""
-    out[:] = cap
-    for i in range(TILE):
-        for j in range(TILE):
-            for k in range(TILE):
-                out[i + 1, j + 1, k + 1] = abs(phi[t, i, j, k])
-    for axis in range(3):
-        for side in range(2):
-            other = table[t, _FACE_SLOTS[axis, side]]
-            if other < 0:
-                continue
-            src = TILE - 1 if side == 0 else 0  # the neighbour's layer touching this tile
-            dst = 0 if side == 0 else TILE + 1
-            for a in range(TILE):
-                for b in range(TILE):
-                    if axis == 0:
-                        out[dst, a + 1, b + 1] = abs(phi[other, src, a, b])
-                    elif axis == 1:
-                        out[a + 1, dst, b + 1] = abs(phi[other, a, src, b])
-                    else:
-                        out[a + 1, b + 1, dst] = abs(phi[other, a, b, src])
 
 
 @njit(cache=True, parallel=True)
-def _sweep(cur, nxt, fixed, table, cap, active, changed, order):
-    """One sweep of the upwind Eikonal update over the unfixed voxels of active tiles.
+def _sweep(phi, fixed, table, cap, tiles, changed, order):
+    """One sweep of the upwind Eikonal update over the unfixed voxels of ``tiles``, in place.
 
     Inside a tile the sweep is Gauss-Seidel in the voxel order given by the
-    three signs of ``order`` (0..7), so information crosses a tile in one sweep;
-    the rim comes from the neighbours' previous values, which keeps the result
-    independent of how tiles are shared among threads.
+    three signs of ``order`` (0..7), so information crosses a tile in one
+    sweep.  ``tiles`` are of one colour of a checkerboard: none is a face
+    neighbour of another, so each reads only rims that no other thread is
+    writing, and the result does not depend on how tiles are shared among threads.
     """
     si = 1 if order & 4 else -1
     sj = 1 if order & 2 else -1
     sk = 1 if order & 1 else -1
-    for t in prange(cur.shape[0]):
-        if not active[t]:
-            nxt[t] = cur[t]
-            changed[t] = False
-            continue
+    for n in prange(tiles.shape[0]):
+        t = tiles[n]
         pad = np.empty((TILE + 2, TILE + 2, TILE + 2), np.float32)
-        _padded_magnitudes(cur, table, t, cap, pad)
+        _padded(phi, table, t, cap, pad)
+        pad = np.abs(pad)  # every neighbour of an unfixed voxel has its sign: magnitudes suffice
         moved = False
         for a in range(TILE):
             i = a if si > 0 else TILE - 1 - a
@@ -297,24 +309,49 @@ def _sweep(cur, nxt, fixed, table, cap, active, changed, order):
                 j = b if sj > 0 else TILE - 1 - b
                 for c in range(TILE):
                     k = c if sk > 0 else TILE - 1 - c
-                    v = cur[t, i, j, k]
-                    nxt[t, i, j, k] = v
                     if fixed[t, i, j, k]:
                         continue
-                    # every neighbour of an unfixed voxel has its sign: magnitudes suffice
                     ax = min(pad[i, j + 1, k + 1], pad[i + 2, j + 1, k + 1])
                     ay = min(pad[i + 1, j, k + 1], pad[i + 1, j + 2, k + 1])
                     az = min(pad[i + 1, j + 1, k], pad[i + 1, j + 1, k + 2])
-                    mag = abs(v)
+                    mag = pad[i + 1, j + 1, k + 1]
                     if min(ax, ay, az) + _INV_SQRT3 >= mag:
                         continue  # the update is at least the nearest neighbour + 1/sqrt(3)
                     u = _eikonal(ax, ay, az)
                     if u < mag:
                         pad[i + 1, j + 1, k + 1] = u
-                        nxt[t, i, j, k] = -u if v < 0.0 else u
+                        phi[t, i, j, k] = -u if phi[t, i, j, k] < 0.0 else u
                         if mag - u > _SETTLED:
                             moved = True
         changed[t] = moved
+
+
+@njit(cache=True)
+def _checkerboard(faces):
+    """Colour 0 or 1 for each tile so that face neighbours differ (tiles lie on a cubic lattice).
+
+    ``faces`` (T, 6) holds the face neighbours; each connected set of tiles
+    takes colour 0 at its first tile.
+    """
+    n = faces.shape[0]
+    colour = np.full(n, -1, np.int8)
+    stack = np.empty(n, np.int64)
+    for seed in range(n):
+        if colour[seed] >= 0:
+            continue
+        colour[seed] = 0
+        stack[0] = seed
+        top = 1
+        while top:
+            top -= 1
+            t = stack[top]
+            for f in range(6):
+                other = faces[t, f]
+                if other >= 0 and colour[other] < 0:
+                    colour[other] = 1 - colour[t]
+                    stack[top] = other
+                    top += 1
+    return colour
 
 
 def _dilate(seed: np.ndarray, table: np.ndarray, rings: int) -> np.ndarray:
@@ -393,26 +430,28 @@ def solve(phi0: np.ndarray, table: np.ndarray, cap: float, max_sweeps: int | Non
     Parameters are those of :func:`redistance`, with ``phi0`` and ``table`` as
     returned by :func:`band_domain`.  Returns the signed distance, shape of ``phi0``.
     """
-    cur = np.empty_like(phi0)
+    phi = np.empty_like(phi0)
     fixed = np.empty(phi0.shape, np.bool_)
-    _initialise(phi0, table, np.float32(cap), cur, fixed)
-    nxt = np.empty_like(cur)
-    changed = np.zeros(len(cur), np.bool_)
+    _initialise(phi0, table, np.float32(cap), phi, fixed)
     # information moves one voxel a sweep; a diagonal path to distance cap takes cap*sqrt(3)
     limit = max_sweeps if max_sweeps is not None else int(math.ceil(cap * math.sqrt(3.0))) + 2
-    active = np.ones(len(cur), np.bool_)
     faces = table[:, _FACE_SLOTS.ravel()]
+    colour = _checkerboard(faces)
+    active = np.ones(len(phi), np.bool_)
+    changed = np.zeros(len(phi), np.bool_)
     for sweep in range(limit):
         # alternate opposite voxel orders, cycling through all eight
         order = (7, 0, 3, 4, 5, 2, 6, 1)[sweep % 8]
-        _sweep(cur, nxt, fixed, table, np.float32(cap), active, changed, order)
-        cur, nxt = nxt, cur
+        changed[:] = False
+        for c in (0, 1):
+            tiles = np.flatnonzero(active & (colour == c))
+            _sweep(phi, fixed, table, np.float32(cap), tiles, changed, order)
         if not changed.any():
             break
         # a tile can only change if it or a face neighbour changed in the last sweep
         spread = np.append(changed, False)  # index -1 (no neighbour) reads False
         active = changed | spread[faces].any(axis=1)
-    return cur
+    return phi
 
 
 @njit(cache=True, parallel=True)

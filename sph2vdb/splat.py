@@ -89,7 +89,7 @@ from numba import njit, prange
 
 from . import levelset
 from .grids import FOG_VOLUME, LEVEL_SET, TILE, UNKNOWN, SparseGrid
-from .kernels import CUBIC_SPLINE, SUPPORT, kernel, kernel_id
+from .kernels import CUBIC_SPLINE, SUPPORT, WENDLAND, kernel, kernel_id
 
 SPHERES = 0
 ZHU_BRIDSON = 1
@@ -361,6 +361,7 @@ _F2 = np.float32(2.0)
 _HALF = np.float32(0.5)
 _QUARTER = np.float32(0.25)
 _BULK = _HALF  # colour field above which a Zhu-Bridson "outside" is a gap
+_LANES = 8  # float32 lanes of a 256-bit vector
 _GROUP = 2  # 2 x 2 voxel columns share a candidate list; the *4 loops below assume 2
 
 
@@ -654,7 +655,6 @@ def _gather(
     first,
     last,
     u,
-    order,
     volume,
     norm,
     velocity,
@@ -675,9 +675,9 @@ def _gather(
 
     ``table``, ``ranges``, ``ring``, ``first`` and ``last`` locate the particles
     that may reach each tile (see :func:`_layout` and :func:`_sub_in_reach`).
-    ``u`` (N, 3) holds the sorted positions and ``order`` their indices in the
-    caller's arrays: ``volume`` (N,) or (1,) for all, ``velocity`` (N, 3) or
-    (0, 3), ``attrs`` (N, m).  ``norm`` is the kernel's ``W(0, h)`` over the
+    ``u`` (N, 3) holds the sorted positions and ``volume`` (N,) or (1,) for all,
+    ``velocity`` (N, 3) or (0, 3) and ``attrs`` (N, m) the particles' values in
+    the same order.  ``norm`` is the kernel's ``W(0, h)`` over the
     voxel volume.  Writes ``density`` (T, 8, 8, 8), ``phi`` (raw level set, or
     empty when ``method`` < 0), ``vel_out`` (T, 8 / stride, 8 / stride,
     8 / stride, 3) or empty, and ``attr_out`` (m, T, 8, 8, 8).  The velocity
@@ -695,6 +695,7 @@ def _gather(
     support2 = support * support
     inv_h = np.float32(1.0 / h)
     top = np.float32(TILE - 1) + support
+    far = np.float32(TILE) + 2 * support  # padding candidates' coordinates: out of every support
     reach = int(math.ceil(SUPPORT * h))
     buckets = TILE + 2 * reach  # floor(z) of a candidate lies in [-reach, TILE + reach)
     n_vel = 3 if velocity.shape[0] > 0 else 0
@@ -755,15 +756,17 @@ def _gather(
                 sz[at] = u[p, 2] - oz
                 sb[at] = b
                 sp[at] = p
-        # scratch for one column group (one spare slot for the branch-free compaction)
-        gx = np.empty(n + 1, np.float32)
-        gy = np.empty(n + 1, np.float32)
-        gz = np.empty(n + 1, np.float32)
-        gb = np.empty(n + 1, np.int64)
-        gq = np.empty(n + 1, np.int64)
-        gs = np.empty(n, np.float32)
-        gv = np.empty((n_val, n), np.float32)
-        wt = np.empty((4, n), np.float32)
+        # scratch for one column group: one spare slot for the branch-free compaction and
+        # _LANES - 1 more so that every window can be rounded up to whole vectors
+        room = n + _LANES
+        gx = np.empty(room, np.float32)
+        gy = np.empty(room, np.float32)
+        gz = np.empty(room, np.float32)
+        gb = np.empty(room, np.int64)
+        gq = np.empty(room, np.int64)
+        gs = np.empty(room, np.float32)
+        gv = np.empty((n_val, room), np.float32)
+        wt = np.empty((4, room), np.float32)
         sums = np.empty((4, n_val), np.float32)
         mean = np.zeros((4, 3), np.float32)
         for gi in range(0, TILE, _GROUP):
@@ -784,12 +787,16 @@ def _gather(
                     gq[g] = q
                     g += 1 if dx * dx + dy * dy < support2 else 0
                 for r in range(g):
-                    q = order[sp[gq[r]]]  # index in the caller's arrays
+                    q = sp[gq[r]]
                     gs[r] = (volume[0] if uniform else volume[q]) * norm
                     for a in range(n_vel):
                         gv[a, r] = velocity[q, a]
                     for a in range(n_vel, n_val):
                         gv[a, r] = attrs[q, a - n_vel]
+                for r in range(g, g + _LANES):  # weightless padding beyond the support
+                    gx[r] = gy[r] = gz[r] = far
+                    gs[r] = _F0
+                    gv[:, r] = _F0
                 # 3. each 2 x 2 block of voxels sums over the slabs its support spans
                 lo = 0
                 hi = 0
@@ -801,26 +808,39 @@ def _gather(
                         lo += 1
                     while hi < g and gb[hi] < k + 2 * reach:
                         hi += 1
-                    x = gx[lo:hi]
-                    y = gy[lo:hi]
-                    z = gz[lo:hi]
-                    w00 = wt[0, lo:hi]
-                    w01 = wt[1, lo:hi]
-                    w10 = wt[2, lo:hi]
-                    w11 = wt[3, lo:hi]
-                    m = gs[lo:hi]
-                    if offsets:
+                    # candidates beyond the window are at least a support away in z and
+                    # weigh exactly 0, so rounding the window up to whole vectors leaves
+                    # the sums as they are and spares the scalar remainder loop
+                    end = lo + (hi - lo + _LANES - 1) // _LANES * _LANES
+                    x = gx[lo:end]
+                    y = gy[lo:end]
+                    z = gz[lo:end]
+                    w00 = wt[0, lo:end]
+                    w01 = wt[1, lo:end]
+                    w10 = wt[2, lo:end]
+                    w11 = wt[3, lo:end]
+                    m = gs[lo:end]
+                    # the kernel as a constant, so that the inlined loops carry no branch on it
+                    if offsets and kind == CUBIC_SPLINE:
                         s00, s01, s10, s11 = _weights4_offsets(
-                            kind, fi, fj, fk, x, y, z, m, inv_h, w00, w01, w10, w11, mean
+                            CUBIC_SPLINE, fi, fj, fk, x, y, z, m, inv_h, w00, w01, w10, w11, mean
+                        )
+                    elif offsets:
+                        s00, s01, s10, s11 = _weights4_offsets(
+                            WENDLAND, fi, fj, fk, x, y, z, m, inv_h, w00, w01, w10, w11, mean
+                        )
+                    elif kind == CUBIC_SPLINE:
+                        s00, s01, s10, s11 = _weights4(
+                            CUBIC_SPLINE, fi, fj, fk, x, y, z, m, inv_h, w00, w01, w10, w11
                         )
                     else:
                         s00, s01, s10, s11 = _weights4(
-                            kind, fi, fj, fk, x, y, z, m, inv_h, w00, w01, w10, w11
+                            WENDLAND, fi, fj, fk, x, y, z, m, inv_h, w00, w01, w10, w11
                         )
                     start = 0
                     on_lattice = True  # voxel (gi, gj, k) lies on the velocity lattice
                     if n_vel == 3:
-                        vx, vy, vz = gv[0, lo:hi], gv[1, lo:hi], gv[2, lo:hi]
+                        vx, vy, vz = gv[0, lo:end], gv[1, lo:end], gv[2, lo:end]
                         if stride == 1:
                             _dot4x3(w00, w01, w10, w11, vx, vy, vz, sums, 0)
                         else:  # only (gi, gj, k) can be on it: stride is even
@@ -831,10 +851,10 @@ def _gather(
                         start = 3
                     for a in range(start, n_val):
                         sums[0, a], sums[1, a], sums[2, a], sums[3, a] = _dot4(
-                            w00, w01, w10, w11, gv[a, lo:hi]
+                            w00, w01, w10, w11, gv[a, lo:end]
                         )
                     if nearest:
-                        n00, n01, n10, n11 = _nearest4(fi, fj, fk, x, y, z)
+                        n00, n01, n10, n11 = _nearest4(fi, fj, fk, gx[lo:hi], gy[lo:hi], gz[lo:hi])
                     else:
                         n00 = n01 = n10 = n11 = _F0
                     for v, (s_, n_) in enumerate(((s00, n00), (s01, n01), (s10, n10), (s11, n11))):
@@ -1219,11 +1239,15 @@ def _splat(
     order, u, ranges, coords, table, ring, n_near = _layout(positions, voxel_size, pad, support)
     t = len(coords)
     _, first, last = _reach(support)
+    # per-particle inputs in the sorted order, so that tiles read them in runs, not at random
     names = list(attributes)
     attrs = np.empty((n, len(names)), np.float32)
     for a, key in enumerate(names):
-        attrs[:, a] = _per_particle(attributes[key], n, key)
-    vel_in = velocity if velocity is not None else np.zeros((0, 3), np.float32)
+        values = _per_particle(attributes[key], n, key)
+        attrs[:, a] = values[order] if len(values) > 1 else values
+    vel_in = np.zeros((0, 3), np.float32) if velocity is None else _take_rows(velocity, order)
+    if len(vol) > 1:
+        vol = vol[order]
     # the kernel's normalisation over the voxel volume (both shapes are 1 at q = 0)
     norm = _centre_value(kind, h_vox) / voxel_size**3
     # fog arrays hold the kernel-reached tiles only; the level set holds them all
@@ -1240,7 +1264,6 @@ def _splat(
         first,
         last,
         u,
-        order,
         vol,
         norm,
         vel_in,
@@ -1257,7 +1280,7 @@ def _splat(
         vel_out,
         attr_out,
     )
-    del u, order, attrs
+    del u, order, attrs, vel_in
 
     origins = coords * TILE
     grids = {}
