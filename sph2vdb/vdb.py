@@ -175,11 +175,16 @@ def to_openvdb(
 
 def _atomic_write(path: str, grids: list, file_metadata: dict) -> None:
     vdb = load_openvdb()
+    _atomic_file(path, lambda tmp: vdb.write(tmp, grids=grids, metadata=file_metadata))
+
+
+def _atomic_file(path: str, write) -> None:
+    """Call ``write(temporary path)`` in the destination's folder, then rename it into place."""
     folder = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=folder)
     os.close(fd)
     try:
-        vdb.write(tmp, grids=grids, metadata=file_metadata)
+        write(tmp)
         os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes files private; output is ordinary data
         os.replace(tmp, path)
     except BaseException:
@@ -195,8 +200,14 @@ def write_vdb(
     *,
     half: bool = False,
     release: bool = False,
+    compress: bool = False,
 ) -> None:
     """Write grids to one ``.vdb`` file atomically (temporary file, then rename).
+
+    By default the file is written by our own writer (:mod:`sph2vdb.vdbfile`):
+    uncompressed apart from OpenVDB's active-mask scheme, several times faster
+    than OpenVDB's Blosc-compressing writer, and read back by OpenVDB and
+    Blender exactly as the compressed file.
 
     Parameters
     ----------
@@ -212,6 +223,9 @@ def write_vdb(
         built, so that its arrays are freed before the next grid is built and
         the file written (peak memory holds one copy of the grids, not two).
         For callers that have no further use for them.
+    compress : bool
+        Build OpenVDB grids and let OpenVDB write them Blosc-compressed:
+        smaller files (about 20 % for a level set, fog and velocity), several times slower.
 
     Raises
     ------
@@ -220,15 +234,39 @@ def write_vdb(
     """
     path = os.fspath(path)
     metadata = {k: v for k, v in (metadata or {}).items() if v is not None}
-    vdb_grids = [to_openvdb(g, half=half, metadata=metadata, release=release) for g in grids]
     file_metadata = {k: _metadata_value(v) for k, v in metadata.items()}
     file_metadata["creator"] = CREATOR
+    if not compress:
+        _write_own(path, grids, file_metadata, metadata, half=half, release=release)
+        return
+    vdb_grids = [to_openvdb(g, half=half, metadata=metadata, release=release) for g in grids]
     try:
         _atomic_write(path, vdb_grids, file_metadata)
     except OSError as exc:
         raise OutputError(path, f"cannot be written ({exc.strerror or exc})") from exc
     finally:
         del vdb_grids
+
+
+def _write_own(path, grids, file_metadata, metadata, *, half, release) -> None:
+    """``write_vdb`` through :mod:`sph2vdb.vdbfile` (metadata typed as for OpenVDB)."""
+    from . import vdbfile
+
+    per_grid = []
+    for grid in grids:  # as to_openvdb sets it: creator, then the grid's own, then the frame's
+        merged = {"creator": CREATOR, **grid.metadata, **metadata}
+        per_grid.append({k: _metadata_value(v) for k, v in merged.items() if v is not None})
+
+    def write(tmp):
+        with open(tmp, "wb") as handle:
+            vdbfile.write_grids(
+                handle, grids, file_metadata, half=half, metadata=per_grid, release=release
+            )
+
+    try:
+        _atomic_file(path, write)
+    except OSError as exc:
+        raise OutputError(path, f"cannot be written ({exc.strerror or exc})") from exc
 
 
 def read_vdb(path: str | os.PathLike):
