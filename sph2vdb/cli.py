@@ -96,6 +96,14 @@ def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="store floats as 16-bit halves (smaller files)",
     )
+    grid.add_argument(
+        "--compress",
+        action="store_true",
+        default=None,
+        help="let OpenVDB write Blosc-compressed files: about 20%% smaller, but the write "
+        "takes several times longer (default: sph2vdb's own uncompressed writer; both read "
+        "back the same)",
+    )
     grid.add_argument("--name", help="output file prefix: NAME_0000.vdb (default: fluid)")
     run = parser.add_argument_group("run")
     run.add_argument(
@@ -159,6 +167,7 @@ _SETTING_OPTIONS = (
     "velocity",
     "particles",
     "half",
+    "compress",
     "name",
 )
 

@@ -147,7 +147,9 @@ def convert_frame(
             "h": settings.smoothing_length,
             "units": "m",
         }
-        write_vdb(target, grids, metadata, half=settings.half, release=True)
+        write_vdb(
+            target, grids, metadata, half=settings.half, release=True, compress=settings.compress
+        )
     except Sph2VdbError as exc:
         result.error = str(exc)
         result.file = None
@@ -161,6 +163,7 @@ def convert_frame(
 def _settings_key(settings: ConvertSettings) -> dict:
     data = settings.to_dict()
     data.pop("dp_source", None)
+    data.pop("compress", None)  # only how the file is stored: the grids are the same
     return data
 
 

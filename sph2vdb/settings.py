@@ -53,6 +53,9 @@ class ConvertSettings:
         Which DualSPHysics particles to convert (``fluid`` by default).
     half : bool
         Store floats as 16-bit halves.
+    compress : bool
+        Write Blosc-compressed files through OpenVDB (smaller, slower to write);
+        the grids are the same, so frames written either way can be mixed.
     name : str
         Output file prefix: ``NAME_0000.vdb``.
     """
@@ -70,6 +73,7 @@ class ConvertSettings:
     velocity: str = "auto"
     particles: str = "fluid"
     half: bool = False
+    compress: bool = False
     name: str = "fluid"
     dp_source: str = field(default="user", compare=False)
 
