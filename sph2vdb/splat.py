@@ -336,11 +336,10 @@ def _layout(positions, voxel_size, pad, support):
     occupied, ranges = _sub_cells(sorted_keys)
     del sorted_keys
     lo, hi = _sub_boxes(ranges, u)
-    lo = lo.reshape(-1, 3)
-    hi = hi.reshape(-1, 3)
-    filled = np.isfinite(lo[:, 0])
-    tlo = np.floor((lo[filled] - pad) / TILE).astype(np.int64)
-    thi = np.floor((hi[filled] + pad) / TILE).astype(np.int64)
+    # one box per occupied tile (its sub-cells' boxes reach the same tiles within pad, at an
+    # eighth of the keys to deduplicate); tiles beyond pad are dropped by distance below
+    tlo = np.floor((lo.min(axis=1) - pad) / TILE).astype(np.int64)
+    thi = np.floor((hi.max(axis=1) + pad) / TILE).astype(np.int64)
     coords = levelset.decode_keys(np.unique(_box_keys(tlo, thi)))
     ring, first, last = _reach(max(pad, support))
     table = levelset.neighbour_table(coords, among=occupied, reach=ring)
