@@ -839,6 +839,10 @@ def encode_grid(grid: SparseGrid, *, half: bool = False) -> EncodedGrid:
     nc = 3 if grid.is_vector else 1
     origins = np.ascontiguousarray(grid.origins, np.int64).reshape(-1, 3)
     _check_index_range(origins)
+    if len(grid.values) != len(origins):
+        raise ValueError(
+            f"grid {grid.name!r}: {len(origins)} tile origins for {len(grid.values)} tiles"
+        )
     values = np.ascontiguousarray(grid.values, np.float32).reshape(len(origins), _LEAF, nc)
     bg = np.full(nc, grid.background, np.float32)
     if np.isnan(bg).any():
