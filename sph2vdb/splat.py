@@ -589,42 +589,30 @@ def _nearest4(fi, fj, fk, gx, gy, gz):
 
 
 @njit(cache=True, inline="always")
-def _finish(
-    t,
-    i,
-    j,
-    k,
-    s,
-    sums,
-    mean_pos,
-    near2,
-    n_vel,
-    stride,
-    write_vel,
-    method,
-    radius,
-    slope,
-    cap,
-    density,
-    phi,
-    vel_out,
-    attr_out,
-):
-    """Write one voxel from its weight sum ``s`` and weighted sums of the quantities.
+def _finish(t, gi, gj, k, v, s, near2, sums, mean, write_vel, params, outputs):
+    """Write voxel ``v`` (0..3) of the 2 x 2 group at ``(gi, gj, k)`` of tile ``t``.
 
-    Tiles beyond the fog arrays (``t >= len(density)``) lie outside every
-    support and only carry level-set values.  The velocity is written only when
-    ``write_vel`` (voxels on the velocity lattice), at ``(i, j, k) // stride``.
+    ``s`` is its weight sum, ``sums[v]`` and ``mean[v]`` its weighted sums of the
+    quantities and positions, ``near2`` its squared distance to the nearest
+    particle; ``params`` is ``(n_vel, stride, method, radius, slope, cap)`` and
+    ``outputs`` ``(density, phi, vel_out, attr_out)``.  Tiles beyond the fog
+    arrays (``t >= len(density)``) lie outside every support and only carry
+    level-set values.  The velocity is written only when ``write_vel`` (voxels on
+    the velocity lattice), at ``(i, j, k) // stride``.
     """
+    n_vel, stride, method, radius, slope, cap = params
+    density, phi, vel_out, attr_out = outputs
+    i = gi + v // 2
+    j = gj + v % 2
     inv = _F1 / s if s > _F0 else _F0
     if t < density.shape[0]:
         density[t, i, j, k] = s
-        for a in range(sums.shape[0]):
+        for a in range(sums.shape[1]):
             if a < n_vel:
                 if write_vel:
-                    vel_out[t, i // stride, j // stride, k // stride, a] = sums[a] * inv
+                    vel_out[t, i // stride, j // stride, k // stride, a] = sums[v, a] * inv
             else:
-                attr_out[a - n_vel, t, i, j, k] = sums[a] * inv
+                attr_out[a - n_vel, t, i, j, k] = sums[v, a] * inv
     if method < 0:
         return
     if method == COLOUR_FIELD:
@@ -632,9 +620,9 @@ def _finish(
     elif s <= _F0:
         phi[t, i, j, k] = cap
     elif method == ZHU_BRIDSON:
-        ax = i - mean_pos[0] * inv
-        ay = j - mean_pos[1] * inv
-        az = k - mean_pos[2] * inv
+        ax = i - mean[v, 0] * inv
+        ay = j - mean[v, 1] * inv
+        az = k - mean[v, 2] * inv
         averaged = math.sqrt(ax * ax + ay * ay + az * az) - radius
         if averaged > _F0 and s > _BULK:
             # a gap between clumped particles, where the averaged position strays from x
@@ -702,6 +690,8 @@ def _gather(
     uniform = volume.shape[0] == 1
     offsets = method == ZHU_BRIDSON
     nearest = method == SPHERES
+    params = (n_vel, stride, method, radius, slope, cap)
+    outputs = (density, phi, vel_out, attr_out)
     for t in prange(tile_coords.shape[0]):
         ox = np.float32(tile_coords[t, 0] * TILE)
         oy = np.float32(tile_coords[t, 1] * TILE)
@@ -856,28 +846,12 @@ def _gather(
                         n00, n01, n10, n11 = _nearest4(fi, fj, fk, gx[lo:hi], gy[lo:hi], gz[lo:hi])
                     else:
                         n00 = n01 = n10 = n11 = _F0
-                    for v, (s_, n_) in enumerate(((s00, n00), (s01, n01), (s10, n10), (s11, n11))):
-                        _finish(
-                            t,
-                            gi + v // 2,
-                            gj + v % 2,
-                            k,
-                            s_,
-                            sums[v],
-                            mean[v],
-                            n_,
-                            n_vel,
-                            stride,
-                            on_lattice and (stride == 1 or v == 0),
-                            method,
-                            radius,
-                            slope,
-                            cap,
-                            density,
-                            phi,
-                            vel_out,
-                            attr_out,
-                        )
+                    # four calls written out: looping over a tuple of the four sums cost 10 %
+                    lattice = on_lattice and stride == 1  # only voxel 0 can be on a coarser one
+                    _finish(t, gi, gj, k, 0, s00, n00, sums, mean, on_lattice, params, outputs)
+                    _finish(t, gi, gj, k, 1, s01, n01, sums, mean, lattice, params, outputs)
+                    _finish(t, gi, gj, k, 2, s10, n10, sums, mean, lattice, params, outputs)
+                    _finish(t, gi, gj, k, 3, s11, n11, sums, mean, lattice, params, outputs)
 
 
 # --------------------------------------------------------------------------- calibration
