@@ -589,19 +589,37 @@ def _nearest4(fi, fj, fk, gx, gy, gz):
 
 
 @njit(cache=True, inline="always")
-def _finish(t, gi, gj, k, v, s, near2, sums, mean, write_vel, params, outputs):
+def _finish(
+    t,
+    gi,
+    gj,
+    k,
+    v,
+    s,
+    near2,
+    sums,
+    mean,
+    write_vel,
+    n_vel,
+    stride,
+    method,
+    radius,
+    slope,
+    cap,
+    density,
+    phi,
+    vel_out,
+    attr_out,
+):
     """Write voxel ``v`` (0..3) of the 2 x 2 group at ``(gi, gj, k)`` of tile ``t``.
 
     ``s`` is its weight sum, ``sums[v]`` and ``mean[v]`` its weighted sums of the
     quantities and positions, ``near2`` its squared distance to the nearest
-    particle; ``params`` is ``(n_vel, stride, method, radius, slope, cap)`` and
-    ``outputs`` ``(density, phi, vel_out, attr_out)``.  Tiles beyond the fog
+    particle.  Tiles beyond the fog
     arrays (``t >= len(density)``) lie outside every support and only carry
     level-set values.  The velocity is written only when ``write_vel`` (voxels on
     the velocity lattice), at ``(i, j, k) // stride``.
     """
-    n_vel, stride, method, radius, slope, cap = params
-    density, phi, vel_out, attr_out = outputs
     i = gi + v // 2
     j = gj + v % 2
     inv = _F1 / s if s > _F0 else _F0
@@ -690,8 +708,6 @@ def _gather(
     uniform = volume.shape[0] == 1
     offsets = method == ZHU_BRIDSON
     nearest = method == SPHERES
-    params = (n_vel, stride, method, radius, slope, cap)
-    outputs = (density, phi, vel_out, attr_out)
     for t in prange(tile_coords.shape[0]):
         ox = np.float32(tile_coords[t, 0] * TILE)
         oy = np.float32(tile_coords[t, 1] * TILE)
@@ -848,10 +864,94 @@ def _gather(
                         n00 = n01 = n10 = n11 = _F0
                     # four calls written out: looping over a tuple of the four sums cost 10 %
                     lattice = on_lattice and stride == 1  # only voxel 0 can be on a coarser one
-                    _finish(t, gi, gj, k, 0, s00, n00, sums, mean, on_lattice, params, outputs)
-                    _finish(t, gi, gj, k, 1, s01, n01, sums, mean, lattice, params, outputs)
-                    _finish(t, gi, gj, k, 2, s10, n10, sums, mean, lattice, params, outputs)
-                    _finish(t, gi, gj, k, 3, s11, n11, sums, mean, lattice, params, outputs)
+                    _finish(
+                        t,
+                        gi,
+                        gj,
+                        k,
+                        0,
+                        s00,
+                        n00,
+                        sums,
+                        mean,
+                        on_lattice,
+                        n_vel,
+                        stride,
+                        method,
+                        radius,
+                        slope,
+                        cap,
+                        density,
+                        phi,
+                        vel_out,
+                        attr_out,
+                    )
+                    _finish(
+                        t,
+                        gi,
+                        gj,
+                        k,
+                        1,
+                        s01,
+                        n01,
+                        sums,
+                        mean,
+                        lattice,
+                        n_vel,
+                        stride,
+                        method,
+                        radius,
+                        slope,
+                        cap,
+                        density,
+                        phi,
+                        vel_out,
+                        attr_out,
+                    )
+                    _finish(
+                        t,
+                        gi,
+                        gj,
+                        k,
+                        2,
+                        s10,
+                        n10,
+                        sums,
+                        mean,
+                        lattice,
+                        n_vel,
+                        stride,
+                        method,
+                        radius,
+                        slope,
+                        cap,
+                        density,
+                        phi,
+                        vel_out,
+                        attr_out,
+                    )
+                    _finish(
+                        t,
+                        gi,
+                        gj,
+                        k,
+                        3,
+                        s11,
+                        n11,
+                        sums,
+                        mean,
+                        lattice,
+                        n_vel,
+                        stride,
+                        method,
+                        radius,
+                        slope,
+                        cap,
+                        density,
+                        phi,
+                        vel_out,
+                        attr_out,
+                    )
 
 
 # --------------------------------------------------------------------------- calibration
@@ -1268,9 +1368,12 @@ def _splat(
     if density:
         grids["density"] = SparseGrid("density", voxel_size, near, dens, 0.0, FOG_VOLUME)
     if velocity is not None:
+        vel_origins = near
         if stride > 1:
-            near, vel_out = _coarse_tiles(near, vel_out, stride)
-        grids["velocity"] = SparseGrid("velocity", velocity_voxel, near, vel_out, 0.0, UNKNOWN)
+            vel_origins, vel_out = _coarse_tiles(near, vel_out, stride)
+        grids["velocity"] = SparseGrid(
+            "velocity", velocity_voxel, vel_origins, vel_out, 0.0, UNKNOWN
+        )
     elif apart is not None:
         grids["velocity"] = apart
     for a, key in enumerate(names):
@@ -1326,7 +1429,7 @@ def _surface(phi0, table, origins, voxel_size, half_width, cap, shift, smoothing
     if shift:
         phi += np.float32(shift)
     band = np.abs(phi) < half_width
-    keep = band.reshape(len(phi), -1).any(axis=1)
+    keep = band.any(axis=(1, 2, 3))
     phi = phi[keep]
     phi *= np.float32(voxel_size)
     background = half_width * voxel_size

@@ -373,11 +373,15 @@ def test_velocity_on_a_coarser_lattice_reproduces_a_rotation_and_has_its_own_vox
     spin = np.cross(omega, points - centre)
     voxel = DP / 2
     common = dict(voxel_size=voxel, h=DP, volumes=DP**3, kernel=kernel_name, velocity=spin)
-    grids = splat_frame(points, velocity_voxel_size=2 * voxel, **common)
+    x = points[:, 0]
+    grids = splat_frame(points, velocity_voxel_size=2 * voxel, attributes={"x": x}, **common)
     coarse = grids["velocity"]
     assert coarse.is_vector and coarse.voxel_size == pytest.approx(2 * voxel)
     assert np.all(coarse.origins % TILE == 0)
     assert grids["density"].voxel_size == pytest.approx(voxel)
+    # attributes stay on the fine lattice, tile for tile with the density
+    assert np.array_equal(grids["x"].origins, grids["density"].origins)
+    assert len(grids["x"].values) == len(grids["x"].origins)
 
     # inside: the rigid rotation within 0.5 % of the top speed, as on the full lattice
     velocity, where = voxel_centres(coarse)  # voxel (i, j, k) at (i, j, k) * 2 voxel
@@ -406,6 +410,7 @@ def test_velocity_on_a_coarser_lattice_reproduces_a_rotation_and_has_its_own_vox
     write_vdb(path, list(grids.values()), {"frame": 1})
     vdb = load_openvdb()
     read = {g.name: g for g in vdb.readAll(str(path))[0]}
+    assert read["x"].activeVoxelCount() == read["density"].activeVoxelCount()
     assert read["velocity"].transform.voxelSize()[0] == pytest.approx(2 * voxel)
     assert read["density"].transform.voxelSize()[0] == pytest.approx(voxel)
     assert read["velocity"].transform.indexToWorld((3, 0, 0))[0] == pytest.approx(6 * voxel)
