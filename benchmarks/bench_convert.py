@@ -11,8 +11,11 @@ VTK file.  Then, each in its own subprocess so that peak memory is per tool:
   the converter does);
 - ``sph2vdb-fullvel``: the same with ``velocity`` at voxel = dp/2 too
   (``--velocity-voxel`` equal to the voxel size);
-- Blender 5.0 Geometry Nodes "Points to SDF Grid" (radius dp, voxel dp/2) and
-  "Grid to Mesh", run headless through ``bpy``;
+- ``blender-sdf``: Blender 5.0 Geometry Nodes "Points to SDF Grid" (radius dp,
+  voxel dp/2) alone, stored as a grid of a volume, run headless through ``bpy``
+  (the issue's yardstick);
+- ``blender-sdf-mesh``: the same followed by "Grid to Mesh" (what a user who
+  wants to see the surface evaluates);
 - Blender 5.0 Geometry Nodes "Points to Volume" (radius dp, voxel dp/2);
 - pysplashsurf ``reconstruct_surface`` (particle radius dp/2, smoothing length
   2 and cube size 1 in particle radii: h = dp, cubes of dp/2).
@@ -40,7 +43,7 @@ import numpy as np
 
 DP = 0.01
 VOXEL = DP / 2
-PEERS = ("blender-sdf", "blender-volume", "splashsurf")
+PEERS = ("blender-sdf", "blender-sdf-mesh", "blender-volume", "splashsurf")
 OURS = ("sph2vdb", "sph2vdb-fullvel")
 
 
@@ -104,9 +107,9 @@ def run_sph2vdb(path: str, out: str, velocity_voxel: float = 2 * VOXEL) -> dict:
     from sph2vdb.vdb import load_openvdb, write_vdb
 
     load_openvdb()
-    # load the compiled kernels from Numba's cache before timing
+    # load the compiled kernels of the splatter and the writer from Numba's cache before timing
     warm = np.random.default_rng(1).uniform(0, 0.1, (2000, 3)).astype(np.float32)
-    splat_frame(
+    grids = splat_frame(
         warm,
         voxel_size=VOXEL,
         h=DP,
@@ -114,6 +117,7 @@ def run_sph2vdb(path: str, out: str, velocity_voxel: float = 2 * VOXEL) -> dict:
         velocity=warm,
         velocity_voxel_size=velocity_voxel,
     )
+    write_vdb(out, list(grids.values()), {"frame": 0})
 
     t0 = time.perf_counter()
     frame = read_particles(path)
@@ -174,15 +178,26 @@ def run_blender(path: str, which: str) -> dict:
     sink = nodes.new("NodeGroupOutput")
     points = nodes.new("GeometryNodeMeshToPoints")
     links.new(source.outputs[0], points.inputs["Mesh"])
-    if which == "blender-sdf":
+    if which.startswith("blender-sdf"):
         grid = nodes.new("GeometryNodePointsToSDFGrid")
         grid.inputs["Radius"].default_value = DP
         grid.inputs["Voxel Size"].default_value = VOXEL
         links.new(points.outputs["Points"], grid.inputs["Points"])
-        to_mesh = nodes.new("GeometryNodeGridToMesh")
-        to_mesh.inputs["Threshold"].default_value = 0.0
-        links.new(grid.outputs["SDF Grid"], to_mesh.inputs["Grid"])
-        links.new(to_mesh.outputs["Mesh"], sink.inputs[0])
+        if which == "blender-sdf-mesh":
+            to_mesh = nodes.new("GeometryNodeGridToMesh")
+            to_mesh.inputs["Threshold"].default_value = 0.0
+            links.new(grid.outputs["SDF Grid"], to_mesh.inputs["Grid"])
+            links.new(to_mesh.outputs["Mesh"], sink.inputs[0])
+        else:  # the grid alone: stored on a one-voxel volume so that it is evaluated
+            cube = nodes.new("GeometryNodeVolumeCube")
+            for axis in "XYZ":
+                cube.inputs[f"Resolution {axis}"].default_value = 2
+            store = nodes.new("GeometryNodeStoreNamedGrid")
+            store.data_type = "FLOAT"
+            store.inputs["Name"].default_value = "surface"
+            links.new(cube.outputs["Volume"], store.inputs["Volume"])
+            links.new(grid.outputs["SDF Grid"], store.inputs["Grid"])
+            links.new(store.outputs["Volume"], sink.inputs[0])
     else:
         volume = nodes.new("GeometryNodePointsToVolume")
         volume.inputs["Resolution Mode"].default_value = "Size"
@@ -197,8 +212,12 @@ def run_blender(path: str, which: str) -> dict:
     depsgraph = bpy.context.evaluated_depsgraph_get()
     evaluated = obj.evaluated_get(depsgraph)
     result = {"splat": time.perf_counter() - t0, "particles": len(pos)}
-    if which == "blender-sdf":
+    if which == "blender-sdf-mesh":
         result["mesh_vertices"] = len(evaluated.data.vertices)
+    elif which == "blender-sdf":  # make sure the grid was made, not skipped
+        geometry = evaluated.evaluated_geometry()  # held: the volume lives as long as it does
+        names = [g.name for g in geometry.volume.grids]
+        assert "surface" in names, f"no SDF grid was evaluated (grids {names})"
     return result
 
 
