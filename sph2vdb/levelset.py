@@ -201,20 +201,65 @@ def _padded(phi, table, t, rim, out):
                         out[a + 1, b + 1, dst] = v
 
 
+@njit(cache=True, inline="always")
+def _opposite(n, inside):
+    """True when ``n`` has the other sign (NaN, a missing tile, never has)."""
+    return n >= 0.0 if inside else n < 0.0
+
+
+@njit(cache=True, inline="always")
+def _one_sign(pad):
+    """True when a padded tile and its face rims (NaN where missing) share one sign."""
+    inside = pad[1, 1, 1] < 0.0
+    for i in range(1, TILE + 1):
+        for j in range(1, TILE + 1):
+            for k in range(1, TILE + 1):
+                if _opposite(pad[i, j, k], inside):
+                    return False
+    for a in range(1, TILE + 1):
+        for b in range(1, TILE + 1):
+            for n in (pad[0, a, b], pad[TILE + 1, a, b], pad[a, 0, b], pad[a, TILE + 1, b]):
+                if _opposite(n, inside):
+                    return False
+            for n in (pad[a, b, 0], pad[a, b, TILE + 1]):
+                if _opposite(n, inside):
+                    return False
+    return True
+
+
 @njit(cache=True, parallel=True)
 def _initialise(phi0, table, cap, out, fixed):
-    """Distance estimate at interface voxels (held fixed); +-cap elsewhere."""
+    """Distance estimate at interface voxels (held fixed); +-cap elsewhere.
+
+    ``fixed`` (T, 8) gets one uint64 bit mask per x layer of each tile, bit
+    ``8 j + k`` for voxel ``(i, j, k)``.
+    """
     for t in prange(phi0.shape[0]):
         pad = np.empty((TILE + 2, TILE + 2, TILE + 2), np.float32)
         _padded(phi0, table, t, np.float32(np.nan), pad)
+        for i in range(TILE):
+            fixed[t, i] = 0
+        if _one_sign(pad):
+            # no voxel has a neighbour of the other sign: most tiles of the band domain
+            out[t] = -cap if pad[1, 1, 1] < 0.0 else cap
+            continue
         for i in range(TILE):
             for j in range(TILE):
                 for k in range(TILE):
                     v = pad[i + 1, j + 1, k + 1]
                     inside = v < 0.0
+                    if not (
+                        _opposite(pad[i, j + 1, k + 1], inside)
+                        or _opposite(pad[i + 2, j + 1, k + 1], inside)
+                        or _opposite(pad[i + 1, j, k + 1], inside)
+                        or _opposite(pad[i + 1, j + 2, k + 1], inside)
+                        or _opposite(pad[i + 1, j + 1, k], inside)
+                        or _opposite(pad[i + 1, j + 1, k + 2], inside)
+                    ):
+                        out[t, i, j, k] = -cap if inside else cap
+                        continue
                     inv2 = 0.0
                     grad2 = 0.0
-                    touching = False
                     zero = False
                     for axis in range(3):
                         if axis == 0:
@@ -228,10 +273,9 @@ def _initialise(phi0, table, cap, out, fixed):
                             above = pad[i + 1, j + 1, k + 2]
                         best = 2.0
                         for n in (below, above):
-                            if not np.isnan(n) and (n < 0.0) != inside:
+                            if _opposite(n, inside):
                                 best = min(best, v / (v - n))  # crossing along this edge, in voxels
                         if best <= 1.0:
-                            touching = True
                             if best <= 0.0:
                                 zero = True
                             else:
@@ -243,10 +287,6 @@ def _initialise(phi0, table, cap, out, fixed):
                         else:
                             slope = 0.5 * (above - below)
                         grad2 += slope * slope
-                    if not touching:
-                        out[t, i, j, k] = -cap if inside else cap
-                        fixed[t, i, j, k] = False
-                        continue
                     if zero:
                         d = 0.0
                     else:
@@ -257,7 +297,60 @@ def _initialise(phi0, table, cap, out, fixed):
                             d = min(d, abs(v) / math.sqrt(grad2))
                         d = min(d, cap)
                     out[t, i, j, k] = -d if inside else d
-                    fixed[t, i, j, k] = True
+                    fixed[t, i] |= np.uint64(1) << np.uint64(8 * j + k)
+
+
+_K_FIRST = np.uint64(0x0101010101010101)  # the k = 0 bit of every row of a layer mask
+_K_LAST = np.uint64(0x8080808080808080)  # the k = 7 bit
+_ROW = np.uint64(0xFF)
+
+
+@njit(cache=True, parallel=True)
+def _grow(src, faces, dst):
+    """``dst``: the voxels of ``src`` (layer bit masks, as ``fixed``) and their 6 neighbours."""
+    for t in prange(src.shape[0]):
+        below_y = faces[t, 2]
+        above_y = faces[t, 3]
+        below_z = faces[t, 4]
+        above_z = faces[t, 5]
+        for i in range(TILE):
+            w = src[t, i]
+            m = w | ((w << np.uint64(1)) & ~_K_FIRST) | ((w >> np.uint64(1)) & ~_K_LAST)
+            m |= (w << np.uint64(8)) | (w >> np.uint64(8))
+            if i > 0:
+                m |= src[t, i - 1]
+            elif faces[t, 0] >= 0:
+                m |= src[faces[t, 0], TILE - 1]
+            if i < TILE - 1:
+                m |= src[t, i + 1]
+            elif faces[t, 1] >= 0:
+                m |= src[faces[t, 1], 0]
+            if below_y >= 0:
+                m |= src[below_y, i] >> np.uint64(56)
+            if above_y >= 0:
+                m |= (src[above_y, i] & _ROW) << np.uint64(56)
+            if below_z >= 0:
+                m |= (src[below_z, i] >> np.uint64(7)) & _K_FIRST
+            if above_z >= 0:
+                m |= (src[above_z, i] & _K_FIRST) << np.uint64(7)
+            dst[t, i] = m
+
+
+def _within_reach(fixed: np.ndarray, faces: np.ndarray, cap: float) -> np.ndarray:
+    """Bit masks of the unfixed voxels whose distance can come below ``cap``.
+
+    An update is at least its smallest neighbour plus ``1 / sqrt(3)`` and the
+    fixed values are at least 0, so a voxel ``n`` face steps from every fixed
+    voxel stays at or above ``n / sqrt(3)``: beyond ``cap * sqrt(3)`` steps it
+    keeps ``cap``, and skipping it changes nothing.
+    """
+    steps = int(math.floor(cap * math.sqrt(3.0) + 1e-3))
+    grown = fixed.copy()
+    spare = np.empty_like(fixed)
+    for _ in range(steps):
+        _grow(grown, faces, spare)
+        grown, spare = spare, grown
+    return grown & ~fixed
 
 
 @njit(cache=True, inline="always")
@@ -283,10 +376,31 @@ _INV_SQRT3 = np.float32(1.0 / math.sqrt(3.0))
 _SETTLED = np.float32(1e-3)  # voxels: a tile whose values moved less is settled
 
 
+@njit(cache=True, inline="always")
+def _magnitudes(phi, table, t, cap, out):
+    """|phi| of tile t with its face rims (``cap`` where there is no tile); edges left unset."""
+    for i in range(TILE):
+        for j in range(TILE):
+            for k in range(TILE):
+                out[i + 1, j + 1, k + 1] = abs(phi[t, i, j, k])
+    for axis in range(3):
+        for side in range(2):
+            other = table[t, _FACE_SLOTS[axis, side]]
+            dst = 0 if side == 0 else TILE + 1
+            for a in range(TILE):
+                for b in range(TILE):
+                    v = cap if other < 0 else abs(_face_value(phi, other, axis, side, a, b))
+                    if axis == 0:
+                        out[dst, a + 1, b + 1] = v
+                    elif axis == 1:
+                        out[a + 1, dst, b + 1] = v
+                    else:
+                        out[a + 1, b + 1, dst] = v
+
 
 @njit(cache=True, parallel=True)
-def _sweep(phi, fixed, table, cap, tiles, changed, order):
-    """One sweep of the upwind Eikonal update over the unfixed voxels of ``tiles``, in place.
+def _sweep(phi, live, table, cap, tiles, changed, order):
+    """One sweep of the upwind Eikonal update over the ``live`` voxels of ``tiles``, in place.
 
     Inside a tile the sweep is Gauss-Seidel in the voxel order given by the
     three signs of ``order`` (0..7), so information crosses a tile in one
@@ -294,22 +408,29 @@ def _sweep(phi, fixed, table, cap, tiles, changed, order):
     neighbour of another, so each reads only rims that no other thread is
     writing, and the result does not depend on how tiles are shared among threads.
     """
-    si = 1 if order & 4 else -1
-    sj = 1 if order & 2 else -1
-    sk = 1 if order & 1 else -1
+    # index = step ^ flip walks 0..7 upwards (flip 0) or downwards (flip 7)
+    fi = 0 if order & 4 else TILE - 1
+    fj = 0 if order & 2 else TILE - 1
+    fk = 0 if order & 1 else TILE - 1
     for n in prange(tiles.shape[0]):
         t = tiles[n]
         pad = np.empty((TILE + 2, TILE + 2, TILE + 2), np.float32)
-        _padded(phi, table, t, cap, pad)
-        pad = np.abs(pad)  # every neighbour of an unfixed voxel has its sign: magnitudes suffice
+        # every neighbour of an unfixed voxel has its sign: magnitudes suffice
+        _magnitudes(phi, table, t, cap, pad)
         moved = False
         for a in range(TILE):
-            i = a if si > 0 else TILE - 1 - a
+            i = a ^ fi
+            layer = live[t, i]
+            if layer == 0:
+                continue
             for b in range(TILE):
-                j = b if sj > 0 else TILE - 1 - b
+                j = b ^ fj
+                row = (layer >> np.uint64(8 * j)) & _ROW
+                if row == 0:
+                    continue
                 for c in range(TILE):
-                    k = c if sk > 0 else TILE - 1 - c
-                    if fixed[t, i, j, k]:
+                    k = c ^ fk
+                    if (row >> np.uint64(k)) & np.uint64(1) == 0:
                         continue
                     ax = min(pad[i, j + 1, k + 1], pad[i + 2, j + 1, k + 1])
                     ay = min(pad[i + 1, j, k + 1], pad[i + 1, j + 2, k + 1])
@@ -431,13 +552,14 @@ def solve(phi0: np.ndarray, table: np.ndarray, cap: float, max_sweeps: int | Non
     returned by :func:`band_domain`.  Returns the signed distance, shape of ``phi0``.
     """
     phi = np.empty_like(phi0)
-    fixed = np.empty(phi0.shape, np.bool_)
+    fixed = np.empty((len(phi0), TILE), np.uint64)
     _initialise(phi0, table, np.float32(cap), phi, fixed)
     # information moves one voxel a sweep; a diagonal path to distance cap takes cap*sqrt(3)
     limit = max_sweeps if max_sweeps is not None else int(math.ceil(cap * math.sqrt(3.0))) + 2
     faces = table[:, _FACE_SLOTS.ravel()]
+    live = _within_reach(fixed, faces, cap)
     colour = _checkerboard(faces)
-    active = np.ones(len(phi), np.bool_)
+    active = (live != 0).any(axis=1)
     changed = np.zeros(len(phi), np.bool_)
     for sweep in range(limit):
         # alternate opposite voxel orders, cycling through all eight
@@ -445,7 +567,7 @@ def solve(phi0: np.ndarray, table: np.ndarray, cap: float, max_sweeps: int | Non
         changed[:] = False
         for c in (0, 1):
             tiles = np.flatnonzero(active & (colour == c))
-            _sweep(phi, fixed, table, np.float32(cap), tiles, changed, order)
+            _sweep(phi, live, table, np.float32(cap), tiles, changed, order)
         if not changed.any():
             break
         # a tile can only change if it or a face neighbour changed in the last sweep
