@@ -589,17 +589,14 @@ def _nearest4(fi, fj, fk, gx, gy, gz):
 
 
 @njit(cache=True, inline="always")
-def _finish(
+def _finish_group(
     t,
     gi,
     gj,
-    k,
-    v,
-    s,
-    near2,
-    sums,
-    mean,
-    write_vel,
+    weight,
+    centre,
+    values,
+    nearest2,
     n_vel,
     stride,
     method,
@@ -611,44 +608,56 @@ def _finish(
     vel_out,
     attr_out,
 ):
-    """Write voxel ``v`` (0..3) of the 2 x 2 group at ``(gi, gj, k)`` of tile ``t``.
+    """Write the 4 x 8 voxels of the column group at ``(gi, gj)`` of tile ``t``.
 
-    ``s`` is its weight sum, ``sums[v]`` and ``mean[v]`` its weighted sums of the
-    quantities and positions, ``near2`` its squared distance to the nearest
-    particle.  Tiles beyond the fog
-    arrays (``t >= len(density)``) lie outside every support and only carry
-    level-set values.  The velocity is written only when ``write_vel`` (voxels on
-    the velocity lattice), at ``(i, j, k) // stride``.
+    ``weight[v, k]`` is voxel ``(gi + v // 2, gj + v % 2, k)``'s weight sum,
+    ``centre[v, :, k]`` and ``values[v, :, k]`` its weighted sums of the
+    positions and quantities, ``nearest2[v, k]`` its squared distance to the
+    nearest particle.  Done for a whole group at once, so that the loops run
+    along k over contiguous voxels.  Tiles beyond the fog arrays
+    (``t >= len(density)``) lie outside every support and only carry level-set
+    values.  A coarser velocity lattice (``stride`` > 1) is written at the
+    group's first column only, where ``values[0, :n_vel]`` holds the sums of
+    its lattice voxels.
     """
-    i = gi + v // 2
-    j = gj + v % 2
-    inv = _F1 / s if s > _F0 else _F0
-    if t < density.shape[0]:
-        density[t, i, j, k] = s
-        for a in range(sums.shape[1]):
-            if a < n_vel:
-                if write_vel:
-                    vel_out[t, i // stride, j // stride, k // stride, a] = sums[v, a] * inv
+    fog = t < density.shape[0]
+    for v in range(4):
+        i = gi + v // 2
+        j = gj + v % 2
+        for k in range(TILE):
+            s = weight[v, k]
+            inv = _F1 / s if s > _F0 else _F0
+            if fog:
+                density[t, i, j, k] = s
+                for a in range(n_vel if stride == 1 else 0):
+                    vel_out[t, i, j, k, a] = values[v, a, k] * inv
+                for a in range(n_vel, values.shape[1]):
+                    attr_out[a - n_vel, t, i, j, k] = values[v, a, k] * inv
+                if stride > 1 and v == 0 and n_vel and i % stride == 0 and j % stride == 0:
+                    if k % stride == 0:
+                        for a in range(n_vel):
+                            vel_out[t, i // stride, j // stride, k // stride, a] = (
+                                values[v, a, k] * inv
+                            )
+            if method < 0:
+                continue
+            if method == COLOUR_FIELD:
+                phi[t, i, j, k] = _HALF - s
+            elif s <= _F0:
+                phi[t, i, j, k] = cap
+            elif method == ZHU_BRIDSON:
+                ax = i - centre[v, 0, k] * inv
+                ay = j - centre[v, 1, k] * inv
+                az = k - centre[v, 2, k] * inv
+                averaged = math.sqrt(ax * ax + ay * ay + az * az) - radius
+                if averaged > _F0 and s > _BULK:
+                    # a gap between clumped particles, where the averaged position strays
+                    # from x although the colour field is well inside: inside, as the
+                    # colour field says
+                    averaged = (_HALF - s) / slope
+                phi[t, i, j, k] = averaged
             else:
-                attr_out[a - n_vel, t, i, j, k] = sums[v, a] * inv
-    if method < 0:
-        return
-    if method == COLOUR_FIELD:
-        phi[t, i, j, k] = _HALF - s
-    elif s <= _F0:
-        phi[t, i, j, k] = cap
-    elif method == ZHU_BRIDSON:
-        ax = i - mean[v, 0] * inv
-        ay = j - mean[v, 1] * inv
-        az = k - mean[v, 2] * inv
-        averaged = math.sqrt(ax * ax + ay * ay + az * az) - radius
-        if averaged > _F0 and s > _BULK:
-            # a gap between clumped particles, where the averaged position strays from x
-            # although the colour field is well inside: inside, as the colour field says
-            averaged = (_HALF - s) / slope
-        phi[t, i, j, k] = averaged
-    else:
-        phi[t, i, j, k] = math.sqrt(near2) - radius
+                phi[t, i, j, k] = math.sqrt(nearest2[v, k]) - radius
 
 
 @njit(cache=True, parallel=True, fastmath=True)
@@ -749,7 +758,8 @@ def _gather(
         sy = np.empty(n, np.float32)
         sz = np.empty(n, np.float32)
         sb = np.empty(n, np.int64)
-        sp = np.empty(n, np.int64)
+        ss = np.empty(n, np.float32)
+        sv = np.empty((n_val, n), np.float32)  # the tile's own copy, read by every column group
         for q in range(seen):
             b = slab[q]
             if b < buckets:
@@ -760,7 +770,11 @@ def _gather(
                 sy[at] = u[p, 1] - oy
                 sz[at] = u[p, 2] - oz
                 sb[at] = b
-                sp[at] = p
+                ss[at] = (volume[0] if uniform else volume[p]) * norm
+                for a in range(n_vel):
+                    sv[a, at] = velocity[p, a]
+                for a in range(n_vel, n_val):
+                    sv[a, at] = attrs[p, a - n_vel]
         # scratch for one column group: one spare slot for the branch-free compaction and
         # _LANES - 1 more so that every window can be rounded up to whole vectors
         room = n + _LANES
@@ -774,6 +788,11 @@ def _gather(
         wt = np.empty((4, room), np.float32)
         sums = np.empty((4, n_val), np.float32)
         mean = np.zeros((4, 3), np.float32)
+        # one column group's sums for all its 4 x 8 voxels, finished together after the k loop
+        weight = np.empty((4, TILE), np.float32)
+        centre = np.empty((4, 3, TILE), np.float32)
+        values = np.zeros((4, n_val, TILE), np.float32)
+        nearest2 = np.empty((4, TILE), np.float32)
         for gi in range(0, TILE, _GROUP):
             for gj in range(0, TILE, _GROUP):
                 # 2. candidates within the support of these columns, still in slab order
@@ -782,22 +801,21 @@ def _gather(
                 fi1 = np.float32(gi + _GROUP - 1)
                 fj0 = np.float32(gj)
                 fj1 = np.float32(gj + _GROUP - 1)
+                # branch-free compaction of the indices only; the values follow in one pass
                 for q in range(n):
                     dx = max(fi0 - sx[q], _F0, sx[q] - fi1)
                     dy = max(fj0 - sy[q], _F0, sy[q] - fj1)
-                    gx[g] = sx[q]
-                    gy[g] = sy[q]
-                    gz[g] = sz[q]
-                    gb[g] = sb[q]
                     gq[g] = q
                     g += 1 if dx * dx + dy * dy < support2 else 0
                 for r in range(g):
-                    q = sp[gq[r]]
-                    gs[r] = (volume[0] if uniform else volume[q]) * norm
-                    for a in range(n_vel):
-                        gv[a, r] = velocity[q, a]
-                    for a in range(n_vel, n_val):
-                        gv[a, r] = attrs[q, a - n_vel]
+                    q = gq[r]
+                    gx[r] = sx[q]
+                    gy[r] = sy[q]
+                    gz[r] = sz[q]
+                    gb[r] = sb[q]
+                    gs[r] = ss[q]
+                    for a in range(n_val):
+                        gv[a, r] = sv[a, q]
                 for r in range(g, g + _LANES):  # weightless padding beyond the support
                     gx[r] = gy[r] = gz[r] = far
                     gs[r] = _F0
@@ -862,96 +880,36 @@ def _gather(
                         n00, n01, n10, n11 = _nearest4(fi, fj, fk, gx[lo:hi], gy[lo:hi], gz[lo:hi])
                     else:
                         n00 = n01 = n10 = n11 = _F0
-                    # four calls written out: looping over a tuple of the four sums cost 10 %
-                    lattice = on_lattice and stride == 1  # only voxel 0 can be on a coarser one
-                    _finish(
-                        t,
-                        gi,
-                        gj,
-                        k,
-                        0,
-                        s00,
-                        n00,
-                        sums,
-                        mean,
-                        on_lattice,
-                        n_vel,
-                        stride,
-                        method,
-                        radius,
-                        slope,
-                        cap,
-                        density,
-                        phi,
-                        vel_out,
-                        attr_out,
-                    )
-                    _finish(
-                        t,
-                        gi,
-                        gj,
-                        k,
-                        1,
-                        s01,
-                        n01,
-                        sums,
-                        mean,
-                        lattice,
-                        n_vel,
-                        stride,
-                        method,
-                        radius,
-                        slope,
-                        cap,
-                        density,
-                        phi,
-                        vel_out,
-                        attr_out,
-                    )
-                    _finish(
-                        t,
-                        gi,
-                        gj,
-                        k,
-                        2,
-                        s10,
-                        n10,
-                        sums,
-                        mean,
-                        lattice,
-                        n_vel,
-                        stride,
-                        method,
-                        radius,
-                        slope,
-                        cap,
-                        density,
-                        phi,
-                        vel_out,
-                        attr_out,
-                    )
-                    _finish(
-                        t,
-                        gi,
-                        gj,
-                        k,
-                        3,
-                        s11,
-                        n11,
-                        sums,
-                        mean,
-                        lattice,
-                        n_vel,
-                        stride,
-                        method,
-                        radius,
-                        slope,
-                        cap,
-                        density,
-                        phi,
-                        vel_out,
-                        attr_out,
-                    )
+                    weight[0, k], weight[1, k], weight[2, k], weight[3, k] = s00, s01, s10, s11
+                    nearest2[0, k], nearest2[1, k] = n00, n01
+                    nearest2[2, k], nearest2[3, k] = n10, n11
+                    for v in range(4):
+                        for c in range(3):
+                            centre[v, c, k] = mean[v, c]
+                        for c in range(start if stride > 1 else 0, n_val):
+                            values[v, c, k] = sums[v, c]
+                    if on_lattice and stride > 1:
+                        for c in range(n_vel):
+                            values[0, c, k] = sums[0, c]
+                _finish_group(
+                    t,
+                    gi,
+                    gj,
+                    weight,
+                    centre,
+                    values,
+                    nearest2,
+                    n_vel,
+                    stride,
+                    method,
+                    radius,
+                    slope,
+                    cap,
+                    density,
+                    phi,
+                    vel_out,
+                    attr_out,
+                )
 
 
 # --------------------------------------------------------------------------- calibration
