@@ -29,7 +29,9 @@ leaf: value mask) then the leaf buffers (value mask and mask-compressed values).
 
 from __future__ import annotations
 
+import os
 import struct
+import threading
 import uuid
 
 import numpy as np
@@ -339,20 +341,18 @@ def _hierarchy(origins):
     )
 
 
-@njit(cache=True)
-def _masks1(values, tiles, bg, tol):
+@njit(cache=True, nogil=True)
+def _masks1(values, tiles, bg, tol, masks, n_on, e0, e1):
     """Value masks of the tiles (``scalar`` values) and their active counts.
 
     Written out voxel by voxel: unrolled, branch-free, unsigned indices (no
     negative-index check) and scalar backgrounds vectorise; a loop over voxels
-    and components calling a helper ran 50 times slower.
+    and components calling a helper ran 50 times slower.  Fills tiles
+    ``e0:e1`` of ``masks`` and ``n_on``.
     """
     flat = values.reshape(-1)
-    m = tiles.shape[0]
-    masks = np.zeros((m, 64), np.uint8)
-    n_on = np.zeros(m, np.int64)
     bg0 = bg[0]
-    for e in range(m):
+    for e in range(e0, e1):
         base = np.uint64(tiles[e] * _LEAF * 1)
         on = 0
         for b in range(64):
@@ -369,25 +369,22 @@ def _masks1(values, tiles, bg, tol):
             masks[e, b] = byte | (a7 << 7)
             on += a0 + a1 + a2 + a3 + a4 + a5 + a6 + a7
         n_on[e] = on
-    return masks, n_on
 
 
-@njit(cache=True)
-def _masks3(values, tiles, bg, tol):
+@njit(cache=True, nogil=True)
+def _masks3(values, tiles, bg, tol, masks, n_on, e0, e1):
     """Value masks of the tiles (``vector`` values) and their active counts.
 
     Written out voxel by voxel: unrolled, branch-free, unsigned indices (no
     negative-index check) and scalar backgrounds vectorise; a loop over voxels
-    and components calling a helper ran 50 times slower.
+    and components calling a helper ran 50 times slower.  Fills tiles
+    ``e0:e1`` of ``masks`` and ``n_on``.
     """
     flat = values.reshape(-1)
-    m = tiles.shape[0]
-    masks = np.zeros((m, 64), np.uint8)
-    n_on = np.zeros(m, np.int64)
     bg0 = bg[0]
     bg1 = bg[1]
     bg2 = bg[2]
-    for e in range(m):
+    for e in range(e0, e1):
         base = np.uint64(tiles[e] * _LEAF * 3)
         on = 0
         for b in range(64):
@@ -436,7 +433,6 @@ def _masks3(values, tiles, bg, tol):
             masks[e, b] = byte | (a7 << 7)
             on += a0 + a1 + a2 + a3 + a4 + a5 + a6 + a7
         n_on[e] = on
-    return masks, n_on
 
 
 @njit(cache=True, inline="always")
@@ -460,15 +456,19 @@ def _high_bit(bits):
     return i
 
 
-# The kernels are serial: with parallel=True the two leaf kernels took 3 to 40 times longer
-# on the 2-core benchmark machine (waking the second thread costs up to 40 ms there), and
-# serial they are a few ms per grid.  Serial also makes the bytes independent of threads.
-# They index their 2-D arrays rather than take views in the loops (a view costs a reference
-# count, an atomic operation), and use unsigned indices where a loop should vectorise.
+# The kernels are serial (no parallel=True: on the 2-core benchmark machine waking Numba's
+# threads cost up to 40 ms, more than the kernels take).  The two leaf kernels instead work on
+# a range of tiles and release the GIL, so that Python threads (see _Workers) run ranges side
+# by side; each range fills its own entries or bytes, so the file is the same with any number
+# of threads.  They index their 2-D arrays rather than take views in the loops (a view costs a
+# reference count, an atomic operation), and use unsigned indices where a loop should vectorise.
 
 
-@njit(cache=True)
-def _leaf_scan(values, tiles, origins, bg, tol, level_set, half):
+@njit(cache=True, nogil=True)
+def _leaf_scan(
+    values, tiles, origins, bg, tol, level_set, half, e0, e1,
+    kind, n_on, masks, outside_masks, meta, size, first, last, lo, hi,
+):  # fmt: skip
     """One pass over every tile (in depth-first order): what OpenVDB makes of it.
 
     Per tile: ``kind`` 0 no active voxel (dropped, as OpenVDB's copy from dense
@@ -480,25 +480,19 @@ def _leaf_scan(values, tiles, origins, bg, tol, level_set, half):
     last values after it; the metadata byte, the buffer size and the active
     bounding box.  Active means ``|value - background| > tolerance``, as
     OpenVDB's isApproxEqual (a NaN voxel is inactive).
+
+    Fills tiles ``e0:e1`` of the output arrays (zeroed by the caller, except
+    ``masks`` and ``n_on``): ranges run on separate threads write apart.
     """
-    m = tiles.shape[0]
     nc = values.shape[2]
     if nc == 1:
-        masks, n_on = _masks1(values, tiles, bg, tol)
+        _masks1(values, tiles, bg, tol, masks, n_on, e0, e1)
     else:
-        masks, n_on = _masks3(values, tiles, bg, tol)
-    kind = np.zeros(m, np.int8)
-    outside_masks = np.zeros((m, 64), np.uint8)
-    meta = np.zeros(m, np.int8)
-    size = np.zeros(m, np.int64)
-    first = np.zeros(m, np.float32)
-    last = np.zeros(m, np.float32)
-    lo = np.zeros((m, 3), np.int64)
-    hi = np.zeros((m, 3), np.int64)
+        _masks3(values, tiles, bg, tol, masks, n_on, e0, e1)
     inside = -abs(bg[0])
     outside = abs(bg[0])
     vbytes = nc * (2 if half else 4)
-    for e in range(m):
+    for e in range(e0, e1):
         t = tiles[e]
         xs = ys = zs = 0
         on = n_on[e]
@@ -570,22 +564,18 @@ def _leaf_scan(values, tiles, origins, bg, tol, level_set, half):
             elif any_in and inside != outside:
                 meta[e] = NO_MASK_AND_MINUS_BG
         size[e] = 64 + 1 + (64 if meta[e] == MASK_AND_NO_INACTIVE_VALS else 0) + on * vbytes
-    return kind, n_on, masks, outside_masks, meta, size, first, last, lo, hi
 
 
-@njit(cache=True)
-def _leaf_buffers(raw, bits, tiles, masks, outside_masks, meta, start, nc, half):
-    """Write every leaf's buffer at ``start[e]``: value mask, metadata byte, the mask of
-    inactive voxels at +background when both signs occur, then the active values.
-
-    Each leaf writes its own byte range (the loop could run in parallel).
+@njit(cache=True, nogil=True)
+def _leaf_buffers(out, raw, bits, tiles, masks, outside_masks, meta, start, e0, e1, nc, half):
+    """Write the buffers of leaves ``e0:e1`` into ``out``, leaf ``e`` at ``start[e] - start[e0]``:
+    value mask, metadata byte, the mask of inactive voxels at +background when both signs
+    occur, then the active values.  Returns the bytes written.
     """
-    m = tiles.shape[0]
     vbytes = 4 * nc
-    out = np.empty(start[m], np.uint8)
-    for e in range(m):
+    for e in range(e0, e1):
         t = tiles[e]
-        pos = start[e]
+        pos = start[e] - start[e0]
         for b in range(64):
             out[pos + b] = masks[e, b]
         pos += 64
@@ -622,7 +612,7 @@ def _leaf_buffers(raw, bits, tiles, masks, outside_masks, meta, start, nc, half)
                     run = -1
         if run >= 0:
             pos = _copy_run(out, pos, raw, t * _LEAF * vbytes, run, _LEAF, vbytes)
-    return out
+    return start[e1] - start[e0]
 
 
 @njit(cache=True, inline="always")
@@ -796,16 +786,111 @@ def _topology(
 # --- encoding one grid ------------------------------------------------------------------------
 
 
-class EncodedGrid:
-    """The topology and leaf-buffer bytes of one grid, with OpenVDB's stats of it."""
+# Work units of the threads: tiles per scan task, and bytes of leaf buffers per write (a
+# chunk stays in the core's cache from packing to writing, and each thread reuses one chunk
+# buffer instead of the whole grid's bytes).
+_SCAN_TILES = 2048
+_CHUNK = 1 << 20
+_MAX_LEAF_BYTES = 64 + 1 + 64 + _LEAF * 12
+THREADS = min(2, os.cpu_count() or 1)
 
-    def __init__(self, topology, buffers, bbox_min, bbox_max, voxel_count, mem_bytes):
+
+class _Workers:
+    """A few threads (the caller's among them) that run numbered tasks.
+
+    ``run(tasks, work, emit)`` calls ``work(i, slot)`` for every ``i`` (``slot``
+    numbers the thread, for per-thread buffers) and ``emit(result)`` in order of
+    ``i``; a thread emits its result before it takes the next task.  The first
+    error stops every thread after its current task and is raised once all have
+    stopped (so nothing touches the file after a failure).
+    """
+
+    def __init__(self, threads: int):
+        self.threads = max(1, int(threads))
+
+    def run(self, tasks, work, emit=None):
+        if self.threads == 1 or tasks <= 1:
+            for i in range(tasks):
+                result = work(i, 0)
+                if emit is not None:
+                    emit(result)
+            return
+        cond = threading.Condition()
+        state = {"next": 0, "emitted": 0, "error": None}
+
+        def loop(slot):
+            try:
+                while True:
+                    with cond:
+                        if state["error"] is not None or state["next"] >= tasks:
+                            return
+                        i = state["next"]
+                        state["next"] += 1
+                    result = work(i, slot)
+                    if emit is None:
+                        continue
+                    with cond:
+                        while state["emitted"] != i and state["error"] is None:
+                            cond.wait()
+                        if state["error"] is not None:
+                            return
+                    emit(result)
+                    with cond:
+                        state["emitted"] += 1
+                        cond.notify_all()
+            except BaseException as exc:  # noqa: BLE001 - handed to the caller below
+                with cond:
+                    if state["error"] is None:
+                        state["error"] = exc
+                    cond.notify_all()
+
+        helpers = [threading.Thread(target=loop, args=(s,), daemon=True)
+                   for s in range(1, self.threads)]  # fmt: skip
+        for helper in helpers:
+            helper.start()
+        loop(0)
+        for helper in helpers:
+            helper.join()
+        if state["error"] is not None:
+            raise state["error"]
+
+
+class EncodedGrid:
+    """The topology bytes of one grid, what its leaf buffers are made of, and OpenVDB's stats.
+
+    The leaf buffers (``buffer_size`` bytes) are packed a chunk at a time by
+    :meth:`pack` (``chunks + 1`` leaf boundaries), straight before being written.
+    """
+
+    def __init__(self, topology, leaves, bbox_min, bbox_max, voxel_count, mem_bytes):
         self.topology = topology
-        self.buffers = buffers
+        self._leaves = leaves
         self.bbox_min = bbox_min
         self.bbox_max = bbox_max
         self.voxel_count = voxel_count
         self.mem_bytes = mem_bytes
+        start = leaves[-3]
+        self.buffer_size = int(start[-1])
+        cuts = np.searchsorted(start, np.arange(1, self.buffer_size // _CHUNK + 1) * _CHUNK)
+        self.bounds = np.unique(np.r_[0, cuts, len(start) - 1]).tolist()
+
+    @property
+    def chunks(self) -> int:
+        return len(self.bounds) - 1
+
+    def pack(self, i: int, out: np.ndarray) -> memoryview:
+        """The bytes of chunk ``i`` of the leaf buffers, packed into ``out``."""
+        raw, bits, tiles, masks, outside, meta, start, nc, half = self._leaves
+        e0, e1 = self.bounds[i], self.bounds[i + 1]
+        n = _leaf_buffers(out, raw, bits, tiles, masks, outside, meta, start, e0, e1, nc, half)
+        return memoryview(out)[:n]
+
+    def buffers(self) -> np.ndarray:
+        """All the leaf buffers at once (for tests)."""
+        out = np.empty(self.buffer_size, np.uint8)
+        raw, bits, tiles, masks, outside, meta, start, nc, half = self._leaves
+        _leaf_buffers(out, raw, bits, tiles, masks, outside, meta, start, 0, len(tiles), nc, half)
+        return out
 
 
 def _check_index_range(origins: np.ndarray) -> None:
@@ -827,14 +912,16 @@ def _root_tiles(n5_origin, n5_first, n5_last, inside):
     return np.array(tiles, np.int64).reshape(-1, 3)
 
 
-def encode_grid(grid: SparseGrid, *, half: bool = False) -> EncodedGrid:
-    """Serialise the tree of ``grid`` (topology and leaf buffers) as OpenVDB lays it out.
+def encode_grid(grid: SparseGrid, *, half: bool = False, workers=None) -> EncodedGrid:
+    """Serialise the tree of ``grid`` (topology, and leaf buffers to pack) as OpenVDB lays it out.
 
     Parameters
     ----------
     grid : SparseGrid
     half : bool
         Store values as 16-bit halves (the ``_HalfFloat`` tree types).
+    workers : _Workers, optional
+        Threads that scan the tiles (one thread by default).
     """
     nc = 3 if grid.is_vector else 1
     origins = np.ascontiguousarray(grid.origins, np.int64).reshape(-1, 3)
@@ -858,9 +945,19 @@ def encode_grid(grid: SparseGrid, *, half: bool = False) -> EncodedGrid:
     inner += ((origins & 127) >> 3) @ np.array([1 << 8, 1 << 4, 1], np.int64)
     tiles = np.lexsort((inner, root_key)).astype(np.int64)
     o = np.ascontiguousarray(origins[tiles])
-    kind, n_on, masks, outside_masks, meta, size, first, last, lo, hi = _leaf_scan(
-        values, tiles, o, bg, tol, level_set, half
-    )
+    m = len(tiles)
+    masks, n_on = np.empty((m, 64), np.uint8), np.empty(m, np.int64)
+    kind, meta, size = np.zeros(m, np.int8), np.zeros(m, np.int8), np.zeros(m, np.int64)
+    outside_masks = np.zeros((m, 64), np.uint8)
+    first, last = np.zeros(m, np.float32), np.zeros(m, np.float32)
+    lo, hi = np.zeros((m, 3), np.int64), np.zeros((m, 3), np.int64)
+    scanned = (kind, n_on, masks, outside_masks, meta, size, first, last, lo, hi)
+
+    def scan(i, slot):
+        e0, e1 = i * _SCAN_TILES, min(m, (i + 1) * _SCAN_TILES)
+        _leaf_scan(values, tiles, o, bg, tol, level_set, half, e0, e1, *scanned)
+
+    (workers or _Workers(1)).run(-(-m // _SCAN_TILES), scan)
     keep = np.flatnonzero(kind)
     if len(keep) < len(tiles):
         tiles, o, kind, masks = tiles[keep], o[keep], kind[keep], masks[keep]
@@ -888,9 +985,7 @@ def encode_grid(grid: SparseGrid, *, half: bool = False) -> EncodedGrid:
     np.cumsum(size[leaf], out=start[1:])
     raw = values.view(np.uint8).reshape(-1)
     bits = values.view(np.uint32).reshape(len(origins), _LEAF * nc)
-    buffers = _leaf_buffers(
-        raw, bits, tiles[leaf], masks[leaf], outside_masks[leaf], meta[leaf], start, nc, half
-    )
+    leaves = (raw, bits, tiles[leaf], masks[leaf], outside_masks[leaf], meta[leaf], start, nc, half)
 
     if len(tiles):
         bbox_min = tuple(int(v) for v in lo.min(axis=0))
@@ -902,7 +997,7 @@ def encode_grid(grid: SparseGrid, *, half: bool = False) -> EncodedGrid:
     mem += len(n5_origin) * (_N5 * union + 2 * _N5 // 8 + 12)
     mem += len(n4_origin) * (_N4 * union + 2 * _N4 // 8 + 12)
     mem += len(leaf) * (96 + _LEAF * 4 * nc)
-    return EncodedGrid(topology, buffers, bbox_min, bbox_max, int(n_on.sum()), mem)
+    return EncodedGrid(topology, leaves, bbox_min, bbox_max, int(n_on.sum()), mem)
 
 
 # --- metadata, transform, file ----------------------------------------------------------------
@@ -1017,13 +1112,16 @@ def grid_metadata(grid: SparseGrid, half: bool, extra: dict, encoded: EncodedGri
     return meta
 
 
-def write_grids(handle, grids, file_metadata: dict, *, half=False, metadata=None, release=False):
+def write_grids(
+    handle, grids, file_metadata: dict, *, half=False, metadata=None, release=False, threads=None
+):
     """Write a whole ``.vdb`` file to the open binary ``handle``.
 
     Parameters
     ----------
     handle : binary file
-        Written from its start, sequentially (no seeking).
+        Written from its start, sequentially (no seeking), from up to
+        ``threads`` threads but one write at a time.
     grids : list of SparseGrid
     file_metadata : dict
         File-level metadata (already OpenVDB-typed Python values).
@@ -1033,31 +1131,37 @@ def write_grids(handle, grids, file_metadata: dict, *, half=False, metadata=None
         Per grid, its metadata besides name, class, vector type and half
         storage (creator, frame, ...), already OpenVDB-typed Python values.
     release : bool
-        Empty each SparseGrid once it is encoded, so its arrays can be freed.
+        Empty each SparseGrid once it is written, so its arrays can be freed.
+    threads : int, optional
+        Threads that scan tiles and pack leaf buffers (default :data:`THREADS`);
+        the bytes are the same with any number.
     """
+    workers = _Workers(THREADS if threads is None else threads)
     head = header_bytes() + metadata_bytes(file_metadata) + struct.pack("<i", len(grids))
     handle.write(head)
     pos = len(head)
     names = unique_names([g.name for g in grids])
     metadata = metadata or [{} for _ in grids]
+    chunk_buffers = [np.empty(_CHUNK + _MAX_LEAF_BYTES, np.uint8) for _ in range(workers.threads)]
     for grid, name, extra in zip(grids, names, metadata, strict=True):
-        encoded = encode_grid(grid, half=half)
+        encoded = encode_grid(grid, half=half, workers=workers)
         meta = grid_metadata(grid, half, extra, encoded)
-        voxel_size = grid.voxel_size
-        if release:
-            grid.origins = grid.origins[:0].copy()
-            grid.values = grid.values[:0].copy()
         descriptor = _string(name) + _string(tree_type(grid, half)) + _string("")
         body = (
             struct.pack("<I", COMPRESS_ACTIVE_MASK)
             + metadata_bytes(meta)
-            + transform_bytes(voxel_size)
+            + transform_bytes(grid.voxel_size)
         )
         grid_pos = pos + len(descriptor) + 24
         block_pos = grid_pos + len(body) + len(encoded.topology)
-        end_pos = block_pos + len(encoded.buffers)
+        end_pos = block_pos + encoded.buffer_size
         handle.write(descriptor + struct.pack("<qqq", grid_pos, block_pos, end_pos) + body)
         handle.write(memoryview(encoded.topology))
-        handle.write(memoryview(encoded.buffers))
+        # each chunk packed by one thread into its buffer, written in order as soon as ready
+        pack = encoded.pack
+        workers.run(encoded.chunks, lambda i, slot, p=pack: p(i, chunk_buffers[slot]), handle.write)
+        if release:
+            grid.origins = grid.origins[:0].copy()
+            grid.values = grid.values[:0].copy()
         pos = end_pos
         del encoded

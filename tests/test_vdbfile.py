@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import threading
 
 import numpy as np
 import pytest
@@ -54,6 +55,7 @@ def sphere():
 
 def block():
     """A cube from -8 to 136: the 128^3 node [0, 128)^3 lies inside with no leaf at all."""
+
     def box(x, y, z):
         return np.maximum(np.maximum(np.abs(x - 64), np.abs(y - 64)), np.abs(z - 64)) - 72.0
 
@@ -326,3 +328,71 @@ def test_compress_option_reaches_the_writer_and_allows_mixing(tmp_path):
     assert settings.compress is True
     plain = settings_from_args(build_parser().parse_args(["convert", "x", "-o", "y"]))
     assert plain.compress is False and _settings_key(plain) == _settings_key(settings)
+
+
+def test_bytes_independent_of_threads(tmp_path, monkeypatch):
+    # small work units so that both threads take several scan tasks and chunks of every grid
+    monkeypatch.setattr(vdbfile, "_SCAN_TILES", 3)
+    monkeypatch.setattr(vdbfile, "_CHUNK", 5000)
+    monkeypatch.setattr(vdbfile, "header_bytes", lambda: b"same header")
+    files = []
+    for threads in (1, 2, 3):
+        monkeypatch.setattr(vdbfile, "THREADS", threads)
+        for half in (False, True):
+            path = tmp_path / f"t{threads}_{half}.vdb"
+            write_vdb(path, [sphere(), block(), fog(), velocity()], META, half=half)
+            files.append(path.read_bytes())
+    assert files[0] != files[1]
+    assert files[0::2] == [files[0]] * 3 and files[1::2] == [files[1]] * 3
+
+
+@pytest.mark.parametrize("where", ["write", "pack"])
+def test_failure_in_a_worker_leaves_no_file(tmp_path, monkeypatch, where):
+    """A chunk's packing or writing fails in the helper thread: one-line error, no file."""
+    monkeypatch.setattr(vdbfile, "_CHUNK", 5000)
+    monkeypatch.setattr(vdbfile, "THREADS", 2)
+    failed = []
+
+    def in_helper():
+        return threading.current_thread() is not threading.main_thread() and not failed
+
+    original_pack = vdbfile.EncodedGrid.pack
+
+    def pack(self, i, out):
+        if where == "pack" and in_helper():
+            failed.append(i)
+            raise MemoryError("no memory for the chunk")
+        return original_pack(self, i, out)
+
+    real_open = open
+
+    class Handle:  # the output file, whose write fails as on a full disk
+        def __init__(self, handle):
+            self.handle = handle
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.handle.close()
+
+        def write(self, data):
+            if where == "write" and in_helper():
+                failed.append(len(data))
+                raise OSError(28, "No space left on device")
+            return self.handle.write(data)
+
+    def fake_open(path, mode="r", *args, **kwargs):
+        handle = real_open(path, mode, *args, **kwargs)
+        return Handle(handle) if "w" in mode else handle
+
+    monkeypatch.setattr(vdbfile.EncodedGrid, "pack", pack)
+    monkeypatch.setattr("builtins.open", fake_open)
+    error = OutputError if where == "write" else MemoryError
+    with pytest.raises(error) as info:
+        write_vdb(tmp_path / "out.vdb", [sphere(), fog(), velocity()], META)
+    assert failed  # the helper thread did fail
+    assert "\n" not in str(info.value)
+    if where == "write":
+        assert "No space left on device" in str(info.value)
+    assert os.listdir(tmp_path) == []
