@@ -735,18 +735,20 @@ def _topology(
 ):  # fmt: skip
     """The topology bytes: buffer count, root, then nodes 5 and 4 and leaf masks depth-first."""
     nc = v4.shape[2]
-    inactive = np.empty((2, nc), np.float32)
     n5 = n5_origin.shape[0]
     n4 = n4_start.shape[0] - 1
     meta5 = np.empty(n5, np.int8)
     meta4 = np.empty(n4, np.int8)
+    # each node's inactive values, kept from the sizing pass for the writing pass
+    inactive5 = np.empty((n5, 2, nc), np.float32)
+    inactive4 = np.empty((n4, 2, nc), np.float32)
     size = 4 + 4 * nc + 8 + root_tiles.shape[0] * (12 + 4 * nc + 1)
     for j in range(n5):
-        meta5[j] = _mask_compress(v5[j], a5[j], c5[j], bg, inactive)
+        meta5[j] = _mask_compress(v5[j], a5[j], c5[j], bg, inactive5[j])
         size += 12 + 2 * (_N5 // 8)
         size += _compressed_size(meta5[j], a5[j].sum(), _N5, nc, half)
     for i in range(n4):
-        meta4[i] = _mask_compress(v4[i], a4[i], c4[i], bg, inactive)
+        meta4[i] = _mask_compress(v4[i], a4[i], c4[i], bg, inactive4[i])
         size += 2 * (_N4 // 8) + _compressed_size(meta4[i], a4[i].sum(), _N4, nc, half)
     for e in range(kind.shape[0]):
         if kind[e] == 1:
@@ -769,13 +771,11 @@ def _topology(
             pos = _put_u32(out, pos, np.int32(n5_origin[j, a]))
         pos = _put_mask(out, pos, c5[j])
         pos = _put_mask(out, pos, a5[j])
-        _mask_compress(v5[j], a5[j], c5[j], bg, inactive)
-        pos = _put_compressed(out, pos, v5[j], a5[j], c5[j], meta5[j], inactive, half)
+        pos = _put_compressed(out, pos, v5[j], a5[j], c5[j], meta5[j], inactive5[j], half)
         for i in range(n5_start[j], n5_start[j + 1]):
             pos = _put_mask(out, pos, c4[i])
             pos = _put_mask(out, pos, a4[i])
-            _mask_compress(v4[i], a4[i], c4[i], bg, inactive)
-            pos = _put_compressed(out, pos, v4[i], a4[i], c4[i], meta4[i], inactive, half)
+            pos = _put_compressed(out, pos, v4[i], a4[i], c4[i], meta4[i], inactive4[i], half)
             for e in range(n4_start[i], n4_start[i + 1]):
                 if kind[e] == 1:
                     out[pos : pos + 64] = masks[e]
