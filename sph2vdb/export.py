@@ -14,6 +14,7 @@ import os
 import sys
 from pathlib import Path
 
+from .argtypes import frame_range
 from .blender_job import ChildError, run_job
 from .errors import InputError, OutputError, Sph2VdbError
 from .render import PRESETS, list_vdb_frames, select_frames
@@ -117,8 +118,8 @@ def add_arguments(parser) -> None:
                         help="USD file (.usd, .usda, .usdc) for the whole scene")
     parser.add_argument("--alembic", metavar="SURFACE.abc",
                         help="also write the surface mesh sequence as Alembic")
-    parser.add_argument("--frames", metavar="START:STOP",
-                        help="source frame numbers to export (STOP exclusive)")
+    parser.add_argument("--frames", metavar="START:STOP[:STEP]", type=frame_range,
+                        help="source frame numbers to export, STOP excluded (N: one frame)")
     parser.add_argument("--preset", choices=PRESETS, default="clear", help="water material")
     parser.add_argument("--no-foam", dest="foam", action="store_false",
                         help="leave the diffuse particles out")
@@ -140,7 +141,7 @@ def run(args) -> int:
             blend=args.blend,
             verbose=args.verbose,
         )
-    except ValueError as exc:  # option syntax (frames, resolution)
+    except ValueError as exc:  # option syntax (resolution)
         print(f"sph2vdb export-usd: {exc}", file=sys.stderr)
         return 2
     except ChildError as exc:

@@ -18,6 +18,7 @@ import re
 import sys
 from pathlib import Path
 
+from .argtypes import frame_range
 from .blender_job import ChildError, run_job
 from .errors import InputError, OutputError, Sph2VdbError
 from .sequence import FrameFile, FrameRange, parse_frame_range
@@ -403,7 +404,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("vdb_dir", help="folder written by 'sph2vdb convert'")
     parser.add_argument("-o", "--output", required=True, metavar="FRAMES_DIR",
                         help="folder for frame_NNNN.png / .exr")
-    parser.add_argument("--frames", metavar="START:STOP[:STEP]",
+    parser.add_argument("--frames", metavar="START:STOP[:STEP]", type=frame_range,
                         help="source frame numbers to render, STOP excluded (N: one frame)")
     parser.add_argument("--preset", choices=PRESETS, default="clear", help="water material")
     parser.add_argument("--samples", type=int, default=32, help="Cycles samples (default 32)")
@@ -481,7 +482,7 @@ def run(args) -> int:
             save_blend=args.save_blend,
             verbose=args.verbose,
         )
-    except ValueError as exc:  # option syntax (frames, resolution)
+    except ValueError as exc:  # option syntax (resolution)
         print(f"sph2vdb render: {exc}", file=sys.stderr)
         return 2
     except ChildError as exc:

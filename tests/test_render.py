@@ -359,3 +359,15 @@ def test_killed_child_leaves_no_partial_files(tmp_path):
         run_job(str(script), {"task": "none"}, progress=None, output_dirs=(str(out),))
     assert caught.value.status == 128 + 9
     assert sorted(p.name for p in out.iterdir()) == ["frame_0001.png"]
+
+
+@pytest.mark.parametrize("command", ["render", "export-usd"])
+def test_malformed_frames_is_a_usage_error(command, sphere_seq, tmp_path, capsys):
+    from sph2vdb.cli import main
+
+    with pytest.raises(SystemExit) as stop:
+        main([command, str(sphere_seq.folder), "-o", str(tmp_path / "out.usd"), "--frames", "5:2"])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert "--frames" in err and "holds no frames" in err
+    assert not (tmp_path / "out.usd").exists()
