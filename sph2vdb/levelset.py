@@ -14,12 +14,17 @@ they were:
 2. every other voxel within ``cap`` voxels is solved from them with the
    first-order Godunov upwind Eikonal update, in sweeps that are Gauss-Seidel
    inside a tile (alternating voxel orders, as in fast sweeping) and between
-   the two colours of a checkerboard of tiles, until nothing changes.
+   the two colours of a checkerboard of tiles, until nothing changes by more
+   than ``1e-4`` voxel.
 
 Because the tiles of one colour only read tiles of the other, the result does
 not depend on how tiles are split among threads.  Work is restricted to the tiles holding an
 interface voxel plus the tiles within ``cap`` of them, so the cost follows the
-surface area, not the fluid volume.
+surface area, not the fluid volume; inside them a sweep visits only the voxels
+whose value can still drop: those within ``cap * sqrt(3)`` face steps of an
+interface voxel (bit masks per tile) with a neighbour that has come below them
+since their last visit.  The updates are a chain of dependent float32
+operations, so their latency, not their count of operations, is the cost.
 
 Values are in voxel units; inside is negative.  A voxel in a tile that is not
 stored is assumed to have the sign of its stored neighbour and magnitude ``cap``:
@@ -62,7 +67,8 @@ def decode_keys(keys: np.ndarray) -> np.ndarray:
 
 @njit(cache=True, parallel=True)
 def _lookup_neighbours(keys, sorted_keys, sorted_index, reach):
-    # keys are packed (i, j, k); +-1 in a field is +-1 << shift since no field wraps
+    # keys are packed (i, j, k); +-1 in a field is +-1 << shift since no field wraps, so
+    # the keys of one (di, dj) are consecutive: one search, then a walk along dk
     side = 2 * reach + 1
     n = keys.shape[0]
     m = sorted_keys.shape[0]
@@ -71,11 +77,14 @@ def _lookup_neighbours(keys, sorted_keys, sorted_index, reach):
         slot = 0
         for di in range(-reach, reach + 1):
             for dj in range(-reach, reach + 1):
-                for dk in range(-reach, reach + 1):
-                    key = keys[t] + (di << (2 * _BITS)) + (dj << _BITS) + dk
-                    at = np.searchsorted(sorted_keys, key)
+                key = keys[t] + (di << (2 * _BITS)) + (dj << _BITS) - reach
+                at = np.searchsorted(sorted_keys, key)
+                for _ in range(side):
+                    while at < m and sorted_keys[at] < key:
+                        at += 1
                     if at < m and sorted_keys[at] == key:
                         table[t, slot] = sorted_index[at]
+                    key += 1
                     slot += 1
     return table
 
@@ -207,57 +216,88 @@ def _opposite(n, inside):
     return n >= 0.0 if inside else n < 0.0
 
 
+_K_FIRST = np.uint64(0x0101010101010101)  # the k = 0 bit of every row of a layer mask
+_K_LAST = np.uint64(0x8080808080808080)  # the k = 7 bit
+_ROW = np.uint64(0xFF)
+
+
 @njit(cache=True, inline="always")
-def _one_sign(pad):
-    """True when a padded tile and its face rims (NaN where missing) share one sign."""
-    inside = pad[1, 1, 1] < 0.0
-    for i in range(1, TILE + 1):
-        for j in range(1, TILE + 1):
-            for k in range(1, TILE + 1):
-                if _opposite(pad[i, j, k], inside):
-                    return False
-    for a in range(1, TILE + 1):
-        for b in range(1, TILE + 1):
-            for n in (pad[0, a, b], pad[TILE + 1, a, b], pad[a, 0, b], pad[a, TILE + 1, b]):
-                if _opposite(n, inside):
-                    return False
-            for n in (pad[a, b, 0], pad[a, b, TILE + 1]):
-                if _opposite(n, inside):
-                    return False
-    return True
+def _neighbours_of(src, faces, t, i):
+    """Layer ``i`` of tile ``t``: the 6 neighbours of the voxels set in ``src`` (bit masks)."""
+    w = src[t, i]
+    m = ((w << np.uint64(1)) & ~_K_FIRST) | ((w >> np.uint64(1)) & ~_K_LAST)
+    m |= (w << np.uint64(8)) | (w >> np.uint64(8))
+    if i > 0:
+        m |= src[t, i - 1]
+    elif faces[t, 0] >= 0:
+        m |= src[faces[t, 0], TILE - 1]
+    if i < TILE - 1:
+        m |= src[t, i + 1]
+    elif faces[t, 1] >= 0:
+        m |= src[faces[t, 1], 0]
+    if faces[t, 2] >= 0:
+        m |= src[faces[t, 2], i] >> np.uint64(56)
+    if faces[t, 3] >= 0:
+        m |= (src[faces[t, 3], i] & _ROW) << np.uint64(56)
+    if faces[t, 4] >= 0:
+        m |= (src[faces[t, 4], i] >> np.uint64(7)) & _K_FIRST
+    if faces[t, 5] >= 0:
+        m |= (src[faces[t, 5], i] & _K_FIRST) << np.uint64(7)
+    return m
 
 
 @njit(cache=True, parallel=True)
-def _initialise(phi0, table, cap, out, fixed):
+def _signs(phi0, negative, positive):
+    """Bit masks per tile layer (bit ``8 j + k``) of the voxels below 0 and at or above 0."""
+    for t in prange(phi0.shape[0]):
+        for i in range(TILE):
+            m = np.uint64(0)
+            for j in range(TILE):
+                for k in range(TILE):
+                    if phi0[t, i, j, k] < 0.0:
+                        m |= np.uint64(1) << np.uint64(8 * j + k)
+            negative[t, i] = m
+            positive[t, i] = ~m
+
+
+@njit(cache=True, parallel=True)
+def _initialise(phi0, table, faces, cap, out, fixed):
     """Distance estimate at interface voxels (held fixed); +-cap elsewhere.
 
     ``fixed`` (T, 8) gets one uint64 bit mask per x layer of each tile, bit
-    ``8 j + k`` for voxel ``(i, j, k)``.
+    ``8 j + k`` for voxel ``(i, j, k)``: the voxels with a neighbour of the
+    other sign (a missing tile has neither sign).
     """
-    for t in prange(phi0.shape[0]):
-        pad = np.empty((TILE + 2, TILE + 2, TILE + 2), np.float32)
-        _padded(phi0, table, t, np.float32(np.nan), pad)
+    count = phi0.shape[0]
+    negative = np.empty((count, TILE), np.uint64)
+    positive = np.empty((count, TILE), np.uint64)
+    _signs(phi0, negative, positive)
+    for t in prange(count):
+        anything = np.uint64(0)
         for i in range(TILE):
-            fixed[t, i] = 0
-        if _one_sign(pad):
-            # no voxel has a neighbour of the other sign: most tiles of the band domain
-            out[t] = -cap if pad[1, 1, 1] < 0.0 else cap
-            continue
+            m = (negative[t, i] & _neighbours_of(positive, faces, t, i)) | (
+                positive[t, i] & _neighbours_of(negative, faces, t, i)
+            )
+            fixed[t, i] = m
+            anything |= m
         for i in range(TILE):
             for j in range(TILE):
                 for k in range(TILE):
+                    out[t, i, j, k] = -cap if phi0[t, i, j, k] < 0.0 else cap
+        if anything == 0:
+            continue  # most tiles of the band domain
+        pad = np.empty((TILE + 2, TILE + 2, TILE + 2), np.float32)
+        _padded(phi0, table, t, np.float32(np.nan), pad)
+        for i in range(TILE):
+            for j in range(TILE):
+                row = (fixed[t, i] >> np.uint64(8 * j)) & _ROW
+                if row == 0:
+                    continue
+                for k in range(TILE):
+                    if (row >> np.uint64(k)) & np.uint64(1) == 0:
+                        continue
                     v = pad[i + 1, j + 1, k + 1]
                     inside = v < 0.0
-                    if not (
-                        _opposite(pad[i, j + 1, k + 1], inside)
-                        or _opposite(pad[i + 2, j + 1, k + 1], inside)
-                        or _opposite(pad[i + 1, j, k + 1], inside)
-                        or _opposite(pad[i + 1, j + 2, k + 1], inside)
-                        or _opposite(pad[i + 1, j + 1, k], inside)
-                        or _opposite(pad[i + 1, j + 1, k + 2], inside)
-                    ):
-                        out[t, i, j, k] = -cap if inside else cap
-                        continue
                     inv2 = 0.0
                     grad2 = 0.0
                     zero = False
@@ -297,43 +337,14 @@ def _initialise(phi0, table, cap, out, fixed):
                             d = min(d, abs(v) / math.sqrt(grad2))
                         d = min(d, cap)
                     out[t, i, j, k] = -d if inside else d
-                    fixed[t, i] |= np.uint64(1) << np.uint64(8 * j + k)
-
-
-_K_FIRST = np.uint64(0x0101010101010101)  # the k = 0 bit of every row of a layer mask
-_K_LAST = np.uint64(0x8080808080808080)  # the k = 7 bit
-_ROW = np.uint64(0xFF)
 
 
 @njit(cache=True, parallel=True)
 def _grow(src, faces, dst):
     """``dst``: the voxels of ``src`` (layer bit masks, as ``fixed``) and their 6 neighbours."""
     for t in prange(src.shape[0]):
-        below_y = faces[t, 2]
-        above_y = faces[t, 3]
-        below_z = faces[t, 4]
-        above_z = faces[t, 5]
         for i in range(TILE):
-            w = src[t, i]
-            m = w | ((w << np.uint64(1)) & ~_K_FIRST) | ((w >> np.uint64(1)) & ~_K_LAST)
-            m |= (w << np.uint64(8)) | (w >> np.uint64(8))
-            if i > 0:
-                m |= src[t, i - 1]
-            elif faces[t, 0] >= 0:
-                m |= src[faces[t, 0], TILE - 1]
-            if i < TILE - 1:
-                m |= src[t, i + 1]
-            elif faces[t, 1] >= 0:
-                m |= src[faces[t, 1], 0]
-            if below_y >= 0:
-                m |= src[below_y, i] >> np.uint64(56)
-            if above_y >= 0:
-                m |= (src[above_y, i] & _ROW) << np.uint64(56)
-            if below_z >= 0:
-                m |= (src[below_z, i] >> np.uint64(7)) & _K_FIRST
-            if above_z >= 0:
-                m |= (src[above_z, i] & _K_FIRST) << np.uint64(7)
-            dst[t, i] = m
+            dst[t, i] = src[t, i] | _neighbours_of(src, faces, t, i)
 
 
 def _within_reach(fixed: np.ndarray, faces: np.ndarray, cap: float) -> np.ndarray:
@@ -355,7 +366,11 @@ def _within_reach(fixed: np.ndarray, faces: np.ndarray, cap: float) -> np.ndarra
 
 @njit(cache=True, inline="always")
 def _eikonal(a, b, c):
-    """Godunov update with unit spacing from the three smallest axis neighbours a, b, c."""
+    """Godunov update with unit spacing from the three smallest axis neighbours a, b, c.
+
+    In float32 throughout, divisions by multiplications: the sweeps are a chain
+    of dependent updates, so its latency is what they cost.
+    """
     # sort ascending
     if a > b:
         a, b = b, a
@@ -363,17 +378,21 @@ def _eikonal(a, b, c):
         b, c = c, b
     if a > b:
         a, b = b, a
-    u = a + 1.0
+    u = a + np.float32(1.0)
     if u > b:
-        u = 0.5 * (a + b + math.sqrt(2.0 - (a - b) * (a - b)))
+        d = a - b
+        u = np.float32(0.5) * (a + b + math.sqrt(np.float32(2.0) - d * d))
         if u > c:
             s = a + b + c
-            u = (s + math.sqrt(max(s * s - 3.0 * (a * a + b * b + c * c - 1.0), 0.0))) / 3.0
+            q = s * s - np.float32(3.0) * (a * a + b * b + c * c - np.float32(1.0))
+            u = (s + math.sqrt(max(q, np.float32(0.0)))) * _THIRD
     return u
 
 
+_THIRD = np.float32(1.0 / 3.0)
+# voxels: a smaller change is not passed on to the neighbours (within about this of converged)
+_PASS_ON = np.float32(1e-4)
 _INV_SQRT3 = np.float32(1.0 / math.sqrt(3.0))
-_SETTLED = np.float32(1e-3)  # voxels: a tile whose values moved less is settled
 
 
 @njit(cache=True, inline="always")
@@ -398,53 +417,226 @@ def _magnitudes(phi, table, t, cap, out):
                         out[a + 1, b + 1, dst] = v
 
 
-@njit(cache=True, parallel=True)
-def _sweep(phi, live, table, cap, tiles, changed, order):
-    """One sweep of the upwind Eikonal update over the ``live`` voxels of ``tiles``, in place.
+# lowest and highest set bit of each byte (index 0 unused)
+_LOWEST = np.array([(b & -b).bit_length() - 1 for b in range(256)], np.int64)
+_HIGHEST = np.array([b.bit_length() - 1 for b in range(256)], np.int64)
 
-    Inside a tile the sweep is Gauss-Seidel in the voxel order given by the
+
+@njit(cache=True, inline="always")
+def _mag(phi, other, i, j, k, cap):
+    """|phi| at voxel (i, j, k) of tile ``other``, ``cap`` when there is no such tile."""
+    return cap if other < 0 else abs(phi[other, i, j, k])
+
+
+@njit(cache=True, inline="always")
+def _to_rows(byte, shift):
+    """The 8 bits of ``byte`` placed at bit ``8 j + shift`` for j = 0..7."""
+    out = np.uint64(0)
+    for j in range(TILE):
+        if (byte >> np.uint64(j)) & np.uint64(1):
+            out |= np.uint64(1) << np.uint64(8 * j + shift)
+    return out
+
+
+@njit(cache=True, inline="always")
+def _incoming(sent, faces, t, i):
+    """Layer ``i`` of the marks the face neighbours of tile ``t`` left for it (and clear them)."""
+    m = np.uint64(0)
+    n = faces[t, 0]  # its +x face touches our layer 0
+    if i == 0 and n >= 0:
+        m |= sent[n, 1]
+    n = faces[t, 1]
+    if i == TILE - 1 and n >= 0:
+        m |= sent[n, 0]
+    n = faces[t, 2]  # its +y face, bits 8 i + k, touches our row j = 0
+    if n >= 0:
+        m |= (sent[n, 3] >> np.uint64(8 * i)) & _ROW
+    n = faces[t, 3]
+    if n >= 0:
+        m |= ((sent[n, 2] >> np.uint64(8 * i)) & _ROW) << np.uint64(56)
+    n = faces[t, 4]  # its +z face, bits 8 i + j, touches our voxels k = 0
+    if n >= 0:
+        byte = (sent[n, 5] >> np.uint64(8 * i)) & _ROW
+        if byte:
+            m |= _to_rows(byte, 0)
+    n = faces[t, 5]
+    if n >= 0:
+        byte = (sent[n, 4] >> np.uint64(8 * i)) & _ROW
+        if byte:
+            m |= _to_rows(byte, TILE - 1)
+    return m
+
+
+@njit(cache=True, parallel=True)
+def _sweep(phi, live, fixed, faces, cap, tiles, fresh, pending, sent, moved, order, tol):
+    """One pass of the upwind Eikonal update over the tiles of one colour, in place.
+
+    Inside a tile the pass is Gauss-Seidel in the voxel order given by the
     three signs of ``order`` (0..7), so information crosses a tile in one
-    sweep.  ``tiles`` are of one colour of a checkerboard: none is a face
-    neighbour of another, so each reads only rims that no other thread is
-    writing, and the result does not depend on how tiles are shared among threads.
+    pass.  ``tiles`` are of one colour of a checkerboard: none is a face
+    neighbour of another, so each reads only neighbours and marks that no
+    other thread is writing, and the result does not depend on how tiles are
+    shared among threads.
+
+    A voxel is visited only when a neighbour has come below it since its last
+    visit (the update is a function of the smaller neighbours): first the
+    neighbours of the fixed voxels of a ``fresh`` tile, then those marked in
+    ``pending`` (the tile's own, bit masks per layer) or ``sent`` (marks left
+    across each face, bit masks over the face) by a change of more than ``tol``,
+    or by a change earlier in this pass.  Only ``live`` voxels are visited.
     """
     # index = step ^ flip walks 0..7 upwards (flip 0) or downwards (flip 7)
     fi = 0 if order & 4 else TILE - 1
     fj = 0 if order & 2 else TILE - 1
-    fk = 0 if order & 1 else TILE - 1
+    si = 1 if order & 4 else -1
+    sj = 1 if order & 2 else -1
+    sk = 1 if order & 1 else -1
+    pick = _LOWEST if order & 1 else _HIGHEST
+    one = np.uint64(1)
+    eight = np.uint64(8)
     for n in prange(tiles.shape[0]):
         t = tiles[n]
-        pad = np.empty((TILE + 2, TILE + 2, TILE + 2), np.float32)
-        # every neighbour of an unfixed voxel has its sign: magnitudes suffice
-        _magnitudes(phi, table, t, cap, pad)
-        moved = False
+        due = np.empty(TILE, np.uint64)
+        later = np.zeros(TILE, np.uint64)  # marks upstream in this pass: for the next visit
+        for i in range(TILE):
+            d = pending[t, i] | _incoming(sent, faces, t, i)
+            if fresh[t]:
+                d |= _neighbours_of(fixed, faces, t, i)
+            due[i] = d & live[t, i]
+        for f in range(6):
+            if faces[t, f] >= 0:
+                sent[faces[t, f], f ^ 1] = 0  # read: only this tile reads that face
+        fresh[t] = False
+        out = np.zeros(6, np.uint64)
         for a in range(TILE):
             i = a ^ fi
-            layer = live[t, i]
-            if layer == 0:
+            if due[i] == 0:
                 continue
             for b in range(TILE):
                 j = b ^ fj
-                row = (layer >> np.uint64(8 * j)) & _ROW
-                if row == 0:
-                    continue
-                for c in range(TILE):
-                    k = c ^ fk
-                    if (row >> np.uint64(k)) & np.uint64(1) == 0:
-                        continue
-                    ax = min(pad[i, j + 1, k + 1], pad[i + 2, j + 1, k + 1])
-                    ay = min(pad[i + 1, j, k + 1], pad[i + 1, j + 2, k + 1])
-                    az = min(pad[i + 1, j + 1, k], pad[i + 1, j + 1, k + 2])
-                    mag = pad[i + 1, j + 1, k + 1]
+                shift = np.uint64(8 * j)
+                row = (due[i] >> shift) & _ROW
+                while row:
+                    k = pick[row]
+                    row &= ~(one << np.uint64(k))
+                    xm = (
+                        abs(phi[t, i - 1, j, k])
+                        if i > 0
+                        else _mag(phi, faces[t, 0], TILE - 1, j, k, cap)
+                    )
+                    xp = (
+                        abs(phi[t, i + 1, j, k])
+                        if i < TILE - 1
+                        else _mag(phi, faces[t, 1], 0, j, k, cap)
+                    )
+                    ym = (
+                        abs(phi[t, i, j - 1, k])
+                        if j > 0
+                        else _mag(phi, faces[t, 2], i, TILE - 1, k, cap)
+                    )
+                    yp = (
+                        abs(phi[t, i, j + 1, k])
+                        if j < TILE - 1
+                        else _mag(phi, faces[t, 3], i, 0, k, cap)
+                    )
+                    zm = (
+                        abs(phi[t, i, j, k - 1])
+                        if k > 0
+                        else _mag(phi, faces[t, 4], i, j, TILE - 1, cap)
+                    )
+                    zp = (
+                        abs(phi[t, i, j, k + 1])
+                        if k < TILE - 1
+                        else _mag(phi, faces[t, 5], i, j, 0, cap)
+                    )
+                    ax = min(xm, xp)
+                    ay = min(ym, yp)
+                    az = min(zm, zp)
+                    v = phi[t, i, j, k]
+                    mag = abs(v)
                     if min(ax, ay, az) + _INV_SQRT3 >= mag:
                         continue  # the update is at least the nearest neighbour + 1/sqrt(3)
                     u = _eikonal(ax, ay, az)
-                    if u < mag:
-                        pad[i + 1, j + 1, k + 1] = u
-                        phi[t, i, j, k] = -u if phi[t, i, j, k] < 0.0 else u
-                        if mag - u > _SETTLED:
-                            moved = True
-        changed[t] = moved
+                    if u >= mag:
+                        continue
+                    phi[t, i, j, k] = -u if v < 0.0 else u
+                    if mag - u <= tol:
+                        continue  # too small to pass on
+                    # mark the neighbours above u: only they can change
+                    bit = one << (shift + np.uint64(k))
+                    if u < xm:
+                        if i == 0:
+                            out[0] |= bit
+                        elif si < 0:
+                            due[i - 1] |= bit & live[t, i - 1]
+                        else:
+                            later[i - 1] |= bit
+                    if u < xp:
+                        if i == TILE - 1:
+                            out[1] |= bit
+                        elif si > 0:
+                            due[i + 1] |= bit & live[t, i + 1]
+                        else:
+                            later[i + 1] |= bit
+                    if u < ym:
+                        if j == 0:
+                            out[2] |= one << np.uint64(8 * i + k)
+                        elif sj < 0:
+                            due[i] |= (bit >> eight) & live[t, i]
+                        else:
+                            later[i] |= bit >> eight
+                    if u < yp:
+                        if j == TILE - 1:
+                            out[3] |= one << np.uint64(8 * i + k)
+                        elif sj > 0:
+                            due[i] |= (bit << eight) & live[t, i]
+                        else:
+                            later[i] |= bit << eight
+                    if u < zm:
+                        if k == 0:
+                            out[4] |= one << np.uint64(8 * i + j)
+                        elif sk < 0:
+                            row |= ((live[t, i] >> (shift + np.uint64(k - 1))) & one) << np.uint64(
+                                k - 1
+                            )
+                        else:
+                            later[i] |= bit >> one
+                    if u < zp:
+                        if k == TILE - 1:
+                            out[5] |= one << np.uint64(8 * i + j)
+                        elif sk > 0:
+                            row |= ((live[t, i] >> (shift + np.uint64(k + 1))) & one) << np.uint64(
+                                k + 1
+                            )
+                        else:
+                            later[i] |= bit << one
+        anything = np.uint64(0)
+        for i in range(TILE):
+            pending[t, i] = later[i] & live[t, i]
+            anything |= pending[t, i]
+        for f in range(6):
+            sent[t, f] = out[f]
+            anything |= out[f]
+        moved[t] = anything != 0
+
+
+@njit(cache=True)
+def _due_tiles(colour, c, fresh, moved, faces):
+    """Tiles of colour ``c`` that are fresh or touch a tile that left marks in its last pass."""
+    out = np.empty(colour.shape[0], np.int64)
+    m = 0
+    for t in range(colour.shape[0]):
+        if colour[t] != c:
+            continue
+        due = fresh[t] or moved[t]
+        for f in range(6):
+            other = faces[t, f]
+            if other >= 0 and moved[other]:
+                due = True
+        if due:
+            out[m] = t
+            m += 1
+    return out[:m]
 
 
 @njit(cache=True)
@@ -553,26 +745,37 @@ def solve(phi0: np.ndarray, table: np.ndarray, cap: float, max_sweeps: int | Non
     """
     phi = np.empty_like(phi0)
     fixed = np.empty((len(phi0), TILE), np.uint64)
-    _initialise(phi0, table, np.float32(cap), phi, fixed)
+    faces = table[:, _FACE_SLOTS.ravel()]
+    _initialise(phi0, table, faces, np.float32(cap), phi, fixed)
     # information moves one voxel a sweep; a diagonal path to distance cap takes cap*sqrt(3)
     limit = max_sweeps if max_sweeps is not None else int(math.ceil(cap * math.sqrt(3.0))) + 2
-    faces = table[:, _FACE_SLOTS.ravel()]
     live = _within_reach(fixed, faces, cap)
     colour = _checkerboard(faces)
-    active = (live != 0).any(axis=1)
-    changed = np.zeros(len(phi), np.bool_)
-    for sweep in range(limit):
-        # alternate opposite voxel orders, cycling through all eight
-        order = (7, 0, 3, 4, 5, 2, 6, 1)[sweep % 8]
-        changed[:] = False
-        for c in (0, 1):
-            tiles = np.flatnonzero(active & (colour == c))
-            _sweep(phi, live, table, np.float32(cap), tiles, changed, order)
-        if not changed.any():
-            break
-        # a tile can only change if it or a face neighbour changed in the last sweep
-        spread = np.append(changed, False)  # index -1 (no neighbour) reads False
-        active = changed | spread[faces].any(axis=1)
+    fresh = (live != 0).any(axis=1)
+    pending = np.zeros_like(live)
+    sent = np.zeros((len(phi), 6), np.uint64)
+    moved = np.zeros(len(phi), np.bool_)
+    for step in range(2 * limit):
+        # each sweep is a pass over either colour; alternate opposite voxel orders,
+        # cycling through all eight
+        order = (7, 0, 3, 4, 5, 2, 6, 1)[(step // 2) % 8]
+        tiles = _due_tiles(colour, step % 2, fresh, moved, faces)
+        _sweep(
+            phi,
+            live,
+            fixed,
+            faces,
+            np.float32(cap),
+            tiles,
+            fresh,
+            pending,
+            sent,
+            moved,
+            order,
+            _PASS_ON,
+        )
+        if step % 2 and not moved.any():
+            break  # both colours done (no tile is fresh after step 1) and nothing changed
     return phi
 
 
