@@ -163,12 +163,11 @@ def _interface_tiles(phi, table):
     """
     n = phi.shape[0]
     found = np.zeros(n, np.bool_)
+    flat = phi.reshape(n, TILE**3)  # one loop over a row vectorises
     for t in prange(n):
         negative = 0
-        for i in range(TILE):
-            for j in range(TILE):
-                for k in range(TILE):
-                    negative += phi[t, i, j, k] < 0.0
+        for v in range(TILE**3):
+            negative += np.int32(flat[t, v] < 0.0)
         if 0 < negative < TILE**3:
             found[t] = True
             continue
