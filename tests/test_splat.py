@@ -606,3 +606,59 @@ def test_smoothing_flattens_bumps_and_keeps_a_plane():
     plane = (x + 0 * i[None, None, :]).astype(np.float32)
     tiles, phi, sub = levelset.redistance(plane, table, 3.0)
     assert np.abs(levelset.smooth(phi, sub, 3.0, 3) - phi).max() < 1e-5
+
+
+def test_redistance_is_a_fixed_point_of_the_upwind_update():
+    # the sweeps skip voxels no smaller neighbour has reached: check that every voxel they
+    # left alone would not move under one more Godunov update (the discrete Eikonal solution)
+    coords, phi0, _, _ = analytic_ball(lambda d: np.tanh(d / 3))
+    table = levelset.neighbour_table(coords)
+    tiles, phi, _ = levelset.redistance(phi0, table, 3.0)
+
+    def dense(where, values, fill):
+        out = np.full((64,) * 3, fill, np.float64)
+        for c, v in zip(where, values, strict=True):
+            i, j, k = (c + 4) * TILE
+            out[i : i + TILE, j : j + TILE, k : k + TILE] = v
+        return out
+
+    mag = np.abs(dense(coords[tiles], phi, 3.0))
+    raw = dense(coords, phi0, 1.0) < 0
+    pad_raw = np.pad(raw, 1, mode="edge")
+    pad_mag = np.pad(mag, 1, mode="edge")
+    interface = np.zeros_like(raw)
+    axes = []
+    for axis in range(3):
+        below = np.take(pad_mag, range(0, 64), axis=axis)
+        above = np.take(pad_mag, range(2, 66), axis=axis)
+        sl = [slice(1, 65)] * 3
+        sl[axis] = slice(None)
+        axes.append(np.minimum(below, above)[tuple(sl)])
+        for step in (range(0, 64), range(2, 66)):
+            interface |= np.take(pad_raw, step, axis=axis)[tuple(sl)] != raw
+    a, b, c = np.sort(np.stack(axes), axis=0)
+    u = a + 1.0
+    two = 0.5 * (a + b + np.sqrt(np.maximum(2.0 - (a - b) ** 2, 0.0)))
+    u = np.where(u > b, two, u)
+    s = a + b + c
+    three = (s + np.sqrt(np.maximum(s * s - 3.0 * (a * a + b * b + c * c - 1.0), 0.0))) / 3.0
+    u = np.where(u > c, three, u)
+    solved = ~interface
+    assert solved.sum() > 10_000
+    assert np.abs(mag - np.minimum(u, 3.0))[solved].max() < 1e-3
+
+
+def test_neighbour_table_matches_a_dictionary_lookup():
+    rng = np.random.default_rng(3)
+    among = np.unique(rng.integers(-6, 6, (400, 3)), axis=0)
+    coords = rng.integers(-7, 7, (300, 3))
+    where = {tuple(c): n for n, c in enumerate(among)}
+    for reach in (1, 2):
+        table = levelset.neighbour_table(coords, among=among, reach=reach)
+        steps = range(-reach, reach + 1)
+        offsets = [(di, dj, dk) for di in steps for dj in steps for dk in steps]
+        expected = [
+            [where.get((c[0] + di, c[1] + dj, c[2] + dk), -1) for di, dj, dk in offsets]
+            for c in coords
+        ]
+        assert np.array_equal(table, np.array(expected))
