@@ -25,14 +25,13 @@ import numpy as np
 import pytest
 
 from sph2vdb import levelset
+from sph2vdb.binning import stable_argsort, voxel_coords
+from sph2vdb.calibration import flat_face_calibration
+from sph2vdb.gather import kernel_shape
 from sph2vdb.grids import FOG_VOLUME, LEVEL_SET, TILE, SparseGrid
 from sph2vdb.kernels import CUBIC_SPLINE, WENDLAND, kernel
 from sph2vdb.splat import (
     SURFACES,
-    _shape,
-    _stable_argsort,
-    _voxel_coords,
-    flat_face_calibration,
     splat_fog,
     splat_frame,
 )
@@ -126,7 +125,7 @@ def test_vectorised_kernel_shapes_match_the_kernels_module(kind):
     h = 1.7
     for r in np.linspace(0.0, 2.2 * h, 57):
         expected = kernel(kind, r, h) / kernel(kind, 0.0, h)
-        assert _shape(kind, np.float32(r / h)) == pytest.approx(expected, abs=2e-6)
+        assert kernel_shape(kind, np.float32(r / h)) == pytest.approx(expected, abs=2e-6)
 
 
 def test_flat_face_calibration_values():
@@ -503,8 +502,8 @@ def test_binning_sort_is_numpys_stable_sort(scrambled):
     points = np.vstack([points, [[750.0, -320.0, 90.0]]])
     if scrambled:
         points = points[rng.permutation(len(points))]
-    _, keys = _voxel_coords(points.astype(np.float32), 1.0 / (DP / 2))
-    np.testing.assert_array_equal(_stable_argsort(keys), np.argsort(keys, kind="stable"))
+    _, keys = voxel_coords(points.astype(np.float32), 1.0 / (DP / 2))
+    np.testing.assert_array_equal(stable_argsort(keys), np.argsort(keys, kind="stable"))
 
 
 def test_a_stray_particle_far_away_adds_only_a_few_tiles():
