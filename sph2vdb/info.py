@@ -32,10 +32,15 @@ def describe_vdb_file(path: str) -> str:
     for row in describe_vdb(path):
         lo, hi = row["bbox"]
         vmin, vmax = row["range"]
+        # an empty grid's bbox is OpenVDB's inverted sentinel: say it is empty instead
+        extent = (
+            f"bbox {tuple(lo)}..{tuple(hi)}  range {_fmt(vmin)}..{_fmt(vmax)}"
+            if row["active_voxels"]
+            else "empty"
+        )
         lines.append(
             f"  {row['name']:<10} {row['class']:<11} {row['type']:<6} "
-            f"{row['active_voxels']:>10,} active voxels  bbox {tuple(lo)}..{tuple(hi)}  "
-            f"range {_fmt(vmin)}..{_fmt(vmax)}  voxel {row['voxel_size']:g}"
+            f"{row['active_voxels']:>10,} active voxels  {extent}  voxel {row['voxel_size']:g}"
         )
     meta = describe_vdb(path)[0]["metadata"] if lines[1:] else {}
     facts = {k: meta[k] for k in ("frame", "time", "source", "dp", "h", "creator") if k in meta}

@@ -235,6 +235,21 @@ def test_info_describes_vdb_and_particle_files(sample_dir, tmp_path, capsys):
     assert "17,698 particles" in text  # bi4 with every particle kind: 9,600 + 7,846 + 252
 
 
+def test_info_says_a_grid_is_empty(tmp_path, capsys):
+    from sph2vdb.cli import main
+    from sph2vdb.grids import FOG_VOLUME, SparseGrid
+    from sph2vdb.vdb import write_vdb
+
+    empty = SparseGrid(
+        "spray", 0.01, np.zeros((0, 3), np.int64), np.zeros((0, 8, 8, 8), np.float32),
+        0.0, FOG_VOLUME,
+    )
+    write_vdb(tmp_path / "f.vdb", [empty], {"frame": 3})
+    assert main(["info", str(tmp_path / "f.vdb")]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if "spray" in x)
+    assert "0 active voxels  empty" in line and "2147483647" not in line
+
+
 def test_blender_loads_the_converted_volume(sample_dir, tmp_path):
     sph2vdb.convert(sample_dir / "data", tmp_path / "o", frames="15")
     script = (
