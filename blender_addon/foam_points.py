@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import bpy
 
-from . import materials, nodes
+from . import materials, nodes, sequence
 
 MODIFIER = "SPH2VDB Diffuse"
 
@@ -65,7 +65,8 @@ def add_diffuse_objects(collection: bpy.types.Collection, name: str, folder: str
     are parented to it.
     """
     group = nodes.diffuse_group()
-    fmt = path_format(folder, merged)
+    # where a diffuse file is missing, the one before it holds, as the fluid's frames do
+    fmt = path_format(str(sequence.contiguous_diffuse_folder(folder, merged)), merged)
     created = {}
     for kind, type_value in KINDS:
         if kind not in kinds:

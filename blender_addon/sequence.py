@@ -4,7 +4,8 @@ A folder holds ``fluid_NNNN.vdb`` files (``docs/output-layout.md``), usually wit
 ``manifest.json``.  :func:`scan` returns a :class:`FluidSequence` with the file numbers, the
 manifest, the simulation time step and any gaps.  Blender shows a Volume sequence by file
 number, so gaps would show empty frames: :func:`contiguous_first_file` fills them with links to
-the previous file in a side folder, so each missing frame holds the last one before it.
+the previous file in a side folder, so each missing frame holds the last one before it;
+:func:`contiguous_diffuse_folder` does the same for the foam's ``diffuse_NNNN.ply`` files.
 """
 
 from __future__ import annotations
@@ -73,13 +74,18 @@ class FluidSequence:
 
     def diffuse_files(self, merged: bool = False) -> dict[int, Path]:
         """``diffuse_NNNN.ply`` (or ``diffuse_merged_NNNN.ply``) files by number."""
-        pattern = re.compile(r"^diffuse_merged_(\d+)\.ply$" if merged else r"^diffuse_(\d+)\.ply$")
-        found = {}
-        for entry in os.scandir(self.folder):
-            match = pattern.match(entry.name)
-            if match:
-                found[int(match.group(1))] = Path(entry.path)
-        return found
+        return diffuse_files(self.folder, merged)
+
+
+def diffuse_files(folder: Path, merged: bool = False) -> dict[int, Path]:
+    """``diffuse_NNNN.ply`` (or ``diffuse_merged_NNNN.ply``) files of ``folder`` by number."""
+    pattern = re.compile(r"^diffuse_merged_(\d+)\.ply$" if merged else r"^diffuse_(\d+)\.ply$")
+    found = {}
+    for entry in os.scandir(folder):
+        match = pattern.match(entry.name)
+        if match:
+            found[int(match.group(1))] = Path(entry.path)
+    return found
 
 
 def read_manifest(folder: Path) -> dict:
@@ -172,23 +178,46 @@ def contiguous_first_file(seq: FluidSequence) -> Path:
     if not seq.gaps:
         return first
     digits = len(_NUMBERED.match(first.name)["digits"])
+    hold = _hold_folder(
+        seq.folder, lambda folder: _fill(folder, seq.files, seq.prefix, ".vdb", digits)
+    )
+    return hold / f"{seq.prefix}{seq.first:0{digits}d}.vdb"
+
+
+def contiguous_diffuse_folder(folder, merged: bool = False) -> Path:
+    """The folder to read ``diffuse_NNNN.ply`` from so that no number in their range is missing.
+
+    Without gaps this is ``folder`` itself; with gaps, the side folder of
+    :func:`contiguous_first_file`, where a missing number links to the file before it, so the
+    foam holds across a missing frame as the fluid does.
+    """
+    folder = Path(bpy_abspath(str(folder)))
+    plys = diffuse_files(folder, merged)
+    if not plys or all(n in plys for n in range(min(plys), max(plys) + 1)):
+        return folder
+    stem = "diffuse_merged_" if merged else "diffuse_"
+    return _hold_folder(folder, lambda hold: _fill(hold, plys, stem, ".ply", 4))
+
+
+def _hold_folder(folder: Path, fill) -> Path:
+    """Run ``fill`` on the side folder, or on one in the temporary folder if that is read-only."""
     try:
-        hold = _fill(seq.folder / HOLD_FOLDER, seq, digits)
+        return fill(folder / HOLD_FOLDER)
     except OSError:
         # A read-only output folder: keep the links in the temporary folder instead.
         import hashlib
         import tempfile
 
-        key = hashlib.sha1(str(seq.folder.resolve()).encode()).hexdigest()[:12]
-        hold = _fill(Path(tempfile.gettempdir()) / "sph2vdb_hold" / key, seq, digits)
-    return hold / f"{seq.prefix}{seq.first:0{digits}d}.vdb"
+        key = hashlib.sha1(str(folder.resolve()).encode()).hexdigest()[:12]
+        return fill(Path(tempfile.gettempdir()) / "sph2vdb_hold" / key)
 
 
-def _fill(hold: Path, seq: FluidSequence, digits: int) -> Path:
-    """Write one link per number from first to last into ``hold``."""
+def _fill(hold: Path, files: dict[int, Path], prefix: str, suffix: str, digits: int) -> Path:
+    """Write one link per number from the first to the last of ``files`` into ``hold``."""
     hold.mkdir(parents=True, exist_ok=True)
-    current = seq.files[seq.first]
-    for n in range(seq.first, seq.last + 1):
-        current = seq.files.get(n, current)
-        _place(hold / f"{seq.prefix}{n:0{digits}d}.vdb", current.resolve())
+    first, last = min(files), max(files)
+    current = files[first]
+    for n in range(first, last + 1):
+        current = files.get(n, current)
+        _place(hold / f"{prefix}{n:0{digits}d}{suffix}", current.resolve())
     return hold

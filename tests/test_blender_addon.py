@@ -374,6 +374,22 @@ def test_gaps_warn_and_hold_the_previous_file(addon, tmp_path):
         "fluid_0001.vdb", "fluid_0002.vdb", "fluid_0004.vdb", "fluid_0005.vdb"]
 
 
+def test_foam_holds_the_previous_file_across_a_gap(addon, tmp_path):
+    info = make_sequence(tmp_path / "gappy", frames=[1, 2, 4, 5])
+    with pytest.warns(importer.SequenceWarning, match="missing frame"):
+        made = importer.import_simulation(info.folder, camera=False, backdrop=False)
+    # Frame 3 shows file 2's foam, as the fluid does; frames 4 and 5 their own.
+    for frame, number in ((2, 2), (3, 2), (4, 4), (5, 5)):
+        pos, _ = points_of(made["foam"], frame)
+        want = diffuse_points(info.center(number), info.radius, info.velocity, seed=number)
+        want = want[want["type"] == 1]
+        assert len(pos) == len(want), frame
+        assert np.sort(pos[:, 0]) == pytest.approx(np.sort(want["x"]), abs=1e-5), frame
+    # The real files' folder gained no fake foam files.
+    assert sorted(p.name for p in info.folder.glob("diffuse_*.ply")) == [
+        "diffuse_0001.ply", "diffuse_0002.ply", "diffuse_0004.ply", "diffuse_0005.ply"]
+
+
 def test_missing_hdri_is_a_clear_error_and_changes_nothing(addon, seq, tmp_path):
     with pytest.raises(MissingFileError, match="HDRI file not found"):
         importer.import_simulation(seq.folder, hdri=str(tmp_path / "nope.exr"))
@@ -719,10 +735,10 @@ def test_gaps_in_a_read_only_folder_hold_through_a_temporary_folder(addon, tmp_p
     info = make_sequence(tmp_path / "locked", frames=[1, 3], diffuse=False, manifest=False)
     real_fill = sequence._fill
 
-    def refuse_the_output_folder(hold, seq, digits):
+    def refuse_the_output_folder(hold, *args):
         if hold.parent == info.folder:
             raise PermissionError(13, "Permission denied")
-        return real_fill(hold, seq, digits)
+        return real_fill(hold, *args)
 
     monkeypatch.setattr(sequence, "_fill", refuse_the_output_folder)
     with pytest.warns(importer.SequenceWarning):
