@@ -185,6 +185,17 @@ def _interface_tiles(phi, table):
 
 
 @njit(cache=True, inline="always")
+def _set_rim(out, axis, dst, a, b, v):
+    """Voxel ``(a, b)`` of rim layer ``dst`` (0 or TILE + 1) across ``axis`` of a padded tile."""
+    if axis == 0:
+        out[dst, a + 1, b + 1] = v
+    elif axis == 1:
+        out[a + 1, dst, b + 1] = v
+    else:
+        out[a + 1, b + 1, dst] = v
+
+
+@njit(cache=True, inline="always")
 def _padded(phi, table, t, rim, out):
     """Tile t with a one-voxel rim from its face neighbours (``rim`` where there is none).
 
@@ -200,13 +211,7 @@ def _padded(phi, table, t, rim, out):
             dst = 0 if side == 0 else TILE + 1
             for a in range(TILE):
                 for b in range(TILE):
-                    v = _face_value(phi, other, axis, side, a, b)
-                    if axis == 0:
-                        out[dst, a + 1, b + 1] = v
-                    elif axis == 1:
-                        out[a + 1, dst, b + 1] = v
-                    else:
-                        out[a + 1, b + 1, dst] = v
+                    _set_rim(out, axis, dst, a, b, _face_value(phi, other, axis, side, a, b))
 
 
 @njit(cache=True, inline="always")
@@ -408,12 +413,7 @@ def _magnitudes(phi, table, t, cap, out):
             for a in range(TILE):
                 for b in range(TILE):
                     v = cap if other < 0 else abs(_face_value(phi, other, axis, side, a, b))
-                    if axis == 0:
-                        out[dst, a + 1, b + 1] = v
-                    elif axis == 1:
-                        out[a + 1, dst, b + 1] = v
-                    else:
-                        out[a + 1, b + 1, dst] = v
+                    _set_rim(out, axis, dst, a, b, v)
 
 
 # lowest and highest set bit of each byte (index 0 unused)
