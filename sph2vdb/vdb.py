@@ -179,18 +179,25 @@ def _atomic_write(path: str, grids: list, file_metadata: dict) -> None:
 
 
 def _atomic_file(path: str, write) -> None:
-    """Call ``write(temporary path)`` in the destination's folder, then rename it into place."""
+    """Call ``write(temporary path)`` in the destination's folder, then rename it into place.
+
+    Nothing is left behind on failure; an ``OSError`` becomes an :class:`OutputError`
+    naming ``path``.
+    """
     folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=folder)
-    os.close(fd)
     try:
-        write(tmp)
-        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes files private; output is ordinary data
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
+        fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=folder)
+        os.close(fd)
+        try:
+            write(tmp)
+            os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes files private; output is ordinary data
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.remove(tmp)
+            raise
+    except OSError as exc:
+        raise OutputError(path, f"cannot be written ({exc.strerror or exc})") from exc
 
 
 def write_vdb(
@@ -242,8 +249,6 @@ def write_vdb(
     vdb_grids = [to_openvdb(g, half=half, metadata=metadata, release=release) for g in grids]
     try:
         _atomic_write(path, vdb_grids, file_metadata)
-    except OSError as exc:
-        raise OutputError(path, f"cannot be written ({exc.strerror or exc})") from exc
     finally:
         del vdb_grids
 
@@ -263,10 +268,7 @@ def _write_own(path, grids, file_metadata, metadata, *, half, release) -> None:
                 handle, grids, file_metadata, half=half, metadata=per_grid, release=release
             )
 
-    try:
-        _atomic_file(path, write)
-    except OSError as exc:
-        raise OutputError(path, f"cannot be written ({exc.strerror or exc})") from exc
+    _atomic_file(path, write)
 
 
 def read_vdb(path: str | os.PathLike):
@@ -294,8 +296,6 @@ def add_grids(path: str | os.PathLike, grids: list[SparseGrid], *, half: bool = 
     added = [to_openvdb(g, half=half, metadata=inherited) for g in grids]
     try:
         _atomic_write(path, kept + added, file_metadata)
-    except OSError as exc:
-        raise OutputError(path, f"cannot be written ({exc.strerror or exc})") from exc
     finally:
         del existing, kept, added
 
