@@ -31,6 +31,8 @@ import numpy as np
 from bpy.props import EnumProperty, StringProperty
 from mathutils import Matrix, Vector
 
+from .nodes import _math  # the add-on's one Math-node helper
+
 BODIES_FILE = "bodies.json"
 BOUNDARY_FILE = "boundary.obj"
 FORMAT = "sph2vdb-bodies"
@@ -392,21 +394,6 @@ def _vector_math(tree, operation, a, b=None, x=0, y=0):
             tree.links.new(value, sock)
     out = "Value" if operation == "DOT_PRODUCT" else "Vector"
     return node.outputs[out]
-
-
-def _math(tree, operation, a, b=None, x=0, y=0):
-    """A float Math node fed from sockets or constants; returns its output."""
-    node = tree.nodes.new("ShaderNodeMath")
-    node.operation = operation
-    node.location = (x, y)
-    for sock, value in zip(node.inputs, (a, b), strict=False):
-        if value is None:
-            continue
-        if isinstance(value, int | float):
-            sock.default_value = value
-        else:
-            tree.links.new(value, sock)
-    return node.outputs[0]
 
 
 def cutaway_material(lo, hi, *, name: str = "SPH2VDB Tank", wall: float | None = None):
