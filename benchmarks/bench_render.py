@@ -46,20 +46,10 @@ def converted_sample(folder: Path) -> Path:
 def time_preview(vdb_dir: Path, png: Path, size, samples: int) -> tuple[float, float]:
     """Wall time of one ``render_preview`` and the child's own time for the frame."""
     from sph2vdb.blender_job import run_job
-    from sph2vdb.render import CHILD_MODULE, list_vdb_frames, render_job
-    from sph2vdb.sequence import FrameRange
+    from sph2vdb.render import CHILD_MODULE, preview_job
 
-    # The same job render_preview builds, run with a progress hook to read the frame time.
-    frames = list_vdb_frames(vdb_dir)
-    number = frames[len(frames) // 2]["number"]
-    job = render_job(
-        vdb_dir,
-        png.parent,
-        frames=FrameRange(number, number + 1),
-        samples=samples,
-        resolution=tuple(size),
-    )
-    job["output"]["still"] = str(png)
+    # The job render_preview runs, with a progress hook to read the frame time.
+    job = preview_job(vdb_dir, png, resolution=size, samples=samples)
     lines = []
     started = time.perf_counter()
     run_job(CHILD_MODULE, job, progress=lines.append)

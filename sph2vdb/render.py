@@ -379,10 +379,18 @@ def render_preview(vdb_dir, png_path, frame=None, resolution=(320, 180), samples
     >>> render_preview("out", "preview.png")  # doctest: +SKIP
     PosixPath('preview.png')
     """
+    target = Path(png_path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    job = preview_job(vdb_dir, target, frame, resolution, samples)
+    run_job(CHILD_MODULE, job, progress=None, output_dirs=_output_dirs(job))
+    return target
+
+
+def preview_job(vdb_dir, png_path, frame=None, resolution=(320, 180), samples=16) -> dict:
+    """The job :func:`render_preview` runs (parameters as there), for callers that time it."""
     frames = list_vdb_frames(vdb_dir)
     number = frames[len(frames) // 2]["number"] if frame is None else int(frame)
     target = Path(png_path)
-    target.parent.mkdir(parents=True, exist_ok=True)
     job = render_job(
         vdb_dir,
         target.parent,
@@ -395,8 +403,7 @@ def render_preview(vdb_dir, png_path, frame=None, resolution=(320, 180), samples
     )
     # The child writes the still under its temporary name and renames it to this one.
     job["output"]["still"] = str(target.absolute())
-    run_job(CHILD_MODULE, job, progress=None, output_dirs=_output_dirs(job))
-    return target
+    return job
 
 
 def add_arguments(parser) -> None:
