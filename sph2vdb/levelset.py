@@ -185,17 +185,6 @@ def _interface_tiles(phi, table):
 
 
 @njit(cache=True, inline="always")
-def _set_rim(out, axis, dst, a, b, v):
-    """Voxel ``(a, b)`` of rim layer ``dst`` (0 or TILE + 1) across ``axis`` of a padded tile."""
-    if axis == 0:
-        out[dst, a + 1, b + 1] = v
-    elif axis == 1:
-        out[a + 1, dst, b + 1] = v
-    else:
-        out[a + 1, b + 1, dst] = v
-
-
-@njit(cache=True, inline="always")
 def _padded(phi, table, t, rim, out):
     """Tile t with a one-voxel rim from its face neighbours (``rim`` where there is none).
 
@@ -211,7 +200,13 @@ def _padded(phi, table, t, rim, out):
             dst = 0 if side == 0 else TILE + 1
             for a in range(TILE):
                 for b in range(TILE):
-                    _set_rim(out, axis, dst, a, b, _face_value(phi, other, axis, side, a, b))
+                    v = _face_value(phi, other, axis, side, a, b)
+                    if axis == 0:
+                        out[dst, a + 1, b + 1] = v
+                    elif axis == 1:
+                        out[a + 1, dst, b + 1] = v
+                    else:
+                        out[a + 1, b + 1, dst] = v
 
 
 @njit(cache=True, inline="always")
@@ -397,23 +392,6 @@ _THIRD = np.float32(1.0 / 3.0)
 # voxels: a smaller change is not passed on to the neighbours (within about this of converged)
 _PASS_ON = np.float32(1e-4)
 _INV_SQRT3 = np.float32(1.0 / math.sqrt(3.0))
-
-
-@njit(cache=True, inline="always")
-def _magnitudes(phi, table, t, cap, out):
-    """|phi| of tile t with its face rims (``cap`` where there is no tile); edges left unset."""
-    for i in range(TILE):
-        for j in range(TILE):
-            for k in range(TILE):
-                out[i + 1, j + 1, k + 1] = abs(phi[t, i, j, k])
-    for axis in range(3):
-        for side in range(2):
-            other = table[t, _FACE_SLOTS[axis, side]]
-            dst = 0 if side == 0 else TILE + 1
-            for a in range(TILE):
-                for b in range(TILE):
-                    v = cap if other < 0 else abs(_face_value(phi, other, axis, side, a, b))
-                    _set_rim(out, axis, dst, a, b, v)
 
 
 # lowest and highest set bit of each byte (index 0 unused)
