@@ -138,21 +138,6 @@ def import_sequence(job: dict, **options) -> PreparedScene:
     return PreparedScene(bpy.context.scene, made["volume"], bodies, boundary)
 
 
-def add_boundary(folder: str, collection) -> list:
-    """The static tank and obstacles of ``folder/boundary.obj``, when there is one."""
-    from . import bodies
-
-    path = os.path.join(folder, bodies.BOUNDARY_FILE)
-    if not os.path.isfile(path):
-        return []
-    try:
-        made = bodies.import_boundary(path, collection=collection)
-    except (ValueError, OSError) as exc:
-        raise JobError(f"{path}: {exc}") from None
-    progress(f"static boundary from {bodies.BOUNDARY_FILE} ({len(made)} object(s))")
-    return made
-
-
 def apply_resolution(scene: bpy.types.Scene, resolution: dict | None) -> None:
     """Set ``{"size": [w, h]}`` or ``{"percentage": n}`` on the scene; None keeps its own."""
     resolution = resolution or {}
