@@ -1,4 +1,12 @@
 #!/usr/bin/env bash
-# The whole test suite (a few minutes on 2 cores; Numba caches its compiled kernels on disk).
+# The whole test suite on Blender 5.3 (Python 3.13), then the add-on's tests (marker "blender")
+# on Blender 4.5 LTS (Python 3.11).  With arguments: only pytest on 5.3, with those arguments.
 source "$(dirname "$0")/scripts/ensure-venv.sh"
-python -m pytest "$@"
+status=0
+python -m pytest "$@" || status=$?
+if [ $# -eq 0 ]; then
+  ensure_venv .venv-lts 3.11
+  echo "--- the add-on on Blender 4.5 LTS ---"
+  .venv-lts/bin/python -m pytest -m blender || status=$?
+fi
+exit $status

@@ -15,7 +15,7 @@ import os
 
 import bpy
 
-from . import job_scene
+from . import job_scene, nodes
 from .headless import JobError, check_vdb_files, exit_now, progress, run_main
 
 
@@ -95,8 +95,7 @@ def pointcloud_twin(obj: bpy.types.Object) -> bpy.types.Object:
             continue
         copy = twin.modifiers.new(mod.name, "NODES")
         copy.node_group = mod.node_group
-        for key in mod.keys():
-            copy[key] = mod[key]
+        nodes.copy_modifier_inputs(mod, copy)
     _copy_drivers(obj, twin)
     for key in obj.keys():
         if key.startswith("sph2vdb"):

@@ -357,18 +357,13 @@ def diffuse_group() -> bpy.types.NodeTree:
     return tree
 
 
-def set_modifier_inputs(modifier: bpy.types.Modifier, **values) -> None:
-    """Set a Geometry Nodes modifier's group inputs by their interface names.
+# Geometry Nodes modifier inputs.  Blender up to 5.2 stores them as ID properties of the
+# modifier (``modifier["Socket_0"]``); 5.3 moved them to ``modifier.properties.inputs``, one
+# struct per socket with a ``value``.  Every access goes through the helpers below.
 
-    ``set_modifier_inputs(mod, Threshold=0.0, Material=mat)``; spaces in socket names are
-    written as underscores.
-    """
-    names = {}
-    for item in modifier.node_group.interface.items_tree:
-        if getattr(item, "in_out", None) == "INPUT":
-            names[item.name.replace(" ", "_")] = item.identifier
-    for key, value in values.items():
-        modifier[names[key]] = value
+
+def _has_input_structs(modifier: bpy.types.Modifier) -> bool:
+    return hasattr(getattr(modifier, "properties", None), "inputs")
 
 
 def input_identifier(modifier: bpy.types.Modifier, name: str) -> str:
@@ -379,6 +374,63 @@ def input_identifier(modifier: bpy.types.Modifier, name: str) -> str:
     raise KeyError(name)
 
 
+def _input_identifiers(modifier: bpy.types.Modifier) -> list[str]:
+    return [
+        item.identifier
+        for item in modifier.node_group.interface.items_tree
+        if getattr(item, "in_out", None) == "INPUT"
+    ]
+
+
+def modifier_input_prop(modifier: bpy.types.Modifier, name: str) -> tuple[object, str]:
+    """``(owner, property)`` of the input called ``name``, for ``layout.prop(owner, property)``."""
+    identifier = input_identifier(modifier, name)
+    if _has_input_structs(modifier):
+        return getattr(modifier.properties.inputs, identifier), "value"
+    return modifier, f'["{identifier}"]'
+
+
+def _set_input(modifier: bpy.types.Modifier, identifier: str, value) -> None:
+    if _has_input_structs(modifier):
+        getattr(modifier.properties.inputs, identifier).value = value
+    else:
+        modifier[identifier] = value
+
+
+def _get_input(modifier: bpy.types.Modifier, identifier: str):
+    if _has_input_structs(modifier):
+        return getattr(modifier.properties.inputs, identifier).value
+    return modifier[identifier]
+
+
+def set_modifier_inputs(modifier: bpy.types.Modifier, **values) -> None:
+    """Set a Geometry Nodes modifier's group inputs by their interface names.
+
+    ``set_modifier_inputs(mod, Threshold=0.0, Material=mat)``; spaces in socket names are
+    written as underscores.
+    """
+    for key, value in values.items():
+        _set_input(modifier, input_identifier(modifier, key.replace("_", " ")), value)
+
+
+def get_modifier_input(modifier: bpy.types.Modifier, name: str):
+    """The value of the Geometry Nodes modifier input called ``name``."""
+    return _get_input(modifier, input_identifier(modifier, name))
+
+
+def copy_modifier_inputs(source: bpy.types.Modifier, target: bpy.types.Modifier) -> None:
+    """Give ``target`` (same node group) every input value of ``source``."""
+    for identifier in _input_identifiers(source):
+        try:
+            value = _get_input(source, identifier)
+        except KeyError:  # an input left at its default has no ID property before 5.3
+            continue
+        _set_input(target, identifier, value)
+
+
 def modifier_input_path(modifier: bpy.types.Modifier, name: str) -> str:
     """The data path (for drivers) of a Geometry Nodes modifier input called ``name``."""
-    return f'modifiers["{modifier.name}"]["{input_identifier(modifier, name)}"]'
+    identifier = input_identifier(modifier, name)
+    if _has_input_structs(modifier):
+        return f'modifiers["{modifier.name}"].properties.inputs.{identifier}.value'
+    return f'modifiers["{modifier.name}"]["{identifier}"]'

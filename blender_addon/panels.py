@@ -78,7 +78,7 @@ class SPH2VDB_PT_fluid_water(_FluidPanel, bpy.types.Panel):
             return
         if mod.type == "NODES" and mod.node_group is not None:
             for name in ("Threshold", "Adaptivity", "Mean Iterations", "Laplacian Iterations"):
-                layout.prop(mod, f'["{nodes.input_identifier(mod, name)}"]', text=name)
+                layout.prop(*nodes.modifier_input_prop(mod, name), text=name)
         elif mod.type == "VOLUME_TO_MESH":
             layout.prop(mod, "threshold")
             layout.prop(mod, "adaptivity")
@@ -147,7 +147,7 @@ class SPH2VDB_PT_fluid_foam(_FluidPanel, bpy.types.Panel):
             row.prop(part, "hide_render", text="", invert_checkbox=True, emboss=False,
                      icon="RESTRICT_RENDER_OFF")
             row.label(text=part.name)
-            row.prop(mod, f'["{nodes.input_identifier(mod, "Radius Scale")}"]', text="Size")
+            row.prop(*nodes.modifier_input_prop(mod, "Radius Scale"), text="Size")
 
 
 class SPH2VDB_PT_texture(bpy.types.Panel):

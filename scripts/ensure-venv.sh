@@ -1,15 +1,49 @@
-# Sourced by run_sample.sh and run_tests.sh: create .venv with Python 3.11 and install sph2vdb into it.
+# Sourced by run_sample.sh and run_tests.sh: create a virtual environment and install sph2vdb into it.
+#
+#   ensure_venv .venv     3.13   Blender 5.3 (bpy 5.3 exists only for Python 3.13): everything
+#   ensure_venv .venv-lts 3.11   Blender 4.5 LTS (bpy 4.5 exists only for Python 3.11): the add-on
+#
+# pyproject.toml picks the bpy line from the Python version.  Set PYTHON313 / PYTHON311 to use
+# a particular interpreter.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
-PYTHON=${PYTHON:-python3.11}
-command -v "$PYTHON" >/dev/null || PYTHON=python3
-if [ ! -x .venv/bin/python ]; then
-  "$PYTHON" -m venv .venv
-fi
-# A stamp keeps reruns fast: reinstall only when pyproject.toml changed.
-if [ ! -f .venv/.installed ] || [ pyproject.toml -nt .venv/.installed ]; then
-  .venv/bin/python -m pip install --quiet --upgrade pip
-  .venv/bin/python -m pip install --quiet -e ".[test]"
-  touch .venv/.installed
-fi
+
+# Print the path of a working Python VERSION: on PATH, from pyenv, or from uv.
+find_python() {
+  local version=$1 candidate
+  for candidate in "python$version" \
+      "$(pyenv root 2>/dev/null)"/versions/"$version"*/bin/"python$version" \
+      "$HOME/.pyenv/versions/$version"*/bin/"python$version" \
+      "$(uv python find "$version" 2>/dev/null)"; do
+    if [ -n "$candidate" ] && "$candidate" -c 'import venv' >/dev/null 2>&1; then
+      command -v "$candidate"
+      return 0
+    fi
+  done
+  return 1
+}
+
+# ensure_venv FOLDER VERSION: FOLDER holds an up-to-date install of sph2vdb[test] on Python VERSION.
+ensure_venv() {
+  local folder=$1 version=$2 override python
+  override="PYTHON${version/./}"
+  python=${!override:-}
+  if [ ! -x "$folder/bin/python" ]; then
+    if [ -z "$python" ] && ! python=$(find_python "$version"); then
+      echo "sph2vdb needs Python $version (for Blender's bpy wheel): install it with" \
+           "'pyenv install $version' or 'uv python install $version', then rerun" >&2
+      exit 1
+    fi
+    "$python" -m venv "$folder"
+  fi
+  # A stamp keeps reruns fast: reinstall only when pyproject.toml changed.
+  if [ ! -f "$folder/.installed" ] || [ pyproject.toml -nt "$folder/.installed" ]; then
+    echo "setting up $folder (Python $version; about 400 MB, mostly Blender's bpy) ..." >&2
+    "$folder/bin/python" -m pip install --quiet --upgrade pip
+    "$folder/bin/python" -m pip install --quiet -e ".[test]"
+    touch "$folder/.installed"
+  fi
+}
+
+ensure_venv .venv 3.13
 export PATH="$PWD/.venv/bin:$PATH"

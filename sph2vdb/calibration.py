@@ -86,7 +86,9 @@ def face_slope(kernel_name: str, h: float) -> float:
 def _unit_face_slope(kind: int) -> float:
     r = np.linspace(0.0, SUPPORT, 4001)
     w = np.array([centre_value(kind, 1.0) * kernel_shape(kind, np.float32(x)) for x in r])
-    return float(2.0 * math.pi * np.trapz(w * r, r))
+    f = w * r
+    # The trapezoidal rule as numpy writes it (np.trapz in 1.x, np.trapezoid in 2.x).
+    return float(2.0 * math.pi * (np.diff(r) * (f[1:] + f[:-1]) / 2.0).sum())
 
 
 @lru_cache(maxsize=64)

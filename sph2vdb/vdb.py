@@ -20,7 +20,10 @@ from . import __version__
 from .errors import InputError, OutputError, Sph2VdbError
 from .grids import FOG_VOLUME, LEVEL_SET, TILE, SparseGrid
 
-INSTALL_HINT = "OpenVDB's Python module was not found: install it with 'pip install bpy==5.0.1'"
+INSTALL_HINT = (
+    "OpenVDB's Python module was not found: it comes with Blender's bpy, "
+    "install it with \"pip install 'sph2vdb[blender]'\""
+)
 CREATOR = f"sph2vdb {__version__}"  # never "Houdini...": Blender would rotate the file as Y-up
 
 _openvdb = None

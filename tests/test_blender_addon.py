@@ -35,6 +35,8 @@ import blender_addon  # noqa: E402
 from blender_addon import importer, jobs, materials, nodes, operators  # noqa: E402
 from blender_addon.sequence import MissingFileError, SimulationImportError  # noqa: E402
 
+pytestmark = pytest.mark.blender
+
 REPO = Path(__file__).resolve().parent.parent
 
 

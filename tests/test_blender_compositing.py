@@ -15,6 +15,8 @@ bpy = pytest.importorskip("bpy")
 
 from blender_addon import compositing  # noqa: E402
 
+pytestmark = pytest.mark.blender
+
 W, H = 32, 24
 LEFT = (0.8, 0.1, 0.05)  # linear colours of the plate's two halves
 RIGHT = (0.05, 0.6, 0.2)

@@ -18,6 +18,8 @@ from blender_fixtures import make_sequence, projected_mask, render  # noqa: E402
 import blender_addon  # noqa: E402
 from blender_addon import importer, lighting, materials  # noqa: E402
 
+pytestmark = pytest.mark.blender
+
 
 @pytest.fixture(scope="module")
 def seq(tmp_path_factory):

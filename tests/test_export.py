@@ -18,6 +18,8 @@ from blender_fixtures import make_sequence
 from sph2vdb import export as ex
 from sph2vdb.errors import InputError, OutputError, Sph2VdbError
 
+pytestmark = pytest.mark.blender
+
 NUMBERS = (1, 2, 3, 4)
 EXPORTED = (1, 2, 3)  # --frames 1:4, STOP excluded
 BODY_STEP = (0.05, 0.0, 0.0)  # the floating body's translation per frame number
@@ -88,7 +90,8 @@ def test_usd_time_range_is_the_frames_asked_for(stage):
 def test_usd_surface_mesh_has_velocities(stage):
     from pxr import UsdGeom
 
-    surfaces = [p for p in prims_of(stage, UsdGeom.Mesh) if "Surface" in p.GetName()]
+    # Blender 5.3 names a Geometry Nodes mesh prim "Mesh", under the object's Xform.
+    surfaces = [p for p in prims_of(stage, UsdGeom.Mesh) if "Surface" in str(p.GetPath())]
     assert len(surfaces) == 1
     mesh = UsdGeom.Mesh(surfaces[0])
     counts = []
@@ -145,7 +148,7 @@ def test_alembic_surface_sequence(exported, stage):
     import bpy
     from pxr import UsdGeom
 
-    surface = next(p for p in prims_of(stage, UsdGeom.Mesh) if "Surface" in p.GetName())
+    surface = next(p for p in prims_of(stage, UsdGeom.Mesh) if "Surface" in str(p.GetPath()))
     usd_counts = [len(UsdGeom.Mesh(surface).GetPointsAttr().Get(t)) for t in EXPORTED]
     bpy.ops.wm.read_factory_settings(use_empty=True)
     try:

@@ -20,6 +20,8 @@ from sph2vdb import render as rn
 from sph2vdb.blender_job import ERROR_TAG, PROGRESS_TAG, ChildError, run_job
 from sph2vdb.errors import InputError, Sph2VdbError
 
+pytestmark = pytest.mark.blender
+
 SIZE = (64, 48)
 ALPHA_ONLY = ["--frames", "3", "--resolution", "64x48", "--samples", "4", "--transparent",
               "--no-backdrop", "--no-foam"]
