@@ -38,11 +38,20 @@ LIGHTING_CHOICES = ("sky", "hdri", "none")
 #: Default render size of diffuse particles relative to their physical radius: the 2-6 mm
 #: particles stand for clusters of smaller ones, and at preview size they would be specks.
 FOAM_SCALE = 2.5
-#: Default mean-filter passes on the level set without motion blur: removes most of the
-#: particle-layer stripes of h = dp splatting while moving the surface by well under a voxel.
-#: With motion blur the default is 0: in Blender 5.0.1 the SDF Grid Mean/Laplacian nodes
-#: crash Cycles intermittently (SIGSEGV) when the scene is evaluated at motion-blur steps.
+#: Default mean-filter passes on the level set: removes most of the particle-layer stripes
+#: of h = dp splatting while moving the surface by well under a voxel.
 SMOOTHING = 2
+#: The first Blender whose SDF Grid Mean node is safe under motion blur: 5.0.1 crashed Cycles
+#: intermittently (SIGSEGV) when it evaluated the scene at motion-blur steps; 5.3.1 rendered 24
+#: blurred frames of the sample with two passes without a fault.  5.1 and 5.2 were not tried.
+SMOOTHING_UNDER_BLUR_SINCE = (5, 3, 0)
+
+
+def default_smoothing(motion_blur: bool) -> int:
+    """Mean-filter passes used when the caller gives none (none under blur before 5.3)."""
+    if motion_blur and bpy.app.version < SMOOTHING_UNDER_BLUR_SINCE:
+        return 0
+    return SMOOTHING
 
 #: Keys of the dict :func:`import_simulation` returns (objects are None when not created).
 RESULT_KEYS = (
@@ -210,8 +219,9 @@ def import_simulation(
         with ``cutaway`` the tank's walls between the camera and the water are invisible to
         camera rays (they still cast shadows and show in reflections).
     smoothing, adaptivity : int, float
-        Mean-filter passes on the level set before meshing (default :data:`SMOOTHING`
-        without motion blur, 0 with it; 0 meshes the raw level set); mesh adaptivity (0..1).
+        Mean-filter passes on the level set before meshing (default :func:`default_smoothing`:
+        :data:`SMOOTHING`, but 0 under motion blur before Blender 5.3; 0 meshes the raw level
+        set); mesh adaptivity (0..1).
     motion_blur, shutter : bool, float
         Scene motion blur and shutter (in frames).
     lighting : {"sky", "hdri", "none"}
@@ -249,7 +259,7 @@ def import_simulation(
         choices = ", ".join(nodes.SEQUENCE_MODES)
         raise SimulationImportError(f"sequence_mode must be one of {choices}")
     if smoothing is None:
-        smoothing = 0 if motion_blur else SMOOTHING
+        smoothing = default_smoothing(motion_blur)
     if foam_scale <= 0:
         raise SimulationImportError("foam_scale must be positive")
     if material not in materials.WATER_PRESETS:

@@ -312,8 +312,8 @@ def render(vdb_dir, out_dir, *, progress=None, verbose=False, **options) -> list
         the files; default the add-on's (2.5).
     smoothing : int, optional
         Mean-filter passes on the level set before meshing; default the
-        add-on's (2 without motion blur, 0 with it: Blender 5.0.1's SDF filter
-        nodes can crash motion-blurred renders), 0 for the raw surface.
+        add-on's (2; 0 with motion blur before Blender 5.3, whose SDF filter
+        nodes could crash motion-blurred renders), 0 for the raw surface.
     transparent : bool
         Render the background transparent (RGBA PNG), for compositing elsewhere.
     shutter : float
@@ -448,7 +448,7 @@ def add_arguments(parser) -> None:
                              "the files (default 2.5)")
     parser.add_argument("--smoothing", type=int, metavar="PASSES",
                         help="mean-filter passes on the level set before meshing "
-                             "(default 2 without motion blur, 0 with it; 0: raw surface)")
+                             "(default 2; 0 with motion blur before Blender 5.3; 0: raw surface)")
     parser.add_argument("--transparent", action="store_true",
                         help="transparent background (RGBA PNG)")
     parser.add_argument("--no-denoise", dest="denoise", action="store_false",

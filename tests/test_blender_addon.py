@@ -819,3 +819,14 @@ def test_boundary_can_be_left_out(addon, tmp_path):
                 (-0.5, 0.6, 0.4))
     made = importer.import_simulation(info.folder, boundary=False, camera=False)
     assert made["boundary"] == [] and "tank" not in bpy.data.objects
+
+
+def test_motion_blur_keeps_the_smoothing_where_blender_is_safe(addon, seq):
+    # 5.0.1 crashed under blur with SDF smoothing, so earlier 5.x imports without it; 5.3 does not.
+    assert importer.default_smoothing(False) == importer.SMOOTHING == 2
+    assert importer.default_smoothing(True) == (2 if bpy.app.version >= (5, 3, 0) else 0)
+    if nodes.has_grid_nodes():
+        made = importer.import_simulation(seq.folder, camera=False, backdrop=False, foam=False,
+                                          motion_blur=True)
+        mod = made["surface"].modifiers[importer.SURFACE_MODIFIER]
+        assert nodes.get_modifier_input(mod, "Mean Iterations") == importer.default_smoothing(True)
