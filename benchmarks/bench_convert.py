@@ -102,7 +102,7 @@ def _peak_rss_mb() -> float:
 
 def run_sph2vdb(path: str, out: str, velocity_voxel: float = 2 * VOXEL) -> dict:
     from sph2vdb.io import read_particles
-    from sph2vdb.spacing import particle_volumes
+    from sph2vdb.io.spacing import particle_volumes
     from sph2vdb.splat import splat_frame
     from sph2vdb.vdb import load_openvdb, write_vdb
 

@@ -29,16 +29,16 @@ import time
 import numpy as np
 
 from sph2vdb import read_particles
-from sph2vdb.foam.advection import advance, sample
-from sph2vdb.foam.classify import classify_counts
-from sph2vdb.foam.emission import emission_counts, emission_rates, emit
-from sph2vdb.foam.fluidgrid import FluidGrid
-from sph2vdb.foam.generator import FoamGenerator
-from sph2vdb.foam.particles import DiffuseParticles, ParticlePool
-from sph2vdb.foam.potentials import potentials_in_cell_order
-from sph2vdb.foam.scratch import Scratch
+from sph2vdb.foam.physics.advection import advance, sample
+from sph2vdb.foam.physics.classify import classify_counts
+from sph2vdb.foam.physics.emission import emission_counts, emission_rates, emit
+from sph2vdb.foam.physics.potentials import potentials_in_cell_order
+from sph2vdb.foam.physics.thresholds import auto_thresholds, clamp_potential, floors, frame_maxima
+from sph2vdb.foam.runtime.generator import FoamGenerator
+from sph2vdb.foam.runtime.particles import DiffuseParticles, ParticlePool
+from sph2vdb.foam.search.fluidgrid import FluidGrid
+from sph2vdb.foam.search.scratch import Scratch
 from sph2vdb.foam.settings import FoamSettings
-from sph2vdb.foam.thresholds import auto_thresholds, clamp_potential, floors, frame_maxima
 from sph2vdb.frame import ParticleFrame
 
 DATA = "dualsphysics/dambreak_v54/particles/PartFluid_{:04d}.vtk"

@@ -3,7 +3,7 @@
     python benchmarks/bench_render.py [--vdb DIR] [--repeat 3] [--size 320x180] [--samples 16]
 
 Without ``--vdb`` the sample is converted first (``sph2vdb convert``, not timed).
-Each repeat runs :func:`sph2vdb.render.render_preview` as the README's main job
+Each repeat runs :func:`sph2vdb.blender.render.render_preview` as the README's main job
 does, in a fresh Blender child process, and splits its wall time into
 
 * ``frame`` — the child's own time for the frame: Cycles syncs the scene (which
@@ -45,8 +45,8 @@ def converted_sample(folder: Path) -> Path:
 
 def time_preview(vdb_dir: Path, png: Path, size, samples: int) -> tuple[float, float]:
     """Wall time of one ``render_preview`` and the child's own time for the frame."""
-    from sph2vdb.blender_job import run_job
-    from sph2vdb.render import CHILD_MODULE, preview_job
+    from sph2vdb.blender.job import run_job
+    from sph2vdb.blender.render import CHILD_MODULE, preview_job
 
     # The job render_preview runs, with a progress hook to read the frame time.
     job = preview_job(vdb_dir, png, resolution=size, samples=samples)
@@ -73,7 +73,7 @@ def main(argv=None) -> int:
     parser.add_argument("--samples", type=int, default=16, help="(render_preview's default)")
     args = parser.parse_args(argv)
 
-    from sph2vdb.render import parse_resolution
+    from sph2vdb.blender.render import parse_resolution
 
     size = parse_resolution(args.size)["size"]
     with tempfile.TemporaryDirectory(prefix="sph2vdb-bench-") as tmp:

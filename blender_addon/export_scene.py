@@ -1,7 +1,7 @@
 """Child side of ``sph2vdb export-usd``: the imported scene as USD, the surface as Alembic.
 
 Run as ``python -m blender_addon.export_scene JOB.json`` by
-:func:`sph2vdb.export.export_usd`. Blender's own exporters do the writing:
+:func:`sph2vdb.blender.export.export_usd`. Blender's own exporters do the writing:
 ``wm.usd_export`` stores the surface mesh with its ``velocities``, the fluid
 Volume as OpenVDB asset prims whose file path follows the ``.vdb`` sequence,
 foam as points and the bodies with their motion; ``wm.alembic_export`` stores
@@ -195,7 +195,7 @@ def export_alembic(prepared, path: str, start: int, end: int) -> None:
 
 
 def run_export(job: dict) -> None:
-    """Carry out an export job (see :func:`sph2vdb.export.export_job`)."""
+    """Carry out an export job (see :func:`sph2vdb.blender.export.export_job`)."""
     check_vdb_files(job["frames"])
     prepared = job_scene.prepare(job)
     start, end = frame_range(prepared, job)

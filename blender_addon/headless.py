@@ -3,7 +3,7 @@
 ``sph2vdb render`` and ``sph2vdb export-usd`` start ``python -m
 blender_addon.render_setup JOB.json`` (or ``export_scene``); this module holds
 what both entry points share. Messages to the parent are single lines tagged
-as :mod:`sph2vdb.blender_job` expects; the tags are repeated here so the child
+as :mod:`sph2vdb.blender.job` expects; the tags are repeated here so the child
 does not import the converter package.
 """
 

@@ -1,8 +1,8 @@
 """Child side of ``sph2vdb render``: set the scene up, render frames, cut the video.
 
 Run as ``python -m blender_addon.render_setup JOB.json`` by
-:func:`sph2vdb.render.render`; the job format is built by
-:func:`sph2vdb.render.render_job`. Every frame is rendered under a
+:func:`sph2vdb.blender.render.render`; the job format is built by
+:func:`sph2vdb.blender.render.render_job`. Every frame is rendered under a
 ``.partial-`` name and renamed when complete, so an interrupted or failed run
 never leaves a half-written ``frame_NNNN`` behind.
 """
@@ -155,7 +155,7 @@ def render_frames(prepared, job: dict, size: tuple[int, int]) -> list[str]:
 
 
 def run_render(job: dict) -> None:
-    """Carry out a render job (see :func:`sph2vdb.render.render_job`)."""
+    """Carry out a render job (see :func:`sph2vdb.blender.render.render_job`)."""
     check_vdb_files(job["frames"])
     prepared = job_scene.prepare(job)
     if prepared.scene.camera is None:

@@ -119,8 +119,8 @@ def particles_file(vdb_dir: Path, number: int, folder: Path) -> str:
 
 def gallery_job(vdb_dir: Path, out: Path, number: int, size, samples: int, particles: str):
     """The child's job: the render job of ``sph2vdb render`` plus the rungs."""
-    from sph2vdb.render import render_job
-    from sph2vdb.sequence import FrameRange
+    from sph2vdb.blender.render import render_job
+    from sph2vdb.io.sequence import FrameRange
 
     job = render_job(vdb_dir, out, frames=FrameRange(number, number + 1), samples=samples,
                      resolution=tuple(size), motion_blur=False)
@@ -158,8 +158,8 @@ def main(argv=None) -> int:
     parser.add_argument("--samples", type=int, default=24, help="Cycles samples")
     args = parser.parse_args(argv)
 
-    from sph2vdb.blender_job import run_job
-    from sph2vdb.render import list_vdb_frames, parse_resolution
+    from sph2vdb.blender.job import run_job
+    from sph2vdb.blender.render import list_vdb_frames, parse_resolution
 
     with tempfile.TemporaryDirectory(prefix="sph2vdb-gallery-") as tmp:
         notes = []

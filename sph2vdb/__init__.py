@@ -10,8 +10,8 @@ except PackageNotFoundError:  # running from a source tree that is not installed
 from .errors import InputError, OutputError, Sph2VdbError
 from .frame import ParticleFrame
 from .io import read_particles
-from .pipeline import ConvertSummary, convert
-from .settings import ConvertSettings
+from .pipeline.convert import ConvertSummary, convert
+from .pipeline.settings import ConvertSettings
 
 __all__ = [
     "ConvertSettings",

@@ -17,12 +17,12 @@ Typical use::
         print(result.summary())
 """
 
-from .generator import FoamGenerator, FoamResult
-from .output import describe_diffuse_file, write_frame
-from .particles import DiffuseParticles
-from .potentials import Potentials, compute_potentials
+from .physics.potentials import Potentials, compute_potentials
+from .physics.thresholds import Thresholds, clamp_potential
+from .runtime.generator import FoamGenerator, FoamResult
+from .runtime.output import describe_diffuse_file, write_frame
+from .runtime.particles import DiffuseParticles
 from .settings import PRESETS, FoamSettings
-from .thresholds import Thresholds, clamp_potential
 
 __all__ = [
     "PRESETS",

@@ -24,7 +24,7 @@ SEED_KINETIC = (5.0, 50.0)
 
 @dataclass
 class FoamSettings:
-    """Parameters of :class:`~sph2vdb.foam.generator.FoamGenerator`.
+    """Parameters of :class:`~sph2vdb.foam.runtime.generator.FoamGenerator`.
 
     Attributes
     ----------

@@ -1,0 +1,1 @@
+"""Blender bridge: jobs run in a Blender child process (render, USD export)."""

@@ -1,0 +1,502 @@
+"""``sph2vdb render``: headless Cycles renders of a converted VDB folder.
+
+This is the parent side. It checks the inputs it can check without Blender,
+turns the options into a JSON job and runs ``blender_addon.render_setup`` in
+a child process (see :mod:`sph2vdb.blender.job`); the child sets the scene
+up, renders and moves each finished frame into place.
+
+Output: ``FRAMES_DIR/frame_NNNN.png`` (or ``.exr``, multilayer with passes),
+numbered with the source frame numbers, and optionally an MP4.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import sys
+from pathlib import Path
+
+from ..cli.argtypes import frame_range
+from ..errors import InputError, OutputError, Sph2VdbError
+from ..io.sequence import FrameFile, FrameRange, parse_frame_range
+from .job import ChildError, run_job
+
+CHILD_MODULE = "blender_addon.render_setup"
+PRESETS = ("clear", "ocean", "murky")
+FRAME_NAME = "frame_{number:04d}"
+_FLUID_FILE = re.compile(r"^fluid_(\d+)\.vdb$")
+_DEFAULT_FPS = 24.0
+
+
+def list_vdb_frames(vdb_dir: str | os.PathLike) -> list[dict]:
+    """The fluid frames of a converted folder, in frame order.
+
+    Parameters
+    ----------
+    vdb_dir : str or os.PathLike
+        A folder written by ``sph2vdb convert`` (see ``docs/output-layout.md``).
+
+    Returns
+    -------
+    list of dict
+        One ``{"number": int, "file": str, "time": float or None}`` per frame,
+        ``file`` an absolute path. Taken from ``manifest.json`` when it lists
+        frames, otherwise from the ``fluid_NNNN.vdb`` names.
+
+    Raises
+    ------
+    InputError
+        If the folder does not exist or holds no fluid ``.vdb`` file.
+
+    Examples
+    --------
+    >>> [f["number"] for f in list_vdb_frames("out")]  # doctest: +SKIP
+    [0, 1, 2]
+    """
+    folder = Path(vdb_dir)
+    if not folder.is_dir():
+        raise InputError(folder, "not a folder")
+    frames = _manifest_frames(folder)
+    if not frames:
+        frames = []
+        for path in sorted(folder.iterdir()):
+            match = _FLUID_FILE.match(path.name)
+            if match:
+                frames.append({"number": int(match.group(1)), "file": str(path), "time": None})
+        frames.sort(key=lambda f: f["number"])
+    if not frames:
+        if any(folder.glob("*.vdb")):
+            raise InputError(folder, "no fluid_NNNN.vdb files (is this a sph2vdb convert output?)")
+        raise InputError(folder, "no .vdb files")
+    missing = [f["file"] for f in frames if not os.path.isfile(f["file"])]
+    if missing:
+        raise InputError(missing[0], "listed in manifest.json but missing")
+    return frames
+
+
+def _manifest_frames(folder: Path) -> list[dict]:
+    """Frames listed by ``manifest.json``; empty when there is none or it lists none."""
+    path = folder / "manifest.json"
+    if not path.is_file():
+        return []
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise InputError(path, f"unreadable manifest ({exc})") from None
+    frames = []
+    for entry in manifest.get("frames", []) or []:
+        number = int(entry["number"])
+        name = entry.get("file") or f"fluid_{number:04d}.vdb"
+        frames.append(
+            {"number": number, "file": str(folder / name), "time": entry.get("time")}
+        )
+    return frames
+
+
+def select_frames(frames: list[dict], spec: str | FrameRange | None) -> list[dict]:
+    """The frames whose numbers fall in ``spec``.
+
+    Parameters
+    ----------
+    frames : list of dict
+        As returned by :func:`list_vdb_frames`.
+    spec : str, FrameRange or None
+        ``"START:STOP[:STEP]"`` with the converter's meaning (STOP exclusive,
+        the step counted in frame numbers from START), see
+        :func:`sph2vdb.io.sequence.parse_frame_range`; None keeps every frame.
+
+    Examples
+    --------
+    >>> frames = [{"number": n, "file": "", "time": None} for n in range(0, 50, 10)]
+    >>> [f["number"] for f in select_frames(frames, "10:40")]
+    [10, 20, 30]
+    """
+    if spec is None:
+        return list(frames)
+    chosen = parse_frame_range(spec) if isinstance(spec, str) else spec
+    kept = {f.number for f in chosen.select([FrameFile(d["number"], d["file"]) for d in frames])}
+    return [d for d in frames if d["number"] in kept]
+
+
+def parse_resolution(text: str) -> dict:
+    """Parse ``WxH`` (pixels) or ``N%`` (of the scene's own resolution).
+
+    Returns
+    -------
+    dict
+        ``{"size": [w, h]}`` or ``{"percentage": n}``.
+
+    Examples
+    --------
+    >>> parse_resolution("64x48")
+    {'size': [64, 48]}
+    >>> parse_resolution("50%")
+    {'percentage': 50}
+    """
+    text = text.strip().lower()
+    if text.endswith("%"):
+        value = int(text[:-1])
+        if not 1 <= value <= 1000:
+            raise ValueError(f"percentage must be 1-1000, got {value}")
+        return {"percentage": value}
+    match = re.fullmatch(r"(\d+)\s*[x×]\s*(\d+)", text)
+    if not match:
+        raise ValueError(f"resolution must be WxH or N%, got {text!r}")
+    width, height = int(match.group(1)), int(match.group(2))
+    if width < 4 or height < 4:
+        raise ValueError(f"resolution too small: {width}x{height}")
+    return {"size": [width, height]}
+
+
+def frames_per_second(frames: list[dict]) -> float:
+    """Real-time playback rate from the frames' simulation times, else 24.
+
+    The median spacing is used so one irregular output step does not skew it.
+    """
+    times = [f["time"] for f in frames if f.get("time") is not None]
+    steps = sorted(b - a for a, b in zip(times, times[1:], strict=False) if b > a)
+    if not steps:
+        return _DEFAULT_FPS
+    fps = 1.0 / steps[len(steps) // 2]
+    return min(max(fps, 1.0), 240.0)
+
+
+def _existing_file(path, what: str) -> str | None:
+    if path is None:
+        return None
+    if not os.path.isfile(path):
+        raise InputError(path, f"{what} not found")
+    return os.path.abspath(path)
+
+
+def render_job(
+    vdb_dir: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    *,
+    frames: str | FrameRange | None = None,
+    preset: str = "clear",
+    samples: int = 32,
+    resolution: str | tuple | None = None,
+    blend: str | os.PathLike | None = None,
+    exr: bool = False,
+    video: bool | str | os.PathLike = False,
+    fps: float | None = None,
+    camera: str | None = None,
+    hdri: str | os.PathLike | None = None,
+    foam: bool = True,
+    backdrop: bool = True,
+    boundary: bool = True,
+    cutaway: bool = True,
+    foam_scale: float | None = None,
+    smoothing: int | None = None,
+    transparent: bool = False,
+    motion_blur: bool = True,
+    shutter: float = 0.5,
+    compositing: str | None = None,
+    background: str | os.PathLike | None = None,
+    denoise: bool = True,
+    save_blend: str | os.PathLike | None = None,
+) -> dict:
+    """Check the inputs and build the child's JSON job (see :func:`render` for parameters)."""
+    all_frames = list_vdb_frames(vdb_dir)
+    chosen = select_frames(all_frames, frames)
+    if not chosen:
+        raise InputError(vdb_dir, f"no frame in {frames!r}")
+    if preset not in PRESETS:
+        raise Sph2VdbError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+    if samples < 1:
+        raise Sph2VdbError(f"samples must be at least 1, got {samples}")
+    if foam_scale is not None and not foam_scale > 0:
+        raise Sph2VdbError(f"foam scale must be positive, got {foam_scale}")
+    if smoothing is not None and not 0 <= smoothing <= 20:
+        raise Sph2VdbError(f"smoothing must be 0-20 passes, got {smoothing}")
+    if isinstance(resolution, str):
+        resolution = parse_resolution(resolution)
+    elif resolution is not None:
+        resolution = {"size": [int(resolution[0]), int(resolution[1])]}
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise OutputError(out, "exists and is not a folder")
+    video_path = None
+    if video:
+        video_path = out / "animation.mp4" if video is True else Path(video)
+        video_path = str(video_path.absolute())
+    return {
+        "task": "render",
+        "frames": chosen,
+        "sequence": [f["number"] for f in all_frames],
+        "first_file": all_frames[0]["file"],
+        "vdb_dir": str(Path(vdb_dir).absolute()),
+        "output": {
+            "dir": str(out.absolute()),
+            "name": FRAME_NAME,
+            "exr": bool(exr),
+            "video": video_path,
+            "fps": float(fps) if fps else frames_per_second(all_frames),
+        },
+        "scene": {
+            "preset": preset,
+            "blend": _existing_file(blend, "blend file"),
+            "hdri": _existing_file(hdri, "HDRI"),
+            "camera": camera,
+            "foam": bool(foam),
+            "backdrop": bool(backdrop),
+            "boundary": bool(boundary),
+            "cutaway": bool(cutaway),
+            "foam_scale": None if foam_scale is None else float(foam_scale),
+            "smoothing": None if smoothing is None else int(smoothing),
+            "transparent": bool(transparent),
+            "motion_blur": bool(motion_blur),
+            "shutter": float(shutter),
+            "compositing": compositing,
+            "background": _existing_file(background, "background plate"),
+        },
+        "render": {"samples": int(samples), "resolution": resolution, "denoise": bool(denoise)},
+        "save_blend": str(Path(save_blend).absolute()) if save_blend else None,
+    }
+
+
+def _output_dirs(job: dict) -> tuple[str, ...]:
+    """Folders a render job writes into (frames, and the video's when elsewhere)."""
+    folders = {job["output"]["dir"]}
+    if job["output"].get("video"):
+        folders.add(os.path.dirname(job["output"]["video"]))
+    return tuple(sorted(folders))
+
+
+def render(vdb_dir, out_dir, *, progress=None, verbose=False, **options) -> list[Path]:
+    """Render a converted VDB folder with Cycles in a Blender child process.
+
+    Parameters
+    ----------
+    vdb_dir : str or os.PathLike
+        Output folder of ``sph2vdb convert``.
+    out_dir : str or os.PathLike
+        Where ``frame_NNNN.png`` (or ``.exr``) go; created when missing.
+    frames : str, optional
+        ``"START:STOP[:STEP]"`` of source frame numbers, STOP exclusive as in
+        ``sph2vdb convert`` (``"12"`` is frame 12 alone).
+    preset : {"clear", "ocean", "murky"}
+        Water material.
+    samples : int
+        Cycles samples a pixel (denoised with OpenImageDenoise when available).
+    resolution : str or (int, int), optional
+        ``"WxH"``, ``"N%"`` or a pair; default: the scene's own.
+    blend : path, optional
+        A ``.blend`` scene to render instead of the default set-up; its
+        volume sequence is pointed at ``vdb_dir``.
+    exr : bool
+        Multilayer EXR with render passes instead of PNG.
+    video : bool or path
+        Also write an H.264 MP4 (``True``: ``out_dir/animation.mp4``).
+    fps : float, optional
+        Video frame rate; default real time from the frames' times, else 24.
+    camera : str, optional
+        Name of a camera object in the scene, or a framing the importer knows.
+    hdri : path, optional
+        Environment image for the lighting.
+    foam, backdrop, motion_blur : bool
+        Show diffuse particles; put a floor plane under the fluid; blur along
+        the velocity grid.
+    boundary : bool
+        Show the static tank and obstacles of ``boundary.obj`` (written by
+        ``sph2vdb bodies`` and ``convert`` of DualSPHysics cases), when the
+        folder has one; on by default.
+    cutaway : bool
+        Make the tank's walls between the camera and the water invisible to
+        the camera (they still cast shadows); ``False`` shows every wall.
+    foam_scale : float, optional
+        Render radius of foam, spray and bubbles relative to the radius in
+        the files; default the add-on's (2.5).
+    smoothing : int, optional
+        Mean-filter passes on the level set before meshing; default the
+        add-on's (2 without motion blur, 0 with it: Blender 5.0.1's SDF filter
+        nodes can crash motion-blurred renders), 0 for the raw surface.
+    transparent : bool
+        Render the background transparent (RGBA PNG), for compositing elsewhere.
+    shutter : float
+        Shutter time in frames.
+    compositing : str, optional
+        Compositing look: ``none``, ``natural``, ``cinematic`` or ``dramatic``.
+    background : path, optional
+        Image or movie composited under the render (a background plate).
+    denoise : bool
+        Denoise when Cycles has OpenImageDenoise.
+    save_blend : path, optional
+        Also save the prepared scene as a ``.blend`` (for inspection).
+    progress : callable, optional
+        Receives progress lines; default prints them to stderr.
+    verbose : bool
+        Also pass Blender's own output to ``progress``.
+
+    Returns
+    -------
+    list of pathlib.Path
+        The frame images written, in frame order (the video is not included).
+
+    Raises
+    ------
+    Sph2VdbError
+        On bad input or a failed render, with a one-line message.
+
+    Examples
+    --------
+    >>> render("out", "frames", frames="0:30:10", resolution="320x180")  # doctest: +SKIP
+    """
+    job = render_job(vdb_dir, out_dir, **options)
+    kwargs = {} if progress is None else {"progress": progress}
+    run_job(CHILD_MODULE, job, verbose=verbose, output_dirs=_output_dirs(job), **kwargs)
+    ext = ".exr" if job["output"]["exr"] else ".png"
+    out = Path(job["output"]["dir"])
+    return [out / (FRAME_NAME.format(number=f["number"]) + ext) for f in job["frames"]]
+
+
+def render_preview(vdb_dir, png_path, frame=None, resolution=(320, 180), samples=16) -> Path:
+    """Render one frame of a converted folder to a PNG, for a quick look.
+
+    Parameters
+    ----------
+    vdb_dir : str or os.PathLike
+        Output folder of ``sph2vdb convert``.
+    png_path : str or os.PathLike
+        The image to write (its folder is created).
+    frame : int, optional
+        Source frame number; default the middle frame of the sequence.
+    resolution : (int, int)
+        Width and height in pixels.
+    samples : int
+        Cycles samples a pixel.
+
+    Returns
+    -------
+    pathlib.Path
+        ``png_path``.
+
+    Examples
+    --------
+    >>> render_preview("out", "preview.png")  # doctest: +SKIP
+    PosixPath('preview.png')
+    """
+    target = Path(png_path)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    job = preview_job(vdb_dir, target, frame, resolution, samples)
+    run_job(CHILD_MODULE, job, progress=None, output_dirs=_output_dirs(job))
+    return target
+
+
+def preview_job(vdb_dir, png_path, frame=None, resolution=(320, 180), samples=16) -> dict:
+    """The job :func:`render_preview` runs (parameters as there), for callers that time it."""
+    frames = list_vdb_frames(vdb_dir)
+    number = frames[len(frames) // 2]["number"] if frame is None else int(frame)
+    target = Path(png_path)
+    job = render_job(
+        vdb_dir,
+        target.parent,
+        frames=FrameRange(number, number + 1),
+        samples=samples,
+        resolution=tuple(resolution),
+        # A still for a quick look: no motion blur, so the surface can be smoothed (the
+        # add-on's default smoothing is off with motion blur, see ``smoothing`` above).
+        motion_blur=False,
+    )
+    # The child writes the still under its temporary name and renames it to this one.
+    job["output"]["still"] = str(target.absolute())
+    return job
+
+
+def add_arguments(parser) -> None:
+    """Add ``sph2vdb render`` options to an :class:`argparse.ArgumentParser`."""
+    parser.add_argument("vdb_dir", help="folder written by 'sph2vdb convert'")
+    parser.add_argument("-o", "--output", required=True, metavar="FRAMES_DIR",
+                        help="folder for frame_NNNN.png / .exr")
+    parser.add_argument("--frames", metavar="START:STOP[:STEP]", type=frame_range,
+                        help="source frame numbers to render, STOP excluded (N: one frame)")
+    parser.add_argument("--preset", choices=PRESETS, default="clear", help="water material")
+    parser.add_argument("--samples", type=int, default=32, help="Cycles samples (default 32)")
+    parser.add_argument("--resolution", metavar="WxH|N%",
+                        help="image size in pixels, or a percentage of the scene's")
+    parser.add_argument("--blend", metavar="SCENE.blend",
+                        help="render this scene, its fluid volume pointed at VDB_DIR")
+    parser.add_argument("--camera", help="camera object name, or a framing of the importer")
+    parser.add_argument("--hdri", metavar="IMAGE", help="environment image for lighting")
+    parser.add_argument("--exr", action="store_true", help="multilayer EXR with passes")
+    parser.add_argument("--video", nargs="?", const=True, default=False, metavar="FILE.mp4",
+                        help="also write an H.264 MP4 (default FRAMES_DIR/animation.mp4)")
+    parser.add_argument("--fps", type=float, help="video frame rate (default: real time)")
+    parser.add_argument("--compositing", metavar="LOOK",
+                        help="compositing look: none, natural, cinematic, dramatic")
+    parser.add_argument("--background", metavar="PLATE",
+                        help="image or movie composited under the render")
+    parser.add_argument("--shutter", type=float, default=0.5, help="shutter in frames")
+    parser.add_argument("--no-motion-blur", dest="motion_blur", action="store_false",
+                        help="switch motion blur off")
+    parser.add_argument("--no-foam", dest="foam", action="store_false",
+                        help="leave the diffuse particles out")
+    parser.add_argument("--no-backdrop", dest="backdrop", action="store_false",
+                        help="no floor plane under the fluid")
+    parser.add_argument("--boundary", action=argparse.BooleanOptionalAction, default=True,
+                        help="show the static tank and obstacles of boundary.obj when the "
+                             "folder has one (default); --no-boundary leaves them out")
+    parser.add_argument("--no-cutaway", dest="cutaway", action="store_false",
+                        help="show every tank wall (default: the walls between the camera "
+                             "and the water are invisible to the camera, floor and far walls "
+                             "stay)")
+    parser.add_argument("--foam-scale", type=float, metavar="FACTOR",
+                        help="render radius of foam/spray/bubbles relative to the radius in "
+                             "the files (default 2.5)")
+    parser.add_argument("--smoothing", type=int, metavar="PASSES",
+                        help="mean-filter passes on the level set before meshing "
+                             "(default 2 without motion blur, 0 with it; 0: raw surface)")
+    parser.add_argument("--transparent", action="store_true",
+                        help="transparent background (RGBA PNG)")
+    parser.add_argument("--no-denoise", dest="denoise", action="store_false",
+                        help="do not denoise")
+    parser.add_argument("--save-blend", metavar="FILE.blend",
+                        help="also save the prepared scene")
+    parser.add_argument("--verbose", action="store_true", help="show Blender's own output")
+
+
+def run(args) -> int:
+    """Carry out ``sph2vdb render`` from parsed arguments; returns the exit status."""
+    try:
+        written = render(
+            args.vdb_dir,
+            args.output,
+            frames=args.frames,
+            preset=args.preset,
+            samples=args.samples,
+            resolution=args.resolution,
+            blend=args.blend,
+            exr=args.exr,
+            video=args.video,
+            fps=args.fps,
+            camera=args.camera,
+            hdri=args.hdri,
+            foam=args.foam,
+            backdrop=args.backdrop,
+            boundary=args.boundary,
+            cutaway=args.cutaway,
+            foam_scale=args.foam_scale,
+            smoothing=args.smoothing,
+            transparent=args.transparent,
+            motion_blur=args.motion_blur,
+            shutter=args.shutter,
+            compositing=args.compositing,
+            background=args.background,
+            denoise=args.denoise,
+            save_blend=args.save_blend,
+            verbose=args.verbose,
+        )
+    except ValueError as exc:  # option syntax (resolution)
+        print(f"sph2vdb render: {exc}", file=sys.stderr)
+        return 2
+    except ChildError as exc:
+        print(f"sph2vdb: {exc}", file=sys.stderr)
+        return exc.status
+    except Sph2VdbError as exc:
+        print(f"sph2vdb: {exc}", file=sys.stderr)
+        return 1
+    print(f"rendered {len(written)} frame(s) to {args.output}")
+    return 0

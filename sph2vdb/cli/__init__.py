@@ -1,0 +1,427 @@
+"""The ``sph2vdb`` command: a thin layer over the library.
+
+Every failure the user can fix prints one line (``sph2vdb: FILE: problem``)
+and exits with status 1; usage errors exit with 2 (argparse's convention).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import warnings
+
+from .. import __version__
+from ..errors import Sph2VdbError
+from .argtypes import frame_range, positive_float
+
+
+def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``sph2vdb convert`` (also used by ``sph2vdb demo``)."""
+    parser.add_argument(
+        "input",
+        help="particle file, folder, glob ('PartFluid_*.vtk'), printf ('PartFluid_%%04d.vtk') "
+        "or {} pattern",
+    )
+    parser.add_argument("-o", "--output", required=True, help="output folder (created if missing)")
+    grid = parser.add_argument_group("grids")
+    grid.add_argument(
+        "--dp",
+        type=positive_float,
+        help="particle spacing in m (default: case XML, else (Mass/rho0)^(1/3), "
+        "else nearest-neighbour distance of the first frame)",
+    )
+    grid.add_argument("--voxel-size", type=positive_float, help="voxel edge in m (default: dp/2)")
+    grid.add_argument(
+        "--velocity-voxel",
+        dest="velocity_voxel_size",
+        type=positive_float,
+        help="voxel edge of the velocity grid in m (default: 2 x the voxel size; "
+        "give the voxel size for full resolution)",
+    )
+    grid.add_argument(
+        "--smoothing-length",
+        "--h",
+        dest="smoothing_length",
+        type=positive_float,
+        help="splatting kernel h in m, support 2h (default: dp)",
+    )
+    grid.add_argument(
+        "--radius",
+        dest="particle_radius",
+        type=positive_float,
+        help="particle radius in m for the surface (default: the method's own, about dp)",
+    )
+    grid.add_argument(
+        "--kernel",
+        choices=("wendland", "cubic"),
+        help="SPH kernel (default: wendland, the seed's eq. 4)",
+    )
+    grid.add_argument(
+        "--surface",
+        choices=("zhu-bridson", "spheres", "colour-field"),
+        help="level-set method (default: zhu-bridson)",
+    )
+    grid.add_argument(
+        "--half-width",
+        type=int,
+        help="narrow-band half width of the level set in voxels (default: 3)",
+    )
+    grid.add_argument(
+        "--smooth",
+        dest="smoothing",
+        type=int,
+        help="smoothing passes on the level set (default: 0)",
+    )
+    grid.add_argument(
+        "--attribute",
+        dest="attributes",
+        action="append",
+        metavar="NAME",
+        help="also write particle array NAME (e.g. Press) as a float grid; repeatable",
+    )
+    grid.add_argument(
+        "--velocity",
+        choices=("auto", "require", "off"),
+        help="velocity grid: auto writes it when the files have velocities (default: auto)",
+    )
+    grid.add_argument(
+        "--particles",
+        choices=("fluid", "boundary", "fixed", "moving", "floating", "all"),
+        help="DualSPHysics particles to convert (default: fluid)",
+    )
+    grid.add_argument(
+        "--half",
+        action="store_true",
+        default=None,
+        help="store floats as 16-bit halves (smaller files)",
+    )
+    grid.add_argument(
+        "--compress",
+        action="store_true",
+        default=None,
+        help="let OpenVDB write Blosc-compressed files: about 20%% smaller, but the write "
+        "takes several times longer (default: sph2vdb's own uncompressed writer; both read "
+        "back the same)",
+    )
+    grid.add_argument("--name", help="output file prefix: NAME_0000.vdb (default: fluid)")
+    run = parser.add_argument_group("run")
+    run.add_argument(
+        "--frames",
+        metavar="START:STOP[:STEP]",
+        type=frame_range,
+        help="source frame numbers to convert, STOP excluded (default: all)",
+    )
+    run.add_argument(
+        "--jobs",
+        "-j",
+        type=int,
+        default=1,
+        help="frames converted at once in separate processes (default: 1)",
+    )
+    run.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="run frames on Dask: 'local' for a local cluster or a scheduler address "
+        "such as tcp://host:8786 (default: no Dask)",
+    )
+    run.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace frames already written and earlier settings",
+    )
+    run.add_argument(
+        "--keep-going",
+        action="store_true",
+        help="convert the other frames when one fails; list failures at the end",
+    )
+    run.add_argument(
+        "--foam",
+        action="store_true",
+        help="then generate foam, spray and bubbles (as 'sph2vdb foam' with its "
+        "defaults) into the same folder",
+    )
+    run.add_argument(
+        "--foam-preset",
+        metavar="NAME",
+        help="foam look for --foam: calm, breaking (default) or violent",
+    )
+    run.add_argument(
+        "--config",
+        metavar="FILE.toml",
+        help="read settings from a TOML file ([convert] table); options given here win",
+    )
+
+
+_SETTING_OPTIONS = (
+    "dp",
+    "voxel_size",
+    "velocity_voxel_size",
+    "smoothing_length",
+    "particle_radius",
+    "kernel",
+    "surface",
+    "half_width",
+    "smoothing",
+    "attributes",
+    "velocity",
+    "particles",
+    "half",
+    "compress",
+    "name",
+)
+
+
+def settings_from_args(args):
+    """ConvertSettings from a TOML config (if any) overridden by the options given."""
+    from ..pipeline.settings import ConvertSettings, load_config
+
+    values = load_config(args.config) if args.config else {}
+    for key in _SETTING_OPTIONS:
+        value = getattr(args, key, None)
+        if value is not None:
+            values[key] = value
+    try:
+        return ConvertSettings.from_dict(values)
+    except (TypeError, ValueError) as exc:
+        raise Sph2VdbError(f"{args.config or 'options'}: {exc}") from None
+
+
+def run_convert(args) -> int:
+    from ..io.sequence import find_frames
+    from ..pipeline.convert import convert, print_summary
+    from .progress import FrameProgress
+
+    settings = settings_from_args(args)
+    total = len(find_frames(args.input, args.frames))
+    summary = convert(
+        args.input,
+        args.output,
+        frames=args.frames,
+        settings=settings,
+        jobs=args.jobs,
+        scheduler=args.scheduler,
+        overwrite=args.overwrite,
+        keep_going=args.keep_going,
+        progress=FrameProgress(total),
+    )
+    print_summary(summary)
+    status = 1 if summary.failures else 0
+    if args.foam:
+        status = max(status, run_foam_after_convert(args))
+    return status
+
+
+def foam_parser() -> argparse.ArgumentParser:
+    from .foam import add_arguments
+
+    parser = argparse.ArgumentParser(prog="sph2vdb foam")
+    add_arguments(parser)
+    return parser
+
+
+def run_foam_after_convert(args) -> int:
+    """``convert --foam``: the foam generator on the same frames, into the same folder."""
+    from .foam import run
+
+    argv = [args.input, "-o", args.output]
+    if args.frames:
+        argv += ["--frames", args.frames]
+    if args.foam_preset:
+        argv += ["--preset", args.foam_preset]
+    if args.keep_going:
+        argv += ["--keep-going"]
+    return run(foam_parser().parse_args(argv))
+
+
+def run_demo(args) -> int:
+    """The main job: convert with foam, then render a preview of the middle frame."""
+    from ..blender.render import render_preview
+
+    args.foam = True
+    status = run_convert(args)
+    if status:
+        return status
+    width, height = args.preview_size
+    preview = os.path.join(args.output, "preview.png")
+    print(
+        f"rendering {preview} ({width}x{height}, {args.preview_samples} samples) ...",
+        file=sys.stderr,
+    )
+    render_preview(args.output, preview, resolution=(width, height), samples=args.preview_samples)
+    print(f"preview -> {preview}", file=sys.stderr)
+    return 0
+
+
+def _size(text: str) -> tuple[int, int]:
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, not {text!r}") from None
+    return width, height
+
+
+def run_info(args) -> int:
+    from .info import describe
+
+    for path in args.paths:
+        print(describe(path))
+    return 0
+
+
+def run_bodies(args) -> int:
+    from ..bodies import bodies_from_sequence
+
+    result = bodies_from_sequence(
+        args.input, args.output, frames=args.frames, particles=args.particles, mk=args.mk
+    )
+    for track in result["tracks"]:
+        print(
+            f"{track.name}: {track.count} particles, {len(track.numbers)} frames, "
+            f"worst RMS {max(track.rms):.2e} m",
+            file=sys.stderr,
+        )
+    if not result["tracks"]:
+        print(f"sph2vdb: {args.input}: no {args.particles} body particles found", file=sys.stderr)
+    if result["boundary"]:
+        print(
+            f"static boundary ({result['boundary_source']}) -> {result['boundary']}",
+            file=sys.stderr,
+        )
+    return 0 if result["tracks"] else 1
+
+
+def _delegate(module: str):
+    """A subcommand whose options and run() live in another module (imported only when used)."""
+    from importlib import import_module
+
+    def run(args) -> int:
+        return import_module(module, __package__).run(args)
+
+    return run
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="sph2vdb",
+        description="SPH particle sequences to OpenVDB volumes, foam and Blender renders.",
+    )
+    parser.add_argument("--version", action="version", version=f"sph2vdb {__version__}")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    convert = commands.add_parser(
+        "convert",
+        help="particle files -> per-frame .vdb (surface, density, velocity)",
+        description="Convert a particle sequence into one .vdb per frame: a narrow-band level "
+        "set 'surface', a fog 'density' and a 'velocity' grid.",
+    )
+    add_convert_arguments(convert)
+    convert.set_defaults(run=run_convert)
+
+    info = commands.add_parser(
+        "info",
+        help="describe particle, diffuse or .vdb files",
+        description="Print a particle file's count, arrays, bounds and spacing, or a VDB file's "
+        "grids.",
+    )
+    info.add_argument("paths", nargs="+", help="files to describe")
+    info.set_defaults(run=run_info)
+
+    demo = commands.add_parser(
+        "demo",
+        help="the main job: convert + foam + a rendered preview",
+        description="Convert a particle sequence (default settings), generate foam into the "
+        "same folder, and render OUTPUT/preview.png of its middle frame.",
+    )
+    add_convert_arguments(demo)
+    demo.add_argument(
+        "--preview-size",
+        type=_size,
+        default=(480, 270),
+        metavar="WxH",
+        help="preview image size in pixels (default: 480x270)",
+    )
+    demo.add_argument(
+        "--preview-samples",
+        type=int,
+        default=16,
+        help="Cycles samples for the preview (default: 16)",
+    )
+    demo.set_defaults(run=run_demo)
+
+    bodies = commands.add_parser(
+        "bodies",
+        help="floating/moving bodies -> rigid transforms per frame (bodies.json)",
+        description="Fit a rigid transform per frame to each DualSPHysics floating or moving "
+        "body (Kabsch, matched by Idp) and write bodies.json, plus the static boundary as "
+        "boundary.obj, for the Blender add-on.",
+    )
+    bodies.add_argument("input", help="Part_*.bi4 folder or PartFloating_*.vtk files")
+    bodies.add_argument("-o", "--output", required=True, help="output folder")
+    bodies.add_argument(
+        "--frames",
+        type=frame_range,
+        metavar="START:STOP[:STEP]",
+        help="source frame numbers (default: all)",
+    )
+    bodies.add_argument(
+        "--particles",
+        choices=("floating", "moving", "boundary"),
+        default="floating",
+        help="which bodies (default: floating)",
+    )
+    bodies.add_argument("--mk", type=int, action="append", help="only this Mk; repeatable")
+    bodies.set_defaults(run=run_bodies)
+
+    from ..blender import export, render
+    from . import foam as foam_command
+
+    foam = commands.add_parser(
+        "foam",
+        help="foam, spray and bubbles generated from a particle sequence",
+        description="Generate diffuse material after Ihmsen et al. 2012 (the seed's section V) "
+        "in post-processing: diffuse_NNNN.ply per frame and foam/spray/bubble fog grids.",
+    )
+    foam_command.add_arguments(foam)
+    foam.set_defaults(run=_delegate(".foam"))
+
+    render_cmd = commands.add_parser(
+        "render",
+        help="headless Cycles render of a converted folder (PNG/EXR frames, MP4)",
+        description="Render a converted folder with Blender (bpy) in a child process.",
+    )
+    render.add_arguments(render_cmd)
+    render_cmd.set_defaults(run=_delegate("..blender.render"))
+
+    usd = commands.add_parser(
+        "export-usd",
+        help="the imported scene as USD (and the surface as Alembic)",
+        description="Write the scene the add-on builds as USD for Houdini, Maya or Nuke.",
+    )
+    export.add_arguments(usd)
+    usd.set_defaults(run=_delegate("..blender.export"))
+    return parser
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``sph2vdb`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    warnings.simplefilter("always")
+    warnings.showwarning = _show_warning
+    try:
+        return args.run(args)
+    except Sph2VdbError as exc:
+        print(f"sph2vdb: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("sph2vdb: interrupted", file=sys.stderr)
+        return 130
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"sph2vdb: warning: {message}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Foam physics: potentials, thresholds, emission, types, motion and merging of diffuse matter."""

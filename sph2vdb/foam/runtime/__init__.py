@@ -1,0 +1,1 @@
+"""Foam at run time: the generator that steps frames, its particle pool, states and output files."""

@@ -1,0 +1,1 @@
+"""Foam neighbour search: the fluid grid and cell columns, with their thread and scratch helpers."""

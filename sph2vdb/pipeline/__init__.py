@@ -1,0 +1,1 @@
+"""Sequence drivers: a whole particle sequence converted frame by frame, with its settings."""

@@ -1,0 +1,436 @@
+"""The frame loop: read, splat and write every frame of a sequence, locally or on Dask.
+
+Data flows one way: :func:`convert` decides the settings once (from the first
+frame), then each frame goes through :func:`convert_frame` on its own — in this
+process, in a pool of local processes, or on a Dask cluster — and the results
+come back as small :class:`FrameResult` records for the manifest and summary.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+import time
+import warnings
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .. import __version__
+from ..errors import InputError, OutputError, Sph2VdbError
+from ..frame import ParticleFrame
+from ..io import read_particles
+from ..io.sequence import FrameFile, find_frames, frame_output_name
+from ..io.spacing import particle_volumes
+from .settings import ConvertSettings
+
+MANIFEST = "manifest.json"
+
+
+@dataclass
+class FrameResult:
+    """What converting one frame produced (or why it failed)."""
+
+    number: int
+    source: str
+    file: str | None = None
+    time: float | None = None
+    particles: int = 0
+    seconds: float = 0.0
+    skipped: bool = False
+    error: str | None = None
+    warnings: list[str] = field(default_factory=list)
+
+
+@dataclass
+class ConvertSummary:
+    """The outcome of a whole conversion."""
+
+    output: str
+    settings: ConvertSettings
+    frames: list[FrameResult]
+    seconds: float
+
+    @property
+    def failures(self) -> list[FrameResult]:
+        return [f for f in self.frames if f.error]
+
+    @property
+    def written(self) -> list[FrameResult]:
+        return [f for f in self.frames if f.file and not f.skipped and not f.error]
+
+    @property
+    def skipped(self) -> list[FrameResult]:
+        return [f for f in self.frames if f.skipped]
+
+
+def frame_time(frame: ParticleFrame, number: int) -> float | None:
+    """The frame's time: from the file, else the case's output interval times the frame number."""
+    if frame.time is not None:
+        return float(frame.time)
+    interval = frame.meta.get("time_out")
+    return float(interval) * number if interval else None
+
+
+def grids_for_frame(frame: ParticleFrame, settings: ConvertSettings):
+    """Splat one frame into its grids (the settings must be resolved)."""
+    from ..splat import splat_frame
+
+    frame.check_finite()
+    notes = []
+    velocity = frame.velocity
+    if settings.velocity == "off":
+        velocity = None
+    elif velocity is None:
+        if settings.velocity == "require":
+            raise InputError(
+                frame.source, "has no velocity array, but a velocity grid was asked for"
+            )
+        notes.append(f"{frame.source}: no velocity array, so no velocity grid")
+    attributes = {}
+    for name in settings.attributes:
+        if name not in frame.arrays:
+            known = ", ".join(sorted(frame.arrays)) or "none"
+            raise InputError(frame.source, f"has no array {name!r} (arrays: {known})")
+        values = np.asarray(frame.arrays[name])
+        if values.ndim != 1:
+            raise InputError(frame.source, f"array {name!r} is not a scalar per particle")
+        attributes[name] = values.astype(np.float32)
+    grids = splat_frame(
+        frame.positions,
+        voxel_size=settings.voxel_size,
+        h=settings.smoothing_length,
+        kernel=settings.kernel,
+        volumes=particle_volumes(frame, settings.dp),
+        velocity=velocity,
+        attributes=attributes,
+        surface=settings.surface,
+        half_width=settings.half_width,
+        smoothing=settings.smoothing,
+        particle_radius=settings.particle_radius,
+        velocity_voxel_size=settings.velocity_voxel_size,
+    )
+    return list(grids.values()), notes
+
+
+def convert_frame(
+    frame_file: FrameFile, settings: ConvertSettings, output: str, *, overwrite: bool = False
+) -> FrameResult:
+    """Convert one particle file into ``OUTPUT/NAME_NNNN.vdb``.
+
+    Never raises for bad input: the error goes into the result, so a pool or a
+    Dask worker can carry on with other frames.
+    """
+    from ..vdb import write_vdb
+
+    started = time.perf_counter()
+    target = os.path.join(output, frame_output_name(settings.name, frame_file.number))
+    result = FrameResult(frame_file.number, frame_file.path, file=target)
+    if os.path.exists(target) and not overwrite:
+        result.skipped = True
+        return result
+    try:
+        frame = read_particles(frame_file.path, particles=settings.particles)
+        result.particles = len(frame)
+        result.time = frame_time(frame, frame_file.number)
+        grids, result.warnings = grids_for_frame(frame, settings)
+        del frame  # the particles are done with: free them before the grids are copied
+        metadata = {
+            "frame": frame_file.number,
+            "time": result.time,
+            "source": os.path.basename(frame_file.path),
+            "dp": settings.dp,
+            "h": settings.smoothing_length,
+            "units": "m",
+        }
+        write_vdb(
+            target, grids, metadata, half=settings.half, release=True, compress=settings.compress
+        )
+    except Sph2VdbError as exc:
+        result.error = str(exc)
+        result.file = None
+    result.seconds = time.perf_counter() - started
+    return result
+
+
+# --- manifest ----------------------------------------------------------------------------------
+
+
+def _settings_key(settings: ConvertSettings) -> dict:
+    data = settings.to_dict()
+    data.pop("dp_source", None)
+    data.pop("compress", None)  # only how the file is stored: the grids are the same
+    return data
+
+
+def read_manifest(output: str) -> dict | None:
+    """The manifest of an output folder, or None when there is none."""
+    path = os.path.join(output, MANIFEST)
+    if not os.path.exists(path):
+        return None
+    try:
+        with open(path) as handle:
+            return json.load(handle)
+    except (OSError, json.JSONDecodeError) as exc:
+        raise OutputError(path, f"cannot be read ({exc})") from exc
+
+
+def write_manifest(output: str, settings: ConvertSettings, results: list[FrameResult]) -> None:
+    """Write ``manifest.json`` atomically, keeping frames recorded by earlier runs."""
+    previous = read_manifest(output) or {}
+    frames = {f["number"]: f for f in previous.get("frames", [])}
+    for r in results:
+        if r.error:
+            continue
+        entry = frames.get(r.number, {})
+        entry.update({"number": r.number, "source": r.source, "file": os.path.basename(r.file)})
+        if r.time is not None or "time" not in entry:
+            entry["time"] = r.time
+        frames[r.number] = entry
+    manifest = {
+        "sph2vdb": __version__,
+        "settings": settings.to_dict(),
+        "frames": [frames[n] for n in sorted(frames)],
+    }
+    fd, tmp = tempfile.mkstemp(prefix=".manifest.", suffix=".tmp", dir=output)
+    with os.fdopen(fd, "w") as handle:
+        json.dump(manifest, handle, indent=2)
+    os.replace(tmp, os.path.join(output, MANIFEST))
+
+
+def prepare_output(output: str, settings: ConvertSettings, overwrite: bool) -> None:
+    """Create the output folder; check it is writable and earlier output used these settings."""
+    try:
+        os.makedirs(output, exist_ok=True)
+        with tempfile.TemporaryFile(dir=output):
+            pass
+    except OSError as exc:
+        raise OutputError(output, f"cannot be written ({exc.strerror or exc})") from exc
+    previous = read_manifest(output)
+    if previous and not overwrite:
+        try:
+            before = _settings_key(ConvertSettings.from_dict(previous["settings"]))
+        except (KeyError, TypeError, ValueError):
+            before = None
+        now = _settings_key(settings)
+        if before != now:
+            changed = sorted(k for k in now if before is None or before.get(k) != now[k])
+            raise OutputError(
+                output,
+                "holds frames converted with other settings ("
+                + ", ".join(changed)
+                + "); use --overwrite to replace them or choose another folder",
+            )
+
+
+# --- running frames ----------------------------------------------------------------------------
+
+
+def _run_local(tasks, settings, output, overwrite, jobs, on_result):
+    if jobs <= 1:
+        for task in tasks:
+            on_result(convert_frame(task, settings, output, overwrite=overwrite))
+        return
+    import multiprocessing
+
+    # Share the cores between processes: each gets its own Numba thread pool.
+    threads = str(max(1, (os.cpu_count() or 1) // jobs))
+    saved = os.environ.get("NUMBA_NUM_THREADS")
+    os.environ["NUMBA_NUM_THREADS"] = threads
+    try:
+        context = multiprocessing.get_context("spawn")  # fork after OpenMP start-up can hang
+        with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+            futures = [
+                pool.submit(convert_frame, task, settings, output, overwrite=overwrite)
+                for task in tasks
+            ]
+            for future in as_completed(futures):
+                on_result(future.result())
+    finally:
+        if saved is None:
+            os.environ.pop("NUMBA_NUM_THREADS", None)
+        else:
+            os.environ["NUMBA_NUM_THREADS"] = saved
+
+
+def _run_dask(tasks, settings, output, overwrite, scheduler, jobs, on_result):
+    try:
+        from dask.distributed import Client, LocalCluster
+        from dask.distributed import as_completed as dask_completed
+    except ImportError:
+        raise Sph2VdbError(
+            "Dask is not installed: pip install 'dask[distributed]' to use --scheduler"
+        ) from None
+    cluster = None
+    if scheduler == "local":
+        cluster = LocalCluster(n_workers=max(jobs, 1), threads_per_worker=1, dashboard_address=None)
+        client = Client(cluster)
+    else:
+        client = Client(scheduler)
+    try:
+        futures = [
+            client.submit(convert_frame, task, settings, output, overwrite=overwrite, pure=False)
+            for task in tasks
+        ]
+        for future in dask_completed(futures):
+            on_result(future.result())
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
+
+
+def convert(
+    input,
+    output,
+    *,
+    frames: str | None = None,
+    settings: ConvertSettings | None = None,
+    jobs: int = 1,
+    scheduler: str | None = None,
+    overwrite: bool = False,
+    keep_going: bool = False,
+    progress: Callable[[FrameResult, int, int], None] | None = None,
+    bodies: bool = True,
+    **options,
+) -> ConvertSummary:
+    """Convert a particle sequence into one ``.vdb`` file per frame.
+
+    Parameters
+    ----------
+    input : str or os.PathLike
+        A particle file, a folder, a glob (``data/PartFluid_*.vtk``), a printf
+        pattern (``PartFluid_%04d.vtk``) or a ``{}`` pattern.
+    output : str or os.PathLike
+        Output folder; created when missing.
+    frames : str, optional
+        ``START:STOP[:STEP]`` on the source's frame numbers (STOP excluded).
+    settings : ConvertSettings, optional
+        Grid settings; ``None`` fields are derived from the first frame.
+    jobs : int
+        Frames converted at once (local processes, or Dask workers with
+        ``scheduler="local"``).
+    scheduler : str, optional
+        ``"local"`` for a local Dask cluster, or a Dask scheduler address
+        (``tcp://host:8786``) whose workers see the same paths.
+    overwrite : bool
+        Replace frames already written (and earlier settings).
+    keep_going : bool
+        Convert the other frames when one fails; failures are listed in the
+        summary.  Without it the first failure raises.
+    progress : callable, optional
+        Called as ``progress(result, done, total)`` after every frame.
+    bodies : bool
+        When the files hold DualSPHysics floating or moving bodies (``.bi4``),
+        also fit their rigid motion into ``bodies.json`` and write the static
+        boundary as ``boundary.obj`` (see :mod:`sph2vdb.bodies`).
+    **options
+        ConvertSettings fields, as a shortcut for ``settings``.
+
+    Returns
+    -------
+    ConvertSummary
+
+    Raises
+    ------
+    InputError, OutputError
+        For bad input (unless ``keep_going``) or an unusable output folder.
+
+    Examples
+    --------
+    >>> import sph2vdb
+    >>> summary = sph2vdb.convert("samples/dambreak_box", "out")  # doctest: +SKIP
+    >>> [f.file for f in summary.written][:1]  # doctest: +SKIP
+    ['out/fluid_0000.vdb']
+    """
+    started = time.perf_counter()
+    input, output = os.fspath(input), os.fspath(output)
+    settings = settings or ConvertSettings()
+    if options:
+        settings = ConvertSettings.from_dict({**settings.to_dict(), **options})
+    try:
+        settings.validate()
+    except ValueError as exc:
+        raise Sph2VdbError(str(exc)) from None
+    tasks = find_frames(input, frames)
+    settings, first = _resolve_from_first_readable(tasks, settings, keep_going)
+    prepare_output(output, settings, overwrite)
+    write_manifest(output, settings, [])
+
+    results: list[FrameResult] = []
+
+    def collect(result: FrameResult) -> None:
+        results.append(result)
+        for note in result.warnings:
+            warnings.warn(note, stacklevel=2)
+        if progress:
+            progress(result, len(results), len(tasks))
+        if result.error and not keep_going:
+            raise InputError(result.source, result.error.split(": ", 1)[-1])
+
+    try:
+        if scheduler:
+            _run_dask(tasks, settings, output, overwrite, scheduler, jobs, collect)
+        else:
+            _run_local(tasks, settings, output, overwrite, jobs, collect)
+    finally:
+        write_manifest(output, settings, results)
+    if bodies and _holds_bodies(first):
+        from ..bodies import bodies_from_sequence
+
+        try:
+            bodies_from_sequence(input, output, frames=frames, particles="boundary")
+        except Sph2VdbError as exc:
+            if not keep_going:
+                raise
+            warnings.warn(f"floating bodies not fitted: {exc}", stacklevel=2)
+    results.sort(key=lambda r: r.number)
+    return ConvertSummary(output, settings, results, time.perf_counter() - started)
+
+
+def _holds_bodies(frame: ParticleFrame) -> bool:
+    """True when a DualSPHysics file says its case has floating or moving particles."""
+    return (frame.meta.get("nfloating") or 0) + (frame.meta.get("nmoving") or 0) > 0
+
+
+def _resolve_from_first_readable(tasks, settings, keep_going):
+    """Settings with the sequence's defaults from its first frame, and that frame.
+
+    With ``keep_going`` the first readable frame decides.
+    """
+    last_error = None
+    for task in tasks:
+        try:
+            first = read_particles(task.path, particles=settings.particles)
+            if len(first) == 0 and settings.dp is None:
+                raise InputError(task.path, "has no particles to derive the spacing from")
+            return settings.resolved(first), first
+        except InputError as exc:
+            if not keep_going:
+                raise
+            last_error = exc
+    raise last_error or InputError("", "no frames")
+
+
+def print_summary(summary: ConvertSummary, stream=sys.stderr) -> None:
+    """Print the end-of-run summary: frames written, skipped and failed, failures listed."""
+    s = summary.settings
+    particles = sum(f.particles for f in summary.written)
+    rate = particles / summary.seconds if summary.seconds else 0.0
+    print(
+        f"{len(summary.written)} frames written, {len(summary.skipped)} skipped, "
+        f"{len(summary.failures)} failed in {summary.seconds:.1f} s "
+        f"({rate / 1e6:.2f} M particles/s) -> {summary.output}",
+        file=stream,
+    )
+    print(
+        f"dp {s.dp:g} m ({s.dp_source}), voxel {s.voxel_size:g} m, h {s.smoothing_length:g} m, "
+        f"surface {s.surface}, kernel {s.kernel}",
+        file=stream,
+    )
+    for failure in summary.failures:
+        print(f"  failed: {failure.error}", file=stream)

@@ -1,0 +1,495 @@
+"""Sparse block splatting of SPH particles: level set, fog density, velocity and attribute grids.
+
+Public API
+----------
+``splat_frame(positions, *, voxel_size, h, volumes, kernel="wendland", velocity=None,
+attributes=None, surface="zhu-bridson", half_width=3, smoothing=0, particle_radius=None,
+density=True) -> dict[str, SparseGrid]``
+    All grids of one frame from one gather pass: ``"surface"`` (level set;
+    none when ``surface=None``), ``"density"`` (fog; none when
+    ``density=False``), ``"velocity"`` (vector, when ``velocity`` is given) and
+    one float grid per entry of ``attributes``, under its own name.
+``splat_fog(positions, weights, *, voxel_size, h, kernel="wendland", name="density")
+-> SparseGrid``
+    One fog grid ``sum_j w_j W(x - x_j, h)`` (foam, spray and bubbles).
+
+Every grid lies on the world lattice where voxel ``(i, j, k)`` is at
+``(i, j, k) * voxel_size``, in 8^3 tiles (OpenVDB leaves).  Only tiles near a
+particle are stored, so time and memory follow the particles and the surface,
+never the bounding box: a stray particle far away adds a handful of tiles.
+
+What the grids hold
+-------------------
+With weights ``w_j(x) = V_j W(x - x_j, h)`` (``V_j`` the particle volume,
+``m / rho`` or ``dp^3``; support ``2 h``):
+
+- ``density``: the colour field ``c = sum_j w_j``, about 1 inside the fluid and
+  0 beyond the support (background 0);
+- ``velocity`` and attributes: Shepard averages ``sum_j w_j v_j / sum_j w_j``
+  wherever ``c > 0`` (the fluid and the band around it), 0 elsewhere;
+- ``surface``: a narrow-band signed distance in world units, negative inside,
+  with background ``half_width * voxel_size``.  Voxels at or beyond the
+  background are stored as ``+background`` (inactive) and the tiles cover the
+  whole band, so the writer's ``signedFloodFill`` makes the interior negative.
+
+The level set is built from a raw function whose zero crossing is the surface;
+:func:`sph2vdb.splat.levelset.redistance` then makes it a distance (slope 1) across
+the band without moving the crossing, and ``smoothing`` passes of
+mean-curvature flow (:func:`sph2vdb.splat.levelset.smooth`) can soften particle-scale
+bumps.  Each method is calibrated so that a flat face of a cubic particle
+lattice lands half a spacing beyond its outermost centres (the boundary of the
+continuum the particles sample; ``dp`` is the cube root of the mean volume):
+
+``"zhu-bridson"`` (default)
+    ``phi = |x - xbar| - rbar`` with ``xbar`` the kernel-averaged position
+    (Zhu & Bridson 2005).  In the bulk ``xbar`` tends to ``x``, so ``phi`` tends
+    to ``-rbar``: negative, though no distance until redistanced.  ``rbar`` is
+    the mean ``|x - xbar|`` on the continuum boundary of a semi-infinite
+    lattice (:func:`flat_face_calibration`; 0.514 dp for Wendland C2 at
+    h = dp, 0.525 dp for the cubic spline).  Where particles clump (solver
+    output pairs them up), ``xbar`` can stray from ``x`` in the gaps although
+    the colour field is full: where ``phi > 0`` but ``c > 1/2`` the
+    colour field's estimate ``(1/2 - c) / slope`` (:func:`face_slope`, negative
+    there) is used instead, which removed 80-98 % of the bubbles inside the
+    DualSPHysics dam break.  Isolated particles stay visible as droplets of
+    radius ``rbar``.
+``"colour-field"``
+    The ``c = 1/2`` iso-surface, which is the continuum boundary by symmetry.
+    Needs correct volumes; isolated particles (``c < 1/2``) vanish.
+``"spheres"``
+    Union of spheres of radius ``particle_radius`` (default ``dp``, which
+    leaves no voids between lattice neighbours), moved inwards by the mean
+    height of that union above a flat lattice face (0.411 dp for radius dp) as
+    an OpenVDB user would with an offset filter.  Bumpy at the particle scale.
+
+Measured on the project's tests (voxel = dp/2, h = dp): flat faces within
+0.03 voxel (0.2 for spheres), a lattice-filled sphere within 0.15 voxel on
+average; the three methods cost about the same.  On real solver output whose
+particles clump, h = dp leaves small bubbles inside the fluid with every
+method; h = 1.25 dp removes them at about 1.9 times the cost.
+
+How it runs
+-----------
+:mod:`sph2vdb.splat.binning` sorts the particles into tiles and lists the tiles a
+frame needs; :func:`sph2vdb.splat.gather.gather` computes every grid's voxels in one
+pass; :mod:`sph2vdb.splat.calibration` holds the constants that put a flat lattice
+face where it belongs; :mod:`sph2vdb.splat.levelset` redistances and smooths.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from . import levelset
+from .binning import layout, reach_of, take_rows
+from .calibration import centre_value, face_slope, flat_face_calibration
+from .gather import COLOUR_FIELD, NO_SURFACE, SPHERES, ZHU_BRIDSON, gather
+from .grids import FOG_VOLUME, LEVEL_SET, TILE, UNKNOWN, SparseGrid
+from .kernels import SUPPORT, kernel_id
+
+SURFACES = {"spheres": SPHERES, "zhu-bridson": ZHU_BRIDSON, "colour-field": COLOUR_FIELD}
+
+
+def _as_positions(positions):
+    positions = np.ascontiguousarray(positions, dtype=np.float32).reshape(-1, 3)
+    if not np.isfinite(positions).all():
+        raise ValueError("positions hold NaN or infinite values; drop those particles first")
+    return positions
+
+
+def _per_particle(values, n, name):
+    """A scalar as a 1-element float32 array, or an (N,) array checked and made float32."""
+    arr = np.asarray(values, dtype=np.float32)
+    if arr.ndim == 0:
+        return arr.reshape(1)
+    arr = np.ascontiguousarray(arr.reshape(-1))
+    if len(arr) != n:
+        raise ValueError(f"{name} has {len(arr)} values for {n} particles")
+    return arr
+
+
+def _check_common(voxel_size, h):
+    if not voxel_size > 0:
+        raise ValueError("voxel_size must be positive")
+    if not h > 0:
+        raise ValueError("h must be positive")
+
+
+def splat_fog(
+    positions: np.ndarray,
+    weights,
+    *,
+    voxel_size: float,
+    h: float,
+    kernel: str = "wendland",
+    name: str = "density",
+) -> SparseGrid:
+    """Splat particles into one fog grid ``f(x) = sum_j w_j W(x - x_j, h)``.
+
+    Parameters
+    ----------
+    positions : ndarray, shape (N, 3)
+        Particle centres (world units).
+    weights : float or ndarray, shape (N,)
+        Per-particle weights; volumes (``m / rho``) give a colour field that is
+        about 1 inside a fluid.  ``W`` is in 1 / length^3, so the result has the
+        units of ``weights`` / length^3.
+    voxel_size : float
+        Voxel edge (world units).
+    h : float
+        Smoothing length; the support is ``2 h``.
+    kernel : {"wendland", "cubic"}
+        SPH kernel.
+    name : str
+        Grid name.
+
+    Returns
+    -------
+    SparseGrid
+        Fog volume, background 0; only tiles with a non-zero voxel are stored.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> grid = splat_fog(np.zeros((1, 3)), 1e-6, voxel_size=0.01, h=0.02, name="foam")
+    >>> grid.name, grid.grid_class, len(grid) > 0
+    ('foam', 'fog_volume', True)
+    """
+    grids = _splat(
+        _as_positions(positions),
+        weights,
+        voxel_size=voxel_size,
+        h=h,
+        kernel=kernel,
+        velocity=None,
+        attributes=None,
+        surface=None,
+        half_width=0,
+        smoothing=0,
+        particle_radius=None,
+        density=True,
+    )
+    fog = grids["density"]
+    fog.name = name
+    return fog
+
+
+def splat_frame(
+    positions: np.ndarray,
+    *,
+    voxel_size: float,
+    h: float,
+    volumes,
+    kernel: str = "wendland",
+    velocity: np.ndarray | None = None,
+    attributes: dict[str, np.ndarray] | None = None,
+    surface: str | None = "zhu-bridson",
+    half_width: int = 3,
+    smoothing: int = 0,
+    particle_radius: float | None = None,
+    density: bool = True,
+    velocity_voxel_size: float | None = None,
+) -> dict[str, SparseGrid]:
+    """Splat one particle frame into surface, density, velocity and attribute grids.
+
+    Parameters
+    ----------
+    positions : ndarray, shape (N, 3)
+        Finite particle centres (world units).
+    voxel_size : float
+        Voxel edge; half the particle spacing ``dp`` resolves the surface well.
+    h : float
+        Splatting smoothing length (support ``2 h``).  This is a rendering
+        choice, not the solver's ``h``: ``h = dp`` keeps the density ripple of a
+        particle lattice under 4 % (Wendland) and the footprint at 4 voxels when
+        ``voxel_size = dp / 2``; 1.25 dp smooths the clumps of real solver
+        output (no bubbles inside the fluid).  Cost grows as ``(h / voxel_size)^3``.
+    volumes : float or ndarray, shape (N,)
+        Particle volumes ``m / rho`` (or ``dp^3`` when mass or density are
+        missing).
+    kernel : {"wendland", "cubic"}
+        SPH kernel; both have support ``2 h``.
+    velocity : ndarray, shape (N, 3), optional
+        Particle velocities; gives a ``velocity`` grid (Shepard average).
+    attributes : dict of str to ndarray, optional
+        Named per-particle scalars (``Press`` ...), each giving a float grid of
+        its Shepard average under the same name.
+    surface : {"zhu-bridson", "colour-field", "spheres"} or None
+        Level-set method (see the module docstring); None skips the surface.
+    half_width : int
+        Narrow-band half width in voxels; the level set's background is
+        ``half_width * voxel_size``.
+    smoothing : int
+        Passes of mean-curvature smoothing of the level set.
+    particle_radius : float, optional
+        ``"spheres"``: the sphere radius (default ``dp``; it must be below
+        ``2 h``).  ``"zhu-bridson"``: the radius ``rbar`` (default from
+        :func:`flat_face_calibration`).  Ignored by ``"colour-field"``.
+    density : bool
+        Also return the ``density`` fog grid.
+    velocity_voxel_size : float, optional
+        Voxel edge of the ``velocity`` grid (default ``voxel_size``), on its own
+        world-anchored lattice: voxel ``(i, j, k)`` at ``(i, j, k) *
+        velocity_voxel_size``.  At 2, 4 or 8 times ``voxel_size`` it is the
+        Shepard average at every 2nd (4th, 8th) voxel of the gather, at almost
+        no cost (a coarse velocity grid is 8 times smaller to store and
+        write); other sizes take a gather of their own.
+
+    Returns
+    -------
+    dict of str to SparseGrid
+        ``"surface"``, ``"density"``, ``"velocity"`` and attribute grids, as asked.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> g = np.arange(10) * 0.01
+    >>> pos = np.stack(np.meshgrid(g, g, g), -1).reshape(-1, 3)
+    >>> grids = splat_frame(pos, voxel_size=0.005, h=0.01, volumes=1e-6,
+    ...                     velocity=np.zeros_like(pos))
+    >>> sorted(grids)
+    ['density', 'surface', 'velocity']
+    """
+    return _splat(
+        _as_positions(positions),
+        volumes,
+        voxel_size=voxel_size,
+        h=h,
+        kernel=kernel,
+        velocity=velocity,
+        attributes=attributes,
+        surface=surface,
+        half_width=half_width,
+        smoothing=smoothing,
+        particle_radius=particle_radius,
+        density=density,
+        velocity_voxel_size=velocity_voxel_size,
+    )
+
+
+def _splat(
+    positions,
+    volumes,
+    *,
+    voxel_size,
+    h,
+    kernel,
+    velocity,
+    attributes,
+    surface,
+    half_width,
+    smoothing,
+    particle_radius,
+    density,
+    velocity_voxel_size=None,
+):
+    _check_common(voxel_size, h)
+    n = len(positions)
+    kind = kernel_id(kernel)
+    if surface is not None and surface not in SURFACES:
+        raise ValueError(f"unknown surface method {surface!r}; choose one of {sorted(SURFACES)}")
+    method = NO_SURFACE if surface is None else SURFACES[surface]
+    if method != NO_SURFACE and half_width < 1:
+        raise ValueError("half_width must be at least 1 voxel")
+    vol = _per_particle(volumes, n, "volumes")
+    if (vol <= 0).any() or not np.isfinite(vol).all():
+        raise ValueError("volumes must be positive and finite")
+    attributes = dict(attributes or {})
+    h_vox = h / voxel_size
+    support = SUPPORT * h_vox
+    spacing = float(np.cbrt(vol.mean(dtype=np.float64))) / voxel_size if n else 1.0
+
+    # raw radius and how far the band reaches beyond the particles, in voxels
+    shift = 0.0
+    if method == ZHU_BRIDSON:
+        if particle_radius:
+            radius = particle_radius / voxel_size
+        else:
+            radius = flat_face_calibration(kernel, round(h_vox / spacing, 6))[0] * spacing
+        reach = max(radius, 0.5 * spacing) + half_width
+    elif method == SPHERES:
+        radius = particle_radius / voxel_size if particle_radius else spacing
+        if radius >= support:
+            raise ValueError("particle_radius must be below the kernel support 2 h")
+        shift = flat_face_calibration(kernel, 1.0, round(radius / spacing, 6))[1] * spacing
+        reach = radius + half_width
+    else:
+        radius = 0.0
+        reach = 0.5 * spacing + half_width
+    pad = max(support, reach + 1.0)
+    cap = float(half_width) + max(shift, 0.0)
+
+    velocity = None if velocity is None else np.asarray(velocity, np.float32).reshape(n, 3)
+    stride, velocity_voxel = _velocity_lattice(voxel_size, velocity_voxel_size)
+    if n == 0:
+        with_velocity = velocity is not None
+        return _empty(
+            voxel_size, method, half_width, with_velocity, attributes, density, velocity_voxel
+        )
+    apart = None
+    if velocity is not None and stride == 0:  # not a lattice of this gather: a gather of its own
+        apart = _splat(
+            positions,
+            volumes,
+            voxel_size=velocity_voxel,
+            h=h,
+            kernel=kernel,
+            velocity=velocity,
+            attributes=None,
+            surface=None,
+            half_width=0,
+            smoothing=0,
+            particle_radius=None,
+            density=False,
+        )["velocity"]
+        velocity = None
+        stride = 1
+
+    order, u, ranges, coords, table, ring, n_near = layout(positions, voxel_size, pad, support)
+    t = len(coords)
+    _, first, last = reach_of(support)
+    # per-particle inputs in the sorted order, so that tiles read them in runs, not at random
+    names = list(attributes)
+    attrs = np.empty((n, len(names)), np.float32)
+    for a, key in enumerate(names):
+        values = _per_particle(attributes[key], n, key)
+        attrs[:, a] = values[order] if len(values) > 1 else values
+    vel_in = np.zeros((0, 3), np.float32) if velocity is None else take_rows(velocity, order)
+    if len(vol) > 1:
+        vol = vol[order]
+    # the kernel's normalisation over the voxel volume (both shapes are 1 at q = 0)
+    norm = centre_value(kind, h_vox) / voxel_size**3
+    # fog arrays hold the kernel-reached tiles only; the level set holds them all
+    dens = np.empty((n_near, TILE, TILE, TILE), np.float32)
+    phi = np.empty((t if method >= 0 else 0, TILE, TILE, TILE), np.float32)
+    side = TILE // stride
+    vel_out = np.empty((n_near if velocity is not None else 0, side, side, side, 3), np.float32)
+    attr_out = np.empty((len(names), n_near, TILE, TILE, TILE), np.float32)
+    # chunks handed out as threads come free: a thread slowed by other work holds up less
+    with numba.parallel_chunksize(1):
+        gather(
+            coords,
+            table,
+            ranges,
+            ring,
+            first,
+            last,
+            u,
+            vol,
+            norm,
+            vel_in,
+            stride,
+            attrs,
+            h_vox,
+            kind,
+            method,
+            radius,
+            face_slope(kernel, h_vox),
+            cap,
+            dens,
+            phi,
+            vel_out,
+            attr_out,
+        )
+    del u, order, attrs, vel_in
+
+    origins = coords * TILE
+    grids = {}
+    if method >= 0:
+        table = levelset.neighbour_table(coords)
+        tiles, phi, table = levelset.band_domain(phi, table, cap)  # drops the full raw array
+        grids["surface"] = _surface(
+            phi, table, origins[tiles], voxel_size, half_width, cap, shift, smoothing
+        )
+    del phi
+    near = origins[:n_near]  # the leading tiles are those a kernel reaches
+    if density:
+        grids["density"] = SparseGrid("density", voxel_size, near, dens, 0.0, FOG_VOLUME)
+    if velocity is not None:
+        vel_origins = near
+        if stride > 1:
+            vel_origins, vel_out = _coarse_tiles(near, vel_out, stride)
+        grids["velocity"] = SparseGrid(
+            "velocity", velocity_voxel, vel_origins, vel_out, 0.0, UNKNOWN
+        )
+    elif apart is not None:
+        grids["velocity"] = apart
+    for a, key in enumerate(names):
+        grids[key] = SparseGrid(key, voxel_size, near, attr_out[a])
+    return grids
+
+
+def _velocity_lattice(voxel_size, velocity_voxel_size):
+    """``(stride, voxel)`` of the velocity lattice.
+
+    ``stride`` is 1, 2, 4 or 8 when the velocity voxel is that many gather
+    voxels (within 1e-6), and 0 when it needs a gather of its own.
+    """
+    if velocity_voxel_size is None:
+        return 1, voxel_size
+    if not velocity_voxel_size > 0:
+        raise ValueError("velocity_voxel_size must be positive")
+    ratio = velocity_voxel_size / voxel_size
+    stride = int(round(ratio))
+    if stride in (1, 2, 4, 8) and abs(ratio - stride) < 1e-6 * stride:
+        return stride, voxel_size * stride
+    return 0, float(velocity_voxel_size)
+
+
+def _coarse_tiles(origins, blocks, stride):
+    """Tiles of the coarse lattice from the ``(8 / stride)^3`` blocks of the fine tiles.
+
+    ``origins`` are the fine tiles' index origins; each fine tile's block holds
+    the coarse voxels ``origin / stride + (0 .. 8 / stride - 1)``, so ``stride^3``
+    fine tiles make one coarse tile.  Voxels no block covers are 0 (background).
+    """
+    side = TILE // stride
+    start = origins // stride  # coarse index of each block's first voxel
+    tile = (start // TILE) * TILE
+    keys, which = np.unique(levelset.tile_keys(tile // TILE), return_inverse=True)
+    slot = (start - tile) // side  # the block's place in its coarse tile, 0 .. stride - 1
+    values = np.zeros((len(keys), stride, side, stride, side, stride, side, 3), np.float32)
+    values[which.reshape(-1), slot[:, 0], :, slot[:, 1], :, slot[:, 2]] = blocks
+    coarse = levelset.decode_keys(keys) * TILE
+    return coarse, values.reshape(len(keys), TILE, TILE, TILE, 3)
+
+
+def _surface(phi0, table, origins, voxel_size, half_width, cap, shift, smoothing):
+    """Redistance the raw level set of the band's tiles, keep those holding band voxels.
+
+    ``phi0`` and ``table`` come from :func:`sph2vdb.splat.levelset.band_domain`; values
+    are returned in world units with everything beyond the band at the background.
+    """
+    phi = levelset.solve(phi0, table, cap)
+    del phi0
+    if smoothing:
+        phi = levelset.smooth(phi, table, cap, smoothing)
+    if shift:
+        phi += np.float32(shift)
+    band = np.abs(phi) < half_width
+    keep = band.any(axis=(1, 2, 3))
+    phi = phi[keep]
+    phi *= np.float32(voxel_size)
+    background = half_width * voxel_size
+    phi[~band[keep]] = background  # beyond the band: exactly the background, so inactive
+    return SparseGrid("surface", voxel_size, origins[keep], phi, background, LEVEL_SET, 0.0)
+
+
+def _empty(voxel_size, method, half_width, with_velocity, attributes, density, velocity_voxel):
+    """Grids of an empty frame: the same names, no tiles."""
+    origins = np.zeros((0, 3), np.int64)
+    scalar = np.zeros((0, TILE, TILE, TILE), np.float32)
+    grids = {}
+    if method >= 0:
+        background = half_width * voxel_size
+        grids["surface"] = SparseGrid("surface", voxel_size, origins, scalar, background, LEVEL_SET)
+    if density:
+        fog = scalar.copy()
+        grids["density"] = SparseGrid("density", voxel_size, origins, fog, 0.0, FOG_VOLUME)
+    if with_velocity:
+        vector = np.zeros((0, TILE, TILE, TILE, 3), np.float32)
+        grids["velocity"] = SparseGrid("velocity", velocity_voxel, origins, vector)
+    for key in attributes:
+        grids[key] = SparseGrid(key, voxel_size, origins, scalar.copy())
+    return grids
