@@ -23,7 +23,6 @@ inside Blender's own Python.
 
 from __future__ import annotations
 
-import json
 import os
 
 import bpy
@@ -32,11 +31,9 @@ from bpy.props import EnumProperty, StringProperty
 from mathutils import Matrix, Vector
 
 from .nodes import _math  # the add-on's one Math-node helper
+from .output_layout import BODIES_FILE, BOUNDARY_FILE, InputError, number_of
+from .output_layout import read_bodies as read_bodies_file
 
-BODIES_FILE = "bodies.json"
-BOUNDARY_FILE = "boundary.obj"
-FORMAT = "sph2vdb-bodies"
-FORMAT_VERSION = 1
 KEY_GROUP = "sph2vdb body"
 _INTERPOLATION = {"CONSTANT": 0, "LINEAR": 1, "BEZIER": 2}
 
@@ -59,21 +56,12 @@ def read_bodies(path: str) -> dict:
     ValueError
         When the file is missing or is not a bodies file this add-on can read.
     """
-    path = bpy.path.abspath(path)
-    if os.path.isdir(path):
-        path = os.path.join(path, BODIES_FILE)
     try:
-        with open(path, encoding="utf-8") as stream:
-            document = json.load(stream)
-    except FileNotFoundError:
-        raise ValueError(f"{path}: no such file") from None
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"{path}: cannot be read ({exc})") from None
-    if document.get("format") != FORMAT or document.get("version", 0) > FORMAT_VERSION:
-        raise ValueError(f"{path}: not a {FORMAT} file of version <= {FORMAT_VERSION}")
+        document = read_bodies_file(bpy.path.abspath(path))
+    except InputError as exc:
+        raise ValueError(str(exc)) from None
     if not document.get("bodies"):
-        raise ValueError(f"{path}: lists no bodies")
-    document["path"] = path
+        raise ValueError(f"{document['path']}: lists no bodies")
     return document
 
 
@@ -105,8 +93,9 @@ def body_matrices(body: dict) -> list[Matrix]:
 def _fluid_volume(scene):
     """The importer's fluid Volume sequence, whose timing the bodies must follow, if any."""
     for obj in scene.objects:
-        if obj.type == "VOLUME" and obj.data.is_sequence and "fluid_" in obj.data.filepath:
-            return obj
+        if obj.type == "VOLUME" and obj.data.is_sequence:
+            if number_of(os.path.basename(obj.data.filepath)) is not None:
+                return obj
     return None
 
 
@@ -553,7 +542,7 @@ def _body_items(self, context):
             for b in document["bodies"]
         ]
     except ValueError:
-        items = [("NONE", "(no bodies.json)", "")]
+        items = [("NONE", f"(no {BODIES_FILE})", "")]
     _ENUM_CACHE[:] = items
     return _ENUM_CACHE
 
@@ -565,7 +554,7 @@ class SPH2VDB_OT_bind_body(bpy.types.Operator):
     bl_label = "Bind Body to Object"
     bl_options = {"REGISTER", "UNDO"}
 
-    filepath: StringProperty(name="bodies.json", subtype="FILE_PATH", default="//bodies.json")
+    filepath: StringProperty(name=BODIES_FILE, subtype="FILE_PATH", default="//" + BODIES_FILE)
     body: EnumProperty(name="Body", items=_body_items)
     target: StringProperty(name="Object", description="Object to move (default: the active one)")
     interpolation: EnumProperty(
@@ -608,7 +597,7 @@ class SPH2VDB_OT_add_body_proxies(bpy.types.Operator):
     bl_label = "Add Body Proxies"
     bl_options = {"REGISTER", "UNDO"}
 
-    filepath: StringProperty(name="bodies.json", subtype="FILE_PATH", default="//bodies.json")
+    filepath: StringProperty(name=BODIES_FILE, subtype="FILE_PATH", default="//" + BODIES_FILE)
 
     def execute(self, context):
         try:

@@ -5,7 +5,9 @@
 
 Writes ``dist/sph2vdb-VERSION.zip`` with ``blender_manifest.toml`` and the add-on's Python
 files at the top level, as Blender's "Install from Disk" expects.  Pure Python: no compiled
-modules are packed, so one zip works on every platform.
+modules are packed, so one zip works on every platform.  The output folder's contract,
+``sph2vdb/output_layout.py``, is copied in as ``_output_layout.py`` (see
+``blender_addon/output_layout.py``), so the installed add-on needs no sph2vdb.
 """
 
 from __future__ import annotations
@@ -17,10 +19,11 @@ import zipfile
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
+CONTRACT = HERE.parent / "sph2vdb" / "output_layout.py"  # packed as _output_layout.py
 REQUIRED = ("schema_version", "id", "version", "name", "tagline", "maintainer", "type",
             "blender_version_min", "license")
 # Never packed: build helpers, caches and compiled files.
-EXCLUDED_NAMES = {"build.py"}
+EXCLUDED_NAMES = {"build.py", "_output_layout.py"}
 EXCLUDED_SUFFIXES = {".pyc", ".pyo", ".so", ".pyd", ".dll", ".dylib"}
 
 
@@ -56,6 +59,7 @@ def build(output: Path, folder: Path = HERE) -> Path:
     with zipfile.ZipFile(target, "w", compression=zipfile.ZIP_DEFLATED) as archive:
         for rel in package_files(folder):
             archive.write(folder / rel, rel.as_posix())
+        archive.write(CONTRACT, "_output_layout.py")
     return target
 
 

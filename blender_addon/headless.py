@@ -3,21 +3,20 @@
 ``sph2vdb render`` and ``sph2vdb export-usd`` start ``python -m
 blender_addon.render_setup JOB.json`` (or ``export_scene``); this module holds
 what both entry points share. Messages to the parent are single lines tagged
-as :mod:`sph2vdb.blender.job` expects; the tags are repeated here so the child
-does not import the converter package.
+as :mod:`sph2vdb.blender.job` expects; the tags come from the output folder's
+contract (:mod:`blender_addon.output_layout`), so the child does not import the
+converter package.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import traceback
 from collections.abc import Callable
 
-PROGRESS_TAG = "[sph2vdb] "
-ERROR_TAG = "[sph2vdb-error] "
-JOB_VERSION = 1
+from .output_layout import ERROR_TAG, PROGRESS_TAG, InputError, read_job
+
 REQUIRED_GRID = "surface"
 
 
@@ -40,13 +39,9 @@ def report_error(text: str) -> None:
 def load_job(path: str) -> dict:
     """Read and version-check a JSON job file."""
     try:
-        with open(path, encoding="utf-8") as fh:
-            job = json.load(fh)
-    except (OSError, ValueError) as exc:
-        raise JobError(f"{path}: cannot read job ({exc})") from None
-    if job.get("version") != JOB_VERSION:
-        raise JobError(f"{path}: job version {job.get('version')!r}, expected {JOB_VERSION}")
-    return job
+        return read_job(path)
+    except InputError as exc:
+        raise JobError(str(exc)) from None
 
 
 def openvdb_module():

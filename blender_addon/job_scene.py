@@ -10,15 +10,13 @@ one that is rendered.
 from __future__ import annotations
 
 import os
-import re
 import warnings
 from dataclasses import dataclass, field
 
 import bpy
 
 from .headless import JobError, progress
-
-_FLUID_FILE = re.compile(r"fluid_(\d+)\.vdb$")
+from .output_layout import DEFAULT_NAME, frame_file, number_of
 
 
 @dataclass
@@ -50,7 +48,8 @@ def fluid_volumes() -> list[bpy.types.Object]:
         if obj.type != "VOLUME":
             continue
         tagged = obj.get("sph2vdb_role") == "VOLUME"
-        if tagged or _FLUID_FILE.search(bpy.path.abspath(obj.data.filepath)):
+        name = os.path.basename(bpy.path.abspath(obj.data.filepath))
+        if tagged or number_of(name) is not None:
             found.append(obj)
     return found
 
@@ -75,9 +74,9 @@ def swap_sequence(job: dict) -> PreparedScene:
         raise JobError(f"{blend}: cannot open ({exc})") from None
     volumes = fluid_volumes()
     if not volumes:
-        raise JobError(f"{blend}: no Volume object reading fluid_NNNN.vdb files to swap")
+        raise JobError(f"{blend}: no Volume object reading {DEFAULT_NAME}_NNNN.vdb files to swap")
     first, last = sequence_span(job)
-    first_file = job.get("first_file") or os.path.join(job["vdb_dir"], f"fluid_{first:04d}.vdb")
+    first_file = job.get("first_file") or os.path.join(job["vdb_dir"], frame_file(first))
     for obj in volumes:
         vol = obj.data
         vol.filepath = first_file
@@ -159,7 +158,8 @@ def add_bodies(folder: str, collection) -> list:
         made = bodies.add_body_proxies(path, collection=collection)
     except (ValueError, KeyError) as exc:
         raise JobError(f"{path}: {exc}") from None
-    progress(f"{len(made)} floating bod{'y' if len(made) == 1 else 'ies'} from bodies.json")
+    kind = "body" if len(made) == 1 else "bodies"
+    progress(f"{len(made)} floating {kind} from {bodies.BODIES_FILE}")
     return made
 
 

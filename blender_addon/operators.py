@@ -16,9 +16,8 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, St
 from bpy_extras.io_utils import ImportHelper
 
 from . import foam_points, importer, jobs, materials, nodes, properties
+from .output_layout import PARTICLE_SUFFIXES
 from .sequence import SimulationImportError, read_manifest
-
-PARTICLE_SUFFIXES = jobs.PARTICLE_SUFFIXES
 
 #: The one background job of this Blender session (one at a time keeps the UI simple).
 _active: dict = {"job": None, "cancel": False}

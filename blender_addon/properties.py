@@ -20,6 +20,7 @@ from bpy.props import (
 )
 
 from . import materials
+from .output_layout import FOAM_DEFAULTS as _D
 
 ROLES = [
     ("NONE", "None", "Not part of an imported simulation"),
@@ -89,32 +90,34 @@ class SPH2VDB_FoamSettings(bpy.types.PropertyGroup):
     auto_thresholds: BoolProperty(
         name="Automatic Thresholds", default=True,
         description="Scale each potential's range to the sequence's own values (scale-free)")
-    trapped_air_min: FloatProperty(name="Trapped Air Min", default=5.0, min=0.0)
-    trapped_air_max: FloatProperty(name="Trapped Air Max", default=20.0, min=0.0)
-    wave_crest_min: FloatProperty(name="Wave Crest Min", default=2.0, min=0.0)
-    wave_crest_max: FloatProperty(name="Wave Crest Max", default=8.0, min=0.0)
-    kinetic_min: FloatProperty(name="Kinetic Energy Min", default=5.0, min=0.0,
+    trapped_air_min: FloatProperty(name="Trapped Air Min", default=_D["trapped_air"][0], min=0.0)
+    trapped_air_max: FloatProperty(name="Trapped Air Max", default=_D["trapped_air"][1], min=0.0)
+    wave_crest_min: FloatProperty(name="Wave Crest Min", default=_D["wave_crest"][0], min=0.0)
+    wave_crest_max: FloatProperty(name="Wave Crest Max", default=_D["wave_crest"][1], min=0.0)
+    kinetic_min: FloatProperty(name="Kinetic Energy Min", default=_D["kinetic"][0], min=0.0,
                                description="In J/kg (|v|^2 / 2)")
-    kinetic_max: FloatProperty(name="Kinetic Energy Max", default=50.0, min=0.0)
-    k_ta: FloatProperty(name="Trapped Air Rate", default=40.0, min=0.0,
+    kinetic_max: FloatProperty(name="Kinetic Energy Max", default=_D["kinetic"][1], min=0.0)
+    k_ta: FloatProperty(name="Trapped Air Rate", default=_D["k_ta"], min=0.0,
                         description="Particles per fluid particle per second at full trapped air")
-    k_wc: FloatProperty(name="Wave Crest Rate", default=40.0, min=0.0,
+    k_wc: FloatProperty(name="Wave Crest Rate", default=_D["k_wc"], min=0.0,
                         description="Particles per fluid particle per second at a full crest")
-    lifetime_min: FloatProperty(name="Lifetime Min", default=1.0, min=0.0, unit="TIME_ABSOLUTE",
+    lifetime_min: FloatProperty(name="Lifetime Min", default=_D["lifetime_min"], min=0.0,
+                                unit="TIME_ABSOLUTE",
                                 description="Foam lifetime from the weakest sources, seconds")
-    lifetime_max: FloatProperty(name="Lifetime Max", default=4.0, min=0.0, unit="TIME_ABSOLUTE",
+    lifetime_max: FloatProperty(name="Lifetime Max", default=_D["lifetime_max"], min=0.0,
+                                unit="TIME_ABSOLUTE",
                                 description="Foam lifetime from the strongest sources, seconds")
-    k_b: FloatProperty(name="Buoyancy", default=0.8, min=0.0,
+    k_b: FloatProperty(name="Buoyancy", default=_D["k_b"], min=0.0,
                        description="Bubble buoyancy as a fraction of gravity")
-    k_d: FloatProperty(name="Drag", default=10.0, min=0.0,
+    k_d: FloatProperty(name="Drag", default=_D["k_d"], min=0.0,
                        description="Bubble drag rate toward the fluid velocity, 1/s")
-    spray_max: IntProperty(name="Spray Below", default=6, min=0,
+    spray_max: IntProperty(name="Spray Below", default=_D["spray_max"], min=0,
                            description="Fewer fluid neighbours than this: spray")
-    bubble_min: IntProperty(name="Bubbles Above", default=20, min=0,
+    bubble_min: IntProperty(name="Bubbles Above", default=_D["bubble_min"], min=0,
                             description="More fluid neighbours than this: bubbles")
     radius: FloatProperty(name="Radius", default=0.0, min=0.0, unit="LENGTH", precision=4,
                           description="Mean diffuse particle radius; 0: a fifth of dp")
-    seed: IntProperty(name="Seed", default=0, min=0)
+    seed: IntProperty(name="Seed", default=_D["seed"], min=0)
 
 
 class SPH2VDB_ObjectSettings(bpy.types.PropertyGroup):

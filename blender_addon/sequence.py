@@ -10,12 +10,22 @@ the previous file in a side folder, so each missing frame holds the last one bef
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from .output_layout import (
+    DEFAULT_NAME,
+    DIFFUSE_NAME,
+    MERGED_NAME,
+    InputError,
+    manifest_setting,
+    manifest_times,
+    numbered_files,
+)
+from .output_layout import read_manifest as layout_manifest
 
 
 class SimulationImportError(ValueError):
@@ -79,27 +89,16 @@ class FluidSequence:
 
 def diffuse_files(folder: Path, merged: bool = False) -> dict[int, Path]:
     """``diffuse_NNNN.ply`` (or ``diffuse_merged_NNNN.ply``) files of ``folder`` by number."""
-    pattern = re.compile(r"^diffuse_merged_(\d+)\.ply$" if merged else r"^diffuse_(\d+)\.ply$")
-    found = {}
-    for entry in os.scandir(folder):
-        match = pattern.match(entry.name)
-        if match:
-            found[int(match.group(1))] = Path(entry.path)
-    return found
+    name = MERGED_NAME if merged else DIFFUSE_NAME
+    return {n: Path(p) for n, p in numbered_files(folder, name, ".ply").items()}
 
 
 def read_manifest(folder: Path) -> dict:
     """The folder's ``manifest.json`` as a dict ({} if there is none)."""
-    path = folder / "manifest.json"
-    if not path.is_file():
-        return {}
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise SimulationImportError(f"cannot read {path}: {exc}") from None
-    if not isinstance(doc, dict):
-        raise SimulationImportError(f"{path} is not a JSON object")
-    return doc
+        return layout_manifest(folder) or {}
+    except InputError as exc:
+        raise SimulationImportError(str(exc)) from None
 
 
 def scan(path) -> FluidSequence:
@@ -121,22 +120,18 @@ def scan(path) -> FluidSequence:
             by_prefix.setdefault(match["prefix"], {})[int(match["digits"])] = Path(entry.path)
     if not by_prefix:
         raise SimulationImportError(f"no numbered .vdb files in {folder}")
-    # The converter's own prefix wins; otherwise the prefix of a chosen file, else the largest.
+    converter_name = manifest_setting(manifest, "name") or DEFAULT_NAME
+    # A chosen file's prefix, else the converter's (its --name, from the manifest), else the
+    # prefix with the most files.
     if path.is_file() and _NUMBERED.match(path.name):
         prefix = _NUMBERED.match(path.name)["prefix"]
-    elif "fluid_" in by_prefix:
-        prefix = "fluid_"
+    elif f"{converter_name}_" in by_prefix:
+        prefix = f"{converter_name}_"
     else:
         prefix = max(by_prefix, key=lambda p: len(by_prefix[p]))
     files = by_prefix[prefix]
 
-    times = {}
-    for entry in manifest.get("frames", []) or []:
-        try:
-            times[int(entry["number"])] = float(entry["time"])
-        except (KeyError, TypeError, ValueError):
-            continue
-    return FluidSequence(folder, prefix, files, manifest, times)
+    return FluidSequence(folder, prefix, files, manifest, manifest_times(manifest))
 
 
 def bpy_abspath(path: str) -> str:

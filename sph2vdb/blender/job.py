@@ -24,10 +24,8 @@ import tempfile
 from collections.abc import Callable
 
 from ..errors import Sph2VdbError
+from ..output_layout import ERROR_TAG, JOB_VERSION, PARTIAL_PREFIX, PROGRESS_TAG
 
-PROGRESS_TAG = "[sph2vdb] "
-ERROR_TAG = "[sph2vdb-error] "
-JOB_VERSION = 1
 _TAIL_LINES = 12  # how much of Blender's own output explains a crash
 
 
@@ -138,9 +136,6 @@ def run_job(
         detail = " | ".join(line for line in tail if line.strip())
         how = f"exited with status {status}" if status > 0 else _signal_name(-status)
         raise ChildError(f"Blender child process {how}: {detail}", shell_status)
-
-
-PARTIAL_PREFIX = ".partial-"  # the child's temporary names, renamed when complete
 
 
 def _partials(folder: str) -> set[str]:

@@ -34,13 +34,17 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, OutputError
+from ..errors import InputError
 from ..frame import ParticleFrame
-
-BODIES_FILE = "bodies.json"
-BOUNDARY_FILE = "boundary.obj"
-FORMAT = "sph2vdb-bodies"
-FORMAT_VERSION = 1
+from ..output_layout import (
+    BODIES_FILE,
+    BODIES_FORMAT,
+    BODIES_VERSION,
+    BOUNDARY_FILE,
+    frame_time,
+    read_bodies,
+    write_text,
+)
 
 # DualSPHysics' particle type codes, as PartVTK and the bi4 reader write them in ``Type``.
 TYPE_FIXED, TYPE_MOVING, TYPE_FLOATING = 0, 1, 2
@@ -357,20 +361,6 @@ def fit_bodies(
 # --------------------------------------------------------------------------- bodies.json
 
 
-def _atomic_write_text(path: str, text: str) -> None:
-    """Write a file through a temporary name in the same folder, so readers never see half of it."""
-    folder = os.path.dirname(os.path.abspath(path))
-    try:
-        os.makedirs(folder, exist_ok=True)
-        # A plain open (not mkstemp) so the file gets the user's usual permissions.
-        tmp = os.path.join(folder, f".{os.path.basename(path)}.{os.getpid()}.tmp")
-        with open(tmp, "w", encoding="utf-8") as stream:
-            stream.write(text)
-        os.replace(tmp, path)
-    except OSError as exc:
-        raise OutputError(path, f"cannot be written ({exc.strerror or exc})") from exc
-
-
 def _finite_or_none(value: float):
     return None if value is None or not math.isfinite(value) else float(value)
 
@@ -423,15 +413,15 @@ def write_bodies_json(
     str
         The path written.
     """
-    from .. import __version__
+    from ..version import CREATOR
 
     path = os.fspath(path)
     if os.path.isdir(path):
         path = os.path.join(path, BODIES_FILE)
     document = {
-        "format": FORMAT,
-        "version": FORMAT_VERSION,
-        "creator": f"sph2vdb {__version__}",
+        "format": BODIES_FORMAT,
+        "version": BODIES_VERSION,
+        "creator": CREATOR,
         "units": "m",
         "bodies": [_track_to_dict(t) for t in tracks],
     }
@@ -446,7 +436,7 @@ def write_bodies_json(
     text = json.dumps(document, indent=1)
     for tag, line in lines.items():
         text = text.replace(tag, line, 1)
-    _atomic_write_text(path, text + "\n")
+    write_text(path, text + "\n")
     return path
 
 
@@ -458,18 +448,8 @@ def read_bodies_json(path: str | os.PathLike) -> list[BodyTrack]:
     InputError
         When the file is missing, not JSON, or not a bodies file of a known version.
     """
-    path = os.fspath(path)
-    if os.path.isdir(path):
-        path = os.path.join(path, BODIES_FILE)
-    try:
-        with open(path, encoding="utf-8") as stream:
-            document = json.load(stream)
-    except FileNotFoundError:
-        raise InputError(path, "no such file") from None
-    except (OSError, ValueError) as exc:
-        raise InputError(path, f"cannot be read ({exc})") from exc
-    if document.get("format") != FORMAT or document.get("version", 0) > FORMAT_VERSION:
-        raise InputError(path, f"not a {FORMAT} file of version <= {FORMAT_VERSION}")
+    document = read_bodies(path)
+    path = document["path"]
     tracks = []
     try:
         for body in document["bodies"]:
@@ -723,7 +703,7 @@ def write_obj(path: str | os.PathLike, meshes: Sequence[Mesh]) -> str:
         lines.extend(f"v {x:.7g} {y:.7g} {z:.7g}" for x, y, z in mesh.vertices)
         lines.extend("f " + " ".join(str(base + i) for i in face) for face in mesh.faces)
         base += len(mesh.vertices)
-    _atomic_write_text(path, "\n".join(lines) + "\n")
+    write_text(path, "\n".join(lines) + "\n")
     return path
 
 
@@ -783,10 +763,7 @@ def bodies_from_sequence(
         interval = None
         if case_xml is not None and any(f.time is None for f in loaded):
             interval = read_case(case_xml).get("time_out")
-        times = [
-            f.time if f.time is not None else (interval * n if interval else None)
-            for f, n in zip(loaded, numbers, strict=True)
-        ]
+        times = [frame_time(f.time, n, interval) for f, n in zip(loaded, numbers, strict=True)]
         tracks = fit_bodies(loaded, mk, numbers=numbers, times=times)
     extra = {}
     if boundary:

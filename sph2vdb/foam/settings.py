@@ -12,14 +12,16 @@ import hashlib
 import json
 from dataclasses import dataclass
 
+from ..output_layout import FOAM_DEFAULTS as _D
+
 THRESHOLD_MODES = ("auto", "explicit")
 BOUNDARY_MODES = ("kill", "clamp")
 
-# The seed's (and VisualSPHysics') explicit threshold ranges; kinetic energy is
-# taken per unit mass here (J/kg), see potentials.py.
-SEED_TRAPPED_AIR = (5.0, 20.0)
-SEED_WAVE_CREST = (2.0, 8.0)
-SEED_KINETIC = (5.0, 50.0)
+# The paper's (and VisualSPHysics') explicit threshold ranges, from the table of defaults the
+# add-on shares; kinetic energy is taken per unit mass here (J/kg), see potentials.py.
+SEED_TRAPPED_AIR = _D["trapped_air"]
+SEED_WAVE_CREST = _D["wave_crest"]
+SEED_KINETIC = _D["kinetic"]
 
 
 @dataclass
@@ -110,23 +112,23 @@ class FoamSettings:
         Name of the preset the settings started from (recorded only).
     """
 
-    thresholds: str = "auto"
+    thresholds: str = _D["thresholds"]
     trapped_air: tuple[float, float] = SEED_TRAPPED_AIR
     wave_crest: tuple[float, float] = SEED_WAVE_CREST
     kinetic: tuple[float, float] = SEED_KINETIC
     auto_low: float = 0.1
     auto_high: float = 1.0
     calibration_frames: int = 0
-    k_ta: float = 40.0
-    k_wc: float = 40.0
+    k_ta: float = _D["k_ta"]
+    k_wc: float = _D["k_wc"]
     spread: float = 0.1
-    spray_max: int = 6
-    bubble_min: int = 20
+    spray_max: int = _D["spray_max"]
+    bubble_min: int = _D["bubble_min"]
     neighbour_radius: float = 2.0
-    k_b: float = 0.8
-    k_d: float = 10.0
-    lifetime_min: float = 1.0
-    lifetime_max: float = 4.0
+    k_b: float = _D["k_b"]
+    k_d: float = _D["k_d"]
+    lifetime_min: float = _D["lifetime_min"]
+    lifetime_max: float = _D["lifetime_max"]
     lifetime_jitter: float = 0.2
     gravity: tuple[float, float, float] | None = None
     dp: float | None = None
@@ -134,7 +136,7 @@ class FoamSettings:
     kernel: str = "wendland"
     surface_threshold: float = 0.75
     vn_min: float = 0.6
-    radius: float | None = None
+    radius: float | None = _D["radius"]
     radius_jitter: float = 0.5
     domain: tuple | None = None
     domain_margin: float | None = None
@@ -142,7 +144,7 @@ class FoamSettings:
     dt: float | None = None
     substeps: int = 0
     max_substeps: int = 16
-    seed: int = 0
+    seed: int = _D["seed"]
     max_particles: int = 20_000_000
     merge_distance: float | None = None
     voxel_size: float | None = None

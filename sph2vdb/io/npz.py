@@ -9,16 +9,15 @@ per-particle array, and other 0-d (scalar) entries are case facts for
 
 from __future__ import annotations
 
-import contextlib
 import os
-import uuid
 import zipfile
 import zlib
 
 import numpy as np
 
-from ..errors import InputError, OutputError
+from ..errors import InputError
 from ..frame import ParticleFrame
+from ..output_layout import atomic_write
 
 POSITION_KEYS = ("positions", "pos", "x")
 VELOCITY_KEYS = ("velocity", "vel", "v")
@@ -142,18 +141,14 @@ def write_npz(path: str | os.PathLike, frame: ParticleFrame, *, compressed: bool
             if key in reserved:
                 raise ValueError(f"{source} name {key!r} is reserved in the .npz layout")
             entries[key] = value
-    folder, base = os.path.split(os.path.abspath(path))
-    temp = os.path.join(folder, f".{base}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
     save = np.savez_compressed if compressed else np.savez
-    try:
+
+    def write(temp):
         # An open file object stops NumPy from appending ".npz" to the temporary name.
-        with open(temp, "xb") as f:
+        with open(temp, "wb") as f:
             save(f, **entries)
-        os.replace(temp, path)
-    except OSError as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(temp)
-        raise OutputError(path, f"cannot write ({exc.strerror or exc})") from None
+
+    atomic_write(path, write)
     return path
 
 

@@ -10,15 +10,14 @@ property types Blender's importer understands (``float``, ``uchar``, ``int``,
 
 from __future__ import annotations
 
-import contextlib
 import os
-import uuid
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError, OutputError
+from ..errors import InputError
 from ..frame import ParticleFrame
+from ..output_layout import write_bytes
 
 # PLY type names (both the original and the sized spellings) -> numpy codes.
 _TYPES = {
@@ -377,7 +376,7 @@ def write_ply(path: str | os.PathLike, columns: dict, *, comments=()) -> str:
         header.append(f"property {_WRITE_TYPES[table.dtype[name].str[1:]]} {name}")
     header.append("end_header")
     payload = ("\n".join(header) + "\n").encode("ascii") + table.tobytes()
-    _write_atomically(path, payload)
+    write_bytes(path, payload)
     return path
 
 
@@ -417,19 +416,3 @@ def _to_ply_type(name, values):
             raise ValueError(f"column {name!r} has values outside the range of {target}")
         return values.astype(target)
     raise ValueError(f"column {name!r} has dtype {values.dtype}, which PLY cannot hold")
-
-
-def _write_atomically(path, payload):
-    """Write to a new file beside ``path``, then rename it over ``path``."""
-    folder, base = os.path.split(os.path.abspath(path))
-    temp = os.path.join(folder, f".{base}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        # os.open with 0o666 honours the umask, unlike tempfile's private 0o600 files.
-        fd = os.open(temp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-        with os.fdopen(fd, "wb") as f:
-            f.write(payload)
-        os.replace(temp, path)
-    except OSError as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(temp)
-        raise OutputError(path, f"cannot write ({exc.strerror or exc})") from None

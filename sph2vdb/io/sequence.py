@@ -20,12 +20,7 @@ import re
 from dataclasses import dataclass
 
 from ..errors import InputError
-
-# Suffixes the readers know (mirrors sph2vdb.io.READERS, plus the compound BGEO ones).
-PARTICLE_SUFFIXES = (
-    ".vtk", ".vtp", ".vtu", ".bi4", ".ply", ".bgeo", ".bgeo.gz", ".bgeo.sc",
-    ".csv", ".asc", ".xyz", ".txt", ".npz",
-)  # fmt: skip
+from ..output_layout import PARTICLE_SUFFIXES
 
 _PRINTF = re.compile(r"%(0?)(\d*)d")
 _BRACES = re.compile(r"\{0?(?::(0?)(\d*)d)?\}")
@@ -199,22 +194,6 @@ def find_frames(
             f"(numbers {found[0].number} to {found[-1].number})",
         )
     return selected
-
-
-def frame_output_name(name: str, number: int) -> str:
-    """Return the output file name of a frame: ``name_0012.vdb``.
-
-    The number is padded to 4 digits and grows wider when it needs to
-    (``name_12345.vdb``).
-
-    Examples
-    --------
-    >>> frame_output_name("dambreak", 7)
-    'dambreak_0007.vdb'
-    """
-    if number < 0:
-        raise ValueError(f"frame number must be >= 0, not {number}")
-    return f"{name}_{number:04d}.vdb"
 
 
 def _strip_suffix(name: str) -> str:

@@ -8,7 +8,6 @@ come back as small :class:`FrameResult` records for the manifest and summary.
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 import tempfile
@@ -20,15 +19,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .. import __version__
+from .. import output_layout
 from ..errors import InputError, OutputError, Sph2VdbError
 from ..frame import ParticleFrame
 from ..io import read_particles
-from ..io.sequence import FrameFile, find_frames, frame_output_name
+from ..io.sequence import FrameFile, find_frames
 from ..io.spacing import particle_volumes
+from ..output_layout import MANIFEST, frame_time, write_json
+from ..output_layout import frame_file as frame_file_name
+from ..version import __version__
 from .settings import ConvertSettings
-
-MANIFEST = "manifest.json"
 
 
 @dataclass
@@ -66,14 +66,6 @@ class ConvertSummary:
     @property
     def skipped(self) -> list[FrameResult]:
         return [f for f in self.frames if f.skipped]
-
-
-def frame_time(frame: ParticleFrame, number: int) -> float | None:
-    """The frame's time: from the file, else the case's output interval times the frame number."""
-    if frame.time is not None:
-        return float(frame.time)
-    interval = frame.meta.get("time_out")
-    return float(interval) * number if interval else None
 
 
 def grids_for_frame(frame: ParticleFrame, settings: ConvertSettings):
@@ -128,7 +120,7 @@ def convert_frame(
     from ..vdb import write_vdb
 
     started = time.perf_counter()
-    target = os.path.join(output, frame_output_name(settings.name, frame_file.number))
+    target = os.path.join(output, frame_file_name(frame_file.number, settings.name))
     result = FrameResult(frame_file.number, frame_file.path, file=target)
     if os.path.exists(target) and not overwrite:
         result.skipped = True
@@ -136,7 +128,7 @@ def convert_frame(
     try:
         frame = read_particles(frame_file.path, particles=settings.particles)
         result.particles = len(frame)
-        result.time = frame_time(frame, frame_file.number)
+        result.time = frame_time(frame.time, frame_file.number, frame.meta.get("time_out"))
         grids, result.warnings = grids_for_frame(frame, settings)
         del frame  # the particles are done with: free them before the grids are copied
         metadata = {
@@ -169,14 +161,7 @@ def _settings_key(settings: ConvertSettings) -> dict:
 
 def read_manifest(output: str) -> dict | None:
     """The manifest of an output folder, or None when there is none."""
-    path = os.path.join(output, MANIFEST)
-    if not os.path.exists(path):
-        return None
-    try:
-        with open(path) as handle:
-            return json.load(handle)
-    except (OSError, json.JSONDecodeError) as exc:
-        raise OutputError(path, f"cannot be read ({exc})") from exc
+    return output_layout.read_manifest(output)
 
 
 def write_manifest(output: str, settings: ConvertSettings, results: list[FrameResult]) -> None:
@@ -196,10 +181,7 @@ def write_manifest(output: str, settings: ConvertSettings, results: list[FrameRe
         "settings": settings.to_dict(),
         "frames": [frames[n] for n in sorted(frames)],
     }
-    fd, tmp = tempfile.mkstemp(prefix=".manifest.", suffix=".tmp", dir=output)
-    with os.fdopen(fd, "w") as handle:
-        json.dump(manifest, handle, indent=2)
-    os.replace(tmp, os.path.join(output, MANIFEST))
+    write_json(os.path.join(output, MANIFEST), manifest)
 
 
 def prepare_output(output: str, settings: ConvertSettings, overwrite: bool) -> None:

@@ -12,20 +12,17 @@ import importlib
 import importlib.util
 import os
 import sys
-import tempfile
 
 import numpy as np
 
-from .. import __version__
-from ..errors import InputError, OutputError, Sph2VdbError
+from ..errors import InputError, Sph2VdbError
+from ..output_layout import atomic_write
 from ..splat.grids import FOG_VOLUME, LEVEL_SET, TILE, SparseGrid
+from ..version import CREATOR
 
 INSTALL_HINT = "OpenVDB's Python module was not found: install it with 'pip install bpy==5.0.1'"
-CREATOR = f"sph2vdb {__version__}"  # never "Houdini...": Blender would rotate the file as Y-up
 
 _openvdb = None
-_UMASK = os.umask(0)
-os.umask(_UMASK)
 
 
 def _bpy_bundled_site_packages() -> list[str]:
@@ -175,29 +172,7 @@ def to_openvdb(
 
 def _atomic_write(path: str, grids: list, file_metadata: dict) -> None:
     vdb = load_openvdb()
-    _atomic_file(path, lambda tmp: vdb.write(tmp, grids=grids, metadata=file_metadata))
-
-
-def _atomic_file(path: str, write) -> None:
-    """Call ``write(temporary path)`` in the destination's folder, then rename it into place.
-
-    Nothing is left behind on failure; an ``OSError`` becomes an :class:`OutputError`
-    naming ``path``.
-    """
-    folder = os.path.dirname(os.path.abspath(path))
-    try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=folder)
-        os.close(fd)
-        try:
-            write(tmp)
-            os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp makes files private; output is ordinary data
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.remove(tmp)
-            raise
-    except OSError as exc:
-        raise OutputError(path, f"cannot be written ({exc.strerror or exc})") from exc
+    atomic_write(path, lambda tmp: vdb.write(tmp, grids=grids, metadata=file_metadata))
 
 
 def write_vdb(
@@ -268,7 +243,7 @@ def _write_own(path, grids, file_metadata, metadata, *, half, release) -> None:
                 handle, grids, file_metadata, half=half, metadata=per_grid, release=release
             )
 
-    _atomic_file(path, write)
+    atomic_write(path, write)
 
 
 def read_vdb(path: str | os.PathLike):

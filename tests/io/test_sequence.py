@@ -11,9 +11,9 @@ from sph2vdb.io.sequence import (
     FrameFile,
     FrameRange,
     find_frames,
-    frame_output_name,
     parse_frame_range,
 )
+from sph2vdb.output_layout import frame_file
 
 
 def _touch(folder, *names):
@@ -213,11 +213,11 @@ def test_range_that_keeps_nothing_raises(unpadded):
 
 
 def test_frame_output_name():
-    assert frame_output_name("fluid", 7) == "fluid_0007.vdb"
-    assert frame_output_name("fluid", 0) == "fluid_0000.vdb"
-    assert frame_output_name("fluid", 12345) == "fluid_12345.vdb"
+    assert frame_file(7) == "fluid_0007.vdb"
+    assert frame_file(0, "water") == "water_0000.vdb"
+    assert frame_file(12345) == "fluid_12345.vdb"
     with pytest.raises(ValueError):
-        frame_output_name("fluid", -1)
+        frame_file(-1)
 
 
 def test_case_folder_finds_the_solver_output_in_data(sample_dir):

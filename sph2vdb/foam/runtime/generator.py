@@ -27,6 +27,7 @@ import numpy as np
 from ...errors import InputError
 from ...frame import ParticleFrame
 from ...io.spacing import particle_volumes
+from ...output_layout import frame_time
 from ..physics.advection import advance, sample
 from ..physics.case import CaseFacts, resolve_case
 from ..physics.classify import classify_counts
@@ -264,9 +265,10 @@ class FoamGenerator:
         frame.check_finite()
 
     def _frame_time(self, frame: ParticleFrame, number: int | None) -> float:
-        if frame.time is not None:
-            return float(frame.time)
         dt = self.settings.dt or (self.case.time_out if self.case else None)
+        t = frame_time(frame.time, number, dt)
+        if t is not None:
+            return t
         last = self._state.clock.time
         if dt is None and last is None:
             return 0.0  # the first frame only starts the clock
@@ -275,9 +277,7 @@ class FoamGenerator:
                 frame.source or "<frame>",
                 "frame has no time and the case gives no output interval; pass dt (--dt SECONDS)",
             )
-        if number is not None:
-            return number * dt
-        return 0.0 if last is None else last + dt
+        return 0.0 if last is None else last + dt  # no frame number: one interval on
 
     def _potentials(self, frame: ParticleFrame, min_kinetic=None) -> tuple[np.ndarray, Potentials]:
         s = self.settings

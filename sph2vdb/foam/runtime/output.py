@@ -7,11 +7,12 @@ For frame ``NNNN`` in ``OUTDIR``:
   left), ``radius`` (float, m), ``id`` (uint, modulo 2^32);
 * ``diffuse_merged_NNNN.ply`` — merged spheres: ``x y z vx vy vz radius``
   (float), ``type`` (uchar);
-* fog grids ``foam``, ``spray`` and ``bubble``: added to ``fluid_NNNN.vdb``
-  when the converter has written it (replacing grids of the same names), else
-  written to ``foam_NNNN.vdb``.  Each is ``sum_d dp^3 W(x - x_d, h)``: a number
-  density in units of one particle per fluid-particle volume, so 1 is as
-  dense as the fluid's own particles.
+* fog grids ``foam``, ``spray`` and ``bubble``: added to the converter's
+  ``NAME_NNNN.vdb`` (``fluid`` unless ``--name``) when it has written it
+  (replacing grids of the same names), else written to ``foam_NNNN.vdb``.
+  Each is ``sum_d dp^3 W(x - x_d, h)``: a number density in units of one
+  particle per fluid-particle volume, so 1 is as dense as the fluid's own
+  particles.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy as np
 
 from ...io.ply import read as read_ply
 from ...io.ply import write_ply
+from ...output_layout import DEFAULT_NAME, diffuse_file, foam_file, frame_file
 from ..physics.classify import TYPE_NAMES
 from ..physics.merge import merge_spheres
 from .generator import FoamResult
@@ -45,6 +47,8 @@ class OutputOptions:
         Splatting kernel.
     fog : bool
         Write the fog grids.
+    name : str
+        The converter's ``--name``: fog grids go into its ``NAME_NNNN.vdb``.
     """
 
     dp: float
@@ -53,6 +57,7 @@ class OutputOptions:
     splat_h: float
     kernel: str = "wendland"
     fog: bool = True
+    name: str = DEFAULT_NAME
 
 
 def diffuse_columns(p: DiffuseParticles) -> dict:
@@ -117,7 +122,7 @@ def fog_grids(p: DiffuseParticles, options: OutputOptions) -> list:
 
 
 def write_fog(outdir: str, number: int, p: DiffuseParticles, options: OutputOptions, metadata):
-    """Add the fog grids to ``fluid_NNNN.vdb`` if it exists, else write ``foam_NNNN.vdb``.
+    """Add the fog grids to the converter's ``NAME_NNNN.vdb`` if it exists, else ``foam_NNNN.vdb``.
 
     Returns
     -------
@@ -127,11 +132,11 @@ def write_fog(outdir: str, number: int, p: DiffuseParticles, options: OutputOpti
     from ...vdb import add_grids, write_vdb
 
     grids = fog_grids(p, options)
-    fluid = os.path.join(outdir, f"fluid_{number:04d}.vdb")
+    fluid = os.path.join(outdir, frame_file(number, options.name))
     if os.path.exists(fluid):
         add_grids(fluid, grids)
         return fluid
-    path = os.path.join(outdir, f"foam_{number:04d}.vdb")
+    path = os.path.join(outdir, foam_file(number))
     write_vdb(path, grids, metadata)
     return path
 
@@ -140,12 +145,10 @@ def write_frame(outdir: str, number: int, result: FoamResult, options: OutputOpt
     """Write every output file of one frame; returns the paths written."""
     comments = [f"sph2vdb diffuse particles, frame {number}, time {result.time:.9g} s"]
     written = [
-        write_particles(
-            os.path.join(outdir, f"diffuse_{number:04d}.ply"), result.particles, comments
-        )
+        write_particles(os.path.join(outdir, diffuse_file(number)), result.particles, comments)
     ]
     if options.merge_distance > 0:
-        path = os.path.join(outdir, f"diffuse_merged_{number:04d}.ply")
+        path = os.path.join(outdir, diffuse_file(number, merged=True))
         write_merged(path, result.particles, options.merge_distance, comments)
         written.append(path)
     if options.fog:

@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import re
-import uuid
 
 import numpy as np
 
-from ...errors import InputError, OutputError
+from ...errors import InputError
+from ...output_layout import STATE_FOLDER, atomic_write
 
-STATE_FOLDER = "foam_state"
 _NAME = re.compile(r"^state_(\d+)\.npz$")
 
 
@@ -29,19 +27,13 @@ def save_state(path: str | os.PathLike, state: dict) -> None:
     OutputError
         When the file cannot be written.
     """
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    temp = os.path.join(folder, f".{os.path.basename(path)}.{uuid.uuid4().hex[:8]}.tmp.npz")
-    try:
-        os.makedirs(folder, exist_ok=True)
-        meta = np.frombuffer(json.dumps(state["meta"]).encode(), np.uint8)
+    meta = np.frombuffer(json.dumps(state["meta"]).encode(), np.uint8)
+
+    def write(temp):
         with open(temp, "wb") as f:
             np.savez(f, meta_json=meta, **state["arrays"])
-        os.replace(temp, path)
-    except OSError as exc:
-        with contextlib.suppress(OSError):
-            os.unlink(temp)
-        raise OutputError(path, f"cannot write the foam state ({exc.strerror or exc})") from None
+
+    atomic_write(path, write)
 
 
 def load_state(path: str | os.PathLike) -> dict:
