@@ -5,7 +5,7 @@ Blender must never wait on the converter: :class:`Job` starts the child with
 timer operator) calls :meth:`Job.poll` now and then to update a progress bar.
 
 The converter prints one line per finished frame, ``[ 12/31] ####----  38%  ...``
-(``sph2vdb/progress.py``); :func:`parse_progress` also understands a bare ``38%``.
+(``sph2vdb/cli/progress.py``); :func:`parse_progress` also understands a bare ``38%``.
 """
 
 from __future__ import annotations
@@ -20,6 +20,9 @@ import sys
 import threading
 from collections import deque
 from pathlib import Path
+
+from .output_layout import PARTICLE_SUFFIXES, STATE_FOLDER, write_json
+from .output_layout import foam_job as foam_job_document
 
 
 class JobError(RuntimeError):
@@ -89,22 +92,23 @@ def convert_args(inputs: str, output: str, *, voxel_size: float | None = None,
     return args + list(extra)
 
 
-#: ``sph2vdb foam`` option and the foam settings it takes (``SPH2VDB_FoamSettings``).
-FOAM_OPTIONS = (
-    ("--trapped-air", ("trapped_air_min", "trapped_air_max")),
-    ("--wave-crest", ("wave_crest_min", "wave_crest_max")),
-    ("--kinetic", ("kinetic_min", "kinetic_max")),
-    ("--k-ta", ("k_ta",)),
-    ("--k-wc", ("k_wc",)),
-    ("--lifetime", ("lifetime_min", "lifetime_max")),
-    ("--k-b", ("k_b",)),
-    ("--k-d", ("k_d",)),
-    ("--spray-max", ("spray_max",)),
-    ("--bubble-min", ("bubble_min",)),
-    ("--radius", ("radius",)),
-    ("--seed", ("seed",)),
+#: ``FoamSettings`` field -> the ``SPH2VDB_FoamSettings`` properties that hold it (a range
+#: field holds a (min, max) pair; a tuple of fields is passed whole when one of them changed).
+FOAM_PROPERTIES = (
+    ("trapped_air", ("trapped_air_min", "trapped_air_max")),
+    ("wave_crest", ("wave_crest_min", "wave_crest_max")),
+    ("kinetic", ("kinetic_min", "kinetic_max")),
+    ("k_ta", ("k_ta",)),
+    ("k_wc", ("k_wc",)),
+    (("lifetime_min", "lifetime_max"), ("lifetime_min", "lifetime_max")),  # set together
+    ("k_b", ("k_b",)),
+    ("k_d", ("k_d",)),
+    ("spray_max", ("spray_max",)),
+    ("bubble_min", ("bubble_min",)),
+    ("radius", ("radius",)),
+    ("seed", ("seed",)),
 )
-_THRESHOLD_FLAGS = ("--trapped-air", "--wave-crest", "--kinetic")
+_RANGES = ("trapped_air", "wave_crest", "kinetic")
 
 
 def _changed(settings, attrs) -> bool:
@@ -118,29 +122,38 @@ def _changed(settings, attrs) -> bool:
     return False
 
 
-def foam_args(particles: str, folder: str, settings=None) -> list[str]:
-    """Arguments of ``sph2vdb foam PARTICLES -o FOLDER`` with the panel's settings.
+def foam_job(particles: str, folder: str, settings=None) -> dict:
+    """The foam job for ``PARTICLES`` into ``FOLDER`` with the panel's settings.
 
     Only settings that differ from their defaults are passed, so a chosen preset supplies
     the rest; threshold ranges are passed only with automatic thresholds off.
     """
-    args = ["foam", str(particles), "-o", str(folder)]
     if settings is None:
-        return args
+        return foam_job_document(particles, folder)
     preset = getattr(settings, "preset", "NONE")
-    if preset != "NONE":
-        args += ["--preset", preset]
     auto = getattr(settings, "auto_thresholds", True)
-    args += ["--thresholds", "auto" if auto else "explicit"]
-    for flag, attrs in FOAM_OPTIONS:
-        if flag in _THRESHOLD_FLAGS and auto:
+    values = {"thresholds": "auto" if auto else "explicit"}
+    for name, attrs in FOAM_PROPERTIES:
+        if name in _RANGES and auto:
             continue
-        if flag == "--radius" and not getattr(settings, "radius", 0.0):
+        if name == "radius" and not getattr(settings, "radius", 0.0):
             continue
-        if flag in _THRESHOLD_FLAGS or _changed(settings, attrs):
-            args.append(flag)
-            args += [_number(getattr(settings, a)) for a in attrs]
-    return args
+        if name in _RANGES or _changed(settings, attrs):
+            chosen = [getattr(settings, a) for a in attrs]
+            if isinstance(name, tuple):
+                values.update(zip(name, chosen, strict=True))
+            else:
+                values[name] = chosen if len(chosen) > 1 else chosen[0]
+    return foam_job_document(
+        particles, folder, preset=None if preset == "NONE" else preset, settings=values
+    )
+
+
+def foam_args(particles: str, folder: str, settings=None) -> list[str]:
+    """Arguments of ``sph2vdb job FILE``, with the foam job written to ``FOLDER/foam_state``."""
+    path = os.path.join(str(folder), STATE_FOLDER, "job.json")
+    write_json(path, foam_job(particles, folder, settings))
+    return ["job", path]
 
 
 def particle_source(folder: str, manifest: dict) -> str | None:
@@ -162,11 +175,6 @@ def particle_source(folder: str, manifest: dict) -> str | None:
     return None
 
 
-#: Particle file suffixes the converter reads (longest first where they overlap).
-PARTICLE_SUFFIXES = (".bgeo.gz", ".bgeo.sc", ".vtk", ".vtp", ".vtu", ".bi4", ".ply", ".bgeo",
-                     ".csv", ".asc", ".xyz", ".txt", ".npz")
-
-
 def sequence_glob(path) -> str:
     """``Part_0003.bi4`` -> ``Part_*.bi4``: the whole sequence a chosen file belongs to."""
     path = Path(path)
@@ -178,10 +186,6 @@ def sequence_glob(path) -> str:
         return str(path)
     last = matches[-1]
     return str(path.with_name(stem[: last.start()] + "*" + stem[last.end():] + name[len(stem):]))
-
-
-def _number(value) -> str:
-    return str(value) if isinstance(value, int) else f"{float(value):g}"
 
 
 class Job:

@@ -11,12 +11,10 @@ the Alembic holds the surface mesh sequence alone.
 from __future__ import annotations
 
 import os
-import sys
 from pathlib import Path
 
-from ..cli.argtypes import frame_range
 from ..errors import InputError, OutputError, Sph2VdbError
-from .job import ChildError, run_job
+from .job import run_job
 from .render import PRESETS, list_vdb_frames, select_frames
 
 CHILD_MODULE = "blender_addon.export_scene"
@@ -109,47 +107,3 @@ def export_usd(vdb_dir, usd_path=None, *, progress=None, verbose=False, **option
     folders = tuple(sorted({str(p.parent) for p in written}))
     run_job(CHILD_MODULE, job, verbose=verbose, output_dirs=folders, **kwargs)
     return written
-
-
-def add_arguments(parser) -> None:
-    """Add ``sph2vdb export-usd`` options to an :class:`argparse.ArgumentParser`."""
-    parser.add_argument("vdb_dir", help="folder written by 'sph2vdb convert'")
-    parser.add_argument("-o", "--output", metavar="SCENE.usd",
-                        help="USD file (.usd, .usda, .usdc) for the whole scene")
-    parser.add_argument("--alembic", metavar="SURFACE.abc",
-                        help="also write the surface mesh sequence as Alembic")
-    parser.add_argument("--frames", metavar="START:STOP[:STEP]", type=frame_range,
-                        help="source frame numbers to export, STOP excluded (N: one frame)")
-    parser.add_argument("--preset", choices=PRESETS, default="clear", help="water material")
-    parser.add_argument("--no-foam", dest="foam", action="store_false",
-                        help="leave the diffuse particles out")
-    parser.add_argument("--blend", metavar="SCENE.blend",
-                        help="export this scene, its fluid volume pointed at VDB_DIR")
-    parser.add_argument("--verbose", action="store_true", help="show Blender's own output")
-
-
-def run(args) -> int:
-    """Carry out ``sph2vdb export-usd`` from parsed arguments; returns the exit status."""
-    try:
-        written = export_usd(
-            args.vdb_dir,
-            args.output,
-            alembic=args.alembic,
-            frames=args.frames,
-            preset=args.preset,
-            foam=args.foam,
-            blend=args.blend,
-            verbose=args.verbose,
-        )
-    except ValueError as exc:  # option syntax (resolution)
-        print(f"sph2vdb export-usd: {exc}", file=sys.stderr)
-        return 2
-    except ChildError as exc:
-        print(f"sph2vdb: {exc}", file=sys.stderr)
-        return exc.status
-    except Sph2VdbError as exc:
-        print(f"sph2vdb: {exc}", file=sys.stderr)
-        return 1
-    for path in written:
-        print(f"wrote {path}")
-    return 0

@@ -11,22 +11,25 @@ numbered with the source frame numbers, and optionally an MP4.
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
 import re
-import sys
 from pathlib import Path
 
-from ..cli.argtypes import frame_range
 from ..errors import InputError, OutputError, Sph2VdbError
 from ..io.sequence import FrameFile, FrameRange, parse_frame_range
-from .job import ChildError, run_job
+from ..output_layout import (
+    DEFAULT_NAME,
+    MANIFEST,
+    manifest_frames,
+    manifest_setting,
+    numbered_files,
+    read_manifest,
+)
+from .job import run_job
 
 CHILD_MODULE = "blender_addon.render_setup"
 PRESETS = ("clear", "ocean", "murky")
 FRAME_NAME = "frame_{number:04d}"
-_FLUID_FILE = re.compile(r"^fluid_(\d+)\.vdb$")
 _DEFAULT_FPS = 24.0
 
 
@@ -58,40 +61,20 @@ def list_vdb_frames(vdb_dir: str | os.PathLike) -> list[dict]:
     folder = Path(vdb_dir)
     if not folder.is_dir():
         raise InputError(folder, "not a folder")
-    frames = _manifest_frames(folder)
+    manifest = read_manifest(folder)
+    frames = manifest_frames(folder, manifest)
     if not frames:
-        frames = []
-        for path in sorted(folder.iterdir()):
-            match = _FLUID_FILE.match(path.name)
-            if match:
-                frames.append({"number": int(match.group(1)), "file": str(path), "time": None})
-        frames.sort(key=lambda f: f["number"])
+        name = manifest_setting(manifest, "name") or DEFAULT_NAME
+        found = numbered_files(folder, name)
+        frames = [{"number": n, "file": found[n], "time": None} for n in sorted(found)]
     if not frames:
         if any(folder.glob("*.vdb")):
-            raise InputError(folder, "no fluid_NNNN.vdb files (is this a sph2vdb convert output?)")
+            expected = f"{DEFAULT_NAME}_NNNN.vdb"
+            raise InputError(folder, f"no {expected} files (is this a sph2vdb convert output?)")
         raise InputError(folder, "no .vdb files")
     missing = [f["file"] for f in frames if not os.path.isfile(f["file"])]
     if missing:
-        raise InputError(missing[0], "listed in manifest.json but missing")
-    return frames
-
-
-def _manifest_frames(folder: Path) -> list[dict]:
-    """Frames listed by ``manifest.json``; empty when there is none or it lists none."""
-    path = folder / "manifest.json"
-    if not path.is_file():
-        return []
-    try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise InputError(path, f"unreadable manifest ({exc})") from None
-    frames = []
-    for entry in manifest.get("frames", []) or []:
-        number = int(entry["number"])
-        name = entry.get("file") or f"fluid_{number:04d}.vdb"
-        frames.append(
-            {"number": number, "file": str(folder / name), "time": entry.get("time")}
-        )
+        raise InputError(missing[0], f"listed in {MANIFEST} but missing")
     return frames
 
 
@@ -404,99 +387,3 @@ def preview_job(vdb_dir, png_path, frame=None, resolution=(320, 180), samples=16
     # The child writes the still under its temporary name and renames it to this one.
     job["output"]["still"] = str(target.absolute())
     return job
-
-
-def add_arguments(parser) -> None:
-    """Add ``sph2vdb render`` options to an :class:`argparse.ArgumentParser`."""
-    parser.add_argument("vdb_dir", help="folder written by 'sph2vdb convert'")
-    parser.add_argument("-o", "--output", required=True, metavar="FRAMES_DIR",
-                        help="folder for frame_NNNN.png / .exr")
-    parser.add_argument("--frames", metavar="START:STOP[:STEP]", type=frame_range,
-                        help="source frame numbers to render, STOP excluded (N: one frame)")
-    parser.add_argument("--preset", choices=PRESETS, default="clear", help="water material")
-    parser.add_argument("--samples", type=int, default=32, help="Cycles samples (default 32)")
-    parser.add_argument("--resolution", metavar="WxH|N%",
-                        help="image size in pixels, or a percentage of the scene's")
-    parser.add_argument("--blend", metavar="SCENE.blend",
-                        help="render this scene, its fluid volume pointed at VDB_DIR")
-    parser.add_argument("--camera", help="camera object name, or a framing of the importer")
-    parser.add_argument("--hdri", metavar="IMAGE", help="environment image for lighting")
-    parser.add_argument("--exr", action="store_true", help="multilayer EXR with passes")
-    parser.add_argument("--video", nargs="?", const=True, default=False, metavar="FILE.mp4",
-                        help="also write an H.264 MP4 (default FRAMES_DIR/animation.mp4)")
-    parser.add_argument("--fps", type=float, help="video frame rate (default: real time)")
-    parser.add_argument("--compositing", metavar="LOOK",
-                        help="compositing look: none, natural, cinematic, dramatic")
-    parser.add_argument("--background", metavar="PLATE",
-                        help="image or movie composited under the render")
-    parser.add_argument("--shutter", type=float, default=0.5, help="shutter in frames")
-    parser.add_argument("--no-motion-blur", dest="motion_blur", action="store_false",
-                        help="switch motion blur off")
-    parser.add_argument("--no-foam", dest="foam", action="store_false",
-                        help="leave the diffuse particles out")
-    parser.add_argument("--no-backdrop", dest="backdrop", action="store_false",
-                        help="no floor plane under the fluid")
-    parser.add_argument("--boundary", action=argparse.BooleanOptionalAction, default=True,
-                        help="show the static tank and obstacles of boundary.obj when the "
-                             "folder has one (default); --no-boundary leaves them out")
-    parser.add_argument("--no-cutaway", dest="cutaway", action="store_false",
-                        help="show every tank wall (default: the walls between the camera "
-                             "and the water are invisible to the camera, floor and far walls "
-                             "stay)")
-    parser.add_argument("--foam-scale", type=float, metavar="FACTOR",
-                        help="render radius of foam/spray/bubbles relative to the radius in "
-                             "the files (default 2.5)")
-    parser.add_argument("--smoothing", type=int, metavar="PASSES",
-                        help="mean-filter passes on the level set before meshing "
-                             "(default 2 without motion blur, 0 with it; 0: raw surface)")
-    parser.add_argument("--transparent", action="store_true",
-                        help="transparent background (RGBA PNG)")
-    parser.add_argument("--no-denoise", dest="denoise", action="store_false",
-                        help="do not denoise")
-    parser.add_argument("--save-blend", metavar="FILE.blend",
-                        help="also save the prepared scene")
-    parser.add_argument("--verbose", action="store_true", help="show Blender's own output")
-
-
-def run(args) -> int:
-    """Carry out ``sph2vdb render`` from parsed arguments; returns the exit status."""
-    try:
-        written = render(
-            args.vdb_dir,
-            args.output,
-            frames=args.frames,
-            preset=args.preset,
-            samples=args.samples,
-            resolution=args.resolution,
-            blend=args.blend,
-            exr=args.exr,
-            video=args.video,
-            fps=args.fps,
-            camera=args.camera,
-            hdri=args.hdri,
-            foam=args.foam,
-            backdrop=args.backdrop,
-            boundary=args.boundary,
-            cutaway=args.cutaway,
-            foam_scale=args.foam_scale,
-            smoothing=args.smoothing,
-            transparent=args.transparent,
-            motion_blur=args.motion_blur,
-            shutter=args.shutter,
-            compositing=args.compositing,
-            background=args.background,
-            denoise=args.denoise,
-            save_blend=args.save_blend,
-            verbose=args.verbose,
-        )
-    except ValueError as exc:  # option syntax (resolution)
-        print(f"sph2vdb render: {exc}", file=sys.stderr)
-        return 2
-    except ChildError as exc:
-        print(f"sph2vdb: {exc}", file=sys.stderr)
-        return exc.status
-    except Sph2VdbError as exc:
-        print(f"sph2vdb: {exc}", file=sys.stderr)
-        return 1
-    print(f"rendered {len(written)} frame(s) to {args.output}")
-    return 0

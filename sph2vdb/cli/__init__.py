@@ -11,9 +11,9 @@ import os
 import sys
 import warnings
 
-from .. import __version__
 from ..errors import Sph2VdbError
-from .argtypes import frame_range, positive_float
+from ..version import __version__
+from .argtypes import PAPER, frame_range, positive_float
 
 
 def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
@@ -55,7 +55,7 @@ def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
     grid.add_argument(
         "--kernel",
         choices=("wendland", "cubic"),
-        help="SPH kernel (default: wendland, the seed's eq. 4)",
+        help=f"SPH kernel (default: wendland, eq. 4 of the paper {PAPER})",
     )
     grid.add_argument(
         "--surface",
@@ -212,26 +212,26 @@ def run_convert(args) -> int:
     return status
 
 
-def foam_parser() -> argparse.ArgumentParser:
-    from .foam import add_arguments
-
-    parser = argparse.ArgumentParser(prog="sph2vdb foam")
-    add_arguments(parser)
-    return parser
-
-
 def run_foam_after_convert(args) -> int:
     """``convert --foam``: the foam generator on the same frames, into the same folder."""
-    from .foam import run
+    from ..foam.settings import FoamSettings
+    from ..pipeline.foam import generate_foam
 
-    argv = [args.input, "-o", args.output]
-    if args.frames:
-        argv += ["--frames", args.frames]
-    if args.foam_preset:
-        argv += ["--preset", args.foam_preset]
-    if args.keep_going:
-        argv += ["--keep-going"]
-    return run(foam_parser().parse_args(argv))
+    try:
+        settings = FoamSettings.from_preset(args.foam_preset)
+    except ValueError as exc:
+        raise Sph2VdbError(f"--foam-preset: {exc}") from None
+    summary = generate_foam(
+        args.input, args.output, settings, frames=args.frames, keep_going=args.keep_going
+    )
+    return 1 if summary.failures else 0
+
+
+def run_job(args) -> int:
+    """``sph2vdb job FILE.json``: a job file another program wrote (the add-on's foam)."""
+    from ..pipeline.foam import run_foam_job
+
+    return 1 if run_foam_job(args.job).failures else 0
 
 
 def run_demo(args) -> int:
@@ -373,13 +373,14 @@ def build_parser() -> argparse.ArgumentParser:
     bodies.add_argument("--mk", type=int, action="append", help="only this Mk; repeatable")
     bodies.set_defaults(run=run_bodies)
 
-    from ..blender import export, render
+    from . import export, render
     from . import foam as foam_command
 
     foam = commands.add_parser(
         "foam",
         help="foam, spray and bubbles generated from a particle sequence",
-        description="Generate diffuse material after Ihmsen et al. 2012 (the seed's section V) "
+        description="Generate diffuse material after Ihmsen et al. 2012 (section V of the paper "
+        f"{PAPER}) "
         "in post-processing: diffuse_NNNN.ply per frame and foam/spray/bubble fog grids.",
     )
     foam_command.add_arguments(foam)
@@ -391,7 +392,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Render a converted folder with Blender (bpy) in a child process.",
     )
     render.add_arguments(render_cmd)
-    render_cmd.set_defaults(run=_delegate("..blender.render"))
+    render_cmd.set_defaults(run=_delegate(".render"))
 
     usd = commands.add_parser(
         "export-usd",
@@ -399,7 +400,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="Write the scene the add-on builds as USD for Houdini, Maya or Nuke.",
     )
     export.add_arguments(usd)
-    usd.set_defaults(run=_delegate("..blender.export"))
+    usd.set_defaults(run=_delegate(".export"))
+
+    # No help: not listed.  The Blender add-on's background foam runs a job file through it.
+    job = commands.add_parser("job", description="Run a JSON job file (the add-on's foam).")
+    job.add_argument("job", metavar="FILE.json", help="the job file")
+    job.set_defaults(run=run_job)
     return parser
 
 

@@ -1,8 +1,11 @@
-"""Argument types shared by the subcommands, so a typo is a usage error, not a traceback."""
+"""What the subcommands share: argument types (a typo is a usage error, not a traceback), names."""
 
 from __future__ import annotations
 
 import argparse
+
+#: The paper whose method the renders and the foam follow, as help texts name it.
+PAPER = '"Advanced fluid visualisation with DualSPHysics and Blender"'
 
 
 def positive_float(text: str) -> float:

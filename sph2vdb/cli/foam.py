@@ -1,23 +1,16 @@
-"""``sph2vdb foam INPUT -o OUTDIR``: diffuse material for a particle sequence.
+"""``sph2vdb foam INPUT -o OUTDIR``: the options of diffuse material for a particle sequence.
 
-``sph2vdb/cli.py`` wires :func:`add_arguments` and :func:`run` in.
-A run resumes from the last saved generator state in ``OUTDIR/foam_state``
-when the settings are the same, so an interrupted sequence continues where it
-stopped and a rerun reproduces the same particles.
+Parsing only: :func:`settings_from_args` turns the options into a
+:class:`~sph2vdb.foam.FoamSettings` and :func:`run` hands it to
+:func:`sph2vdb.pipeline.foam.generate_foam`, which does the work (resume, the
+automatic-threshold pass, the frame loop).
 """
 
 from __future__ import annotations
 
 import argparse
-import hashlib
-import json
-import os
-import sys
-import time
 
-import numpy as np
-
-from ..errors import InputError, OutputError, Sph2VdbError
+from ..errors import Sph2VdbError
 from ..foam.settings import PRESET_ALIASES, PRESETS, FoamSettings
 from .argtypes import frame_range, non_negative_float, positive_float
 
@@ -59,7 +52,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=non_negative_float,
         metavar=("MIN", "MAX"),
         help=f"trapped-air range in m/s (default explicit: {_D.trapped_air[0]:g} "
-        f"{_D.trapped_air[1]:g}, the seed's)",
+        f"{_D.trapped_air[1]:g}, the paper's)",
     )
     th.add_argument(
         "--wave-crest",
@@ -319,202 +312,19 @@ def settings_from_args(args) -> FoamSettings:
         raise Sph2VdbError(f"options: {exc}") from None
 
 
-def _converter_voxel(outdir: str) -> float | None:
-    try:
-        with open(os.path.join(outdir, "manifest.json")) as f:
-            return float(json.load(f)["settings"]["voxel_size"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-
-
-def _evenly(items: list, count: int) -> list:
-    if not count or count >= len(items):
-        return items
-    picks = np.unique(np.linspace(0, len(items) - 1, count).round().astype(int))
-    return [items[i] for i in picks]
-
-
-def _history_path(outdir: str) -> str:
-    from ..foam.runtime.state import STATE_FOLDER
-
-    return os.path.join(outdir, STATE_FOLDER, "history.json")
-
-
-def _load_history(outdir: str, up_to: int | None) -> list[dict]:
-    if up_to is None:
-        return []
-    try:
-        with open(_history_path(outdir)) as f:
-            rows = json.load(f)["frames"]
-    except (OSError, ValueError, KeyError):
-        return []
-    return [r for r in rows if r.get("number") is not None and r["number"] <= up_to]
-
-
-def _save_history(outdir: str, gen, rows: list[dict]) -> None:
-    path = _history_path(outdir)
-    doc = {
-        "settings": gen.settings.to_dict(),
-        "case": None if gen.case is None else gen.case.to_dict(),
-        "thresholds": None if gen.thresholds is None else gen.thresholds.to_dict(),
-        "frames": rows,
-    }
-    temp = path + ".tmp"
-    try:
-        with open(temp, "w") as f:
-            json.dump(doc, f, indent=1)
-        os.replace(temp, path)
-    except OSError as exc:
-        raise OutputError(path, f"cannot write ({exc.strerror or exc})") from None
-
-
 def run(args, stream=None) -> int:
     """Run ``sph2vdb foam`` with parsed ``args``; returns the exit status."""
-    from .. import read_particles
-    from ..foam.runtime.generator import FoamGenerator
-    from ..foam.runtime.output import OutputOptions, write_frame
-    from ..foam.runtime.plot import history_row, plot_history
-    from ..foam.runtime.state import resume_point, save_state, state_path
-    from ..io.sequence import find_frames
+    from ..pipeline.foam import generate_foam
 
-    out = stream or sys.stdout
-    err = sys.stderr
-    settings = settings_from_args(args)
-    frames = find_frames(args.input, args.frames)
-    outdir = args.output
-    try:
-        os.makedirs(os.path.join(outdir, "foam_state"), exist_ok=True)
-    except OSError as exc:
-        raise OutputError(outdir, f"cannot create the output folder ({exc.strerror})") from None
-
-    gen = FoamGenerator(settings)
-    numbers = [f.number for f in frames]
-    chosen = _evenly(frames, settings.calibration_frames)
-    if settings.thresholds == "auto":
-        # Automatic ranges depend on the frames of the first pass: resume only a run with the same.
-        calibration = ",".join(str(f.number) for f in chosen)
-        gen.run_key = hashlib.sha256(f"{gen.run_key}|{calibration}".encode()).hexdigest()[:16]
-    start, rows = 0, []
-    resumed = None if args.restart else resume_point(outdir, numbers, gen.run_key)
-    if resumed is not None:
-        index, state = resumed
-        gen.load_state_dict(state)
-        start = index + 1
-        rows = _load_history(outdir, numbers[index])
-        print(
-            f"foam: resuming after frame {numbers[index]} ({len(gen.particles):,} particles)",
-            file=out,
-        )
-
-    failures = []
-
-    def read(ff):
-        try:
-            return read_particles(ff.path)
-        except InputError as exc:
-            if not args.keep_going:
-                raise
-            failures.append((ff.number, str(exc)))
-            print(f"foam: skipping frame {ff.number}: {exc}", file=err)
-            return None
-
-    if settings.thresholds == "auto" and gen.thresholds is None and start < len(frames):
-        began = time.perf_counter()
-
-        def calibration_frames():
-            for ff in chosen:
-                frame = read(ff)
-                if frame is None:
-                    continue
-                try:
-                    gen.check_frame(frame)
-                except InputError as exc:
-                    # The stepping loop reports (or stops at) this frame; the first
-                    # pass only leaves it out.
-                    if not args.keep_going:
-                        raise
-                    print(f"foam: first pass leaves out frame {ff.number}: {exc}", file=err)
-                    continue
-                yield frame
-
-        every = max(len(chosen) // 4, 1)
-
-        def progress(done, _frame):
-            if done % every == 0 or done == len(chosen):
-                print(f"foam: first pass (automatic thresholds) {done}/{len(chosen)}", file=err)
-
-        try:
-            thresholds = gen.calibrate(calibration_frames(), progress)
-        except ValueError:
-            raise InputError(args.input, "no usable frame for the automatic thresholds") from None
-        print(
-            f"foam: thresholds from {len(chosen)} frames in "
-            f"{time.perf_counter() - began:.1f} s: {thresholds}",
-            file=out,
-        )
-
-    options = None
-    for done, ff in enumerate(frames[start:], start=start + 1):
-        began = time.perf_counter()
-        frame = read(ff)
-        if frame is None:
-            continue
-        try:
-            result = gen.step(frame, ff.number)
-        except InputError as exc:
-            if not args.keep_going:
-                raise
-            failures.append((ff.number, str(exc)))
-            print(f"foam: skipping frame {ff.number}: {exc}", file=err)
-            continue
-        if options is None:
-            dp = gen.case.dp
-            radius = settings.radius or 0.2 * dp
-            options = OutputOptions(
-                dp=dp,
-                merge_distance=2 * radius
-                if settings.merge_distance is None
-                else settings.merge_distance,
-                voxel_size=settings.voxel_size or _converter_voxel(outdir) or dp / 2,
-                splat_h=settings.splat_h or dp,
-                kernel=settings.kernel,
-                fog=not args.no_fog,
-            )
-        write_frame(outdir, ff.number, result, options)
-        save_state(state_path(outdir, ff.number), gen.state_dict())
-        rows.append(history_row(result))
-        _save_history(outdir, gen, rows)
-        seconds = time.perf_counter() - began
-        print(
-            f"[{done:>{len(str(len(frames)))}}/{len(frames)}] {result.summary()} "
-            f"[{result.substeps} sub-steps, {seconds:.2f} s]",
-            file=out,
-        )
-    if start >= len(frames):
-        print(f"foam: all {len(frames)} frames already done (use --restart to redo them)", file=out)
-    if args.plot and rows:
-        plot_history(rows, args.plot, title=f"sph2vdb foam: {args.input}")
-        print(f"foam: plot written to {args.plot}", file=out)
-    if failures:
-        print(
-            f"foam: {len(failures)} frame(s) skipped: " + ", ".join(str(n) for n, _ in failures),
-            file=err,
-        )
-        return 1
-    return 0
-
-
-def main(argv=None) -> int:
-    """Run the command on its own (``python -m sph2vdb.cli.foam``)."""
-    parser = argparse.ArgumentParser(prog="sph2vdb foam", description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    args = parser.parse_args(argv)
-    try:
-        return run(args)
-    except Sph2VdbError as exc:
-        print(f"sph2vdb: {exc}", file=sys.stderr)
-        return 1
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+    summary = generate_foam(
+        args.input,
+        args.output,
+        settings_from_args(args),
+        frames=args.frames,
+        keep_going=args.keep_going,
+        restart=args.restart,
+        fog=not args.no_fog,
+        plot=args.plot,
+        stream=stream,
+    )
+    return 1 if summary.failures else 0

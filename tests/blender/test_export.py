@@ -16,6 +16,7 @@ import pytest
 from helpers.blender_fixtures import make_sequence
 
 from sph2vdb.blender import export as ex
+from sph2vdb.cli import export as export_cli
 from sph2vdb.errors import InputError, OutputError, Sph2VdbError
 
 NUMBERS = (1, 2, 3, 4)
@@ -25,8 +26,8 @@ BODY_STEP = (0.05, 0.0, 0.0)  # the floating body's translation per frame number
 
 def cli(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="sph2vdb export-usd")
-    ex.add_arguments(parser)
-    return ex.run(parser.parse_args(argv))
+    export_cli.add_arguments(parser)
+    return export_cli.run(parser.parse_args(argv))
 
 
 def write_bodies(folder: Path, numbers) -> None:

@@ -8,6 +8,7 @@ real ``sph2vdb convert``.  Renders are 64×48 with a few Cycles samples.
 
 from __future__ import annotations
 
+import json
 import sys
 import textwrap
 import time
@@ -476,21 +477,32 @@ def test_command_discovery_and_arguments(tmp_path):
     assert jobs.sequence_glob("/d/run2_0007.bgeo.gz") == str(Path("/d/run2_*.bgeo.gz"))
 
 
-def test_foam_arguments_follow_the_panel_settings(addon, tmp_path):
+def test_foam_job_follows_the_panel_settings(addon, tmp_path):
+    from sph2vdb.foam import FoamSettings
+    from sph2vdb.pipeline.foam import _job_settings
+
+    def settings_of(job):  # what the converter's side makes of the job
+        return FoamSettings.from_preset(job["preset"], **_job_settings(job["settings"]))
+
     bpy.ops.mesh.primitive_cube_add()
     foam = bpy.context.object.sph2vdb.foam
-    assert jobs.foam_args("p/*.bi4", "out", foam) == [
-        "foam", "p/*.bi4", "-o", "out", "--thresholds", "auto"]
+    job = jobs.foam_job("p/*.bi4", "out", foam)
+    assert (job["task"], job["input"], job["output"]) == ("foam", "p/*.bi4", "out")
+    assert job["preset"] is None and job["settings"] == {"thresholds": "auto"}
+    assert settings_of(job) == FoamSettings()
     foam.auto_thresholds = False
     foam.preset = "violent"
     foam.k_ta = 80.0
     foam.lifetime_max = 6.0
-    args = jobs.foam_args("p/*.bi4", "out", foam)
-    assert args[:8] == ["foam", "p/*.bi4", "-o", "out", "--preset", "violent", "--thresholds",
-                        "explicit"]
-    joined = " ".join(args)
-    assert "--trapped-air 5 20" in joined and "--kinetic 5 50" in joined
-    assert "--k-ta 80" in joined and "--lifetime 1 6" in joined and "--k-wc" not in joined
+    job = jobs.foam_job("p/*.bi4", "out", foam)
+    assert job["preset"] == "violent"
+    assert settings_of(job) == FoamSettings.from_preset(
+        "violent", thresholds="explicit", trapped_air=(5, 20), wave_crest=(2, 8),
+        kinetic=(5, 50), k_ta=80, lifetime_min=1, lifetime_max=6)  # fmt: skip
+    assert "k_wc" not in job["settings"]
+    args = jobs.foam_args("p/*.bi4", str(tmp_path / "out"), foam)
+    assert args[0] == "job" and json.loads(Path(args[1]).read_text()) == job | {
+        "output": str(tmp_path / "out")}
     # The particle files a converted folder came from, from its manifest's sources.
     (tmp_path / "data").mkdir()
     for n in (3, 4):
@@ -506,7 +518,7 @@ def test_generate_foam_operator_runs_a_child_and_loads_the_points(addon, tmp_pat
     info = make_sequence(tmp_path / "nofoam", frames=range(1, 4), diffuse=False)
     made = importer.import_simulation(info.folder, camera=False, backdrop=False)
     assert made["foam"] is None
-    # A stand-in for ``sph2vdb foam``: writes diffuse PLYs and reports progress.
+    # A stand-in for ``sph2vdb job``: reads the foam job, writes diffuse PLYs, reports progress.
     child = tmp_path / "fake_foam.py"
     child.write_text(textwrap.dedent(f"""
         import sys
@@ -514,8 +526,11 @@ def test_generate_foam_operator_runs_a_child_and_loads_the_points(addon, tmp_pat
         from pathlib import Path
         from helpers.blender_fixtures import diffuse_points, write_ply
         import numpy as np
-        assert sys.argv[1:3] == ["foam", "particles_*.vtk"] and sys.argv[3] == "-o", sys.argv
-        folder = Path(sys.argv[4])
+        import json
+        assert sys.argv[1] == "job", sys.argv
+        job = json.loads(Path(sys.argv[2]).read_text())
+        assert job["task"] == "foam" and job["input"] == "particles_*.vtk", job
+        folder = Path(job["output"])
         for i, n in enumerate((1, 2, 3), 1):
             centre = np.array({list(info.start)}) + np.array({list(info.step)}) * n
             write_ply(folder / f"diffuse_{{n:04d}}.ply",

@@ -1,19 +1,19 @@
-"""``sph2vdb foam``: options, output files, fog grids, resuming and bad input."""
+"""``sph2vdb foam`` and ``convert --foam``: the options only; the work is the driver's."""
 
 from __future__ import annotations
 
 import argparse
-import shutil
 
-import numpy as np
 import pytest
-from helpers.foam_scenes import DAMBREAK
 
 from sph2vdb.cli import foam as command
-from sph2vdb.foam.runtime.output import describe_diffuse_file
-from sph2vdb.io.ply import read as read_ply
+from sph2vdb.cli import main, run_foam_after_convert
+from sph2vdb.cli.argtypes import non_negative_float, positive_float
+from sph2vdb.foam import FoamSettings
 
-UNITS = (" m", "m/s", " s", "1/s", "J/kg", "dimensionless", "fraction", " dp", "m/s^2")
+UNITS = (" m", "m/s", " s", "1/s", "J/kg", "dimensionless", "fraction", " dp", "m/s^2",
+         "relative")  # fmt: skip
+NUMBER_TYPES = (positive_float, non_negative_float, float)
 
 
 def parser():
@@ -22,31 +22,8 @@ def parser():
     return p
 
 
-def foam(*argv) -> int:
-    return command.run(parser().parse_args([str(a) for a in argv]))
-
-
-@pytest.fixture(scope="module")
-def vtk_folder(shared_data, tmp_path_factory):
-    """Frames 0-7 of the dam break next to their case XML (so dp, h, TimeOut are found)."""
-    root = tmp_path_factory.mktemp("dambreak")
-    case = shared_data / "dualsphysics" / "dambreak_v54"
-    shutil.copy(case / "CaseDambreak.xml", root)
-    (root / "particles").mkdir()
-    for k in range(8):
-        src = shared_data / DAMBREAK.format(k)
-        shutil.copy(src, root / "particles" / src.name)
-    return root / "particles"
-
-
-@pytest.fixture(scope="module")
-def straight(vtk_folder, tmp_path_factory):
-    out = tmp_path_factory.mktemp("straight")
-    assert foam(vtk_folder, "-o", out, "--seed", 7, "--plot", out / "foam.png") == 0
-    return out
-
-
 def test_every_option_says_its_default_and_unit():
+    checked = []
     for action in parser()._actions:
         if not action.option_strings or action.dest == "help":
             continue
@@ -56,124 +33,40 @@ def test_every_option_says_its_default_and_unit():
         if action.dest in ("output", "plot", "frames", "preset"):
             continue
         assert "default" in text, action.option_strings
-        if action.type is not None and getattr(action.type, "__name__", "") in (
-            "_positive", "_non_negative", "float"
-        ) and action.dest not in ("seed",):  # fmt: skip
+        if action.type in NUMBER_TYPES:
             assert any(u in text for u in UNITS), (action.option_strings, text)
+            checked.append(action.dest)
+    # Every option that takes a number with a unit is checked (a renamed type would skip them).
+    assert len(checked) == 23, checked
 
 
-def test_writes_points_spheres_grids_state_and_plot(straight):
-    names = sorted(p.name for p in straight.iterdir())
-    for k in range(8):
-        for stem in ("diffuse_{:04d}.ply", "diffuse_merged_{:04d}.ply", "foam_{:04d}.vdb"):
-            assert stem.format(k) in names
-    assert (straight / "foam.png").stat().st_size > 10_000
-    assert (straight / "foam_state" / "state_0007.npz").exists()
-    assert (straight / "foam_state" / "history.json").exists()
-    header = (straight / "diffuse_0007.ply").read_bytes().split(b"end_header")[0].decode()
-    assert "format binary_little_endian 1.0" in header
-    for line in ("float x", "float y", "float z", "float vx", "float vy", "float vz",
-                 "uchar type", "float lifetime", "float radius", "uint id"):  # fmt: skip
-        assert f"property {line}\n" in header
-    p = read_ply(straight / "diffuse_0007.ply")
-    assert len(p) > 100 and set(np.unique(p.arrays["type"])) <= {0, 1, 2}
-    assert len(np.unique(p.arrays["id"])) == len(p)
-    assert p.arrays["radius"].std() > 0 and (p.arrays["lifetime"] > 0).all()
-    m = read_ply(straight / "diffuse_merged_0007.ply")
-    assert 0 < len(m) <= len(p)
-    assert np.sum(m.arrays["radius"].astype(float) ** 3) == pytest.approx(
-        np.sum(p.arrays["radius"].astype(float) ** 3), rel=1e-4
-    )
-    text = describe_diffuse_file(str(straight / "diffuse_0007.ply"))
-    per_type = np.bincount(p.arrays["type"], minlength=3)
-    assert f"{len(p):,} diffuse particles" in text
-    assert f"spray {per_type[0]:,}, foam {per_type[1]:,}, bubble {per_type[2]:,}" in text
-
-
-def test_fog_grids_are_written(straight):
-    from sph2vdb.vdb import read_vdb
-
-    grids, meta = read_vdb(straight / "foam_0007.vdb")
-    assert sorted(g.name for g in grids) == ["bubble", "foam", "spray"]
-    assert meta["frame"] == 7
-    foam_grid = next(g for g in grids if g.name == "foam")
-    assert foam_grid.activeVoxelCount() > 0
-    del grids, foam_grid
-
-
-def test_fog_grids_go_into_the_converters_frame_file(vtk_folder, tmp_path):
-    from sph2vdb.splat.grids import FOG_VOLUME, SparseGrid
-    from sph2vdb.vdb import read_vdb, write_vdb
-
-    density = SparseGrid("density", 0.01, np.zeros((1, 3), np.int64),
-                         np.ones((1, 8, 8, 8), np.float32), grid_class=FOG_VOLUME)  # fmt: skip
-    write_vdb(tmp_path / "fluid_0003.vdb", [density], {"frame": 3})
-    assert foam(vtk_folder, "-o", tmp_path, "--frames", "0:4") == 0
-    grids, _ = read_vdb(tmp_path / "fluid_0003.vdb")
-    assert sorted(g.name for g in grids) == ["bubble", "density", "foam", "spray"]
-    del grids
-    assert not (tmp_path / "foam_0003.vdb").exists() and (tmp_path / "foam_0002.vdb").exists()
-
-
-def test_rerun_resumes_and_gives_the_same_particles(vtk_folder, straight, tmp_path, capsys):
-    shutil.copytree(straight, tmp_path, dirs_exist_ok=True)
-    for k in range(5, 8):  # as if the first run had been stopped after frame 4
-        for path in tmp_path.glob(f"*_{k:04d}.*"):
-            path.unlink()
-        (tmp_path / "foam_state" / f"state_{k:04d}.npz").unlink()
-    assert foam(vtk_folder, "-o", tmp_path, "--seed", 7) == 0
-    printed = capsys.readouterr().out
-    assert "resuming after frame 4" in printed and "[6/8]" in printed and "[5/8]" not in printed
-    assert "thresholds from" not in printed  # the saved state holds them
-    for k in range(8):
-        name = f"diffuse_{k:04d}.ply"
-        assert (tmp_path / name).read_bytes() == (straight / name).read_bytes(), name
-    assert foam(vtk_folder, "-o", tmp_path, "--seed", 7) == 0
-    assert "already done" in capsys.readouterr().out
-    # Other settings, or another first pass (fewer frames): start over, never mix two runs.
-    assert foam(vtk_folder, "-o", tmp_path, "--seed", 8) == 0
-    assert "resuming" not in capsys.readouterr().out
-    assert foam(vtk_folder, "-o", tmp_path / "short", "--seed", 7, "--frames", "0:5") == 0
-    assert foam(vtk_folder, "-o", tmp_path / "short", "--seed", 7) == 0
-    assert "resuming" not in capsys.readouterr().out
-
-
-def test_summary_lines_and_presets(vtk_folder, tmp_path, capsys):
-    assert foam(vtk_folder, "-o", tmp_path / "v", "--preset", "violent", "--no-fog") == 0
-    violent = capsys.readouterr().out
-    assert foam(vtk_folder, "-o", tmp_path / "c", "--preset", "calm", "--no-fog") == 0
-    calm = capsys.readouterr().out
-    assert "thresholds from 8 frames" in calm and "[8/8] frame 7" in calm
-
-    def alive(text):
-        last = [line for line in text.splitlines() if line.startswith("[8/8]")][0]
-        return int(last.split("alive ")[1].split()[0].replace(",", ""))
-
-    assert alive(violent) > 2 * alive(calm)
-
-
-def test_explicit_ranges_switch_to_explicit_mode(vtk_folder, tmp_path, capsys):
-    assert foam(vtk_folder, "-o", tmp_path, "--kinetic", 100, 200, "--no-fog") == 0
-    out = capsys.readouterr().out
-    assert "thresholds from" not in out and "+0 generated" in out
-    assert "alive 0 " in out.splitlines()[-1]
-
-
-def test_bad_input(vtk_folder, tmp_path, capsys):
-    from sph2vdb import InputError
-
-    with pytest.raises(InputError):
-        foam(tmp_path / "nothing_here", "-o", tmp_path / "out")
-    broken = tmp_path / "broken"
-    shutil.copytree(vtk_folder.parent, broken)
-    victim = broken / "particles" / "PartFluid_0004.vtk"
-    victim.write_bytes(victim.read_bytes()[: victim.stat().st_size // 3])
-    with pytest.raises(InputError, match="PartFluid_0004"):
-        foam(broken / "particles", "-o", tmp_path / "stop", "--no-fog")
-    assert foam(broken / "particles", "-o", tmp_path / "go", "--no-fog", "--keep-going") == 1
-    err = capsys.readouterr().err
-    assert "skipping frame 4" in err
-    assert (tmp_path / "go" / "diffuse_0007.ply").exists()
-    assert not (tmp_path / "go" / "diffuse_0004.ply").exists()
+def test_options_become_settings():
+    args = parser().parse_args(["in", "-o", "out", "--preset", "calm", "--kinetic", "1", "2",
+                                "--lifetime", "0.5", "3", "--margin", "0.2", "--seed", "4",
+                                "--domain", "0", "0", "0", "1", "1", "1"])  # fmt: skip
+    settings = command.settings_from_args(args)
+    assert settings == FoamSettings.from_preset(
+        "calm", kinetic=(1.0, 2.0), thresholds="explicit", lifetime_min=0.5, lifetime_max=3.0,
+        domain_margin=0.2, seed=4, domain=((0, 0, 0), (1, 1, 1)))  # fmt: skip
     with pytest.raises(SystemExit):
-        parser().parse_args([str(vtk_folder), "-o", "x", "--k-d", "-1"])
+        parser().parse_args(["in", "-o", "x", "--k-d", "-1"])
+
+
+def test_the_commands_call_the_driver(monkeypatch, tmp_path):
+    calls = []
+
+    def fake(input, output, settings, **options):
+        calls.append((input, output, settings, options))
+        return type("Summary", (), {"failures": []})()
+
+    monkeypatch.setattr("sph2vdb.pipeline.foam.generate_foam", fake)
+    assert main(["foam", "in", "-o", str(tmp_path), "--seed", "3", "--no-fog"]) == 0
+    _, out, settings, options = calls[-1]
+    assert out == str(tmp_path) and settings.seed == 3 and options["fog"] is False
+    # convert --foam: the same frames, into the same folder, with the chosen preset
+    args = argparse.Namespace(input="in", output="o", frames="1:3", foam_preset="violent",
+                              keep_going=True)  # fmt: skip
+    assert run_foam_after_convert(args) == 0
+    _, out, settings, options = calls[-1]
+    assert settings == FoamSettings.from_preset("violent")
+    assert out == "o" and options == {"frames": "1:3", "keep_going": True}
