@@ -84,7 +84,17 @@ import numpy as np
 from . import levelset
 from .binning import layout, reach_of, take_rows
 from .calibration import centre_value, face_slope, flat_face_calibration
-from .gather import COLOUR_FIELD, NO_SURFACE, SPHERES, ZHU_BRIDSON, gather
+from .gather import (
+    COLOUR_FIELD,
+    NO_SURFACE,
+    SPHERES,
+    ZHU_BRIDSON,
+    Lookup,
+    Outputs,
+    Particles,
+    Splatting,
+    gather,
+)
 from .grids import FOG_VOLUME, LEVEL_SET, TILE, UNKNOWN, SparseGrid
 from .kernels import SUPPORT, kernel_id
 
@@ -369,28 +379,10 @@ def _splat(
     # chunks handed out as threads come free: a thread slowed by other work holds up less
     with numba.parallel_chunksize(1):
         gather(
-            coords,
-            table,
-            ranges,
-            ring,
-            first,
-            last,
-            u,
-            vol,
-            norm,
-            vel_in,
-            stride,
-            attrs,
-            h_vox,
-            kind,
-            method,
-            radius,
-            face_slope(kernel, h_vox),
-            cap,
-            dens,
-            phi,
-            vel_out,
-            attr_out,
+            Lookup(coords, table, ranges, ring, first, last),
+            Particles(u, vol, vel_in, attrs),
+            Splatting(norm, stride, h_vox, kind, method, radius, face_slope(kernel, h_vox), cap),
+            Outputs(dens, phi, vel_out, attr_out),
         )
     del u, order, attrs, vel_in
 

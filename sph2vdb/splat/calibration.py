@@ -14,8 +14,7 @@ from functools import cache, lru_cache
 import numpy as np
 from numba import njit
 
-from .gather import kernel_shape
-from .kernels import SUPPORT, kernel, kernel_id
+from .kernels import SUPPORT, kernel, kernel_id, kernel_shape
 
 
 @njit(cache=True)

@@ -11,13 +11,14 @@ threads.  Arrays are float32; Numba functions are compiled with ``cache=True``.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
 
 from .binning import sub_in_reach
 from .grids import TILE
-from .kernels import CUBIC_SPLINE, SUPPORT, WENDLAND
+from .kernels import CUBIC_SPLINE, SUPPORT, WENDLAND, kernel_shape
 
 # level-set methods, as the gather codes them
 SPHERES = 0
@@ -29,9 +30,7 @@ NO_SURFACE = -1
 # float32 constants: a float64 literal would promote the vector loops to float64
 _F0 = np.float32(0.0)
 _F1 = np.float32(1.0)
-_F2 = np.float32(2.0)
 _HALF = np.float32(0.5)
-_QUARTER = np.float32(0.25)
 _BULK = _HALF  # colour field above which a Zhu-Bridson "outside" is a gap
 _LANES = 8  # float32 lanes of a 256-bit vector
 _GROUP = 2  # 2 x 2 voxel columns share a candidate list; the *4 loops below assume 2
@@ -40,26 +39,6 @@ _GROUP = 2  # 2 x 2 voxel columns share a candidate list; the *4 loops below ass
 # The loops below run from 0 over slices: with a runtime start index Numba's
 # negative-index wraparound makes LLVM emit gathers and scatters instead of
 # contiguous vector loads.
-
-
-@njit(cache=True, fastmath=True, inline="always")
-def kernel_shape(kind, q):
-    """Kernel shape at q = r / h, branch-free so that loops over it vectorise.
-
-    Wendland C2 is ``(1 - q/2)^4 (2 q + 1)``; the cubic spline is
-    ``(2 - q)^3 / 4 - (1 - q)^3`` with each cube clamped at 0, which equals its
-    two-piece form.  ``max(x, 0)`` is written ``(x + |x|) / 2``.  Both are 1 at 0.
-    """
-    if kind == CUBIC_SPLINE:
-        a = _F2 - q
-        a = _HALF * (a + abs(a))
-        b = _F1 - q
-        b = _HALF * (b + abs(b))
-        return _QUARTER * a * a * a - b * b * b
-    t = _F1 - _HALF * q
-    t = _HALF * (t + abs(t))
-    t2 = t * t
-    return t2 * t2 * (q + q + _F1)
 
 
 @njit(cache=True, fastmath=True, inline="always")
@@ -333,31 +312,50 @@ def _finish_group(
                 phi[t, i, j, k] = math.sqrt(nearest2[v, k]) - radius
 
 
+class Lookup(NamedTuple):
+    """Where each tile finds its particles (see :func:`layout` and :func:`sub_in_reach`)."""
+
+    tile_coords: np.ndarray
+    table: np.ndarray
+    ranges: np.ndarray
+    ring: np.ndarray
+    first: np.ndarray
+    last: np.ndarray
+
+
+class Particles(NamedTuple):
+    """The particles in sorted order: positions in voxels, volumes, velocities, attributes."""
+
+    u: np.ndarray
+    volume: np.ndarray
+    velocity: np.ndarray
+    attrs: np.ndarray
+
+
+class Splatting(NamedTuple):
+    """How to splat: kernel normalisation, velocity stride, h, kernel, level-set method."""
+
+    norm: float
+    stride: int
+    h: float
+    kind: int
+    method: int
+    radius: float
+    slope: float
+    cap: float
+
+
+class Outputs(NamedTuple):
+    """The arrays the gather fills."""
+
+    density: np.ndarray
+    phi: np.ndarray
+    vel_out: np.ndarray
+    attr_out: np.ndarray
+
+
 @njit(cache=True, parallel=True, fastmath=True)
-def gather(
-    tile_coords,
-    table,
-    ranges,
-    ring,
-    first,
-    last,
-    u,
-    volume,
-    norm,
-    velocity,
-    stride,
-    attrs,
-    h,
-    kind,
-    method,
-    radius,
-    slope,
-    cap,
-    density,
-    phi,
-    vel_out,
-    attr_out,
-):
+def gather(lookup, particles, splatting, outputs):
     """Splat sorted particles into the given tiles (all lengths in voxel units).
 
     ``table``, ``ranges``, ``ring``, ``first`` and ``last`` locate the particles
@@ -378,7 +376,14 @@ def gather(
     Every tile is written by one thread in a fixed order: runs are
     reproducible for any number of threads.  Tiles run in up to 512 chunks
     that reuse their scratch arrays (allocating them per tile cost 5 %).
+
+    The inputs come as four named tuples (:class:`Lookup`, :class:`Particles`,
+    :class:`Splatting`, :class:`Outputs`) whose fields are the names used below.
     """
+    tile_coords, table, ranges, ring, first, last = lookup
+    u, volume, velocity, attrs = particles
+    norm, stride, h, kind, method, radius, slope, cap = splatting
+    density, phi, vel_out, attr_out = outputs
     support = np.float32(SUPPORT * h)
     support2 = support * support
     inv_h = np.float32(1.0 / h)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from numba import njit
 
 WENDLAND = 0
@@ -16,6 +17,12 @@ CUBIC_SPLINE = 1
 KERNELS = {"wendland": WENDLAND, "cubic": CUBIC_SPLINE}
 
 SUPPORT = 2.0  # support radius in units of h, for every kernel here
+
+# float32 constants of kernel_shape: a float64 literal would promote vector loops to float64
+_F1 = np.float32(1.0)
+_F2 = np.float32(2.0)
+_HALF = np.float32(0.5)
+_QUARTER = np.float32(0.25)
 
 
 def kernel_id(name: str) -> int:
@@ -87,3 +94,23 @@ def kernel_dw(kind, r, h):
     if kind == CUBIC_SPLINE:
         return cubic_spline_dw(r, h)
     return wendland_c2_dw(r, h)
+
+
+@njit(cache=True, fastmath=True, inline="always")
+def kernel_shape(kind, q):
+    """Kernel shape at q = r / h, branch-free so that loops over it vectorise.
+
+    Wendland C2 is ``(1 - q/2)^4 (2 q + 1)``; the cubic spline is
+    ``(2 - q)^3 / 4 - (1 - q)^3`` with each cube clamped at 0, which equals its
+    two-piece form.  ``max(x, 0)`` is written ``(x + |x|) / 2``.  Both are 1 at 0.
+    """
+    if kind == CUBIC_SPLINE:
+        a = _F2 - q
+        a = _HALF * (a + abs(a))
+        b = _F1 - q
+        b = _HALF * (b + abs(b))
+        return _QUARTER * a * a * a - b * b * b
+    t = _F1 - _HALF * q
+    t = _HALF * (t + abs(t))
+    t2 = t * t
+    return t2 * t2 * (q + q + _F1)

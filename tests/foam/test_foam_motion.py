@@ -6,10 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from helpers.foam_reference import advect, fluid_neighbourhood
 from helpers.foam_scenes import DP, H, frame, lattice
 
-from sph2vdb.foam.physics.advection import advect
-from sph2vdb.foam.physics.classify import BUBBLE, FOAM, SPRAY, classify_counts, fluid_neighbourhood
+from sph2vdb.foam.physics.classify import BUBBLE, FOAM, SPRAY, classify_counts
 from sph2vdb.foam.runtime.generator import FoamGenerator
 from sph2vdb.foam.runtime.particles import DiffuseParticles
 from sph2vdb.foam.settings import FoamSettings

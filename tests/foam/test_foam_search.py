@@ -5,11 +5,12 @@ from __future__ import annotations
 import numba
 import numpy as np
 import pytest
+from helpers.foam_reference import advect, fluid_neighbourhood
 from helpers.foam_scenes import DP, lattice
 
 import sph2vdb.foam.search.threads as threads
-from sph2vdb.foam.physics.advection import advance, advect, sample
-from sph2vdb.foam.physics.classify import DEAD, classify_counts, fluid_neighbourhood
+from sph2vdb.foam.physics.advection import advance, sample
+from sph2vdb.foam.physics.classify import DEAD, classify_counts
 from sph2vdb.foam.search.fluidgrid import FluidGrid
 
 R = 2 * DP

@@ -32,9 +32,8 @@ from sph2vdb.splat import (
 )
 from sph2vdb.splat.binning import stable_argsort, voxel_coords
 from sph2vdb.splat.calibration import flat_face_calibration
-from sph2vdb.splat.gather import kernel_shape
 from sph2vdb.splat.grids import FOG_VOLUME, LEVEL_SET, TILE, SparseGrid
-from sph2vdb.splat.kernels import CUBIC_SPLINE, WENDLAND, kernel
+from sph2vdb.splat.kernels import CUBIC_SPLINE, WENDLAND, kernel, kernel_shape
 
 DP = 0.02
 METHODS = sorted(SURFACES)

@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from ..search.fluidgrid import BLOCK, FluidGrid, cell_index
 from ..search.threads import in_parts
@@ -38,7 +38,8 @@ def _axis(kind, x, v, f, g, dt, k_b, k_d, decay, carry):
 
     ``f`` is the fluid velocity there and ``g`` gravity along this axis.
     Scalars in and out, and compiled without fast-math, so the fused sub-step
-    and :func:`advect` compute exactly the same.
+    and the reference ``advect`` of the tests (``tests/foam/reference.py``) compute exactly
+    the same.
     """
     if kind == SPRAY:
         return x + (v * dt + 0.5 * g * dt * dt), v + g * dt
@@ -59,75 +60,6 @@ def _rates(dt, k_d):
     # Integral of exp(-k_d t) over the step: what the velocity excess moves the particle.
     carry = (1.0 - decay) / k_d if k_d > 0.0 else dt
     return decay, carry
-
-
-@njit(cache=True, parallel=True)
-def _advect(pos, vel, types, fluid_vel, life, dt, gx, gy, gz, k_b, k_d):
-    decay, carry = _rates(dt, k_d)
-    for d in prange(pos.shape[0]):
-        kind = types[d]
-        for a, g in ((0, gx), (1, gy), (2, gz)):
-            pos[d, a], vel[d, a] = _axis(kind, pos[d, a], vel[d, a], fluid_vel[d, a], g, dt,
-                                         k_b, k_d, decay, carry)  # fmt: skip
-        if kind == FOAM:
-            life[d] -= dt  # only foam ages
-
-
-def advect(
-    positions: np.ndarray,
-    velocities: np.ndarray,
-    types: np.ndarray,
-    fluid_velocity: np.ndarray,
-    lifetime: np.ndarray,
-    dt: float,
-    gravity,
-    k_b: float,
-    k_d: float,
-) -> None:
-    """Move every particle by its type's rule over ``dt``, in place.
-
-    Parameters
-    ----------
-    positions, velocities : ndarray of float64, shape (M, 3)
-        Updated in place.
-    types : ndarray of uint8, shape (M,)
-        0 spray, 1 foam, 2 bubble.
-    fluid_velocity : ndarray, shape (M, 3)
-        Mean fluid velocity at each particle (:func:`~.classify.fluid_neighbourhood`).
-    lifetime : ndarray of float64, shape (M,)
-        Seconds left; foam's decreases by ``dt`` (in place).
-    dt : float
-        Step length (s).
-    gravity : sequence of 3 floats
-        m/s^2.
-    k_b : float
-        Buoyancy as a fraction of gravity.
-    k_d : float
-        Drag rate (1/s).
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> x, v = np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]])
-    >>> advect(x, v, np.zeros(1, np.uint8), np.zeros((1, 3)), np.ones(1), 1.0,
-    ...        (0, 0, -10), 0.8, 10.0)
-    >>> x.tolist(), v.tolist()
-    ([[1.0, 0.0, -5.0]], [[1.0, 0.0, -10.0]])
-    """
-    gx, gy, gz = (float(c) for c in gravity)
-    _advect(
-        positions,
-        velocities,
-        np.ascontiguousarray(types, np.uint8),
-        np.ascontiguousarray(fluid_velocity, np.float64),
-        lifetime,
-        float(dt),
-        gx,
-        gy,
-        gz,
-        float(k_b),
-        float(k_d),
-    )
 
 
 # Enough to vectorise the search's sums (reassociation, fused multiply-add) and

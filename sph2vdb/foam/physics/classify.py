@@ -19,46 +19,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..search.fluidgrid import FluidGrid
-
 SPRAY, FOAM, BUBBLE = 0, 1, 2
 DEAD = 255  # inside a frame's sub-steps: removed, dropped when the frame ends
 TYPE_NAMES = ("spray", "foam", "bubble")
-
-
-def fluid_neighbourhood(
-    queries: np.ndarray, fluid_positions: np.ndarray, fluid_velocities: np.ndarray, radius: float
-) -> tuple[np.ndarray, np.ndarray]:
-    """Neighbour counts and weighted mean fluid velocity at each query.
-
-    Parameters
-    ----------
-    queries : ndarray, shape (M, 3)
-        Points anywhere (diffuse particle positions).
-    fluid_positions, fluid_velocities : ndarray, shape (N, 3)
-    radius : float
-        Search radius (m); also the support of the weight of the mean.
-
-    Returns
-    -------
-    (ndarray of int64, ndarray of float32)
-        Fluid particles closer than ``radius`` (shape (M,)), and their mean
-        velocity weighted by ``(1 - r^2/R^2)^3`` (shape (M, 3); zero without
-        neighbours).
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> f = np.array([[0.0, 0, 0], [0.01, 0, 0]])
-    >>> c, v = fluid_neighbourhood(np.zeros((1, 3)), f, np.ones((2, 3)), 0.04)
-    >>> int(c[0]), v[0].tolist()
-    (2, [1.0, 1.0, 1.0])
-    """
-    from .advection import sample  # it imports the types from here
-
-    grid = FluidGrid(fluid_positions, fluid_velocities, radius)
-    grid.bin(0.0)
-    return sample(grid, queries)
 
 
 def classify_counts(counts: np.ndarray, spray_max: int, bubble_min: int) -> np.ndarray:
