@@ -10,6 +10,7 @@ import argparse
 import os
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,7 @@ from helpers.blender_fixtures import grow, make_sequence
 
 from sph2vdb.blender import render as rn
 from sph2vdb.blender.job import ERROR_TAG, PROGRESS_TAG, ChildError, run_job
+from sph2vdb.cli import render as render_cli
 from sph2vdb.errors import InputError, Sph2VdbError
 
 SIZE = (64, 48)
@@ -35,8 +37,8 @@ def read_png(path) -> np.ndarray:
 def cli(argv: list[str]) -> int:
     """Run ``sph2vdb render`` through its own argument parser and ``run``."""
     parser = argparse.ArgumentParser(prog="sph2vdb render")
-    rn.add_arguments(parser)
-    return rn.run(parser.parse_args(argv))
+    render_cli.add_arguments(parser)
+    return render_cli.run(parser.parse_args(argv))
 
 
 def leftovers(folder: Path) -> list[str]:
@@ -336,10 +338,20 @@ def test_child_output_has_no_leak_warnings(sphere_seq, tmp_path):
     assert not any(line.startswith((PROGRESS_TAG, ERROR_TAG)) for line in lines)
 
 
-def test_child_crash_reports_status(tmp_path):
-    # A job the child cannot read: it must exit non-zero with its one-line reason.
+def test_child_crash_reports_status(tmp_path, monkeypatch):
+    # A job the child cannot read: it must exit non-zero with its one-line reason, and the
+    # folder of the job file (made in the temporary folder, here tmp_path) must be gone.
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    made, mkdtemp = [], tempfile.mkdtemp
+
+    def recorded(*args, **kwargs):
+        made.append(mkdtemp(*args, **kwargs))
+        return made[-1]
+
+    monkeypatch.setattr(tempfile, "mkdtemp", recorded)
     with pytest.raises(Sph2VdbError, match="job version"):
         run_job(rn.CHILD_MODULE, {"version": None, "task": "render"}, progress=None)
+    assert made and all(Path(m).parent == tmp_path for m in made)  # the job used tmp_path
     assert os.listdir(tmp_path) == []
 
 
