@@ -1,33 +1,57 @@
-"""A one-line progress bar for frame loops: frames done, particles per second, time left."""
+"""The progress bar of frame loops (``tqdm``): frames done, particles per second, time left.
+
+On a terminal tqdm redraws the bar in place; elsewhere (logs, CI, the Blender add-on reading
+a child's output) one plain ASCII line is printed per frame, so every line can be parsed on
+its own, e.g. ``[3/8]  38%|#######             | 1.23M particles/s  ETA 00:14  frame 16 ok``.
+"""
 
 from __future__ import annotations
 
 import sys
 import time
 
+from tqdm import tqdm
+
+_BAR = "[{n_fmt:>WIDTH}/{total_fmt}] {percentage:3.0f}%|{bar:20}| {desc}"
+
 
 class FrameProgress:
-    """Prints ``[ 12/31] ######----  38%  1.2 M particles/s  ETA 0:14`` to a stream.
+    """Called as ``progress(result, done, total)`` after every frame of a conversion.
 
-    On a terminal the line is redrawn in place; elsewhere (logs, CI, the
-    Blender add-on reading a child's output) one line is printed per frame, so
-    every line can be parsed on its own.
+    Parameters
+    ----------
+    total : int
+        Frames in the run.
+    stream : file, optional
+        Where the bar goes (default ``sys.stderr``).
     """
 
-    def __init__(self, total: int, stream=None, width: int = 20):
+    def __init__(self, total: int, stream=None):
         self.total = max(total, 1)
         self.stream = stream or sys.stderr
-        self.width = width
-        self.started = time.perf_counter()
-        self.particles = 0
         self.live = hasattr(self.stream, "isatty") and self.stream.isatty()
+        self.bar_format = _BAR.replace("WIDTH", str(len(str(self.total))))
+        self.particles = 0
+        self.started = time.perf_counter()
+        self._bar = None
+        if self.live:
+            self._bar = tqdm(total=self.total, file=self.stream, bar_format=self.bar_format)
+
+    def state(self, text: str) -> None:
+        """Say what the run is doing until the next frame ends (e.g. compiling kernels).
+
+        The one place a state between frames is shown: in the bar on a terminal, as a
+        line of its own in a log.
+        """
+        if self._bar is not None:
+            self._bar.set_description_str(text)
+        else:
+            self.stream.write(text + "\n")
+            self.stream.flush()
 
     def __call__(self, result, done: int, total: int) -> None:
         self.particles += getattr(result, "particles", 0)
         elapsed = time.perf_counter() - self.started
-        fraction = done / self.total
-        filled = int(round(self.width * fraction))
-        bar = "#" * filled + "-" * (self.width - filled)
         rate = self.particles / elapsed if elapsed > 0 else 0.0
         left = elapsed / done * (self.total - done) if done else 0.0
         status = (
@@ -35,14 +59,18 @@ class FrameProgress:
             if getattr(result, "error", None)
             else ("skipped" if getattr(result, "skipped", False) else "ok")
         )
-        line = (
-            f"[{done:>{len(str(self.total))}}/{self.total}] {bar} {fraction:4.0%}  "
-            f"{rate / 1e6:.2f} M particles/s  ETA {int(left) // 60}:{int(left) % 60:02d}  "
-            f"frame {result.number} {status}"
+        text = (
+            f"{tqdm.format_sizeof(rate, divisor=1000)} particles/s  "
+            f"ETA {tqdm.format_interval(left)}  frame {result.number} {status}"
         )
-        if self.live:
-            end = "\n" if done >= self.total else ""
-            self.stream.write("\r" + line + " " * 4 + end)
-        else:
-            self.stream.write(line + "\n")
+        if self._bar is not None:
+            self._bar.set_description_str(text, refresh=False)
+            self._bar.update(done - self._bar.n)
+            if done >= self.total:
+                self._bar.close()
+            return
+        line = tqdm.format_meter(
+            done, self.total, elapsed, bar_format=self.bar_format, prefix=text, ascii=" #"
+        )
+        self.stream.write(line + "\n")
         self.stream.flush()
