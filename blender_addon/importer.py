@@ -20,8 +20,10 @@ the keys of the returned dict are kept stable.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import warnings
+from dataclasses import dataclass
 
 import bpy
 from mathutils import Vector
@@ -29,9 +31,13 @@ from mathutils import Vector
 from . import bodies as bodies_module  # the name `boundary` is a keyword argument
 from . import foam_points, gridinfo, materials, nodes
 from . import lighting as lighting_module  # the name `lighting` is a keyword argument
+from .output_layout import MANIFEST
 from .sequence import MissingFileError, SimulationImportError, contiguous_first_file, scan
 
-__all__ = ["import_simulation", "SimulationImportError", "MissingFileError", "RESULT_KEYS"]
+__all__ = [
+    "ImportOptions", "import_simulation", "build_scene", "SimulationImportError",
+    "MissingFileError", "RESULT_KEYS",
+]
 
 SURFACE_MODIFIER = "SPH2VDB Surface"
 LIGHTING_CHOICES = ("sky", "hdri", "none")
@@ -149,36 +155,70 @@ def _surface_object(name, collection, root, water, velocity_scale, smoothing, ad
     return obj
 
 
-def import_simulation(
-    folder,
-    *,
-    name: str | None = None,
-    frame_offset: int = 0,
-    sequence_mode: str = "CLIP",
-    speed: float | None = None,
-    material: str = "clear",
-    refraction: bool = True,
-    foam: bool = True,
-    foam_merged: bool = False,
-    foam_scale: float = FOAM_SCALE,
-    foam_volume: bool = False,
-    science_grid: str | None = None,
-    boundary: bool = True,
-    cutaway: bool = True,
-    smoothing: int | None = None,
-    adaptivity: float = 0.0,
-    motion_blur: bool = True,
-    shutter: float = 0.5,
-    lighting: str = "sky",
-    hdri: str | None = None,
-    hdri_strength: float = 1.0,
-    backdrop: bool = True,
-    camera: bool = True,
-    caustics: bool = False,
-    set_frame_range: bool = True,
-    scene: bpy.types.Scene | None = None,
-) -> dict:
+@dataclass
+class ImportOptions:
+    """What :func:`import_simulation` builds; its keyword arguments, as one object.
+
+    Field meanings and defaults are those of :func:`import_simulation`'s parameters.
+    :meth:`checked` validates them before anything is created.
+    """
+
+    name: str | None = None
+    frame_offset: int = 0
+    sequence_mode: str = "CLIP"
+    speed: float | None = None
+    material: str = "clear"
+    refraction: bool = True
+    foam: bool = True
+    foam_merged: bool = False
+    foam_scale: float = FOAM_SCALE
+    foam_volume: bool = False
+    science_grid: str | None = None
+    boundary: bool = True
+    cutaway: bool = True
+    smoothing: int | None = None
+    adaptivity: float = 0.0
+    motion_blur: bool = True
+    shutter: float = 0.5
+    lighting: str = "sky"
+    hdri: str | None = None
+    hdri_strength: float = 1.0
+    backdrop: bool = True
+    camera: bool = True
+    caustics: bool = False
+    set_frame_range: bool = True
+
+    def checked(self) -> ImportOptions:
+        """A copy with the derived defaults filled in; raises for a bad option or HDRI path."""
+        o = dataclasses.replace(self)
+        if o.sequence_mode not in nodes.SEQUENCE_MODES:
+            choices = ", ".join(nodes.SEQUENCE_MODES)
+            raise SimulationImportError(f"sequence_mode must be one of {choices}")
+        if o.smoothing is None:
+            o.smoothing = 0 if o.motion_blur else SMOOTHING
+        if o.foam_scale <= 0:
+            raise SimulationImportError("foam_scale must be positive")
+        if o.material not in materials.WATER_PRESETS:
+            raise SimulationImportError(
+                f"unknown material {o.material!r}; choose from "
+                f"{', '.join(materials.WATER_PRESETS)}")
+        if o.hdri:
+            o.lighting = "hdri"
+        if o.lighting not in LIGHTING_CHOICES:
+            raise SimulationImportError(f"lighting must be one of {', '.join(LIGHTING_CHOICES)}")
+        if o.lighting == "hdri" and not o.hdri:
+            raise MissingFileError("lighting='hdri' needs an hdri file path")
+        if o.lighting == "hdri" and not os.path.isfile(bpy.path.abspath(o.hdri)):
+            # Checked before anything is created, so a bad path leaves the scene untouched.
+            raise MissingFileError(f"HDRI file not found: {o.hdri}")
+        return o
+
+
+def import_simulation(folder, *, scene: bpy.types.Scene | None = None, **options) -> dict:
     """Import an sph2vdb output folder into ``scene`` and return what was created.
+
+    The keyword arguments are the fields of :class:`ImportOptions`; the work is done by
+    :func:`build_scene` in small steps.
 
     Parameters
     ----------
@@ -244,29 +284,22 @@ def import_simulation(
     >>> made = import_simulation("out", material="ocean", shutter=0.3)   # doctest: +SKIP
     >>> made["surface"].modifiers["SPH2VDB Surface"]                     # doctest: +SKIP
     """
-    scene = scene or bpy.context.scene
-    if sequence_mode not in nodes.SEQUENCE_MODES:
-        choices = ", ".join(nodes.SEQUENCE_MODES)
-        raise SimulationImportError(f"sequence_mode must be one of {choices}")
-    if smoothing is None:
-        smoothing = 0 if motion_blur else SMOOTHING
-    if foam_scale <= 0:
-        raise SimulationImportError("foam_scale must be positive")
-    if material not in materials.WATER_PRESETS:
-        raise SimulationImportError(
-            f"unknown material {material!r}; choose from {', '.join(materials.WATER_PRESETS)}")
-    if hdri:
-        lighting = "hdri"
-    if lighting not in LIGHTING_CHOICES:
-        raise SimulationImportError(f"lighting must be one of {', '.join(LIGHTING_CHOICES)}")
-    if lighting == "hdri" and not hdri:
-        raise MissingFileError("lighting='hdri' needs an hdri file path")
-    if lighting == "hdri":
-        full = bpy.path.abspath(hdri)
-        if not os.path.isfile(full):
-            # Checked before anything is created, so a bad path leaves the scene untouched.
-            raise MissingFileError(f"HDRI file not found: {hdri}")
+    return build_scene(folder, ImportOptions(**options), scene or bpy.context.scene)
 
+
+@dataclass
+class _Input:
+    """What the folder holds, read before anything is created."""
+
+    seq: object
+    first_path: object
+    first_grids: dict
+    last_grids: dict
+    warnings: list
+
+
+def _read_input(folder, o: ImportOptions) -> _Input:
+    """Scan the folder and read the grids of its first and last files; collect warnings."""
     seq = scan(folder)
     found = []
     first_path = seq.files[seq.first]
@@ -279,55 +312,53 @@ def import_simulation(
         raise SimulationImportError(f"{first_path.name} has no 'surface' grid (grids: {have})")
     if "velocity" not in first_grids:
         found.append(f"{first_path.name} has no 'velocity' grid: no motion blur from velocity")
-    if science_grid and science_grid not in first_grids:
+    if o.science_grid and o.science_grid not in first_grids:
         have = ", ".join(sorted(first_grids))
-        raise SimulationImportError(f"{first_path.name} has no grid {science_grid!r} "
+        raise SimulationImportError(f"{first_path.name} has no grid {o.science_grid!r} "
                                     f"(grids: {have})")
     gaps = seq.gaps
     if gaps:
         shown = ", ".join(map(str, gaps[:5])) + (" ..." if len(gaps) > 5 else "")
         found.append(f"{len(gaps)} missing frame(s) ({shown}): each holds the previous file")
     last_grids = gridinfo.read_grids(str(seq.files[seq.last])) if seq.last != seq.first else {}
+    return _Input(seq, first_path, first_grids, last_grids, found)
 
-    name = name or seq.folder.name or "Fluid"
-    folder_str = str(seq.folder)
-    legacy = not nodes.has_grid_nodes()
-    if legacy:
-        found.append("Blender before 5.0: surface meshed by Volume to Mesh, without velocity")
 
+def _timing(scene, seq, o: ImportOptions) -> float:
+    """Set the frame rate for ``speed`` (when given); the velocity scale for motion blur."""
     time_step = seq.time_step
-    if speed is not None:
+    if o.speed is not None:
         if not time_step:
-            raise SimulationImportError("speed needs frame times in manifest.json")
-        if speed <= 0:
+            raise SimulationImportError(f"speed needs frame times in {MANIFEST}")
+        if o.speed <= 0:
             raise SimulationImportError("speed must be positive")
-        _set_frame_rate(scene, time_step, speed)
-    vscale = _velocity_scale(scene, time_step)
+        _set_frame_rate(scene, time_step, o.speed)
+    return _velocity_scale(scene, time_step)
 
-    # The world first: an unreadable HDRI fails before any object exists.
-    world = None
-    if lighting == "sky":
-        world = lighting_module.sky_world(scene)
-    elif lighting == "hdri":
+
+def _world(scene, o: ImportOptions):
+    """The world first: an unreadable HDRI fails before any object exists."""
+    if o.lighting == "sky":
+        return lighting_module.sky_world(scene)
+    if o.lighting == "hdri":
         try:
-            world = lighting_module.hdri_world(scene, hdri, strength=hdri_strength)
+            return lighting_module.hdri_world(scene, o.hdri, strength=o.hdri_strength)
         except FileNotFoundError as exc:
             raise MissingFileError(str(exc)) from None
         except ValueError as exc:
             raise SimulationImportError(str(exc)) from None
+    return None
 
-    # Collection for everything of this import.
-    collection = bpy.data.collections.new(name)
-    scene.collection.children.link(collection)
 
-    # The Volume sequence: scene frame F shows file F - frame_start + 1 + frame_offset.
+def _volume_root(name, seq, collection, folder_str, vscale, o: ImportOptions):
+    """The Volume sequence: scene frame F shows file F - frame_start + 1 + frame_offset."""
     vol = bpy.data.volumes.new(f"{name} Volume")
     vol.filepath = str(contiguous_first_file(seq))
     vol.is_sequence = True
     vol.frame_duration = seq.last - seq.first + 1
-    vol.frame_start = seq.first + int(frame_offset)
+    vol.frame_start = seq.first + int(o.frame_offset)
     vol.frame_offset = seq.first - 1
-    vol.sequence_mode = sequence_mode
+    vol.sequence_mode = o.sequence_mode
     vol.render.precision = "FULL"  # level sets need full float precision
     # ``velocity_grid`` already defaults to "velocity"; assigning it before the grids are
     # loaded fails and clears it, so it is left alone.
@@ -339,99 +370,139 @@ def import_simulation(
     root.display_type = "WIRE"
     _tag(root, "VOLUME", root, folder_str)
     if hasattr(root, "sph2vdb"):
-        root.sph2vdb.water_preset = material
-        root.sph2vdb.refraction = refraction
+        root.sph2vdb.water_preset = o.material
+        root.sph2vdb.refraction = o.refraction
+    return root
 
-    made = dict.fromkeys(RESULT_KEYS)
-    made.update(collection=collection, volume=root, world=world, materials={},
-                frames=seq.numbers, warnings=found)
 
-    water = materials.water_material(f"{name} Water", material, refraction)
-    made["materials"]["water"] = water
-    surface = _surface_object(name, collection, root, water, vscale, smoothing, adaptivity,
-                              legacy)
-    _tag(surface, "SURFACE", root, folder_str)
-    made["surface"] = surface
+def _add_foam(made, name, seq, collection, root, folder_str, vscale, o: ImportOptions):
+    """Foam, spray and bubble points from the diffuse PLY files, when there are any."""
+    plys = seq.diffuse_files(merged=o.foam_merged)
+    if plys and nodes.has_import_ply_node():
+        parts = foam_points.add_diffuse_objects(collection, name, folder_str, root,
+                                                velocity_scale=vscale, merged=o.foam_merged,
+                                                radius_scale=float(o.foam_scale))
+        for kind, obj in parts.items():
+            _tag(obj, kind.upper(), root, folder_str)
+            made[kind] = obj
+            made["materials"][kind] = obj.active_material
+    elif plys:
+        made["warnings"].append("this Blender has no Import PLY node (4.3+): foam points skipped")
 
-    if foam:
-        plys = seq.diffuse_files(merged=foam_merged)
-        if plys and nodes.has_import_ply_node():
-            parts = foam_points.add_diffuse_objects(collection, name, folder_str, root,
-                                                    velocity_scale=vscale, merged=foam_merged,
-                                                    radius_scale=float(foam_scale))
-            for kind, obj in parts.items():
-                _tag(obj, kind.upper(), root, folder_str)
-                made[kind] = obj
-                made["materials"][kind] = obj.active_material
-        elif plys:
-            found.append("this Blender has no Import PLY node (4.3+): foam points skipped")
 
-    if foam_volume:
-        fog = [g for g in ("foam", "spray", "bubble") if g in first_grids]
-        if fog:
-            obj = _new_object(f"{name} Foam Volume", vol, collection, root)
-            mat = materials.foam_volume_material(f"{name} Foam Volume", grids=fog)
-            _volume_material_slot(obj, mat)
-            _tag(obj, "FOAM_VOLUME", root, folder_str)
-            made["foam_volume"] = obj
-            made["materials"]["foam_volume"] = mat
-        else:
-            found.append("no foam/spray/bubble grids in the files: run 'sph2vdb foam' first")
+def _add_foam_volume(made, name, inp, collection, root, folder_str):
+    """A Volume object rendering the foam fog grids, when the files have them."""
+    vol = root.data
+    fog = [g for g in ("foam", "spray", "bubble") if g in inp.first_grids]
+    if not fog:
+        made["warnings"].append(
+            "no foam/spray/bubble grids in the files: run 'sph2vdb foam' first")
+        return
+    obj = _new_object(f"{name} Foam Volume", vol, collection, root)
+    mat = materials.foam_volume_material(f"{name} Foam Volume", grids=fog)
+    _volume_material_slot(obj, mat)
+    _tag(obj, "FOAM_VOLUME", root, folder_str)
+    made["foam_volume"] = obj
+    made["materials"]["foam_volume"] = mat
 
-    if science_grid:
-        value_range = gridinfo.value_range(str(first_path), science_grid) or (0.0, 1.0)
-        mask = "density" if "density" in first_grids else science_grid
-        obj = _new_object(f"{name} Science", vol, collection, root)
-        mat = materials.science_material(science_grid, value_range, name=f"{name} Science",
-                                         mask_grid=mask)
-        _volume_material_slot(obj, mat)
-        _tag(obj, "SCIENCE", root, folder_str)
-        made["science"] = obj
-        made["materials"]["science"] = mat
 
-    bounds = _bounds(seq, first_grids, last_grids)
+def _add_science(made, name, inp, collection, root, folder_str, grid):
+    """A Volume object colouring ``grid`` through a ramp over its value range."""
+    value_range = gridinfo.value_range(str(inp.first_path), grid) or (0.0, 1.0)
+    mask = "density" if "density" in inp.first_grids else grid
+    obj = _new_object(f"{name} Science", root.data, collection, root)
+    mat = materials.science_material(grid, value_range, name=f"{name} Science", mask_grid=mask)
+    _volume_material_slot(obj, mat)
+    _tag(obj, "SCIENCE", root, folder_str)
+    made["science"] = obj
+    made["materials"]["science"] = mat
+
+
+def _add_surroundings(made, name, inp, collection, root, folder_str, scene, o: ImportOptions):
+    """The static boundary, then the backdrop and camera around it all, and caustics."""
+    bounds = _bounds(inp.seq, inp.first_grids, inp.last_grids)
     made["boundary"] = []
-    obj_file = seq.folder / bodies_module.BOUNDARY_FILE
-    if boundary and obj_file.is_file():
+    obj_file = inp.seq.folder / bodies_module.BOUNDARY_FILE
+    if o.boundary and obj_file.is_file():
         try:
             made["boundary"] = bodies_module.import_boundary(
-                str(obj_file), collection=collection, fluid_bounds=bounds, cutaway=cutaway)
+                str(obj_file), collection=collection, fluid_bounds=bounds, cutaway=o.cutaway)
         except (OSError, ValueError, IndexError) as exc:
-            found.append(f"{obj_file.name} not imported: {exc}")
-    obstacles = [o for o in made["boundary"] if o.get("sph2vdb_role") != "TANK"]
+            made["warnings"].append(f"{obj_file.name} not imported: {exc}")
+    obstacles = [b for b in made["boundary"] if b.get("sph2vdb_role") != "TANK"]
     # The camera frames the fluid and the obstacles in it; the floor goes under everything.
     framed = gridinfo.union([b for b in (bounds, _box(obstacles)) if b]) or bounds
     ground = gridinfo.union([b for b in (bounds, _box(made["boundary"])) if b]) or bounds
-    if backdrop:
+    if o.backdrop:
         obj = lighting_module.add_backdrop(collection, f"{name} Backdrop", ground)
         _tag(obj, "BACKDROP", root, folder_str)
         made["backdrop"] = obj
         made["materials"]["backdrop"] = obj.active_material
-    if camera:
+    if o.camera:
         obj = lighting_module.add_camera(collection, f"{name} Camera", framed, scene)
         _tag(obj, "CAMERA", root, folder_str)
         made["camera"] = obj
-    if caustics:
+    if o.caustics:
         sun = lighting_module.add_sun(collection, f"{name} Sun")
         _tag(sun, "LIGHT", root, folder_str)
         made["sun"] = sun
         receivers = [made["backdrop"]] if made["backdrop"] else []
-        materials.set_caustics(casters=[surface], receivers=receivers, lights=[sun],
+        materials.set_caustics(casters=[made["surface"]], receivers=receivers, lights=[sun],
                                world=made["world"])
 
+
+def _render_settings(scene, seq, o: ImportOptions):
+    """Cycles, motion blur and the scene's frame range."""
     render = scene.render
     render.engine = "CYCLES"
-    render.use_motion_blur = bool(motion_blur)
-    render.motion_blur_shutter = float(shutter)
-    if set_frame_range:
-        start = seq.first + int(frame_offset)
+    render.use_motion_blur = bool(o.motion_blur)
+    render.motion_blur_shutter = float(o.shutter)
+    if o.set_frame_range:
+        start = seq.first + int(o.frame_offset)
         scene.frame_start = max(start, 0)
         scene.frame_end = max(start + seq.last - seq.first, scene.frame_start)
         if not scene.frame_start <= scene.frame_current <= scene.frame_end:
             scene.frame_current = scene.frame_start
 
-    for message in found:
-        warnings.warn(message, SequenceWarning, stacklevel=2)
+
+def build_scene(folder, options: ImportOptions, scene: bpy.types.Scene) -> dict:
+    """:func:`import_simulation` with its options as one object, step by step."""
+    o = options.checked()
+    inp = _read_input(folder, o)
+    seq = inp.seq
+    name = o.name or seq.folder.name or "Fluid"
+    folder_str = str(seq.folder)
+    legacy = not nodes.has_grid_nodes()
+    if legacy:
+        inp.warnings.append(
+            "Blender before 5.0: surface meshed by Volume to Mesh, without velocity")
+    vscale = _timing(scene, seq, o)
+    world = _world(scene, o)
+
+    collection = bpy.data.collections.new(name)  # everything of this import
+    scene.collection.children.link(collection)
+    root = _volume_root(name, seq, collection, folder_str, vscale, o)
+    made = dict.fromkeys(RESULT_KEYS)
+    made.update(collection=collection, volume=root, world=world, materials={},
+                frames=seq.numbers, warnings=inp.warnings)
+
+    water = materials.water_material(f"{name} Water", o.material, o.refraction)
+    made["materials"]["water"] = water
+    surface = _surface_object(name, collection, root, water, vscale, o.smoothing, o.adaptivity,
+                              legacy)
+    _tag(surface, "SURFACE", root, folder_str)
+    made["surface"] = surface
+    if o.foam:
+        _add_foam(made, name, seq, collection, root, folder_str, vscale, o)
+    if o.foam_volume:
+        _add_foam_volume(made, name, inp, collection, root, folder_str)
+    if o.science_grid:
+        _add_science(made, name, inp, collection, root, folder_str, o.science_grid)
+    _add_surroundings(made, name, inp, collection, root, folder_str, scene, o)
+    _render_settings(scene, seq, o)
+
+    for message in made["warnings"]:
+        warnings.warn(message, SequenceWarning, stacklevel=3)
     return made
 
 
