@@ -25,7 +25,7 @@ sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "tests"))
 
 import bpy  # noqa: E402
-from blender_fixtures import make_many_frames  # noqa: E402
+from helpers.blender_fixtures import make_many_frames  # noqa: E402
 
 import blender_addon  # noqa: E402
 from blender_addon import importer  # noqa: E402
