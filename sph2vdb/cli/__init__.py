@@ -189,8 +189,8 @@ def settings_from_args(args):
 
 def run_convert(args) -> int:
     from ..io.sequence import find_frames
-    from ..pipeline.convert import convert, print_summary
-    from .progress import FrameProgress
+    from ..pipeline.convert import convert
+    from .progress import FrameProgress, print_summary
 
     settings = settings_from_args(args)
     total = len(find_frames(args.input, args.frames))

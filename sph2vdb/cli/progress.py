@@ -15,6 +15,11 @@ from tqdm import tqdm
 _BAR = "[{n_fmt:>WIDTH}/{total_fmt}] {percentage:3.0f}%|{bar:20}| {desc}"
 
 
+def rate_text(rate: float) -> str:
+    """Particles per second with a unit prefix that fits: ``950``, ``12.3k``, ``1.23M``."""
+    return f"{tqdm.format_sizeof(rate, divisor=1000)} particles/s"
+
+
 class FrameProgress:
     """Called as ``progress(result, done, total)`` after every frame of a conversion.
 
@@ -60,8 +65,7 @@ class FrameProgress:
             else ("skipped" if getattr(result, "skipped", False) else "ok")
         )
         text = (
-            f"{tqdm.format_sizeof(rate, divisor=1000)} particles/s  "
-            f"ETA {tqdm.format_interval(left)}  frame {result.number} {status}"
+            f"{rate_text(rate)}  ETA {tqdm.format_interval(left)}  frame {result.number} {status}"
         )
         if self._bar is not None:
             self._bar.set_description_str(text, refresh=False)
@@ -74,3 +78,24 @@ class FrameProgress:
         )
         self.stream.write(line + "\n")
         self.stream.flush()
+
+
+def print_summary(summary, stream=None) -> None:
+    """Print a conversion's summary: frames written, skipped and failed, failures listed."""
+    stream = stream or sys.stderr
+    s = summary.settings
+    particles = sum(f.particles for f in summary.written)
+    rate = particles / summary.seconds if summary.seconds else 0.0
+    print(
+        f"{len(summary.written)} frames written, {len(summary.skipped)} skipped, "
+        f"{len(summary.failures)} failed in {summary.seconds:.1f} s "
+        f"({rate_text(rate)}) -> {summary.output}",
+        file=stream,
+    )
+    print(
+        f"dp {s.dp:g} m ({s.dp_source}), voxel {s.voxel_size:g} m, h {s.smoothing_length:g} m, "
+        f"surface {s.surface}, kernel {s.kernel}",
+        file=stream,
+    )
+    for failure in summary.failures:
+        print(f"  failed: {failure.error}", file=stream)

@@ -9,7 +9,6 @@ come back as small :class:`FrameResult` records for the manifest and summary.
 from __future__ import annotations
 
 import os
-import sys
 import tempfile
 import time
 import warnings
@@ -396,23 +395,3 @@ def _resolve_from_first_readable(tasks, settings, keep_going):
                 raise
             last_error = exc
     raise last_error or InputError("", "no frames")
-
-
-def print_summary(summary: ConvertSummary, stream=sys.stderr) -> None:
-    """Print the end-of-run summary: frames written, skipped and failed, failures listed."""
-    s = summary.settings
-    particles = sum(f.particles for f in summary.written)
-    rate = particles / summary.seconds if summary.seconds else 0.0
-    print(
-        f"{len(summary.written)} frames written, {len(summary.skipped)} skipped, "
-        f"{len(summary.failures)} failed in {summary.seconds:.1f} s "
-        f"({rate / 1e6:.2f} M particles/s) -> {summary.output}",
-        file=stream,
-    )
-    print(
-        f"dp {s.dp:g} m ({s.dp_source}), voxel {s.voxel_size:g} m, h {s.smoothing_length:g} m, "
-        f"surface {s.surface}, kernel {s.kernel}",
-        file=stream,
-    )
-    for failure in summary.failures:
-        print(f"  failed: {failure.error}", file=stream)
