@@ -29,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--output",
         required=True,
         help="output folder (created if missing); the converter's folder to add "
-        "fog grids to its fluid_NNNN.vdb",
+        "fog grids to its NAME_NNNN.vdb (NAME: its --name, fluid by default)",
     )
     presets = sorted(PRESETS) + sorted(PRESET_ALIASES)
     parser.add_argument(

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from ..errors import InputError
 from ..frame import ParticleFrame
 from ..io.spacing import particle_spacing
+from ..output_layout import DEFAULT_NAME
 
 SURFACE_METHODS = ("zhu-bridson", "spheres", "colour-field")
 VELOCITY_MODES = ("auto", "require", "off")
@@ -74,7 +75,7 @@ class ConvertSettings:
     particles: str = "fluid"
     half: bool = False
     compress: bool = False
-    name: str = "fluid"
+    name: str = DEFAULT_NAME
     dp_source: str = field(default="user", compare=False)
 
     def validate(self) -> None:
