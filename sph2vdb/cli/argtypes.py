@@ -1,0 +1,35 @@
+"""What the subcommands share: argument types (a typo is a usage error, not a traceback), names."""
+
+from __future__ import annotations
+
+import argparse
+
+#: The paper whose method the renders and the foam follow, as help texts name it.
+PAPER = '"Advanced fluid visualisation with DualSPHysics and Blender"'
+
+
+def positive_float(text: str) -> float:
+    """A number > 0."""
+    value = float(text)
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be positive, not {text}")
+    return value
+
+
+def non_negative_float(text: str) -> float:
+    """A number >= 0."""
+    value = float(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must not be negative, not {text}")
+    return value
+
+
+def frame_range(text: str) -> str:
+    """``START:STOP[:STEP]``, checked while parsing and passed on as text."""
+    from ..io.sequence import parse_frame_range
+
+    try:
+        parse_frame_range(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
