@@ -71,7 +71,16 @@ def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
         "--smooth",
         dest="smoothing",
         type=int,
-        help="smoothing passes on the level set (default: 0)",
+        help="mean-curvature smoothing passes on the level set (default: 0)",
+    )
+    grid.add_argument(
+        "--denoise-surface",
+        dest="surface_denoise",
+        type=float,
+        metavar="VOXELS",
+        help="width (Gaussian sigma, 0-4 voxels) of the level set's denoising filter, which "
+        "flattens calm water while moving no part of the surface by more than half a voxel; "
+        "0 turns it off (default: 3)",
     )
     grid.add_argument(
         "--attribute",
@@ -163,6 +172,7 @@ _SETTING_OPTIONS = (
     "surface",
     "half_width",
     "smoothing",
+    "surface_denoise",
     "attributes",
     "velocity",
     "particles",

@@ -111,6 +111,7 @@ def grids_for_frame(frame: ParticleFrame, settings: ConvertSettings):
         surface=settings.surface,
         half_width=settings.half_width,
         smoothing=settings.smoothing,
+        denoise=settings.surface_denoise,
         particle_radius=settings.particle_radius,
         velocity_voxel_size=settings.velocity_voxel_size,
     )
@@ -429,7 +430,7 @@ def print_summary(summary: ConvertSummary, stream=sys.stderr) -> None:
     )
     print(
         f"dp {s.dp:g} m ({s.dp_source}), voxel {s.voxel_size:g} m, h {s.smoothing_length:g} m, "
-        f"surface {s.surface}, kernel {s.kernel}",
+        f"surface {s.surface} (denoised {s.surface_denoise:g} voxels), kernel {s.kernel}",
         file=stream,
     )
     for failure in summary.failures:

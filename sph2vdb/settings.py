@@ -43,7 +43,13 @@ class ConvertSettings:
     half_width : int
         Narrow-band half width of the level set, in voxels.
     smoothing : int
-        Smoothing passes on the level set.
+        Mean-curvature smoothing passes on the level set (after the denoising).
+    surface_denoise : float
+        Width in voxels (Gaussian sigma, 0 to 4; 0 turns it off) of the level
+        set's denoising filter, :func:`sph2vdb.bandfilter.denoise`; default 3
+        (1.5 dp at the default voxel), which flattens a still pool's top to
+        under 1 degree of tilt while no part of the surface moves by more than
+        half a voxel.
     attributes : tuple of str
         Particle arrays to write as extra float grids (e.g. ``Press``).
     velocity : {"auto", "require", "off"}
@@ -69,6 +75,7 @@ class ConvertSettings:
     surface: str = "zhu-bridson"
     half_width: int = 3
     smoothing: int = 0
+    surface_denoise: float = 3.0
     attributes: tuple[str, ...] = ()
     velocity: str = "auto"
     particles: str = "fluid"
@@ -101,6 +108,10 @@ class ConvertSettings:
             raise ValueError("half_width must be at least 1 voxel")
         if self.smoothing < 0:
             raise ValueError("smoothing must be 0 or more passes")
+        if not 0 <= self.surface_denoise <= 4:
+            raise ValueError(
+                f"surface_denoise must be between 0 and 4 voxels, not {self.surface_denoise}"
+            )
 
     def resolved(self, first: ParticleFrame) -> ConvertSettings:
         """Return a copy with every data-derived default filled in from the first frame."""

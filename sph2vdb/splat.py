@@ -81,13 +81,14 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from . import levelset
+from . import bandfilter, levelset
 from .binning import layout, reach_of, take_rows
 from .calibration import centre_value, face_slope, flat_face_calibration
 from .gather import COLOUR_FIELD, NO_SURFACE, SPHERES, ZHU_BRIDSON, gather
 from .grids import FOG_VOLUME, LEVEL_SET, TILE, UNKNOWN, SparseGrid
 from .kernels import SUPPORT, kernel_id
 
+DENOISE = 3.0  # voxels: the default width of the level set's denoising filter
 SURFACES = {"spheres": SPHERES, "zhu-bridson": ZHU_BRIDSON, "colour-field": COLOUR_FIELD}
 
 
@@ -190,6 +191,7 @@ def splat_frame(
     particle_radius: float | None = None,
     density: bool = True,
     velocity_voxel_size: float | None = None,
+    denoise: float = DENOISE,
 ) -> dict[str, SparseGrid]:
     """Splat one particle frame into surface, density, velocity and attribute grids.
 
@@ -222,6 +224,11 @@ def splat_frame(
         ``half_width * voxel_size``.
     smoothing : int
         Passes of mean-curvature smoothing of the level set.
+    denoise : float
+        Width (Gaussian sigma, in voxels, at most 4) of the level set's
+        denoising filter (:func:`sph2vdb.bandfilter.denoise`: a still pool's
+        particle-scale ripple goes, planes stay where they are, no part of the
+        surface moves by more than half a voxel); 0 turns it off.
     particle_radius : float, optional
         ``"spheres"``: the sphere radius (default ``dp``; it must be below
         ``2 h``).  ``"zhu-bridson"``: the radius ``rbar`` (default from
@@ -265,6 +272,7 @@ def splat_frame(
         particle_radius=particle_radius,
         density=density,
         velocity_voxel_size=velocity_voxel_size,
+        denoise=denoise,
     )
 
 
@@ -283,8 +291,11 @@ def _splat(
     particle_radius,
     density,
     velocity_voxel_size=None,
+    denoise=0.0,
 ):
     _check_common(voxel_size, h)
+    if not 0 <= denoise <= bandfilter.MAX_SIGMA:
+        raise ValueError(f"denoise must be between 0 and {bandfilter.MAX_SIGMA} voxels")
     n = len(positions)
     kind = kernel_id(kernel)
     if surface is not None and surface not in SURFACES:
@@ -400,7 +411,7 @@ def _splat(
         table = levelset.neighbour_table(coords)
         tiles, phi, table = levelset.band_domain(phi, table, cap)  # drops the full raw array
         grids["surface"] = _surface(
-            phi, table, origins[tiles], voxel_size, half_width, cap, shift, smoothing
+            phi, table, origins[tiles], voxel_size, half_width, cap, shift, smoothing, denoise
         )
     del phi
     near = origins[:n_near]  # the leading tiles are those a kernel reaches
@@ -455,7 +466,7 @@ def _coarse_tiles(origins, blocks, stride):
     return coarse, values.reshape(len(keys), TILE, TILE, TILE, 3)
 
 
-def _surface(phi0, table, origins, voxel_size, half_width, cap, shift, smoothing):
+def _surface(phi0, table, origins, voxel_size, half_width, cap, shift, smoothing, denoise=0.0):
     """Redistance the raw level set of the band's tiles, keep those holding band voxels.
 
     ``phi0`` and ``table`` come from :func:`sph2vdb.levelset.band_domain`; values
@@ -463,6 +474,8 @@ def _surface(phi0, table, origins, voxel_size, half_width, cap, shift, smoothing
     """
     phi = levelset.solve(phi0, table, cap)
     del phi0
+    if denoise:
+        phi = levelset.solve(bandfilter.denoise(phi, table, cap, denoise), table, cap)
     if smoothing:
         phi = levelset.smooth(phi, table, cap, smoothing)
     if shift:

@@ -31,6 +31,7 @@ from sph2vdb.gather import kernel_shape
 from sph2vdb.grids import FOG_VOLUME, LEVEL_SET, TILE, SparseGrid
 from sph2vdb.kernels import CUBIC_SPLINE, WENDLAND, kernel
 from sph2vdb.splat import (
+    DENOISE,
     SURFACES,
     splat_fog,
     splat_frame,
@@ -139,41 +140,60 @@ def test_flat_face_calibration_values():
 # --------------------------------------------------------------------------- level set geometry
 
 
+def _box_errors(surface, lo, hi):
+    """Signed distance of every crossing to the box, and which lie on a face (> 2 dp from edges)."""
+    x = crossings(surface)
+    q = np.maximum(lo - x, x - hi)
+    signed = np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
+    return signed, np.sort(q, axis=1)[:, 1] < -2 * DP
+
+
 @pytest.mark.parametrize("kernel_name", KERNELS)
 @pytest.mark.parametrize("method", METHODS)
 def test_box_faces_sit_half_a_spacing_beyond_the_lattice(method, kernel_name):
     points, lo, hi = box_lattice()
     voxel = DP / 2
-    grids = splat_frame(
-        points, voxel_size=voxel, h=DP, volumes=DP**3, kernel=kernel_name, surface=method
-    )
-    surface = grids["surface"]
+    common = dict(voxel_size=voxel, h=DP, volumes=DP**3, kernel=kernel_name, surface=method)
+    # the raw level set (no denoising): the calibration itself
+    surface = splat_frame(points, denoise=0.0, **common)["surface"]
     assert surface.grid_class == LEVEL_SET
     assert surface.background == pytest.approx(3 * voxel)
-    x = crossings(surface)
-    q = np.maximum(lo - x, x - hi)
-    signed = np.linalg.norm(np.maximum(q, 0), axis=1) + np.minimum(q.max(axis=1), 0)
-    # faces: crossings further than the kernel support from any edge of the box
-    on_face = np.sort(q, axis=1)[:, 1] < -2 * DP
+    signed, on_face = _box_errors(surface, lo, hi)
     error = signed[on_face] / voxel
     assert on_face.sum() > 500
     # the smooth methods land within 0.05 voxel, the bumpy union of spheres within 0.2
     assert np.abs(error).max() < (0.2 if method == "spheres" else 0.05)
     assert np.abs(signed / voxel).max() < 0.75  # edges and corners are rounded, not lost
+    # the default denoising moves no face by more than its bound (half a voxel); on this
+    # small box every face lies within 5 dp of an edge, whose rounding reaches that far
+    signed, on_face = _box_errors(splat_frame(points, **common)["surface"], lo, hi)
+    assert np.abs(signed[on_face] / voxel).max() < (0.6 if method == "spheres" else 0.4)
+    # corners are rounded further: the colour field's by 1.2 voxel
+    assert np.abs(signed / voxel).max() < (1.25 if method == "colour-field" else 1.0)
 
 
+@pytest.mark.parametrize("denoise", [0.0, DENOISE])
 @pytest.mark.parametrize("kernel_name", KERNELS)
 @pytest.mark.parametrize("method", METHODS)
-def test_ball_surface_sign_and_slope(method, kernel_name):
+def test_ball_surface_sign_and_slope(method, kernel_name, denoise):
     points, centre, radius = ball_lattice()
     voxel = DP / 2
     grids = splat_frame(
-        points, voxel_size=voxel, h=DP, volumes=DP**3, kernel=kernel_name, surface=method
+        points,
+        voxel_size=voxel,
+        h=DP,
+        volumes=DP**3,
+        kernel=kernel_name,
+        surface=method,
+        denoise=denoise,
     )
     surface = grids["surface"]
     error = (np.linalg.norm(crossings(surface) - centre, axis=1) - radius) / voxel
     assert len(error) > 3000
-    assert abs(error.mean()) < 0.15  # on average; the staircase makes single crossings wander
+    # on average; the staircase makes single crossings wander.  The denoising shrinks this
+    # ball by about 0.15 voxel: the colour field's raw -0.08 voxel becomes -0.23
+    mean_tolerance = 0.25 if denoise and method == "colour-field" else 0.15
+    assert abs(error.mean()) < mean_tolerance
     assert np.abs(error).max() < (1.5 if method == "spheres" else 1.0)
 
     # stored voxels: negative inside the sphere, positive outside, background beyond the band
@@ -206,7 +226,10 @@ def test_ball_crossings_within_half_a_voxel_at_voxel_dp(method):
 def test_smoothing_makes_the_band_a_distance_without_moving_the_ball(method):
     points, centre, radius = ball_lattice()
     voxel = DP / 2
-    grids = splat_frame(points, voxel_size=voxel, h=DP, volumes=DP**3, surface=method, smoothing=2)
+    # the curvature-flow passes alone (the denoising's own effect on the ball is tested above)
+    grids = splat_frame(
+        points, voxel_size=voxel, h=DP, volumes=DP**3, surface=method, smoothing=2, denoise=0.0
+    )
     surface = grids["surface"]
     slope = gradient_norms(surface)
     assert np.mean(np.abs(slope - 1) <= 0.1) > 0.995
@@ -260,7 +283,9 @@ def test_real_dam_break_has_no_gaps_inside_where_the_colour_field_is_full(shared
     frame = read_particles(shared_data / "dualsphysics/dambreak_v54/particles/PartFluid_0012.vtk")
     dp = 0.02  # from the case XML
     common = dict(voxel_size=dp / 2, volumes=frame.arrays["Mass"] / frame.arrays["Rhop"])
-    grids = splat_frame(frame.positions, h=dp, **common)
+    # the raw level set's guard (the denoising may move the surface by half a voxel, into
+    # voxels whose colour field exceeds 0.6)
+    grids = splat_frame(frame.positions, h=dp, denoise=0.0, **common)
     level, fog = grids["surface"], grids["density"]
     phi_of = {tuple(o): v for o, v in zip(level.origins.tolist(), level.values, strict=True)}
     outside_in_full = 0
@@ -273,6 +298,9 @@ def test_real_dam_break_has_no_gaps_inside_where_the_colour_field_is_full(shared
     # bubbles left where even the colour field dips below 1/2 (about 750 voxels without the
     # guard); a splatting h of 1.25 dp smooths the clumps away
     assert enclosed_positive_voxels(level) < 300
+    # the default denoising fills bubbles rather than opening them
+    denoised = splat_frame(frame.positions, h=dp, density=False, **common)["surface"]
+    assert enclosed_positive_voxels(denoised) <= enclosed_positive_voxels(level)
     wider = splat_frame(
         frame.positions, h=1.25 * dp, surface="zhu-bridson", density=False, **common
     )
@@ -434,7 +462,9 @@ def test_shift_by_one_voxel_shifts_every_grid_by_one_index():
     points[::7] += rng.integers(-50, 50, (len(points[::7]), 3)) * 2.0**-12
     velocity = rng.normal(size=points.shape)
     shift = np.array([voxel, 0.0, 0.0])
-    common = dict(voxel_size=voxel, h=dp, volumes=dp**3, velocity=velocity)
+    # exact for the splatter and the redistancing; the default denoising works on 2^3 blocks,
+    # so a one-voxel shift moves its surface by a little (checked below)
+    common = dict(voxel_size=voxel, h=dp, volumes=dp**3, velocity=velocity, denoise=0.0)
     a = splat_frame(points, **common)
     b = splat_frame(points + shift, **common)
     for name in a:

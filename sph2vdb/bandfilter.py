@@ -1,0 +1,229 @@
+"""Denoising a narrow-band signed distance: a Gaussian at half resolution, held within a bound.
+
+Particles at rest are disordered, so a level set splatted from them carries a
+particle-scale ripple: a still pool's top tilts by about 5.7 degrees RMS.  A
+Gaussian of width ``sigma`` applied to a signed distance leaves a plane
+exactly where it was (a symmetric kernel reproduces linear functions) and damps
+a ripple of wavelength ``L`` by ``exp(-2 pi^2 sigma^2 / L^2)``.  On a curved
+surface it also moves the surface inwards by ``sigma^2 / 2`` times the mean
+curvature sum ``kappa`` (the Laplacian of a distance at its surface), so:
+
+1. the band's values are averaged over 2 x 2 x 2 blocks (a lattice of twice the
+   voxel, 8 times fewer values: the filtered field has no detail at the voxel
+   scale anyway) and filtered there by a separable Gaussian (truncated at 2.5
+   sigma, at most one tile away);
+2. the curvature shrinkage is put back: ``v - c sigma^2 / 2 * lap(G v)``, with
+   the Laplacian taken of the field filtered once more so that the correction
+   carries no ripple of its own (``c`` is the correction factor);
+3. the result is interpolated back (trilinear) and held within ``bound`` voxels
+   of the input, so that no part of the surface moves further than that: a
+   one-particle-thick sheet, whose half thickness is about one voxel, keeps
+   its two sides, and a drop shrinks by at most ``bound``.
+
+The caller redistances the result (its zero crossing is what matters).  Values
+are in voxels, negative inside, clamped to ``[-cap, cap]`` as the redistancing
+leaves them; tiles are those of :func:`sph2vdb.levelset.band_domain` with their
+27-neighbour table.  A voxel of a tile that is not stored reads the nearest
+voxel of the tile being filtered (such tiles lie a tile beyond the surface).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .grids import TILE
+
+HALF = TILE // 2  # a tile's side on the half-resolution lattice
+BOUND = 0.5  # voxels: the default largest change
+CORRECTION = 1.5  # the default factor of the curvature correction
+MAX_SIGMA = 4.0  # voxels: a truncation radius of 2.5 sigma on the coarse lattice reaches one tile
+
+
+@njit(cache=True, parallel=True)
+def _coarsen(phi, out):
+    """2 x 2 x 2 block means of every tile."""
+    for t in prange(phi.shape[0]):
+        for a in range(HALF):
+            for b in range(HALF):
+                for c in range(HALF):
+                    s = np.float32(0.0)
+                    for i in range(2):
+                        for j in range(2):
+                            for k in range(2):
+                                s += phi[t, 2 * a + i, 2 * b + j, 2 * c + k]
+                    out[t, a, b, c] = s * np.float32(0.125)
+
+
+@njit(cache=True, inline="always")
+def _gather(c, table, t, r, pad):
+    """Coarse tile ``t`` with a rim of ``r`` (<= HALF) voxels from its neighbours."""
+    side = HALF + 2 * r
+    for a in range(side):
+        x = a - r
+        di = -1 if x < 0 else (1 if x >= HALF else 0)
+        for b in range(side):
+            y = b - r
+            dj = -1 if y < 0 else (1 if y >= HALF else 0)
+            for d in range(side):
+                z = d - r
+                dk = -1 if z < 0 else (1 if z >= HALF else 0)
+                other = table[t, (di + 1) * 9 + (dj + 1) * 3 + (dk + 1)]
+                if other < 0:
+                    pad[a, b, d] = c[
+                        t,
+                        min(max(x, 0), HALF - 1),
+                        min(max(y, 0), HALF - 1),
+                        min(max(z, 0), HALF - 1),
+                    ]
+                else:
+                    pad[a, b, d] = c[other, x - di * HALF, y - dj * HALF, z - dk * HALF]
+
+
+@njit(cache=True, parallel=True)
+def _gaussian(c, table, weights, out):
+    """Separable filter of every coarse tile with the symmetric ``weights`` (2 r + 1 taps)."""
+    r = (weights.shape[0] - 1) // 2
+    side = HALF + 2 * r
+    for t in prange(c.shape[0]):
+        pad = np.empty((side, side, side), np.float32)
+        _gather(c, table, t, r, pad)
+        xs = np.zeros((HALF, side, side), np.float32)
+        for a in range(HALF):
+            for s in range(2 * r + 1):
+                w = weights[s]
+                for b in range(side):
+                    for d in range(side):
+                        xs[a, b, d] += w * pad[a + s, b, d]
+        ys = np.zeros((HALF, HALF, side), np.float32)
+        for a in range(HALF):
+            for b in range(HALF):
+                for s in range(2 * r + 1):
+                    w = weights[s]
+                    for d in range(side):
+                        ys[a, b, d] += w * xs[a, b + s, d]
+        for a in range(HALF):
+            for b in range(HALF):
+                for d in range(HALF):
+                    total = np.float32(0.0)
+                    for s in range(2 * r + 1):
+                        total += weights[s] * ys[a, b, d + s]
+                    out[t, a, b, d] = total
+
+
+@njit(cache=True, parallel=True)
+def _corrected(v, w, table, scale, out):
+    """``v - scale * lap(w)`` on the coarse lattice (7-point Laplacian, coarse spacing)."""
+    for t in prange(v.shape[0]):
+        pad = np.empty((HALF + 2, HALF + 2, HALF + 2), np.float32)
+        _gather(w, table, t, 1, pad)
+        for a in range(HALF):
+            for b in range(HALF):
+                for d in range(HALF):
+                    centre = pad[a + 1, b + 1, d + 1]
+                    lap = (
+                        pad[a, b + 1, d + 1]
+                        + pad[a + 2, b + 1, d + 1]
+                        + pad[a + 1, b, d + 1]
+                        + pad[a + 1, b + 2, d + 1]
+                        + pad[a + 1, b + 1, d]
+                        + pad[a + 1, b + 1, d + 2]
+                        - np.float32(6.0) * centre
+                    )
+                    out[t, a, b, d] = v[t, a, b, d] - scale * lap
+
+
+@njit(cache=True, parallel=True)
+def _refine(c, table, phi, bound, cap, out):
+    """Trilinear interpolation back to the voxels, held within ``bound`` of ``phi`` and ``cap``.
+
+    Coarse voxel ``a`` of a tile is the mean of voxels ``2 a`` and ``2 a + 1``, so
+    it sits at voxel coordinate ``2 a + 1/2``; voxel ``i`` reads coarse ``(i - 1/2) / 2``.
+    """
+    for t in prange(phi.shape[0]):
+        pad = np.empty((HALF + 2, HALF + 2, HALF + 2), np.float32)
+        _gather(c, table, t, 1, pad)
+        for i in range(TILE):
+            # padded coarse index below and the weight of the one above
+            ia = (i + 1) // 2
+            fa = np.float32(0.25) if i % 2 else np.float32(0.75)
+            for j in range(TILE):
+                ja = (j + 1) // 2
+                fb = np.float32(0.25) if j % 2 else np.float32(0.75)
+                for k in range(TILE):
+                    ka = (k + 1) // 2
+                    fc = np.float32(0.25) if k % 2 else np.float32(0.75)
+                    v = np.float32(0.0)
+                    for di in range(2):
+                        wa = fa if di else np.float32(1.0) - fa
+                        for dj in range(2):
+                            wb = fb if dj else np.float32(1.0) - fb
+                            for dk in range(2):
+                                wc = fc if dk else np.float32(1.0) - fc
+                                v += wa * wb * wc * pad[ia + di, ja + dj, ka + dk]
+                    p = phi[t, i, j, k]
+                    v = min(max(v, p - bound), p + bound)
+                    out[t, i, j, k] = min(max(v, -cap), cap)
+
+
+def _weights(sigma_coarse: float) -> np.ndarray:
+    r = min(HALF, max(1, math.ceil(2.5 * sigma_coarse)))
+    x = np.arange(-r, r + 1, dtype=np.float64)
+    w = np.exp(-(x**2) / (2 * sigma_coarse**2))
+    return (w / w.sum()).astype(np.float32)
+
+
+def denoise(
+    phi: np.ndarray,
+    table: np.ndarray,
+    cap: float,
+    sigma: float,
+    bound: float | None = None,
+    correction: float | None = None,
+) -> np.ndarray:
+    """Filter a narrow-band signed distance (see the module docstring); not redistanced.
+
+    Parameters
+    ----------
+    phi : ndarray of float32, shape (D, 8, 8, 8)
+        Signed distance in voxels, within ``[-cap, cap]``.
+    table : ndarray of int64, shape (D, 27)
+        Neighbour table of those tiles.
+    cap : float
+        Band half width in voxels.
+    sigma : float
+        Gaussian width in voxels, at most :data:`MAX_SIGMA`; 0 returns ``phi``.
+    bound : float, optional
+        Largest change of any value, in voxels (default :data:`BOUND`).
+    correction : float, optional
+        Factor of the curvature correction (0: none; 1: the first-order
+        shrinkage of an unbounded distance; more makes up for the band's
+        clamp; default :data:`CORRECTION`).
+
+    Returns
+    -------
+    ndarray of float32, shape (D, 8, 8, 8)
+    """
+    if not 0 <= sigma <= MAX_SIGMA:
+        raise ValueError(f"the denoising width must be between 0 and {MAX_SIGMA} voxels")
+    if sigma == 0 or len(phi) == 0:
+        return phi
+    bound = BOUND if bound is None else bound
+    correction = CORRECTION if correction is None else correction
+    sc = sigma / 2.0  # on the half-resolution lattice
+    weights = _weights(sc)
+    coarse = np.empty((len(phi), HALF, HALF, HALF), np.float32)
+    _coarsen(phi, coarse)
+    v = np.empty_like(coarse)
+    _gaussian(coarse, table, weights, v)
+    if correction:
+        w = np.empty_like(coarse)
+        _gaussian(v, table, weights, w)
+        # the block means are no longer needed: their array takes the result
+        _corrected(v, w, table, np.float32(correction * sc * sc / 2.0), coarse)
+        v = coarse
+    out = np.empty_like(phi)
+    _refine(v, table, phi, np.float32(bound), np.float32(cap), out)
+    return out
