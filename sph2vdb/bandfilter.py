@@ -57,115 +57,136 @@ def _coarsen(phi, out):
                     out[t, a, b, c] = s * np.float32(0.125)
 
 
+CHUNK = 16  # tiles a thread takes at once (its scratch arrays are made once per chunk)
+
+
 @njit(cache=True, inline="always")
-def _gather(c, table, t, r, pad):
-    """Coarse tile ``t`` with a rim of ``r`` (<= HALF) voxels from its neighbours."""
-    side = HALF + 2 * r
-    for a in range(side):
-        x = a - r
-        di = -1 if x < 0 else (1 if x >= HALF else 0)
-        for b in range(side):
-            y = b - r
-            dj = -1 if y < 0 else (1 if y >= HALF else 0)
-            for d in range(side):
-                z = d - r
-                dk = -1 if z < 0 else (1 if z >= HALF else 0)
-                other = table[t, (di + 1) * 9 + (dj + 1) * 3 + (dk + 1)]
-                if other < 0:
-                    pad[a, b, d] = c[
-                        t,
-                        min(max(x, 0), HALF - 1),
-                        min(max(y, 0), HALF - 1),
-                        min(max(z, 0), HALF - 1),
-                    ]
-                else:
-                    pad[a, b, d] = c[other, x - di * HALF, y - dj * HALF, z - dk * HALF]
+def _gather(c, table, t, pad):
+    """Coarse tile ``t`` amid its 26 neighbours, ``pad`` (12, 12, 12).
+
+    A neighbour that is not stored reads the nearest voxel of tile ``t``.
+    """
+    for di in range(3):
+        for dj in range(3):
+            for dk in range(3):
+                other = table[t, di * 9 + dj * 3 + dk]
+                for a in range(HALF):
+                    x = di * HALF + a
+                    for b in range(HALF):
+                        y = dj * HALF + b
+                        if other >= 0:
+                            for d in range(HALF):
+                                pad[x, y, dk * HALF + d] = c[other, a, b, d]
+                        else:
+                            ia = 0 if di == 0 else (HALF - 1 if di == 2 else a)
+                            jb = 0 if dj == 0 else (HALF - 1 if dj == 2 else b)
+                            for d in range(HALF):
+                                kd = 0 if dk == 0 else (HALF - 1 if dk == 2 else d)
+                                pad[x, y, dk * HALF + d] = c[t, ia, jb, kd]
 
 
 @njit(cache=True, parallel=True)
 def _gaussian(c, table, weights, out):
     """Separable filter of every coarse tile with the symmetric ``weights`` (2 r + 1 taps)."""
     r = (weights.shape[0] - 1) // 2
-    side = HALF + 2 * r
-    for t in prange(c.shape[0]):
-        pad = np.empty((side, side, side), np.float32)
-        _gather(c, table, t, r, pad)
-        xs = np.zeros((HALF, side, side), np.float32)
-        for a in range(HALF):
-            for s in range(2 * r + 1):
-                w = weights[s]
-                for b in range(side):
-                    for d in range(side):
-                        xs[a, b, d] += w * pad[a + s, b, d]
-        ys = np.zeros((HALF, HALF, side), np.float32)
-        for a in range(HALF):
-            for b in range(HALF):
+    lo = HALF - r  # the padded block's first voxel a tap reaches
+    n = c.shape[0]
+    for chunk in prange((n + CHUNK - 1) // CHUNK):
+        pad = np.empty((3 * HALF, 3 * HALF, 3 * HALF), np.float32)
+        xs = np.empty((HALF, 3 * HALF, 3 * HALF), np.float32)
+        ys = np.empty((HALF, HALF, 3 * HALF), np.float32)
+        for t in range(chunk * CHUNK, min(n, (chunk + 1) * CHUNK)):
+            _gather(c, table, t, pad)
+            xs[:] = 0.0
+            for a in range(HALF):
                 for s in range(2 * r + 1):
                     w = weights[s]
-                    for d in range(side):
-                        ys[a, b, d] += w * xs[a, b + s, d]
-        for a in range(HALF):
-            for b in range(HALF):
-                for d in range(HALF):
-                    total = np.float32(0.0)
+                    for b in range(lo, 2 * HALF + r):
+                        for d in range(lo, 2 * HALF + r):
+                            xs[a, b, d] += w * pad[lo + a + s, b, d]
+            ys[:] = 0.0
+            for a in range(HALF):
+                for b in range(HALF):
                     for s in range(2 * r + 1):
-                        total += weights[s] * ys[a, b, d + s]
-                    out[t, a, b, d] = total
+                        w = weights[s]
+                        for d in range(lo, 2 * HALF + r):
+                            ys[a, b, d] += w * xs[a, lo + b + s, d]
+            for a in range(HALF):
+                for b in range(HALF):
+                    for d in range(HALF):
+                        total = np.float32(0.0)
+                        for s in range(2 * r + 1):
+                            total += weights[s] * ys[a, b, lo + d + s]
+                        out[t, a, b, d] = total
 
 
 @njit(cache=True, parallel=True)
 def _corrected(v, w, table, scale, out):
     """``v - scale * lap(w)`` on the coarse lattice (7-point Laplacian, coarse spacing)."""
-    for t in prange(v.shape[0]):
-        pad = np.empty((HALF + 2, HALF + 2, HALF + 2), np.float32)
-        _gather(w, table, t, 1, pad)
-        for a in range(HALF):
-            for b in range(HALF):
-                for d in range(HALF):
-                    centre = pad[a + 1, b + 1, d + 1]
-                    lap = (
-                        pad[a, b + 1, d + 1]
-                        + pad[a + 2, b + 1, d + 1]
-                        + pad[a + 1, b, d + 1]
-                        + pad[a + 1, b + 2, d + 1]
-                        + pad[a + 1, b + 1, d]
-                        + pad[a + 1, b + 1, d + 2]
-                        - np.float32(6.0) * centre
-                    )
-                    out[t, a, b, d] = v[t, a, b, d] - scale * lap
+    n = v.shape[0]
+    for chunk in prange((n + CHUNK - 1) // CHUNK):
+        pad = np.empty((3 * HALF, 3 * HALF, 3 * HALF), np.float32)
+        for t in range(chunk * CHUNK, min(n, (chunk + 1) * CHUNK)):
+            _gather(w, table, t, pad)
+            for a in range(HALF, 2 * HALF):
+                for b in range(HALF, 2 * HALF):
+                    for d in range(HALF, 2 * HALF):
+                        lap = (
+                            pad[a - 1, b, d]
+                            + pad[a + 1, b, d]
+                            + pad[a, b - 1, d]
+                            + pad[a, b + 1, d]
+                            + pad[a, b, d - 1]
+                            + pad[a, b, d + 1]
+                            - np.float32(6.0) * pad[a, b, d]
+                        )
+                        out[t, a - HALF, b - HALF, d - HALF] = v[
+                            t, a - HALF, b - HALF, d - HALF
+                        ] - (scale * lap)
+
+
+@njit(cache=True, inline="always")
+def _lerp_index(i):
+    """Padded coarse index below voxel ``i`` of a tile and the weight of the one above it.
+
+    Coarse voxel ``a`` of a tile is the mean of voxels ``2 a`` and ``2 a + 1``, so it
+    sits at voxel coordinate ``2 a + 1/2``; voxel ``i`` reads coarse ``(i - 1/2) / 2``.
+    """
+    return HALF - 1 + (i + 1) // 2, np.float32(0.25) if i % 2 else np.float32(0.75)
 
 
 @njit(cache=True, parallel=True)
 def _refine(c, table, phi, bound, cap, out):
-    """Trilinear interpolation back to the voxels, held within ``bound`` of ``phi`` and ``cap``.
-
-    Coarse voxel ``a`` of a tile is the mean of voxels ``2 a`` and ``2 a + 1``, so
-    it sits at voxel coordinate ``2 a + 1/2``; voxel ``i`` reads coarse ``(i - 1/2) / 2``.
-    """
-    for t in prange(phi.shape[0]):
-        pad = np.empty((HALF + 2, HALF + 2, HALF + 2), np.float32)
-        _gather(c, table, t, 1, pad)
-        for i in range(TILE):
-            # padded coarse index below and the weight of the one above
-            ia = (i + 1) // 2
-            fa = np.float32(0.25) if i % 2 else np.float32(0.75)
-            for j in range(TILE):
-                ja = (j + 1) // 2
-                fb = np.float32(0.25) if j % 2 else np.float32(0.75)
-                for k in range(TILE):
-                    ka = (k + 1) // 2
-                    fc = np.float32(0.25) if k % 2 else np.float32(0.75)
-                    v = np.float32(0.0)
-                    for di in range(2):
-                        wa = fa if di else np.float32(1.0) - fa
-                        for dj in range(2):
-                            wb = fb if dj else np.float32(1.0) - fb
-                            for dk in range(2):
-                                wc = fc if dk else np.float32(1.0) - fc
-                                v += wa * wb * wc * pad[ia + di, ja + dj, ka + dk]
-                    p = phi[t, i, j, k]
-                    v = min(max(v, p - bound), p + bound)
-                    out[t, i, j, k] = min(max(v, -cap), cap)
+    """Trilinear interpolation back to the voxels, held within ``bound`` of ``phi`` and ``cap``."""
+    n = phi.shape[0]
+    for chunk in prange((n + CHUNK - 1) // CHUNK):
+        pad = np.empty((3 * HALF, 3 * HALF, 3 * HALF), np.float32)
+        xs = np.empty((TILE, HALF + 2, HALF + 2), np.float32)
+        ys = np.empty((TILE, TILE, HALF + 2), np.float32)
+        for t in range(chunk * CHUNK, min(n, (chunk + 1) * CHUNK)):
+            _gather(c, table, t, pad)
+            for i in range(TILE):
+                a, f = _lerp_index(i)
+                for b in range(HALF + 2):
+                    for d in range(HALF + 2):
+                        y = HALF - 1 + b
+                        z = HALF - 1 + d
+                        xs[i, b, d] = (np.float32(1.0) - f) * pad[a, y, z] + f * pad[a + 1, y, z]
+            for i in range(TILE):
+                for j in range(TILE):
+                    b, f = _lerp_index(j)
+                    b -= HALF - 1
+                    for d in range(HALF + 2):
+                        ys[i, j, d] = (np.float32(1.0) - f) * xs[i, b, d] + f * xs[i, b + 1, d]
+            for i in range(TILE):
+                for j in range(TILE):
+                    for k in range(TILE):
+                        d, f = _lerp_index(k)
+                        d -= HALF - 1
+                        v = (np.float32(1.0) - f) * ys[i, j, d] + f * ys[i, j, d + 1]
+                        p = phi[t, i, j, k]
+                        v = min(max(v, p - bound), p + bound)
+                        out[t, i, j, k] = min(max(v, -cap), cap)
 
 
 def _weights(sigma_coarse: float) -> np.ndarray:
