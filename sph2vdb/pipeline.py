@@ -214,7 +214,9 @@ def prepare_output(output: str, settings: ConvertSettings, overwrite: bool) -> N
     previous = read_manifest(output)
     if previous and not overwrite:
         try:
-            before = _settings_key(ConvertSettings.from_dict(previous["settings"]))
+            # frames written before the level set was denoised have no such setting
+            earlier = {"surface_denoise": 0.0, **previous["settings"]}
+            before = _settings_key(ConvertSettings.from_dict(earlier))
         except (KeyError, TypeError, ValueError):
             before = None
         now = _settings_key(settings)

@@ -94,6 +94,18 @@ def test_rerun_skips_written_frames_and_refuses_other_settings(npz_sequence, tmp
     assert len(redone.written) == 3
 
 
+def test_frames_from_before_the_denoising_are_not_mixed_with_denoised_ones(npz_sequence, tmp_path):
+    out = tmp_path / "out"
+    sph2vdb.convert(npz_sequence, out, dp=DP)
+    manifest = json.loads((out / "manifest.json").read_text())
+    del manifest["settings"]["surface_denoise"]  # as written by earlier versions
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(OutputError, match="surface_denoise"):
+        sph2vdb.convert(npz_sequence, out, dp=DP)
+    again = sph2vdb.convert(npz_sequence, out, dp=DP, surface_denoise=0.0)
+    assert len(again.skipped) == 3
+
+
 def test_attribute_grid_and_frame_range(npz_sequence, tmp_path):
     out = tmp_path / "out"
     summary = sph2vdb.convert(npz_sequence, out, dp=DP, attributes=("Press",), frames="4:")
