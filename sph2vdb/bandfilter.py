@@ -60,7 +60,7 @@ def _coarsen(phi, out):
 CHUNK = 16  # tiles a thread takes at once (its scratch arrays are made once per chunk)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _gather(c, table, t, pad):
     """Coarse tile ``t`` amid its 26 neighbours, ``pad`` (12, 12, 12).
 
@@ -145,7 +145,7 @@ def _corrected(v, w, table, scale, out):
                         ] - (scale * lap)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _lerp_index(i):
     """Padded coarse index below voxel ``i`` of a tile and the weight of the one above it.
 
