@@ -79,7 +79,7 @@ def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
         type=float,
         metavar="VOXELS",
         help="width (Gaussian sigma, 0-4 voxels) of the level set's denoising filter, which "
-        "flattens calm water while moving no part of the surface by more than half a voxel; "
+        "flattens calm water while changing no level-set value by more than half a voxel; "
         "0 turns it off (default: 3)",
     )
     grid.add_argument(

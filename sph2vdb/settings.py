@@ -48,8 +48,8 @@ class ConvertSettings:
         Width in voxels (Gaussian sigma, 0 to 4; 0 turns it off) of the level
         set's denoising filter, :func:`sph2vdb.bandfilter.denoise`; default 3
         (1.5 dp at the default voxel), which flattens a still pool's top to
-        under 1 degree of tilt while no part of the surface moves by more than
-        half a voxel.
+        under 1 degree of tilt while no value of the level set changes by more
+        than half a voxel (so thin sheets and small drops stay).
     attributes : tuple of str
         Particle arrays to write as extra float grids (e.g. ``Press``).
     velocity : {"auto", "require", "off"}

@@ -227,8 +227,8 @@ def splat_frame(
     denoise : float
         Width (Gaussian sigma, in voxels, at most 4) of the level set's
         denoising filter (:func:`sph2vdb.bandfilter.denoise`: a still pool's
-        particle-scale ripple goes, planes stay where they are, no part of the
-        surface moves by more than half a voxel); 0 turns it off.
+        particle-scale ripple goes, planes stay where they are, no value of the
+        level set changes by more than half a voxel); 0 turns it off.
     particle_radius : float, optional
         ``"spheres"``: the sphere radius (default ``dp``; it must be below
         ``2 h``).  ``"zhu-bridson"``: the radius ``rbar`` (default from
