@@ -94,7 +94,7 @@ def print_summary(summary, stream=None) -> None:
     )
     print(
         f"dp {s.dp:g} m ({s.dp_source}), voxel {s.voxel_size:g} m, h {s.smoothing_length:g} m, "
-        f"surface {s.surface}, kernel {s.kernel}",
+        f"surface {s.surface} (denoised {s.surface_denoise:g} voxels), kernel {s.kernel}",
         file=stream,
     )
     for failure in summary.failures:
