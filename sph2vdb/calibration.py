@@ -86,7 +86,7 @@ def face_slope(kernel_name: str, h: float) -> float:
 def _unit_face_slope(kind: int) -> float:
     r = np.linspace(0.0, SUPPORT, 4001)
     w = np.array([centre_value(kind, 1.0) * kernel_shape(kind, np.float32(x)) for x in r])
-    return float(2.0 * math.pi * np.trapz(w * r, r))
+    return float(2.0 * math.pi * np.trapezoid(w * r, r))
 
 
 @lru_cache(maxsize=64)
