@@ -13,10 +13,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from .binning import sub_in_reach
-from .grids import TILE
+from .grids import TILE, in_parts
 from .kernels import CUBIC_SPLINE, SUPPORT, WENDLAND
 
 # level-set methods, as the gather codes them
@@ -333,67 +333,64 @@ def _finish_group(
                 phi[t, i, j, k] = math.sqrt(nearest2[v, k]) - radius
 
 
-@njit(cache=True, parallel=True, fastmath=True)
-def gather(
-    tile_coords,
-    table,
-    ranges,
-    ring,
-    first,
-    last,
-    u,
-    volume,
-    norm,
-    velocity,
-    stride,
-    attrs,
-    h,
-    kind,
-    method,
-    radius,
-    slope,
-    cap,
-    density,
-    phi,
-    vel_out,
-    attr_out,
-):
-    """Splat sorted particles into the given tiles (all lengths in voxel units).
+_variants: dict[tuple[int, int], object] = {}
 
-    ``table``, ``ranges``, ``ring``, ``first`` and ``last`` locate the particles
-    that may reach each tile (see :func:`layout` and :func:`sub_in_reach`).
-    ``u`` (N, 3) holds the sorted positions and ``volume`` (N,) or (1,) for all,
-    ``velocity`` (N, 3) or (0, 3) and ``attrs`` (N, m) the particles' values in
-    the same order.  ``norm`` is the kernel's ``W(0, h)`` over the
-    voxel volume.  Writes ``density`` (T, 8, 8, 8), ``phi`` (raw level set, or
-    empty when ``method`` < 0), ``vel_out`` (T, 8 / stride, 8 / stride,
-    8 / stride, 3) or empty, and ``attr_out`` (m, T, 8, 8, 8).  The velocity
-    is the Shepard average at the voxels whose indices are multiples of
-    ``stride`` (1, 2, 4 or 8): the points of the coarser lattice of voxel
-    ``stride`` voxels, from the weights computed anyway.
 
-    Each tile gathers the particles within the support of its voxels, bucketed
-    by voxel slab along z; each 2 x 2 group of voxel columns keeps those within
-    reach of it, and each voxel then sums over the buckets its support spans.
-    Every tile is written by one thread in a fixed order: runs are
-    reproducible for any number of threads.  Tiles run in up to 512 chunks
-    that reuse their scratch arrays (allocating them per tile cost 5 %).
+def tiles_kernel(kind: int, method: int):
+    """The gather's serial kernel for one kernel shape and level-set method.
+
+    Each pair is its own compiled function, with both as constants: only the
+    loops that pair runs are compiled (a fraction of the whole), and those
+    loops carry no branch on either.  Serial and free of the GIL, so that
+    :func:`gather` runs its parts on Python threads: a ``prange`` over this
+    body made Numba's parallel passes and LLVM work through it several times
+    (a minute and a half of the first run's compile).
     """
-    support = np.float32(SUPPORT * h)
-    support2 = support * support
-    inv_h = np.float32(1.0 / h)
-    top = np.float32(TILE - 1) + support
-    far = np.float32(TILE) + 2 * support  # padding candidates' coordinates: out of every support
-    reach = int(math.ceil(SUPPORT * h))
-    buckets = TILE + 2 * reach  # floor(z) of a candidate lies in [-reach, TILE + reach)
-    n_vel = 3 if velocity.shape[0] > 0 else 0
-    n_val = n_vel + attrs.shape[1]
-    uniform = volume.shape[0] == 1
-    offsets = method == ZHU_BRIDSON
-    nearest = method == SPHERES
-    n_tiles = tile_coords.shape[0]
-    n_chunks = min(n_tiles, 512)
-    for chunk in prange(n_chunks):
+    kernel = _variants.get((kind, method))
+    if kernel is None:
+        kernel = _variants[kind, method] = _tiles_kernel(kind, method)
+    return kernel
+
+
+def _tiles_kernel(KIND, METHOD):  # noqa: N803 (constants of the closure)
+    @njit(cache=True, fastmath=True, nogil=True)
+    def gather_tiles(
+        t0,
+        t1,
+        tile_coords,
+        table,
+        ranges,
+        ring,
+        first,
+        last,
+        u,
+        volume,
+        norm,
+        velocity,
+        stride,
+        attrs,
+        h,
+        radius,
+        slope,
+        cap,
+        density,
+        phi,
+        vel_out,
+        attr_out,
+    ):
+        """Tiles ``t0`` to ``t1`` (excluded) of :func:`gather`, with one set of scratch arrays."""
+        support = np.float32(SUPPORT * h)
+        support2 = support * support
+        inv_h = np.float32(1.0 / h)
+        top = np.float32(TILE - 1) + support
+        far = (
+            np.float32(TILE) + 2 * support
+        )  # padding candidates' coordinates: out of every support
+        reach = int(math.ceil(SUPPORT * h))
+        buckets = TILE + 2 * reach  # floor(z) of a candidate lies in [-reach, TILE + reach)
+        n_vel = 3 if velocity.shape[0] > 0 else 0
+        n_val = n_vel + attrs.shape[1]
+        uniform = volume.shape[0] == 1
         # scratch reused by the chunk's tiles (grown when a tile needs more)
         cap_total = 0
         cap_n = -1
@@ -421,7 +418,7 @@ def gather(
         centre = np.empty((4, 3, TILE), np.float32)
         values = np.zeros((4, n_val, TILE), np.float32)
         nearest2 = np.empty((4, TILE), np.float32)
-        for t in range(chunk * n_tiles // n_chunks, (chunk + 1) * n_tiles // n_chunks):
+        for t in range(t0, t1):
             ox = np.float32(tile_coords[t, 0] * TILE)
             oy = np.float32(tile_coords[t, 1] * TILE)
             oz = np.float32(tile_coords[t, 2] * TILE)
@@ -547,8 +544,8 @@ def gather(
                         w10 = wt[2, lo:end]
                         w11 = wt[3, lo:end]
                         m = gs[lo:end]
-                        # the kernel as a constant, so that the inlined loops carry no branch on it
-                        if offsets and kind == CUBIC_SPLINE:
+                        # KIND and METHOD are constants: only one branch is compiled
+                        if METHOD == ZHU_BRIDSON and KIND == CUBIC_SPLINE:
                             s00, s01, s10, s11 = _weights4_offsets(
                                 CUBIC_SPLINE,
                                 fi,
@@ -565,11 +562,11 @@ def gather(
                                 w11,
                                 mean,
                             )
-                        elif offsets:
+                        elif METHOD == ZHU_BRIDSON:
                             s00, s01, s10, s11 = _weights4_offsets(
                                 WENDLAND, fi, fj, fk, x, y, z, m, inv_h, w00, w01, w10, w11, mean
                             )
-                        elif kind == CUBIC_SPLINE:
+                        elif KIND == CUBIC_SPLINE:
                             s00, s01, s10, s11 = _weights4(
                                 CUBIC_SPLINE, fi, fj, fk, x, y, z, m, inv_h, w00, w01, w10, w11
                             )
@@ -593,7 +590,7 @@ def gather(
                             sums[0, a], sums[1, a], sums[2, a], sums[3, a] = _dot4(
                                 w00, w01, w10, w11, gv[a, lo:end]
                             )
-                        if nearest:
+                        if METHOD == SPHERES:
                             n00, n01, n10, n11 = _nearest4(
                                 fi, fj, fk, gx[lo:hi], gy[lo:hi], gz[lo:hi]
                             )
@@ -620,7 +617,7 @@ def gather(
                         nearest2,
                         n_vel,
                         stride,
-                        method,
+                        METHOD,
                         radius,
                         slope,
                         cap,
@@ -629,3 +626,56 @@ def gather(
                         vel_out,
                         attr_out,
                     )
+
+    return gather_tiles
+
+
+def gather(
+    tile_coords,
+    table,
+    ranges,
+    ring,
+    first,
+    last,
+    u,
+    volume,
+    norm,
+    velocity,
+    stride,
+    attrs,
+    h,
+    kind,
+    method,
+    radius,
+    slope,
+    cap,
+    density,
+    phi,
+    vel_out,
+    attr_out,
+):
+    """Splat sorted particles into the given tiles (all lengths in voxel units).
+
+    ``table``, ``ranges``, ``ring``, ``first`` and ``last`` locate the particles
+    that may reach each tile (see :func:`layout` and :func:`sub_in_reach`).
+    ``u`` (N, 3) holds the sorted positions and ``volume`` (N,) or (1,) for all,
+    ``velocity`` (N, 3) or (0, 3) and ``attrs`` (N, m) the particles' values in
+    the same order.  ``norm`` is the kernel's ``W(0, h)`` over the
+    voxel volume.  Writes ``density`` (T, 8, 8, 8), ``phi`` (raw level set, or
+    empty when ``method`` < 0), ``vel_out`` (T, 8 / stride, 8 / stride,
+    8 / stride, 3) or empty, and ``attr_out`` (m, T, 8, 8, 8).  The velocity
+    is the Shepard average at the voxels whose indices are multiples of
+    ``stride`` (1, 2, 4 or 8): the points of the coarser lattice of voxel
+    ``stride`` voxels, from the weights computed anyway.
+
+    Each tile gathers the particles within the support of its voxels, bucketed
+    by voxel slab along z; each 2 x 2 group of voxel columns keeps those within
+    reach of it, and each voxel then sums over the buckets its support spans.
+    Every tile is written by one thread in a fixed order: runs are
+    reproducible for any number of threads.  Tiles run in up to 512 chunks
+    that reuse their scratch arrays (allocating them per tile cost 5 %).
+    """
+    n_tiles = tile_coords.shape[0]
+    args = (tile_coords, table, ranges, ring, first, last, u, volume, norm, velocity, stride)
+    args += (attrs, h, radius, slope, cap, density, phi, vel_out, attr_out)
+    in_parts(tiles_kernel(kind, method), n_tiles, 512, *args)

@@ -8,8 +8,10 @@ nodes: a tile's origin is a multiple of :data:`TILE` on every axis.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 
 TILE = 8
@@ -17,6 +19,30 @@ TILE = 8
 LEVEL_SET = "level_set"
 FOG_VOLUME = "fog_volume"
 UNKNOWN = "unknown"
+
+_pools: dict[int, ThreadPoolExecutor] = {}  # by thread count
+
+
+def in_parts(kernel, n: int, parts: int, *args) -> None:
+    """Run ``kernel(start, stop, *args)`` over items ``[0, n)`` in ``parts`` parts on threads.
+
+    For the serial tile kernels compiled with ``nogil=True``, whose items
+    (tiles) are independent: Python threads, as many as Numba's thread count,
+    take the parts as they come free.  A ``prange`` loop would do the same, but
+    Numba's parallel passes and a second LLVM optimisation of the loop body
+    made such kernels cost many times more to compile.
+    """
+    threads = numba.get_num_threads()
+    parts = min(parts, n)
+    if threads <= 1 or parts <= 1:
+        kernel(0, n, *args)
+        return
+    pool = _pools.get(threads)
+    if pool is None:
+        pool = _pools[threads] = ThreadPoolExecutor(threads, thread_name_prefix="sph2vdb")
+    bounds = [n * c // parts for c in range(parts + 1)]
+    for part in [pool.submit(kernel, bounds[c], bounds[c + 1], *args) for c in range(parts)]:
+        part.result()
 
 
 @dataclass

@@ -78,7 +78,6 @@ face where it belongs; :mod:`sph2vdb.levelset` redistances and smooths.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from . import levelset
@@ -367,31 +366,30 @@ def _splat(
     vel_out = np.empty((n_near if velocity is not None else 0, side, side, side, 3), np.float32)
     attr_out = np.empty((len(names), n_near, TILE, TILE, TILE), np.float32)
     # chunks handed out as threads come free: a thread slowed by other work holds up less
-    with numba.parallel_chunksize(1):
-        gather(
-            coords,
-            table,
-            ranges,
-            ring,
-            first,
-            last,
-            u,
-            vol,
-            norm,
-            vel_in,
-            stride,
-            attrs,
-            h_vox,
-            kind,
-            method,
-            radius,
-            face_slope(kernel, h_vox),
-            cap,
-            dens,
-            phi,
-            vel_out,
-            attr_out,
-        )
+    gather(
+        coords,
+        table,
+        ranges,
+        ring,
+        first,
+        last,
+        u,
+        vol,
+        norm,
+        vel_in,
+        stride,
+        attrs,
+        h_vox,
+        kind,
+        method,
+        radius,
+        face_slope(kernel, h_vox),
+        cap,
+        dens,
+        phi,
+        vel_out,
+        attr_out,
+    )
     del u, order, attrs, vel_in
 
     origins = coords * TILE
