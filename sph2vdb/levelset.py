@@ -37,10 +37,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
-from .grids import TILE
+from .grids import TILE, in_parts
 
+_PARTS = 32  # parts of a pass over tiles, handed out to the threads as they come free
 _BITS = 21
 _OFFSET = 1 << (_BITS - 1)
 
@@ -65,15 +66,13 @@ def decode_keys(keys: np.ndarray) -> np.ndarray:
     return out - _OFFSET
 
 
-@njit(cache=True, parallel=True)
-def _lookup_neighbours(keys, sorted_keys, sorted_index, reach):
+@njit(cache=True, nogil=True)
+def _lookup_neighbours(t0, t1, keys, sorted_keys, sorted_index, reach, table):
     # keys are packed (i, j, k); +-1 in a field is +-1 << shift since no field wraps, so
     # the keys of one (di, dj) are consecutive: one search, then a walk along dk
     side = 2 * reach + 1
-    n = keys.shape[0]
     m = sorted_keys.shape[0]
-    table = np.full((n, side * side * side), -1, np.int64)
-    for t in prange(n):
+    for t in range(t0, t1):
         slot = 0
         for di in range(-reach, reach + 1):
             for dj in range(-reach, reach + 1):
@@ -86,7 +85,6 @@ def _lookup_neighbours(keys, sorted_keys, sorted_index, reach):
                         table[t, slot] = sorted_index[at]
                     key += 1
                     slot += 1
-    return table
 
 
 def neighbour_table(coords: np.ndarray, among: np.ndarray | None = None, reach: int = 1):
@@ -111,7 +109,10 @@ def neighbour_table(coords: np.ndarray, among: np.ndarray | None = None, reach: 
     among = coords if among is None else np.asarray(among, np.int64).reshape(-1, 3)
     other = tile_keys(among)
     order = np.argsort(other, kind="stable")
-    return _lookup_neighbours(tile_keys(coords), other[order], order.astype(np.int64), reach)
+    table = np.full((len(coords), (2 * reach + 1) ** 3), -1, np.int64)
+    args = (tile_keys(coords), other[order], order.astype(np.int64), reach, table)
+    in_parts(_lookup_neighbours, len(coords), _PARTS, *args)
+    return table
 
 
 @njit(cache=True, inline="always")
@@ -154,17 +155,16 @@ def _face_value(phi, other, axis, side, a, b):
     return phi[other, a, b, src]
 
 
-@njit(cache=True, parallel=True)
-def _interface_tiles(phi, table):
-    """True for tiles holding a voxel whose sign differs from one of its 6 neighbours.
+@njit(cache=True, nogil=True)
+def _interface_tiles(t0, t1, phi, table, found):
+    """``found``: True for tiles holding a voxel whose sign differs from one of its 6 neighbours.
 
     A tile with both signs holds one; a tile of one sign holds one only where a
     face neighbour's touching layer has the other sign.
     """
     n = phi.shape[0]
-    found = np.zeros(n, np.bool_)
     flat = phi.reshape(n, TILE**3)  # one loop over a row vectorises
-    for t in prange(n):
+    for t in range(t0, t1):
         negative = 0
         for v in range(TILE**3):
             negative += np.int32(flat[t, v] < 0.0)
@@ -181,7 +181,6 @@ def _interface_tiles(phi, table):
                     for b in range(TILE):
                         if (_face_value(phi, other, axis, side, a, b) < 0.0) != inside:
                             found[t] = True
-    return found
 
 
 @njit(cache=True, inline="always")
@@ -191,7 +190,10 @@ def _padded(phi, table, t, rim, out):
     Edges and corners of the rim are left at ``rim``: only axis neighbours are read.
     """
     out[:] = rim
-    out[1 : TILE + 1, 1 : TILE + 1, 1 : TILE + 1] = phi[t]
+    for i in range(TILE):  # loops: a slice assignment of an array compiles a shape check
+        for j in range(TILE):
+            for k in range(TILE):
+                out[i + 1, j + 1, k + 1] = phi[t, i, j, k]
     for axis in range(3):
         for side in range(2):
             other = table[t, _FACE_SLOTS[axis, side]]
@@ -245,10 +247,10 @@ def _neighbours_of(src, faces, t, i):
     return m
 
 
-@njit(cache=True, parallel=True)
-def _signs(phi0, negative, positive):
+@njit(cache=True, nogil=True)
+def _signs(t0, t1, phi0, negative, positive):
     """Bit masks per tile layer (bit ``8 j + k``) of the voxels below 0 and at or above 0."""
-    for t in prange(phi0.shape[0]):
+    for t in range(t0, t1):
         for i in range(TILE):
             m = np.uint64(0)
             for j in range(TILE):
@@ -259,7 +261,6 @@ def _signs(phi0, negative, positive):
             positive[t, i] = ~m
 
 
-@njit(cache=True, parallel=True)
 def _initialise(phi0, table, faces, cap, out, fixed):
     """Distance estimate at interface voxels (held fixed); +-cap elsewhere.
 
@@ -270,8 +271,15 @@ def _initialise(phi0, table, faces, cap, out, fixed):
     count = phi0.shape[0]
     negative = np.empty((count, TILE), np.uint64)
     positive = np.empty((count, TILE), np.uint64)
-    _signs(phi0, negative, positive)
-    for t in prange(count):
+    in_parts(_signs, count, _PARTS, phi0, negative, positive)
+    args = (phi0, table, faces, cap, out, fixed, negative, positive)
+    in_parts(_initialise_tiles, count, _PARTS, *args)
+
+
+@njit(cache=True, nogil=True)
+def _initialise_tiles(t0, t1, phi0, table, faces, cap, out, fixed, negative, positive):
+    """Tiles ``t0`` to ``t1`` of :func:`_initialise`, given the sign masks."""
+    for t in range(t0, t1):
         anything = np.uint64(0)
         for i in range(TILE):
             m = (negative[t, i] & _neighbours_of(positive, faces, t, i)) | (
@@ -338,10 +346,10 @@ def _initialise(phi0, table, faces, cap, out, fixed):
                     out[t, i, j, k] = -d if inside else d
 
 
-@njit(cache=True, parallel=True)
-def _grow(src, faces, dst):
+@njit(cache=True, nogil=True)
+def _grow(t0, t1, src, faces, dst):
     """``dst``: the voxels of ``src`` (layer bit masks, as ``fixed``) and their 6 neighbours."""
-    for t in prange(src.shape[0]):
+    for t in range(t0, t1):
         for i in range(TILE):
             dst[t, i] = src[t, i] | _neighbours_of(src, faces, t, i)
 
@@ -358,7 +366,7 @@ def _within_reach(fixed: np.ndarray, faces: np.ndarray, cap: float) -> np.ndarra
     grown = fixed.copy()
     spare = np.empty_like(fixed)
     for _ in range(steps):
-        _grow(grown, faces, spare)
+        in_parts(_grow, len(grown), _PARTS, grown, faces, spare)
         grown, spare = spare, grown
     return grown & ~fixed
 
@@ -444,8 +452,8 @@ def _incoming(sent, faces, t, i):
     return m
 
 
-@njit(cache=True, parallel=True)
-def _sweep(phi, live, fixed, faces, cap, tiles, fresh, pending, sent, moved, order, tol):
+@njit(cache=True, nogil=True)
+def _sweep(n0, n1, phi, live, fixed, faces, cap, tiles, fresh, pending, sent, moved, order, tol):
     """One pass of the upwind Eikonal update over the tiles of one colour, in place.
 
     Inside a tile the pass is Gauss-Seidel in the voxel order given by the
@@ -471,7 +479,7 @@ def _sweep(phi, live, fixed, faces, cap, tiles, fresh, pending, sent, moved, ord
     pick = _LOWEST if order & 1 else _HIGHEST
     one = np.uint64(1)
     eight = np.uint64(8)
-    for n in prange(tiles.shape[0]):
+    for n in range(n0, n1):
         t = tiles[n]
         due = np.empty(TILE, np.uint64)
         later = np.zeros(TILE, np.uint64)  # marks upstream in this pass: for the next visit
@@ -706,7 +714,8 @@ def band_domain(phi0: np.ndarray, table: np.ndarray, cap: float):
     """
     if len(phi0) == 0:
         return np.zeros(0, np.int64), np.zeros((0,) + (TILE,) * 3, np.float32), table[:0]
-    seeds = _interface_tiles(phi0, table)
+    seeds = np.zeros(len(phi0), np.bool_)
+    in_parts(_interface_tiles, len(phi0), _PARTS, phi0, table, seeds)
     keep = _dilate(seeds, table, math.ceil(cap / TILE))
     tiles = np.flatnonzero(keep)
     remap = np.full(len(phi0) + 1, -1, np.int64)  # last slot maps "no tile" (-1) to -1
@@ -737,7 +746,10 @@ def solve(phi0: np.ndarray, table: np.ndarray, cap: float, max_sweeps: int | Non
         # cycling through all eight
         order = (7, 0, 3, 4, 5, 2, 6, 1)[(step // 2) % 8]
         tiles = _due_tiles(colour, step % 2, fresh, moved, faces)
-        _sweep(
+        in_parts(
+            _sweep,
+            len(tiles),
+            _PARTS,
             phi,
             live,
             fixed,
@@ -756,10 +768,10 @@ def solve(phi0: np.ndarray, table: np.ndarray, cap: float, max_sweeps: int | Non
     return phi
 
 
-@njit(cache=True, parallel=True)
-def _laplacian_step(phi, table, cap, out):
+@njit(cache=True, nogil=True)
+def _laplacian_step(t0, t1, phi, table, cap, out):
     """Half a step towards the mean of the 6 neighbours, inside the band only."""
-    for t in prange(phi.shape[0]):
+    for t in range(t0, t1):
         for i in range(TILE):
             for j in range(TILE):
                 for k in range(TILE):
@@ -804,6 +816,6 @@ def smooth(phi: np.ndarray, table: np.ndarray, cap: float, passes: int) -> np.nd
     """
     out = np.empty_like(phi)
     for _ in range(passes):
-        _laplacian_step(phi, table, np.float32(cap), out)
+        in_parts(_laplacian_step, len(phi), _PARTS, phi, table, np.float32(cap), out)
         phi = solve(out, table, cap)
     return phi
