@@ -778,7 +778,8 @@ def _topology(
             pos = _put_compressed(out, pos, v4[i], a4[i], c4[i], meta4[i], inactive4[i], half)
             for e in range(n4_start[i], n4_start[i + 1]):
                 if kind[e] == 1:
-                    out[pos : pos + 64] = masks[e]
+                    for b in range(64):  # a loop: a slice assignment compiles a shape check
+                        out[pos + b] = masks[e, b]
                     pos += 64
     return out
 
