@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import __version__
+from . import __version__, warmup
 from .errors import InputError, OutputError, Sph2VdbError
 from .frame import ParticleFrame
 from .io import read_particles
@@ -135,6 +135,7 @@ def convert_frame(
         return result
     try:
         frame = read_particles(frame_file.path, particles=settings.particles)
+        warmup.prepare(settings, frame)  # the first frame of a process: compile on two cores
         result.particles = len(frame)
         result.time = frame_time(frame, frame_file.number)
         grids, result.warnings = grids_for_frame(frame, settings)

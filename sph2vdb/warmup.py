@@ -1,0 +1,216 @@
+"""Compile the kernels a conversion needs before its first frame, on two cores at once.
+
+Numba compiles a kernel on its first call and one kernel at a time (its
+compiler holds a process-wide lock), so on an empty cache the first frame
+waited for every kernel in turn on one core.  :func:`prepare` splits that work
+between this process and two helper processes: they compile the level-set
+and the VDB-writer kernels on made-up tiles of the same types while this
+process splats a few hundred particles of the real first frame (binning, the
+gather, and the level set once the first helper has cached it).  Three
+processes rather than two on two cores: the three parts take unequal times,
+and the system shares the cores among them as they go.  Both save to Numba's
+on-disk cache, which every later process, pool worker or Dask worker that
+sees the same cache folder loads instead of compiling.
+
+A marker file in that cache folder records that a set of kernels is there;
+:func:`kernels_ready` only looks for it, so it costs microseconds and tells a
+progress display whether the first frame will compile.  A lock file in the
+same folder makes the processes of one machine (``--jobs``, Dask workers)
+compile once between them: the others wait and then load.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+
+from .settings import ConvertSettings
+
+_SAMPLE = 512  # particles of the first frame splatted to compile the splatter's kernels
+_MODULES = ("binning", "calibration", "gather", "levelset", "spacing", "splat", "vdbfile")
+_PARTS = ("levelset", "writer")  # what the helper processes compile
+_done: set[str] = set()  # kernel sets this process has made ready
+
+
+def _variant(settings: ConvertSettings) -> dict:
+    """The settings that choose compiled code (everything else is a run-time value)."""
+    return {
+        "kernel": settings.kernel,
+        "surface": settings.surface,
+        "smoothing": bool(settings.smoothing),
+        "velocity_voxel": settings.velocity_voxel_size,
+        "voxel": settings.voxel_size,
+    }
+
+
+def _cache_folder() -> str:
+    """The folder where Numba caches the splatter's kernels (it follows NUMBA_CACHE_DIR)."""
+    from . import levelset
+
+    return levelset._sweep._cache._cache_path
+
+
+def _key(settings: ConvertSettings) -> str:
+    """Names the kernels of these settings as compiled from these sources by this Numba."""
+    import numba
+
+    here = os.path.dirname(os.path.abspath(__file__))
+    stamps = []
+    for name in _MODULES:
+        st = os.stat(os.path.join(here, name + ".py"))
+        stamps.append((name, st.st_mtime_ns, st.st_size))
+    text = json.dumps([numba.__version__, sys.version, stamps, _variant(settings)], default=str)
+    return hashlib.sha256(text.encode()).hexdigest()[:20]
+
+
+def _marker(settings: ConvertSettings) -> str:
+    return os.path.join(_cache_folder(), f"sph2vdb-ready-{_key(settings)}")
+
+
+def kernels_ready(settings: ConvertSettings) -> bool:
+    """Whether a conversion with these (resolved) settings finds its kernels compiled.
+
+    True when this process has prepared them or the cache folder holds the
+    marker :func:`prepare` leaves; False means the first frame compiles
+    (tens of seconds) unless the kernels were cached by another route.
+    """
+    try:
+        key = _key(settings)
+        return key in _done or os.path.exists(_marker(settings))
+    except OSError:
+        return False
+
+
+@contextlib.contextmanager
+def _machine_lock(folder: str):
+    """An exclusive lock on the cache folder, shared by every process of this machine."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock, at worst two processes compile the same kernels
+        yield
+        return
+    os.makedirs(folder, exist_ok=True)
+    with open(os.path.join(folder, "sph2vdb-compile.lock"), "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def prepare(settings: ConvertSettings, frame=None) -> bool:
+    """Compile (or load) the kernels of a conversion with these resolved settings.
+
+    ``frame`` is the first frame (a few of its particles are splatted); without
+    it a made-up block of particles is used.  Returns True when kernels were
+    compiled here, False when they were ready.  Never raises for a failed
+    compile: the conversion then compiles what it needs as it goes.
+    """
+    if kernels_ready(settings):
+        _done.add(_key(settings))
+        return False
+    try:
+        folder = _cache_folder()
+        with _machine_lock(folder):
+            if os.path.exists(_marker(settings)):
+                _done.add(_key(settings))
+                return False
+            helpers = [_start_helper(settings, part) for part in _PARTS]
+            try:
+                _compile_splat(settings, frame)
+            finally:
+                ok = all([h is not None and h.wait() == 0 for h in helpers])
+            if ok:
+                with open(_marker(settings), "w") as handle:
+                    handle.write(json.dumps(_variant(settings), default=str) + "\n")
+    except OSError:
+        return True
+    _done.add(_key(settings))
+    return True
+
+
+def _start_helper(settings: ConvertSettings, part: str):
+    """A helper process compiling one part of the kernels (see :data:`_PARTS`), or None."""
+    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (package, env.get("PYTHONPATH")) if p)
+    env["NUMBA_NUM_THREADS"] = "1"
+    argv = [sys.executable, "-m", "sph2vdb.warmup", part, json.dumps(settings.to_dict())]
+    try:
+        return subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+    except OSError:
+        return None
+
+
+def _sample_frame(settings: ConvertSettings, frame):
+    """A few hundred particles of ``frame`` (the same arrays and types), or a made-up block."""
+    from .frame import ParticleFrame
+
+    if frame is not None and len(frame) >= 8:
+        return frame.select(np.arange(min(len(frame), _SAMPLE)))
+    g = (np.arange(8, dtype=np.float32) + 0.5) * np.float32(settings.dp)
+    pos = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    return ParticleFrame(pos, velocity=np.zeros_like(pos))
+
+
+def _compile_splat(settings: ConvertSettings, frame) -> None:
+    """Splat a small sample: compiles binning, calibration and the gather (and the level set)."""
+    from .pipeline import grids_for_frame
+
+    sample = _sample_frame(settings, frame)
+    missing = [a for a in settings.attributes if a not in sample.arrays]
+    for name in missing:
+        sample.arrays[name] = np.zeros(len(sample), np.float32)
+    grids_for_frame(sample, settings)
+
+
+def _compile_part(part: str, settings: ConvertSettings) -> None:
+    """Redistance (``"levelset"``) or write (``"writer"``) made-up tiles of a sphere."""
+    from . import levelset
+    from .grids import FOG_VOLUME, LEVEL_SET, TILE, SparseGrid
+    from .splat import _surface
+    from .vdb import write_vdb
+
+    n = 4  # tiles a side
+    idx = np.arange(n * TILE, dtype=np.float32)
+    x, y, z = np.meshgrid(idx, idx, idx, indexing="ij")
+    radius = np.float32(n * TILE / 3)
+    half = n * TILE / 2
+    dense = np.sqrt((x - half) ** 2 + (y - half) ** 2 + (z - half) ** 2) - radius
+    tiles = dense.reshape(n, TILE, n, TILE, n, TILE).transpose(0, 2, 4, 1, 3, 5)
+    phi0 = np.ascontiguousarray(tiles.reshape(-1, TILE, TILE, TILE), np.float32)
+    coords = np.stack(np.meshgrid(*(np.arange(n),) * 3, indexing="ij"), -1).reshape(-1, 3)
+    coords = coords.astype(np.int64)
+    cap = float(settings.half_width)
+    voxel = settings.voxel_size
+    origins = coords * TILE
+    if part == "levelset":
+        table = levelset.neighbour_table(coords)
+        keep, phi, table = levelset.band_domain(phi0, table, cap)
+        _surface(
+            phi, table, origins[keep], voxel, settings.half_width, cap, 0.5, settings.smoothing
+        )
+        return
+    phi = np.ascontiguousarray(np.clip(phi0, -cap, cap) * np.float32(voxel), np.float32)
+    surface = SparseGrid("surface", voxel, origins, phi, cap * voxel, LEVEL_SET)
+    fog = np.ascontiguousarray(np.clip(-phi0, 0, 1), np.float32)
+    vector = np.ascontiguousarray(np.repeat(fog[..., None], 3, axis=-1))
+    grids = [
+        surface,
+        SparseGrid("density", voxel, origins, fog, 0.0, FOG_VOLUME),
+        SparseGrid("velocity", voxel, origins, vector),
+    ]
+    with tempfile.TemporaryDirectory() as folder:
+        target = os.path.join(folder, "warm.vdb")
+        write_vdb(target, grids, {"frame": 0}, half=settings.half, compress=settings.compress)
+
+
+if __name__ == "__main__":
+    _compile_part(sys.argv[1], ConvertSettings.from_dict(json.loads(sys.argv[2])))
