@@ -28,19 +28,22 @@ def in_parts(kernel, n: int, parts: int, *args) -> None:
 
     For the serial tile kernels compiled with ``nogil=True``, whose items
     (tiles) are independent: Python threads, as many as Numba's thread count,
-    take the parts as they come free.  A ``prange`` loop would do the same, but
-    Numba's parallel passes and a second LLVM optimisation of the loop body
-    made such kernels cost many times more to compile.
+    take the parts as they come free.  The parts depend on ``n`` and ``parts``
+    only, never on the thread count (the gather reuses scratch within a part).
+    A ``prange`` loop would do the same, but Numba's parallel passes and a
+    second LLVM optimisation of the loop body made such kernels cost many
+    times more to compile.
     """
     threads = numba.get_num_threads()
-    parts = min(parts, n)
-    if threads <= 1 or parts <= 1:
-        kernel(0, n, *args)
+    parts = max(min(parts, n), 1)
+    bounds = [n * c // parts for c in range(parts + 1)]
+    if threads <= 1 or parts == 1:  # the same parts on one thread: a kernel may depend on them
+        for c in range(parts):
+            kernel(bounds[c], bounds[c + 1], *args)
         return
     pool = _pools.get(threads)
     if pool is None:
         pool = _pools[threads] = ThreadPoolExecutor(threads, thread_name_prefix="sph2vdb")
-    bounds = [n * c // parts for c in range(parts + 1)]
     for part in [pool.submit(kernel, bounds[c], bounds[c + 1], *args) for c in range(parts)]:
         part.result()
 
