@@ -27,6 +27,7 @@ from ..io.spacing import particle_volumes
 from ..output_layout import MANIFEST, frame_time, write_json
 from ..output_layout import frame_file as frame_file_name
 from ..version import __version__
+from . import warmup
 from .settings import ConvertSettings
 
 
@@ -127,6 +128,8 @@ def convert_frame(
         return result
     try:
         frame = read_particles(frame_file.path, particles=settings.particles)
+        # the first frame of a process: compile on two cores
+        warmup.prepare(settings, grids_for_frame, frame)
         result.particles = len(frame)
         result.time = frame_time(frame.time, frame_file.number, frame.meta.get("time_out"))
         grids, result.warnings = grids_for_frame(frame, settings)

@@ -47,7 +47,7 @@ class ConvertSettings:
         Mean-curvature smoothing passes on the level set (after the denoising).
     surface_denoise : float
         Width in voxels (Gaussian sigma, 0 to 4; 0 turns it off) of the level
-        set's denoising filter, :func:`sph2vdb.bandfilter.denoise`; default 3
+        set's denoising filter, :func:`sph2vdb.splat.bandfilter.denoise`; default 3
         (1.5 dp at the default voxel), which flattens a still pool's top to
         under 1 degree of tilt while no value of the level set changes by more
         than half a voxel (so thin sheets and small drops stay).

@@ -78,7 +78,6 @@ face where it belongs; :mod:`sph2vdb.splat.levelset` redistances and smooths.
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from . import bandfilter, levelset
@@ -388,13 +387,12 @@ def _splat(
     vel_out = np.empty((n_near if velocity is not None else 0, side, side, side, 3), np.float32)
     attr_out = np.empty((len(names), n_near, TILE, TILE, TILE), np.float32)
     # chunks handed out as threads come free: a thread slowed by other work holds up less
-    with numba.parallel_chunksize(1):
-        gather(
-            Lookup(coords, table, ranges, ring, first, last),
-            Particles(u, vol, vel_in, attrs),
-            Splatting(norm, stride, h_vox, kind, method, radius, face_slope(kernel, h_vox), cap),
-            Outputs(dens, phi, vel_out, attr_out),
-        )
+    gather(
+        Lookup(coords, table, ranges, ring, first, last),
+        Particles(u, vol, vel_in, attrs),
+        Splatting(norm, stride, h_vox, kind, method, radius, face_slope(kernel, h_vox), cap),
+        Outputs(dens, phi, vel_out, attr_out),
+    )
     del u, order, attrs, vel_in
 
     origins = coords * TILE
