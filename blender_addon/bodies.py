@@ -131,13 +131,27 @@ def scene_frames(scene, numbers, first_frame: int | None = None) -> list[int]:
 # --------------------------------------------------------------------------- keyframes
 
 
+def _ensure_curve(action, obj, data_path: str, index: int):
+    """The F-Curve of ``data_path[index]`` for ``obj``, in the :data:`KEY_GROUP` channel group.
+
+    Blender 5.0 takes the group as ``group_name``; 4.4-4.5 have no such parameter, so the
+    curve is put into the group of the action's channel bag afterwards.
+    """
+    ensure = action.fcurve_ensure_for_datablock
+    if "group_name" in type(action).bl_rna.functions["fcurve_ensure_for_datablock"].parameters:
+        return ensure(obj, data_path, index=index, group_name=KEY_GROUP)
+    curve = ensure(obj, data_path, index=index)
+    if curve.group is None or curve.group.name != KEY_GROUP:
+        bag = action.layers[0].strips[0].channelbag(obj.animation_data.action_slot)
+        curve.group = bag.groups.get(KEY_GROUP) or bag.groups.new(KEY_GROUP)
+    return curve
+
+
 def _set_keys(action, obj, data_path: str, frames, values, interpolation: str) -> None:
     """Replace the keys of ``data_path`` (all components) by ``values`` (F, n) at ``frames``."""
     values = np.asarray(values, dtype=np.float64)
     for index in range(values.shape[1]):
-        curve = action.fcurve_ensure_for_datablock(
-            obj, data_path, index=index, group_name=KEY_GROUP
-        )
+        curve = _ensure_curve(action, obj, data_path, index)
         points = curve.keyframe_points
         points.clear()
         points.add(len(frames))

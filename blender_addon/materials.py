@@ -73,6 +73,11 @@ def _node(tree, kind, x, y, name="", **inputs):
     return node
 
 
+def _factor(attribute_node):
+    """An Attribute node's scalar output: named ``Fac`` before Blender 5.0, ``Factor`` after."""
+    return next(o for o in attribute_node.outputs if o.identifier == "Fac")
+
+
 def _new_material(name: str, into: bpy.types.Material | None = None) -> bpy.types.Material:
     """A new material called ``name`` (Blender adds .001 on a clash), or ``into`` emptied."""
     mat = into if into is not None else bpy.data.materials.new(name)
@@ -207,12 +212,12 @@ def foam_volume_material(name: str = "SPH2VDB Foam Volume", density: float = 20.
         attr.location = (-500, 200 - 200 * i)
         attr.attribute_name = grid
         if total is None:
-            total = attr.outputs["Factor"]
+            total = _factor(attr)
             continue
         add = _node(tree, "ShaderNodeMath", -250, 100 - 200 * i)
         add.operation = "ADD"
         links.new(total, add.inputs[0])
-        links.new(attr.outputs["Factor"], add.inputs[1])
+        links.new(_factor(attr), add.inputs[1])
         total = add.outputs[0]
     scale = _node(tree, "ShaderNodeMath", 0, 0, "Foam Density")
     scale.operation = "MULTIPLY"
@@ -256,7 +261,7 @@ def science_material(grid: str, value_range: tuple[float, float], *, name: str |
     remap = _node(tree, "ShaderNodeMapRange", -350, 100, "Value Range")
     remap.inputs["From Min"].default_value = lo
     remap.inputs["From Max"].default_value = hi
-    links.new(attr.outputs["Factor"], remap.inputs["Value"])
+    links.new(_factor(attr), remap.inputs["Value"])
     ramp = _node(tree, "ShaderNodeValToRGB", -100, 100, "Colour Ramp")
     elements = ramp.color_ramp.elements
     while len(elements) < len(_SCIENCE_RAMP):
@@ -274,7 +279,7 @@ def science_material(grid: str, value_range: tuple[float, float], *, name: str |
     dens = _node(tree, "ShaderNodeMath", 200, -200, "Science Density")
     dens.operation = "MULTIPLY"
     dens.inputs[1].default_value = density
-    links.new(mask.outputs["Factor"], dens.inputs[0])
+    links.new(_factor(mask), dens.inputs[0])
     links.new(dens.outputs[0], vol.inputs["Density"])
     links.new(vol.outputs[0], out.inputs["Volume"])
     return mat

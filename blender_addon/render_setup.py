@@ -17,6 +17,7 @@ import time
 import bpy
 
 from . import job_scene
+from .compat import set_file_format
 from .headless import JobError, check_vdb_files, exit_now, progress, run_main
 
 
@@ -57,8 +58,7 @@ def configure_render(scene: bpy.types.Scene, render: dict, look: dict) -> tuple[
 def configure_png(scene: bpy.types.Scene) -> None:
     """8-bit PNG (RGBA on a transparent film), for previews, galleries and the video."""
     settings = scene.render.image_settings
-    settings.media_type = "IMAGE"
-    settings.file_format = "PNG"
+    set_file_format(settings, "PNG")
     settings.color_mode = "RGBA" if scene.render.film_transparent else "RGB"
     settings.color_depth = "8"
     settings.compression = 90

@@ -11,6 +11,7 @@ import os
 
 import bpy
 
+from .compat import set_file_format
 from .headless import JobError
 
 
@@ -58,8 +59,7 @@ def write_video(images: list[str], path: str, *, fps: float, size: tuple[int, in
         render.fps = max(1, round(fps))
         render.fps_base = render.fps / fps
         render.use_sequencer = True
-        render.image_settings.media_type = "VIDEO"
-        render.image_settings.file_format = "FFMPEG"
+        set_file_format(render.image_settings, "FFMPEG")
         render.ffmpeg.format = "MPEG4"
         render.ffmpeg.codec = "H264"
         render.ffmpeg.constant_rate_factor = "HIGH"

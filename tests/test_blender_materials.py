@@ -38,6 +38,8 @@ def addon():
 
 def _emissive(name, colour):
     mat = bpy.data.materials.new(name)
+    if mat.node_tree is None:  # Blender 4.5 makes the tree with use_nodes
+        mat.use_nodes = True
     tree = mat.node_tree
     tree.nodes.clear()
     emit = tree.nodes.new("ShaderNodeEmission")
