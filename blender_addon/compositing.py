@@ -2,9 +2,14 @@
 
 The seed paper's last step (IV.F): adjust the final image, and merge the
 simulation with real footage.  Everything here lives in one compositor node
-group that this module owns, ``SPH2VDB Compositing``, assigned to
-``scene.compositing_node_group`` (Blender 5.0 made the compositing tree a data
-block of its own; its result leaves through a Group Output socket "Image").
+tree that this module owns.  On Blender 5.x that is the node group
+``SPH2VDB Compositing``, assigned to ``scene.compositing_node_group`` (5.0 made
+the compositing tree a data block of its own; its result leaves through a Group
+Output socket "Image").  Blender 4.5 has one compositor tree per scene,
+``scene.node_tree`` once ``scene.use_nodes`` is on, and its result leaves
+through a Composite node; sph2vdb adds its nodes to that tree (the scene's own
+Composite nodes are removed, since only one can be the output).
+:func:`scene_tree` gives the tree a scene composites with on either version.
 
 Chain, left to right::
 
@@ -20,6 +25,10 @@ preset replaces them and keeps the EXR node.
 Multilayer EXR: ``render(write_still=True)`` stores only the Combined pass in
 5.0.1, so :func:`setup_exr_passes` adds a File Output node with one input per
 pass (one EXR part each, with Blender's cryptomatte manifest in the header).
+
+Blender 4.5 takes many node settings as node properties where 5.x has menu
+inputs (Glare type and quality, Color Balance method, Scale type, Blur type);
+:func:`_choose` sets whichever the node has, so each look is the same on both.
 """
 
 from __future__ import annotations
@@ -28,6 +37,8 @@ import os
 
 import bpy
 from bpy.props import EnumProperty, PointerProperty, StringProperty
+
+from .compat import set_file_format
 
 TREE_NAME = "SPH2VDB Compositing"
 PREFIX = "sph2vdb:"
@@ -91,22 +102,68 @@ def _node(tree, kind: str, role: str, x: float, y: float = 0.0, **inputs):
     return node
 
 
-def compositing_tree(scene):
-    """The scene's sph2vdb compositor group; made (Render Layers -> Group Output) when missing.
+def _choose(node, menu: str, value: str, prop: str, item: str) -> None:
+    """Set a choice: the menu input ``menu`` (5.x) or the property ``prop`` (4.5)."""
+    if menu in node.inputs and node.inputs[menu].type == "MENU":
+        node.inputs[menu].default_value = value
+    else:
+        setattr(node, prop, item)
 
-    A compositing group of the user's own that the scene used is left in
-    ``bpy.data`` untouched; the scene is switched to the sph2vdb group.
+
+def has_compositing_groups() -> bool:
+    """True when scenes composite with a node group of their own (Blender 5.0 and later)."""
+    return "compositing_node_group" in bpy.types.Scene.bl_rna.properties
+
+
+def scene_tree(scene):
+    """The compositor node tree ``scene`` renders with, or None when it composites nothing.
+
+    ``scene.compositing_node_group`` on Blender 5.x; on 4.5 ``scene.node_tree``
+    while ``scene.use_nodes`` is on.
     """
-    tree = scene.compositing_node_group
-    if tree is None or not tree.get("sph2vdb"):
+    if has_compositing_groups():
+        return scene.compositing_node_group
+    return scene.node_tree if scene.use_nodes else None
+
+
+def _legacy_scene_tree(scene):
+    """Blender 4.5: the scene's own compositor tree, taken over for sph2vdb.
+
+    A tree made here loses the nodes Blender puts in a new one; a tree the user
+    had keeps its nodes except Composite ones (sph2vdb's becomes the only output).
+    """
+    made = scene.node_tree is None
+    scene.use_nodes = True
+    tree = scene.node_tree
+    if not tree.get("sph2vdb"):
+        for node in list(tree.nodes):
+            if made or node.bl_idname == "CompositorNodeComposite":
+                tree.nodes.remove(node)
+        tree["sph2vdb"] = True
+    return tree
+
+
+def compositing_tree(scene):
+    """The scene's sph2vdb compositor tree; made (Render Layers -> output) when missing.
+
+    On Blender 5.x a compositing group of the user's own that the scene used is
+    left in ``bpy.data`` untouched; the scene is switched to the sph2vdb group.
+    On 4.5 the scene's one compositor tree is used (see :func:`_legacy_scene_tree`).
+    """
+    if not has_compositing_groups():
+        tree = _legacy_scene_tree(scene)
+    elif scene.compositing_node_group is None or not scene.compositing_node_group.get("sph2vdb"):
         tree = bpy.data.node_groups.new(TREE_NAME, "CompositorNodeTree")
         tree["sph2vdb"] = True
         tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
         scene.compositing_node_group = tree
+    else:
+        tree = scene.compositing_node_group
     if PREFIX + "render_layers" not in tree.nodes:
         _node(tree, "CompositorNodeRLayers", "render_layers", -600, 0).scene = scene
     if PREFIX + "output" not in tree.nodes:
-        _node(tree, "NodeGroupOutput", "output", 1400, 0)
+        output = "NodeGroupOutput" if has_compositing_groups() else "CompositorNodeComposite"
+        _node(tree, output, "output", 1400, 0)
     if not tree.nodes[PREFIX + "output"].inputs[0].is_linked:
         tree.links.new(
             tree.nodes[PREFIX + "render_layers"].outputs["Image"],
@@ -123,7 +180,7 @@ def _clear_look(tree) -> None:
 
 
 def _final_socket(tree):
-    """The socket feeding the Group Output (the composited image)."""
+    """The socket feeding the output node (the composited image)."""
     links = tree.nodes[PREFIX + "output"].inputs[0].links
     return links[0].from_socket if links else tree.nodes[PREFIX + "render_layers"].outputs["Image"]
 
@@ -142,16 +199,22 @@ def _plate(tree, scene, path: str):
         node.frame_start = scene.frame_start
         node.use_auto_refresh = True  # follow the scene frame during animation renders
     scale = _node(tree, "CompositorNodeScale", "plate_scale", -350, -350)
-    scale.inputs["Type"].default_value = "Render Size"
-    scale.inputs["Frame Type"].default_value = "Crop"
+    _choose(scale, "Type", "Render Size", "space", "RENDER_SIZE")
+    _choose(scale, "Frame Type", "Crop", "frame_method", "CROP")
     tree.links.new(node.outputs["Image"], scale.inputs["Image"])
     return scale.outputs["Image"]
 
 
+def _item(menu_value: str) -> str:
+    """The 4.5 enum item of a 5.x menu value: ``"Fog Glow"`` -> ``"FOG_GLOW"``."""
+    return menu_value.upper().replace(" ", "_")
+
+
 def _glare(tree, source, settings: dict, x: float):
     node = _node(tree, "CompositorNodeGlare", "glare", x, 0)
-    node.inputs["Type"].default_value = settings.get("type", "Bloom")
-    node.inputs["Quality"].default_value = settings.get("quality", "Medium")
+    kind, quality = settings.get("type", "Bloom"), settings.get("quality", "Medium")
+    _choose(node, "Type", kind, "glare_type", _item(kind))
+    _choose(node, "Quality", quality, "quality", _item(quality))
     node.inputs["Threshold"].default_value = settings.get("threshold", 1.0)
     node.inputs["Strength"].default_value = settings.get("strength", 0.3)
     node.inputs["Size"].default_value = settings.get("size", 0.5)
@@ -163,7 +226,7 @@ def _balance(tree, source, balance, x: float):
     """Tint by gamma (mid-tones) and gain (highlights), Lift/Gamma/Gain mode."""
     gamma, gain = balance
     node = _node(tree, "CompositorNodeColorBalance", "color_balance", x, 0)
-    node.inputs["Type"].default_value = "Lift/Gamma/Gain"
+    _choose(node, "Type", "Lift/Gamma/Gain", "correction_method", "LIFT_GAMMA_GAIN")
     _socket(node.inputs, "Color Gamma").default_value = (*gamma, 1.0)
     _socket(node.inputs, "Color Gain").default_value = (*gain, 1.0)
     tree.links.new(source, node.inputs["Image"])
@@ -178,7 +241,7 @@ def _contrast(tree, source, power: float, x: float):
     leaves shadows dark but readable.  Done with Color Balance in ASC-CDL mode.
     """
     node = _node(tree, "CompositorNodeColorBalance", "contrast", x, 0)
-    node.inputs["Type"].default_value = "Offset/Power/Slope (ASC-CDL)"
+    _choose(node, "Type", "Offset/Power/Slope (ASC-CDL)", "correction_method", "OFFSET_POWER_SLOPE")
     _socket(node.inputs, "Base Power").default_value = power
     _socket(node.inputs, "Base Slope").default_value = MID_GREY ** (1.0 / power - 1.0)
     tree.links.new(source, node.inputs["Image"])
@@ -195,16 +258,24 @@ def _vignette(tree, source, strength: float, x: float):
     _socket(size.inputs, "Vector Value").default_value = (0.15, 0.15)
     tree.links.new(source, size.inputs["Image"])
     blur = _node(tree, "CompositorNodeBlur", "vignette_blur", x + 200, -250)
-    blur.inputs["Type"].default_value = "Gaussian"
+    _choose(blur, "Type", "Gaussian", "filter_type", "GAUSS")
     tree.links.new(_socket(size.outputs, "Vector Value"), blur.inputs["Size"])
     tree.links.new(mask.outputs["Mask"], blur.inputs["Image"])
-    mix = _node(tree, "ShaderNodeMix", "vignette", x + 400, 0)
-    mix.data_type = "RGBA"
-    mix.blend_type = "MULTIPLY"
-    _socket(mix.inputs, "Factor_Float").default_value = strength
-    tree.links.new(source, _socket(mix.inputs, "A_Color"))
-    tree.links.new(blur.outputs["Image"], _socket(mix.inputs, "B_Color"))
-    return _socket(mix.outputs, "Result_Color")
+    if hasattr(bpy.types, "CompositorNodeMixRGB"):  # Blender 4.5's compositor Mix node
+        mix = _node(tree, "CompositorNodeMixRGB", "vignette", x + 400, 0)
+        mix.blend_type = "MULTIPLY"
+        ins = {"Factor_Float": "Fac", "A_Color": "Image", "B_Color": "Image_001"}
+        out = "Image"
+    else:
+        mix = _node(tree, "ShaderNodeMix", "vignette", x + 400, 0)
+        mix.data_type = "RGBA"
+        mix.blend_type = "MULTIPLY"
+        ins = {"Factor_Float": "Factor_Float", "A_Color": "A_Color", "B_Color": "B_Color"}
+        out = "Result_Color"
+    _socket(mix.inputs, ins["Factor_Float"]).default_value = strength
+    tree.links.new(source, _socket(mix.inputs, ins["A_Color"]))
+    tree.links.new(blur.outputs["Image"], _socket(mix.inputs, ins["B_Color"]))
+    return _socket(mix.outputs, out)
 
 
 def _check_plate(background) -> str | None:
@@ -232,7 +303,8 @@ def apply_compositing(scene, preset: str = "cinematic", background=None):
     Returns
     -------
     bpy.types.CompositorNodeTree
-        The ``SPH2VDB Compositing`` group now assigned to the scene.
+        The ``SPH2VDB Compositing`` group now assigned to the scene (on
+        Blender 4.5 the scene's own compositor tree).
 
     Raises
     ------
@@ -259,8 +331,12 @@ def apply_compositing(scene, preset: str = "cinematic", background=None):
             tree["sph2vdb_film_was"] = bool(scene.render.film_transparent)
         scene.render.film_transparent = True
         over = _node(tree, "CompositorNodeAlphaOver", "alpha_over", x, 0)
-        tree.links.new(_plate(tree, scene, plate), over.inputs["Background"])
-        tree.links.new(source, over.inputs["Foreground"])
+        # Background then foreground; both are called "Image" on Blender 4.5.
+        background, foreground = (
+            ("Background", "Foreground") if "Background" in over.inputs else ("Image", "Image_001")
+        )
+        tree.links.new(_plate(tree, scene, plate), _socket(over.inputs, background))
+        tree.links.new(source, _socket(over.inputs, foreground))
         source, x = over.outputs["Image"], x + 250
     elif "sph2vdb_film_was" in tree:
         scene.render.film_transparent = bool(tree["sph2vdb_film_was"])  # undo our change
@@ -323,10 +399,13 @@ def setup_exr_passes(scene, folder, passes=DEFAULT_PASSES, *, name: str = "passe
     if EXR_NODE in tree.nodes:
         tree.nodes.remove(tree.nodes[EXR_NODE])
     node = _node(tree, "CompositorNodeOutputFile", "exr", 1400, -400)
-    node.directory = bpy.path.abspath(os.fspath(folder)).rstrip(os.sep) + os.sep
-    node.file_name = name + "####"
-    node.format.media_type = "MULTI_LAYER_IMAGE"
-    node.format.file_format = "OPEN_EXR_MULTILAYER"
+    directory = bpy.path.abspath(os.fspath(folder)).rstrip(os.sep) + os.sep
+    if hasattr(node, "file_output_items"):
+        node.directory, node.file_name = directory, name + "####"
+    else:  # Blender 4.5: one base path; a multilayer file's layers are the node's layer slots
+        node.base_path = directory + name + "####"
+        node.layer_slots.clear()
+    set_file_format(node.format, "OPEN_EXR_MULTILAYER")
     node.format.color_depth = "32"  # depth and vectors need full floats
     node.format.exr_codec = "ZIP"
     layers = tree.nodes[PREFIX + "render_layers"]
@@ -342,9 +421,12 @@ def setup_exr_passes(scene, folder, passes=DEFAULT_PASSES, *, name: str = "passe
         else:
             routes.append((key, layers.outputs[PASSES[key][1]], PASSES[key][2]))
     for layer, socket, kind in routes:
-        item = node.file_output_items.new(kind, layer)
-        if layer == "Vector":
-            item.vector_socket_dimensions = 4  # previous xy and next xy motion
+        if hasattr(node, "file_output_items"):
+            item = node.file_output_items.new(kind, layer)
+            if layer == "Vector":
+                item.vector_socket_dimensions = 4  # previous xy and next xy motion
+        else:  # 4.5 writes each layer with the channels of the socket linked to it
+            node.layer_slots.new(layer)
         tree.links.new(socket, node.inputs[layer])
     return [layer for layer, _, _ in routes]
 
@@ -420,7 +502,7 @@ class SPH2VDB_PT_compositing(bpy.types.Panel):
         layout.prop(settings, "exr_folder")
         op = layout.operator(SPH2VDB_OT_setup_exr_passes.bl_idname, icon="RENDERLAYERS")
         op.directory = settings.exr_folder
-        tree = context.scene.compositing_node_group
+        tree = scene_tree(context.scene)
         if tree is not None and tree.get("sph2vdb"):
             layout.label(text=f"Current look: {tree.get('sph2vdb_preset', '?')}")
 

@@ -1,4 +1,4 @@
-"""Compositing in Blender 5.0: presets, a background plate under the render, multilayer EXR passes.
+"""Compositing in Blender 5.x and 4.5 LTS: presets, a plate under the render, multilayer EXR passes.
 
 Renders are tiny (32×24, one Cycles CPU sample) and read back with the
 OpenImageIO bundled in the bpy wheel.
@@ -14,6 +14,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from blender_addon import compositing  # noqa: E402
+from blender_addon.compat import set_file_format  # noqa: E402
 
 pytestmark = pytest.mark.blender
 
@@ -52,6 +53,23 @@ def exr_parts(path) -> dict:
     return found
 
 
+def exr_layer(path, layer) -> np.ndarray:
+    """Pixels (H, W, C) of one layer of a multilayer EXR, top row first.
+
+    Blender 5.x writes one EXR part per layer; 4.5 writes one part whose channels carry
+    the layer names (``Depth.V``, ``Composite.R`` ...).
+    """
+    io = oiio()
+    for index, (channels, _) in enumerate(exr_parts(path).values()):
+        picked = [i for i, c in enumerate(channels) if c.rpartition(".")[0] == layer]
+        if picked:
+            buf = io.ImageBuf(os.fspath(path), index, 0)
+            spec = buf.spec()
+            pixels = np.asarray(buf.get_pixels(io.FLOAT)).reshape(spec.height, spec.width, -1)
+            return pixels[..., picked]
+    raise KeyError(f"{path}: no layer {layer!r}")
+
+
 def world_background(world):
     """The colour socket Cycles uses for a world (5.0 worlds come with a node tree)."""
     if world.node_tree is None:
@@ -72,6 +90,8 @@ def scene(tmp_path):
     cube = bpy.context.active_object
     cube.name = "Cube"
     material = bpy.data.materials.new("glow")
+    if material.node_tree is None:  # Blender 4.5 makes the tree with use_nodes
+        material.use_nodes = True
     tree = material.node_tree
     tree.nodes.clear()
     emission = tree.nodes.new("ShaderNodeEmission")
@@ -94,26 +114,27 @@ def scene(tmp_path):
 
 @pytest.fixture()
 def plate(tmp_path):
-    """A linear EXR plate, left half LEFT and right half RIGHT (twice the render size)."""
-    image = bpy.data.images.new("plate", 2 * W, 2 * H, alpha=True, float_buffer=True)
+    """A linear EXR plate, left half LEFT and right half RIGHT (twice the render size).
+
+    Written with OpenImageIO: ``Image.save()`` stores a float image through the
+    display transform (5.x tags the file so, 4.5 reads it back as linear).
+    """
     pixels = np.zeros((2 * H, 2 * W, 4), np.float32)
     pixels[:, :W, :3] = LEFT
     pixels[:, W:, :3] = RIGHT
     pixels[..., 3] = 1.0
-    image.pixels.foreach_set(pixels.ravel())
     path = str(tmp_path / "plate.exr")
-    image.filepath_raw = path
-    image.file_format = "OPEN_EXR"
-    image.save()
-    bpy.data.images.remove(image)
+    io = oiio()
+    buf = io.ImageBuf(io.ImageSpec(2 * W, 2 * H, 4, io.FLOAT))
+    buf.set_pixels(io.ROI(), pixels)
+    assert buf.write(path), io.geterror()
     return path
 
 
 def render_exr(scene, path, frame=1) -> np.ndarray:
     """Render one frame, write the composited result as a linear EXR, return its pixels."""
     settings = scene.render.image_settings
-    settings.media_type = "IMAGE"
-    settings.file_format = "OPEN_EXR"
+    set_file_format(settings, "OPEN_EXR")
     settings.color_depth = "32"
     scene.render.filepath = os.fspath(path)
     scene.frame_set(frame)
@@ -131,7 +152,7 @@ def names(tree) -> set[str]:
 @pytest.mark.parametrize("preset", sorted(compositing.PRESETS))
 def test_preset_nodes_are_in_place(scene, preset):
     tree = compositing.apply_compositing(scene, preset)
-    assert scene.compositing_node_group == tree and tree.bl_idname == "CompositorNodeTree"
+    assert compositing.scene_tree(scene) == tree and tree.bl_idname == "CompositorNodeTree"
     look = compositing.PRESETS[preset]
     expected = {"sph2vdb:render_layers", "sph2vdb:output"}
     if look.get("glare"):
@@ -148,7 +169,10 @@ def test_preset_nodes_are_in_place(scene, preset):
     assert output.is_linked
     if look.get("glare"):
         glare = tree.nodes["sph2vdb:glare"]
-        assert glare.inputs["Type"].default_value == look["glare"]["type"]
+        if compositing.has_compositing_groups():
+            assert glare.inputs["Type"].default_value == look["glare"]["type"]
+        else:  # Blender 4.5: a node property
+            assert glare.glare_type == look["glare"]["type"].upper().replace(" ", "_")
     if look.get("contrast"):
         contrast = tree.nodes["sph2vdb:contrast"]
         power = compositing._socket(contrast.inputs, "Base Power").default_value
@@ -168,7 +192,7 @@ def test_unknown_preset_and_missing_plate_are_clear_errors(scene, tmp_path):
     missing = tmp_path / "no_such_plate.png"
     with pytest.raises(FileNotFoundError, match="no_such_plate.png.*does not exist"):
         compositing.apply_compositing(scene, "cinematic", background=missing)
-    assert scene.compositing_node_group is None  # nothing was changed
+    assert compositing.scene_tree(scene) is None  # nothing was changed
     assert not scene.render.film_transparent
 
 
@@ -221,8 +245,7 @@ def test_movie_plate(scene, tmp_path):
         background.default_value = (grey, grey, grey, 1.0)
         background.keyframe_insert("default_value", frame=frame)
     settings = movie_scene.render.image_settings
-    settings.media_type = "VIDEO"
-    settings.file_format = "FFMPEG"
+    set_file_format(settings, "FFMPEG")
     movie_scene.render.ffmpeg.format = "MPEG4"
     movie_scene.render.ffmpeg.codec = "H264"
     movie_scene.render.filepath = str(tmp_path / "plate_")
@@ -263,13 +286,9 @@ def test_multilayer_exr_holds_the_passes(scene, plate, tmp_path):
     manifests = [v for k, v in header.items() if k.startswith("cryptomatte/") and "manifest" in k]
     assert manifests and '"Cube"' in manifests[0]
 
-    io = oiio()
-    depth_part = list(parts).index("Depth")
-    depth = io.ImageBuf(str(folder / "passes_0002.exr"), depth_part, 0)
-    z = np.asarray(depth.get_pixels(io.FLOAT)).reshape(H, W)
+    z = exr_layer(folder / "passes_0002.exr", "Depth")[..., 0]
     assert z[H // 2, W // 2] == pytest.approx(9.0, abs=0.05)  # camera at 10, cube top at 1
-    composite = io.ImageBuf(str(folder / "passes_0002.exr"), list(parts).index("Composite"), 0)
-    composite = np.asarray(composite.get_pixels(io.FLOAT)).reshape(H, W, 4)
+    composite = exr_layer(folder / "passes_0002.exr", "Composite")
     np.testing.assert_allclose(composite, final, atol=1e-4)  # the graded, merged image
 
 
@@ -296,11 +315,11 @@ def test_operators_and_panel_register(scene, plate, tmp_path):
         assert scene.sph2vdb_compositing.preset == "cinematic"
         result = bpy.ops.sph2vdb.apply_compositing(preset="natural", background=plate)
         assert result == {"FINISHED"}
-        assert scene.compositing_node_group.get("sph2vdb_preset") == "natural"
+        assert compositing.scene_tree(scene).get("sph2vdb_preset") == "natural"
         with pytest.raises(RuntimeError, match="does not exist"):
             bpy.ops.sph2vdb.apply_compositing(background=str(tmp_path / "gone.jpg"))
         assert bpy.ops.sph2vdb.setup_exr_passes(directory=str(tmp_path)) == {"FINISHED"}
-        assert "sph2vdb:exr" in scene.compositing_node_group.nodes
+        assert "sph2vdb:exr" in compositing.scene_tree(scene).nodes
     finally:
         compositing.unregister()
     assert not hasattr(bpy.types.Scene, "sph2vdb_compositing")
