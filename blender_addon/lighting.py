@@ -35,6 +35,56 @@ def _sky_type(node) -> str:
     return kinds[0]
 
 
+#: Ground below the horizon of Blender 4.5's Nishita sky, as a fraction of the zenith sky's
+#: radiance: about what 5.x's multiple-scattering sky shows there (Nishita's ground is black).
+NISHITA_GROUND = 0.08
+
+
+def _nishita_ground(tree, sky):
+    """The sky's colour with a dim ground under the horizon instead of Nishita's black one.
+
+    Without it everything seen below the horizon (and so refracted through the water) is
+    black on Blender 4.5, where 5.x's sky shows a faintly lit ground.
+    """
+    nodes, links = tree.nodes, tree.links
+    zenith = nodes.new("ShaderNodeTexSky")
+    zenith.name = zenith.label = "Zenith Sky"
+    zenith.location = (-300, -300)
+    for prop in ("sky_type", "sun_disc", "sun_size", "sun_intensity", "sun_elevation",
+                 "sun_rotation", "altitude", "air_density", "dust_density", "ozone_density"):
+        setattr(zenith, prop, getattr(sky, prop))
+    zenith.sun_disc = False
+    up = nodes.new("ShaderNodeCombineXYZ")
+    up.location = (-500, -300)
+    up.inputs["Z"].default_value = 1.0
+    links.new(up.outputs[0], zenith.inputs["Vector"])
+    ground = nodes.new("ShaderNodeVectorMath")
+    ground.name = ground.label = "Ground"
+    ground.operation = "SCALE"
+    ground.location = (-100, -300)
+    ground.inputs["Scale"].default_value = NISHITA_GROUND
+    links.new(zenith.outputs["Color"], ground.inputs[0])
+    coords = nodes.new("ShaderNodeTexCoord")
+    coords.location = (-700, 200)
+    split = nodes.new("ShaderNodeSeparateXYZ")
+    split.location = (-500, 200)
+    links.new(coords.outputs["Generated"], split.inputs[0])
+    below = nodes.new("ShaderNodeMath")
+    below.operation = "LESS_THAN"
+    below.location = (-300, 250)
+    below.inputs[1].default_value = 0.0
+    links.new(split.outputs["Z"], below.inputs[0])
+    mix = nodes.new("ShaderNodeMix")
+    mix.name = mix.label = "Sky Over Ground"
+    mix.data_type = "RGBA"
+    mix.location = (100, 0)
+    ins = {s.identifier: s for s in mix.inputs}
+    links.new(below.outputs[0], ins["Factor_Float"])
+    links.new(sky.outputs["Color"], ins["A_Color"])
+    links.new(ground.outputs[0], ins["B_Color"])
+    return next(s for s in mix.outputs if s.identifier == "Result_Color")
+
+
 def sky_world(scene: bpy.types.Scene, *, strength: float = 0.3, sun_elevation: float = 35.0,
               sun_rotation: float = 30.0) -> bpy.types.World:
     """Give ``scene`` a physical sky world (angles in degrees) and return it."""
@@ -52,7 +102,10 @@ def sky_world(scene: bpy.types.Scene, *, strength: float = 0.3, sun_elevation: f
     background.inputs["Strength"].default_value = strength
     out = tree.nodes.new("ShaderNodeOutputWorld")
     out.location = (300, 0)
-    tree.links.new(sky.outputs["Color"], background.inputs["Color"])
+    colour = sky.outputs["Color"]
+    if sky.sky_type == "NISHITA":
+        colour = _nishita_ground(tree, sky)
+    tree.links.new(colour, background.inputs["Color"])
     tree.links.new(background.outputs[0], out.inputs["Surface"])
     scene.world = world
     return world
