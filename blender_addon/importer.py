@@ -51,6 +51,10 @@ RESULT_KEYS = (
 )
 
 
+#: The warning of an import on Blender 4.x, whose Geometry Nodes cannot read volume grids.
+LEGACY_SURFACE_WARNING = "Blender before 5.0: surface meshed by Volume to Mesh, without velocity"
+
+
 class SequenceWarning(UserWarning):
     """Something about the input was odd but the import went on (gaps, missing velocity)."""
 
@@ -293,7 +297,7 @@ def import_simulation(
     folder_str = str(seq.folder)
     legacy = not nodes.has_grid_nodes()
     if legacy:
-        found.append("Blender before 5.0: surface meshed by Volume to Mesh, without velocity")
+        found.append(LEGACY_SURFACE_WARNING)
 
     time_step = seq.time_step
     if speed is not None:

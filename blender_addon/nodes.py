@@ -36,7 +36,7 @@ def has_grid_nodes() -> bool:
 
 
 def has_format_string() -> bool:
-    """True when Geometry Nodes has a Format String node (Blender 5.0 and later)."""
+    """True when Geometry Nodes has a Format String node (Blender 4.5 and later)."""
     return hasattr(bpy.types, "FunctionNodeFormatString")
 
 
@@ -245,7 +245,7 @@ def _sequence_frame(tree, gin, x, y):
 
 
 def _frame_path(tree, gin, number, x, y):
-    """A string socket with the PLY path for ``number`` (Format String on 5.0, else padding)."""
+    """A string socket with the PLY path for ``number`` (Format String from 4.5, else padding)."""
     links = tree.links
     if has_format_string():
         fmt = _node(tree, "FunctionNodeFormatString", x, y, "File Path")
@@ -284,12 +284,12 @@ def diffuse_group() -> bpy.types.NodeTree:
     if not has_import_ply_node():
         raise RuntimeError("the diffuse points node group needs the Import PLY node")
     tree = _new_group(DIFFUSE_GROUP, _DIFFUSE_VERSION)
-    # The path input means a format ("…{frame:04}.ply") or, before 5.0, a prefix.
+    # The path input means a format ("…{frame:04}.ply") or, before 4.5, a prefix.
     tree["sph2vdb_format_string"] = has_format_string()
     _socket(tree, "Geometry", "Geometry", out=True)
     _socket(tree, "Path Format", "String", default="//diffuse_{frame:04}.ply",
             description="File path with {frame:04} where the file number goes (before "
-                        "Blender 5.0: the path up to the number)")
+                        "Blender 4.5: the path up to the number)")
     _socket(tree, "Frame Start", "Int", default=1)
     _socket(tree, "Frame Duration", "Int", default=1, lo=0)
     _socket(tree, "Frame Offset", "Int", default=0)

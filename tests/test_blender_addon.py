@@ -11,6 +11,7 @@ from __future__ import annotations
 import sys
 import textwrap
 import time
+import warnings
 import zipfile
 from pathlib import Path
 from types import SimpleNamespace
@@ -36,6 +37,10 @@ from blender_addon import importer, jobs, materials, nodes, operators  # noqa: E
 from blender_addon.sequence import MissingFileError, SimulationImportError  # noqa: E402
 
 pytestmark = pytest.mark.blender
+
+#: Blender 4.x meshes the surface with the Volume to Mesh modifier: no velocity, one warning.
+LEGACY = not nodes.has_grid_nodes()
+VERSION_WARNINGS = [importer.LEGACY_SURFACE_WARNING] if LEGACY else []
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -136,15 +141,18 @@ def test_import_creates_volume_surface_foam_nodes_and_materials(addon, seq):
     assert vol.sequence_mode == "CLIP"
     assert vol.velocity_grid == "velocity" and vol.velocity_unit == "SECOND"
     assert vol.render.precision == "FULL"
-    assert made["frames"] == [1, 2, 3, 4, 5] and made["warnings"] == []
+    assert made["frames"] == [1, 2, 3, 4, 5] and made["warnings"] == VERSION_WARNINGS
 
     surface = made["surface"]
     assert surface.name == "Sim Surface" and surface.parent == vol_obj
     mod = surface.modifiers[importer.SURFACE_MODIFIER]
-    assert mod.node_group.name == nodes.SURFACE_GROUP
-    kinds = {n.bl_idname for n in mod.node_group.nodes}
-    assert {"GeometryNodeGetNamedGrid", "GeometryNodeGridToMesh", "GeometryNodeSampleGrid",
-            "GeometryNodeStoreNamedAttribute"} <= kinds
+    if LEGACY:
+        assert mod.type == "VOLUME_TO_MESH" and mod.object == vol_obj
+    else:
+        assert mod.node_group.name == nodes.SURFACE_GROUP
+        kinds = {n.bl_idname for n in mod.node_group.nodes}
+        assert {"GeometryNodeGetNamedGrid", "GeometryNodeGridToMesh", "GeometryNodeSampleGrid",
+                "GeometryNodeStoreNamedAttribute"} <= kinds
     assert surface.active_material.name == "Sim Water"
     assert made["materials"]["water"].node_tree.nodes["Water BSDF"].inputs["IOR"] \
         .default_value == pytest.approx(1.333)
@@ -202,6 +210,9 @@ def test_surface_matches_level_set_and_carries_velocity(addon, seq):
         centre, r = seq.center(frame), seq.radius
         assert pos.min(axis=0) == pytest.approx(centre - r, abs=seq.voxel)
         assert pos.max(axis=0) == pytest.approx(centre + r, abs=seq.voxel)
+        if LEGACY:  # Volume to Mesh writes no velocity
+            assert "velocity" not in attrs and made["warnings"] == VERSION_WARNINGS
+            continue
         vel = attrs["velocity"]
         assert np.all(np.linalg.norm(vel, axis=1) > 0)
         assert vel.mean(axis=0) == pytest.approx(seq.velocity, abs=0.05)
@@ -222,6 +233,18 @@ def test_foam_spray_bubbles_are_separate_points_with_radius_and_velocity(addon, 
             assert attrs["velocity"] == pytest.approx(
                 np.tile(seq.velocity, (len(want), 1)), abs=1e-4)
             assert np.sort(pos[:, 0]) == pytest.approx(np.sort(want["x"]), abs=1e-5)
+
+
+def test_an_empty_foam_frame_gives_no_points_and_spares_the_others(addon, tmp_path):
+    """A diffuse file without vertices (Blender 4.5's Import PLY reports an error) is no foam."""
+    from blender_fixtures import PLY_DTYPE, write_ply
+
+    info = make_sequence(tmp_path / "quiet", frames=range(1, 4))
+    write_ply(info.folder / "diffuse_0002.ply", np.zeros(0, dtype=PLY_DTYPE))
+    made = importer.import_simulation(info.folder, camera=False, backdrop=False)
+    for frame, count in ((1, 10), (2, 0), (3, 10)):
+        pos, _ = points_of(made["foam"], frame)
+        assert len(pos) == count
 
 
 def test_foam_scale_sets_the_render_radius(addon, seq):
@@ -288,16 +311,25 @@ def test_speed_sets_fps_and_velocity_scale(addon, seq):
     assert made["volume"].data.velocity_scale == pytest.approx(0.5)
 
 
-def test_legacy_volume_to_mesh_fallback(addon, seq, monkeypatch):
-    monkeypatch.setattr(nodes, "has_grid_nodes", lambda: False)
-    with pytest.warns(importer.SequenceWarning, match="Volume to Mesh"):
+def test_surface_mesher_of_this_blender(addon, seq):
+    """Grid nodes from 5.0 (with velocity); the Volume to Mesh modifier on 4.x, with a warning."""
+    assert LEGACY == (bpy.app.version < (5, 0, 0))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
         made = importer.import_simulation(seq.folder, camera=False, backdrop=False, foam=False)
+    warned = [str(w.message) for w in caught if issubclass(w.category, importer.SequenceWarning)]
+    assert warned == made["warnings"] == VERSION_WARNINGS
     mod = made["surface"].modifiers[importer.SURFACE_MODIFIER]
-    assert mod.type == "VOLUME_TO_MESH" and mod.object == made["volume"]
-    pos, _, _ = evaluated_mesh(made["surface"], 3)
+    if LEGACY:
+        assert mod.type == "VOLUME_TO_MESH" and mod.object == made["volume"]
+        assert mod.grid_name == "surface"
+    else:
+        assert mod.type == "NODES" and mod.node_group.name == nodes.SURFACE_GROUP
+    pos, attrs, _ = evaluated_mesh(made["surface"], 3)
     assert len(pos) > 100
-    assert pos.min(axis=0) == pytest.approx(seq.center(3) - seq.radius, abs=2 * seq.voxel)
-    assert any("Volume to Mesh" in w for w in made["warnings"])
+    assert pos.min(axis=0) == pytest.approx(seq.center(3) - seq.radius, abs=seq.voxel)
+    assert pos.max(axis=0) == pytest.approx(seq.center(3) + seq.radius, abs=seq.voxel)
+    assert ("velocity" in attrs) == (not LEGACY)
 
 
 # --------------------------------------------------------------------------------------------
@@ -333,6 +365,9 @@ def test_motion_blur_changes_the_render(addon, tmp_path):
     scene.render.use_motion_blur = True
     blurred = render(tmp_path, "blurred")
     diff = np.abs(sharp - blurred)[..., :3].sum(axis=-1)
+    if LEGACY:  # Blender 4.x: a Volume to Mesh surface has no velocity, so it is not blurred
+        assert made["warnings"] == VERSION_WARNINGS and diff.max() < 0.05
+        return
     assert (diff > 0.05).sum() > 20
     # The blur is along the motion (x): the blurred silhouette is wider than the mask.
     mask = projected_mask(made["surface"], 2)
@@ -550,7 +585,8 @@ def test_import_operator_converts_particle_files_with_the_real_converter(addon, 
     first = int(sorted(out.glob("fluid_*.vdb"))[0].stem.split("_")[1])
     assert shown_file(root, first) == f"fluid_{first:04d}.vdb"
     pos, attrs, _ = evaluated_mesh(surface, first)
-    assert len(pos) > 100 and np.abs(attrs["velocity"]).max() > 0.1
+    assert len(pos) > 100
+    assert LEGACY or np.abs(attrs["velocity"]).max() > 0.1  # no velocity from Volume to Mesh
     # The manifest's 0.04 s steps at 24 fps: blur scaled to the motion between frames.
     assert root.data.velocity_scale == pytest.approx(0.04 * 24, rel=0.01)
     # Convert, then foam, then import: the foam objects came with it.
@@ -680,12 +716,13 @@ def test_fluid_panels_draw_the_sequence_water_motion_and_foam_settings(addon, se
     assert "Frame 1 shows file 1" in drawn
 
 
-def test_foam_paths_without_the_format_string_node(addon, seq, monkeypatch):
-    """Blender 4.3-4.5 build the padded file name from Value to String and String Join."""
-    monkeypatch.setattr(nodes, "has_format_string", lambda: False)
+def test_foam_paths_are_formatted_on_4_5_and_5_x(addon, seq):
+    """Blender 4.5 and 5.x build the file name with Format String (4.3-4.4 pad and join)."""
+    assert nodes.has_format_string() == (bpy.app.version >= (4, 5, 0))
     made = importer.import_simulation(seq.folder, camera=False, backdrop=False)
     tree = made["foam"].modifiers["SPH2VDB Diffuse"].node_group
-    assert "FunctionNodeFormatString" not in {n.bl_idname for n in tree.nodes}
+    kinds = {n.bl_idname for n in tree.nodes}
+    assert "FunctionNodeFormatString" in kinds and "GeometryNodeStringJoin" not in kinds
     for frame in (1, 4):
         pos, _ = points_of(made["foam"], frame)
         want = diffuse_points(seq.center(frame), seq.radius, seq.velocity, seed=frame)

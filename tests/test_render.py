@@ -41,6 +41,48 @@ def cli(argv: list[str]) -> int:
     return rn.run(parser.parse_args(argv))
 
 
+def error_text(capsys) -> str:
+    """What the run wrote to stderr, less ``warning:`` lines (Blender 4.x warns of its mesher)."""
+    lines = capsys.readouterr().err.strip().splitlines()
+    return "\n".join(line for line in lines if not line.startswith("warning:"))
+
+
+def legacy_blender() -> bool:
+    """True on Blender 4.x: the surface comes from Volume to Mesh, without velocity."""
+    from blender_addon.nodes import has_grid_nodes
+
+    return not has_grid_nodes()
+
+
+def exr_layers(path) -> dict:
+    """Layer name -> (channel names, pixels (H, W, C)) of a multilayer EXR.
+
+    Blender 5.x writes one part per layer; 4.5 one part whose channels carry the layer names.
+    """
+    import bpy
+
+    bpy.utils.expose_bundled_modules()
+    import OpenImageIO as oiio
+
+    image = oiio.ImageInput.open(str(path))
+    assert image is not None, oiio.geterror()
+    layers, index = {}, 0
+    try:
+        while image.seek_subimage(index, 0):
+            spec = image.spec()
+            assert (spec.width, spec.height) == SIZE
+            pixels = np.asarray(image.read_image("float"))
+            for layer in dict.fromkeys(c.rpartition(".")[0] for c in spec.channelnames):
+                picked = [i for i, c in enumerate(spec.channelnames)
+                          if c.rpartition(".")[0] == layer]
+                layers[layer] = (tuple(spec.channelnames[i] for i in picked),
+                                 pixels[..., picked])
+            index += 1
+    finally:
+        image.close()
+    return layers
+
+
 def leftovers(folder: Path) -> list[str]:
     """Temporary files a run may have left: none are allowed."""
     return sorted(p.name for p in folder.rglob("*") if p.name.startswith(".partial-"))
@@ -204,11 +246,15 @@ def _fill_rows(hits: np.ndarray) -> np.ndarray:
     return mask
 
 
-def test_motion_blur_changes_the_image(sphere_seq, sharp, tmp_path):
+def test_motion_blur_changes_the_image(sphere_seq, sharp, tmp_path, capsys):
     out = tmp_path / "blurred"
     assert cli([str(sphere_seq.folder), "-o", str(out), *ALPHA_ONLY, "--shutter", "2"]) == 0
     still = read_png(sharp[0] / "frame_0003.png")[..., 3] > 0.02
     blur = read_png(out / "frame_0003.png")[..., 3] > 0.02
+    if legacy_blender():  # no velocity on the surface: Blender 4.x cannot blur it, and says so
+        assert "warning: Blender before 5.0" in capsys.readouterr().err
+        assert np.array_equal(blur, still)
+        return
     # 12 m/s over a two-frame shutter at 24 fps smears the sphere by 1 m, its own diameter,
     # along x (the faint ends of the smear add some 8 pixels to its 14) and not at all along z.
     assert blur.sum(axis=1).max() >= still.sum(axis=1).max() + 4  # widest row
@@ -239,22 +285,7 @@ def test_exr_holds_the_passes(sphere_seq, tmp_path):
     assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "2:4", "--resolution",
                 "64x48", "--samples", "1", "--exr", "--no-denoise"]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["frame_0002.exr", "frame_0003.exr"]
-    import bpy
-
-    bpy.utils.expose_bundled_modules()
-    import OpenImageIO as oiio
-
-    image = oiio.ImageInput.open(str(out / "frame_0003.exr"))
-    assert image is not None, oiio.geterror()
-    try:
-        parts, index = {}, 0
-        while image.seek_subimage(index, 0):
-            spec = image.spec()
-            assert (spec.width, spec.height) == SIZE
-            parts[spec.getattribute("name")] = (spec.channelnames, image.read_image("float"))
-            index += 1
-    finally:
-        image.close()
+    parts = exr_layers(out / "frame_0003.exr")
     assert {"Composite", "Combined", "Depth", "Normal", "Mist", "CryptoObject00"} <= set(parts)
     assert parts["Normal"][0] == ("Normal.X", "Normal.Y", "Normal.Z")
     depth = np.asarray(parts["Depth"][1])
@@ -266,7 +297,7 @@ def test_unknown_look_is_one_line(sphere_seq, tmp_path, capsys):
     out = tmp_path / "look"
     assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "1", "--resolution", "64x48",
                 "--samples", "1", "--compositing", "sepia"]) == 2
-    err = capsys.readouterr().err.strip()
+    err = error_text(capsys)
     assert "\n" not in err and "sepia" in err
     assert not out.exists() or not list(out.glob("frame_*"))
 
@@ -275,7 +306,7 @@ def test_unknown_camera_lists_the_cameras(sphere_seq, tmp_path, capsys):
     out = tmp_path / "cam"
     assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "1", "--resolution", "64x48",
                 "--samples", "1", "--camera", "Nowhere"]) == 2
-    err = capsys.readouterr().err.strip()
+    err = error_text(capsys)
     assert "\n" not in err and "'Nowhere'" in err and "Camera" in err
     assert not out.exists() or not list(out.glob("frame_*"))
 
