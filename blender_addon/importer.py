@@ -66,6 +66,10 @@ RESULT_KEYS = (
 )
 
 
+#: The warning of an import on Blender 4.x, whose Geometry Nodes cannot read volume grids.
+LEGACY_SURFACE_WARNING = "Blender before 5.0: surface meshed by Volume to Mesh, without velocity"
+
+
 class SequenceWarning(UserWarning):
     """Something about the input was odd but the import went on (gaps, missing velocity)."""
 
@@ -484,8 +488,7 @@ def build_scene(folder, options: ImportOptions, scene: bpy.types.Scene) -> dict:
     folder_str = str(seq.folder)
     legacy = not nodes.has_grid_nodes()
     if legacy:
-        inp.warnings.append(
-            "Blender before 5.0: surface meshed by Volume to Mesh, without velocity")
+        inp.warnings.append(LEGACY_SURFACE_WARNING)
     vscale = _timing(scene, seq, o)
     world = _world(scene, o)
 
