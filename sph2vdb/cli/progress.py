@@ -38,6 +38,8 @@ class FrameProgress:
         self.bar_format = _BAR.replace("WIDTH", str(len(str(self.total))))
         self.particles = 0
         self.started = time.perf_counter()
+        self._first = None  # (time, particles) when the first frame ended
+        self._compiling = False  # the first frame compiles the kernels: no time left to tell
         self._bar = None
         if self.live:
             self._bar = tqdm(total=self.total, file=self.stream, bar_format=self.bar_format)
@@ -48,6 +50,7 @@ class FrameProgress:
         The one place a state between frames is shown: in the bar on a terminal, as a
         line of its own in a log.
         """
+        self._compiling = self._compiling or text.startswith("compiling")
         if self._bar is not None:
             self._bar.set_description_str(text)
         else:
@@ -56,17 +59,26 @@ class FrameProgress:
 
     def __call__(self, result, done: int, total: int) -> None:
         self.particles += getattr(result, "particles", 0)
-        elapsed = time.perf_counter() - self.started
-        rate = self.particles / elapsed if elapsed > 0 else 0.0
-        left = elapsed / done * (self.total - done) if done else 0.0
+        now = time.perf_counter()
+        elapsed = now - self.started
+        # The first frame pays start-up and, on a first run, the kernels' compile: the rate
+        # and the time left come from the frames after it as soon as there are any.
+        if self._first is None:
+            self._first = (now, self.particles)
+        if done >= 2 and now > self._first[0]:
+            span, count = now - self._first[0], done - 1
+            rate = (self.particles - self._first[1]) / span
+        else:
+            span, count = elapsed, max(done, 1)
+            rate = self.particles / elapsed if elapsed > 0 else 0.0
+        left = span / count * (self.total - done)
         status = (
             "failed"
             if getattr(result, "error", None)
             else ("skipped" if getattr(result, "skipped", False) else "ok")
         )
-        text = (
-            f"{rate_text(rate)}  ETA {tqdm.format_interval(left)}  frame {result.number} {status}"
-        )
+        eta = "--:--" if self._compiling and done < 2 else tqdm.format_interval(left)
+        text = f"{rate_text(rate)}  ETA {eta}  frame {result.number} {status}"
         if self._bar is not None:
             self._bar.set_description_str(text, refresh=False)
             self._bar.update(done - self._bar.n)

@@ -347,6 +347,8 @@ def convert(
     settings, first = _resolve_from_first_readable(tasks, settings, keep_going)
     prepare_output(output, settings, overwrite)
     write_manifest(output, settings, [])
+    if hasattr(progress, "state") and not warmup.kernels_ready(settings):
+        progress.state("compiling kernels, first run only ...")
 
     results: list[FrameResult] = []
 

@@ -144,11 +144,13 @@ def prepare(settings: ConvertSettings, splat, frame=None) -> bool:
 
 def _start_helper(settings: ConvertSettings, part: str):
     """A helper process compiling one part of the kernels (see :data:`_PARTS`), or None."""
-    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (package, env.get("PYTHONPATH")) if p)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
     env["NUMBA_NUM_THREADS"] = "1"
-    argv = [sys.executable, "-m", "sph2vdb.pipeline.warmup", part, json.dumps(settings.to_dict())]
+    # -c, not -m: running a module of an imported package as __main__ warns on stderr
+    code = "import sys; from sph2vdb.pipeline import warmup; warmup.main(sys.argv[1:])"
+    argv = [sys.executable, "-c", code, part, json.dumps(settings.to_dict())]
     try:
         return subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
     except OSError:
@@ -216,5 +218,6 @@ def _compile_part(part: str, settings: ConvertSettings) -> None:
         write_vdb(target, grids, {"frame": 0}, half=settings.half, compress=settings.compress)
 
 
-if __name__ == "__main__":
-    _compile_part(sys.argv[1], ConvertSettings.from_dict(json.loads(sys.argv[2])))
+def main(argv: list[str]) -> None:
+    """A helper process: ``PART SETTINGS_JSON`` (see :func:`_start_helper`)."""
+    _compile_part(argv[0], ConvertSettings.from_dict(json.loads(argv[1])))
