@@ -80,6 +80,29 @@ BOUNDARY_FILE = "boundary.obj"
 STATE_FOLDER = "foam_state"
 
 
+def name_problem(name) -> str | None:
+    """Why ``name`` cannot be a file prefix (``--name``), or None when it can.
+
+    A name is the ``NAME`` of ``NAME_NNNN.vdb`` and nothing more: not empty, not ``.`` or
+    ``..``, and without a path separator (or a NUL), so every file stays in the output folder.
+
+    Examples
+    --------
+    >>> name_problem("water"), name_problem("../escaped"), name_problem("")
+    (None, "must be a file prefix, without '/'", 'must not be empty')
+    """
+    if not isinstance(name, str):
+        return f"must be a text, not {type(name).__name__}"
+    if not name:
+        return "must not be empty"
+    if name in (".", ".."):
+        return f"must be a file prefix, not {name!r}"
+    for separator in ("/", "\\", os.sep, os.altsep, "\0"):
+        if separator and separator in name:
+            return f"must be a file prefix, without {separator!r}"
+    return None
+
+
 def numbered(name: str, number: int, suffix: str = ".vdb") -> str:
     """``NAME_NNNN.suffix``: the number padded to 4 digits, wider when it needs it.
 
@@ -266,7 +289,7 @@ def converter_name(folder: str | os.PathLike) -> str:
         name = manifest_setting(read_manifest(folder), "name")
     except InputError:
         name = None
-    return name if isinstance(name, str) and name else DEFAULT_NAME
+    return DEFAULT_NAME if name_problem(name) else name
 
 
 # --------------------------------------------------------------------------- bodies.json

@@ -13,7 +13,7 @@ import warnings
 
 from ..errors import Sph2VdbError
 from ..version import __version__
-from .argtypes import PAPER, frame_range, positive_float
+from .argtypes import PAPER, file_prefix, frame_range, positive_float
 
 
 def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
@@ -104,7 +104,9 @@ def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
         "takes several times longer (default: sph2vdb's own uncompressed writer; both read "
         "back the same)",
     )
-    grid.add_argument("--name", help="output file prefix: NAME_0000.vdb (default: fluid)")
+    grid.add_argument(
+        "--name", type=file_prefix, help="output file prefix: NAME_0000.vdb (default: fluid)"
+    )
     run = parser.add_argument_group("run")
     run.add_argument(
         "--frames",

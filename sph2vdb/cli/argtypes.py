@@ -24,6 +24,16 @@ def non_negative_float(text: str) -> float:
     return value
 
 
+def file_prefix(text: str) -> str:
+    """A ``--name``: a file prefix that keeps every file in the output folder."""
+    from ..output_layout import name_problem
+
+    problem = name_problem(text)
+    if problem:
+        raise argparse.ArgumentTypeError(f"{problem}, not {text!r}")
+    return text
+
+
 def frame_range(text: str) -> str:
     """``START:STOP[:STEP]``, checked while parsing and passed on as text."""
     from ..io.sequence import parse_frame_range

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from ..errors import InputError
 from ..frame import ParticleFrame
 from ..io.spacing import particle_spacing
-from ..output_layout import DEFAULT_NAME
+from ..output_layout import DEFAULT_NAME, name_problem
 
 SURFACE_METHODS = ("zhu-bridson", "spheres", "colour-field")
 VELOCITY_MODES = ("auto", "require", "off")
@@ -102,6 +102,9 @@ class ConvertSettings:
             raise ValueError("half_width must be at least 1 voxel")
         if self.smoothing < 0:
             raise ValueError("smoothing must be 0 or more passes")
+        problem = name_problem(self.name)
+        if problem:
+            raise ValueError(f"name {problem}, not {self.name!r}")
 
     def resolved(self, first: ParticleFrame) -> ConvertSettings:
         """Return a copy with every data-derived default filled in from the first frame."""

@@ -1,0 +1,52 @@
+"""Hostile settings and unlucky runs (issue 11): one line naming the option or file, exit != 0,
+nothing half-written and nothing outside the output folder."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import sph2vdb
+from sph2vdb.cli import main
+from sph2vdb.errors import Sph2VdbError
+
+DP = 0.02
+
+
+def block(n=(6, 5, 4), origin=(0.1, 0.2, 0.3)):
+    axes = [origin[a] + DP * np.arange(n[a]) for a in range(3)]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3).astype(np.float32)
+
+
+@pytest.fixture()
+def sequence(tmp_path):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    for number in (1, 2):
+        pos = block(origin=(0.1 + 0.01 * number, 0.2, 0.3))
+        np.savez(folder / f"frame_{number:04d}.npz", positions=pos,
+                 velocity=np.ones_like(pos))
+    return folder
+
+
+def usage_error(capsys, *argv):
+    """Run the command line expecting argparse's usage error; return its error line."""
+    with pytest.raises(SystemExit) as exit_:
+        main(list(argv))
+    assert exit_.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines[-1].startswith("sph2vdb") and "error:" in lines[-1]
+    return lines[-1]
+
+
+@pytest.mark.parametrize("name", ["../escaped", "ABS/path", "a/b", "..", ".", ""])
+def test_a_name_that_is_not_a_file_prefix_is_a_usage_error(sequence, tmp_path, capsys, name):
+    out = tmp_path / "deep" / "out"
+    name = name.replace("ABS", str(tmp_path / "abs"))  # absolute, but inside the test's folder
+    line = usage_error(capsys, "convert", str(sequence), "-o", str(out), "--dp", "0.02",
+                       "--name", name)
+    assert "--name" in line
+    assert not (tmp_path / "deep").exists()
+    with pytest.raises(Sph2VdbError, match="name"):
+        sph2vdb.convert(sequence, out, dp=DP, name=name)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in"]
