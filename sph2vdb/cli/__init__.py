@@ -13,7 +13,7 @@ import warnings
 
 from ..errors import Sph2VdbError
 from ..version import __version__
-from .argtypes import PAPER, file_prefix, frame_range, positive_float
+from .argtypes import PAPER, file_prefix, frame_range, positive_float, positive_int
 
 
 def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
@@ -117,7 +117,7 @@ def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument(
         "--jobs",
         "-j",
-        type=int,
+        type=positive_int,
         default=1,
         help="frames converted at once in separate processes (default: 1)",
     )
@@ -418,7 +418,14 @@ def main(argv=None) -> int:
     warnings.simplefilter("always")
     warnings.showwarning = _show_warning
     try:
-        return args.run(args)
+        status = args.run(args)
+        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
+        return status
+    except BrokenPipeError:
+        # `sph2vdb info ... | head`: the reader has gone; end quietly, as a SIGPIPE would.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
     except Sph2VdbError as exc:
         print(f"sph2vdb: {exc}", file=sys.stderr)
         return 1

@@ -337,6 +337,8 @@ def convert(
         settings.validate()
     except ValueError as exc:
         raise Sph2VdbError(str(exc)) from None
+    if not isinstance(jobs, int) or jobs < 1:
+        raise Sph2VdbError(f"jobs must be 1 or more, not {jobs!r}")
     tasks = find_frames(input, frames)
     settings, first = _resolve_from_first_readable(tasks, settings, keep_going)
     prepare_output(output, settings, overwrite)

@@ -3,6 +3,9 @@ nothing half-written and nothing outside the output folder."""
 
 from __future__ import annotations
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -50,3 +53,25 @@ def test_a_name_that_is_not_a_file_prefix_is_a_usage_error(sequence, tmp_path, c
     with pytest.raises(Sph2VdbError, match="name"):
         sph2vdb.convert(sequence, out, dp=DP, name=name)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in"]
+
+
+@pytest.mark.parametrize("jobs", ["0", "-1", "two"])
+def test_jobs_below_one_is_a_usage_error(sequence, tmp_path, capsys, jobs):
+    out = tmp_path / "out"
+    line = usage_error(capsys, "convert", str(sequence), "-o", str(out), "--dp", "0.02",
+                       "--jobs", jobs)
+    assert "--jobs" in line and not out.exists()
+    if jobs != "two":
+        with pytest.raises(Sph2VdbError, match="jobs"):
+            sph2vdb.convert(sequence, out, dp=DP, jobs=int(jobs))
+        assert not out.exists()
+
+
+def test_info_into_a_closed_pipe_ends_quietly(sequence):
+    paths = [str(sequence / "frame_0001.npz")] * 50
+    child = subprocess.Popen([sys.executable, "-m", "sph2vdb", "info", *paths],
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    child.stdout.close()  # as `| head` does once it has its lines
+    _, err = child.communicate(timeout=300)
+    assert child.returncode != 0
+    assert b"Traceback" not in err and b"BrokenPipe" not in err, err.decode()
