@@ -176,6 +176,53 @@ def frame_time(file_time: float | None, number: int | None, interval: float | No
 # --------------------------------------------------------------------------- atomic writes
 
 
+#: ``.TARGET.PID.RANDOM.tmp``: the temporary file :func:`atomic_write` renames over ``TARGET``.
+_TEMPORARY = re.compile(r"\.(?P<target>.+)\.(?P<pid>\d+)\.[0-9a-f]{8}\.tmp")
+
+
+def temporary_path(path: str | os.PathLike) -> str:
+    """A fresh temporary name beside ``path``: ``.NAME.PID.RANDOM.tmp`` in its folder."""
+    folder, base = os.path.split(os.path.abspath(os.fspath(path)))
+    return os.path.join(folder, f".{base}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+
+
+def _process_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except PermissionError:
+        return True  # another user's process
+    except (ProcessLookupError, OverflowError):
+        return False
+    return True
+
+
+def remove_stale_temporaries(folder: str | os.PathLike, targets=None) -> list[str]:
+    """Remove the temporaries of :func:`atomic_write` whose writer is gone (a killed run).
+
+    A temporary is stale when no process of this machine has its PID; those of a live
+    writer (another run into the same folder) are kept.  ``targets``, when given, is a
+    callable saying which target names (``fluid_0006.vdb``) to consider.  Returns the
+    paths removed.
+    """
+    removed = []
+    try:
+        entries = list(os.scandir(folder))
+    except OSError:
+        return removed
+    for entry in entries:
+        match = _TEMPORARY.fullmatch(entry.name)
+        if not match or not entry.is_file(follow_symlinks=False):
+            continue
+        if targets is not None and not targets(match.group("target")):
+            continue
+        if _process_alive(int(match.group("pid"))):
+            continue
+        with contextlib.suppress(OSError):
+            os.unlink(entry.path)
+            removed.append(entry.path)
+    return removed
+
+
 def atomic_write(path: str | os.PathLike, write: Callable[[str], object]) -> str:
     """Call ``write(temporary path)`` beside ``path``, then rename the result over ``path``.
 
@@ -191,8 +238,8 @@ def atomic_write(path: str | os.PathLike, write: Callable[[str], object]) -> str
         ``path``.
     """
     path = os.fspath(path)
-    folder, base = os.path.split(os.path.abspath(path))
-    temp = os.path.join(folder, f".{base}.{os.getpid()}.{uuid.uuid4().hex[:8]}.tmp")
+    folder = os.path.dirname(os.path.abspath(path))
+    temp = temporary_path(path)
     try:
         os.makedirs(folder, exist_ok=True)
         os.close(os.open(temp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))

@@ -117,11 +117,12 @@ def convert_frame(
     Dask worker can carry on with other frames.
     """
     from ..vdb import write_vdb
+    from ..vdb.vdbfile import is_whole
 
     started = time.perf_counter()
     target = os.path.join(output, frame_file_name(frame_file.number, settings.name))
     result = FrameResult(frame_file.number, frame_file.path, file=target)
-    if os.path.exists(target) and not overwrite:
+    if not overwrite and is_whole(target):  # a zero-byte or broken file is redone
         result.skipped = True
         return result
     try:
@@ -342,6 +343,7 @@ def convert(
     tasks = find_frames(input, frames)
     settings, first = _resolve_from_first_readable(tasks, settings, keep_going)
     prepare_output(output, settings, overwrite)
+    _remove_stale_temporaries(output, settings.name)
     write_manifest(output, settings, [])
 
     results: list[FrameResult] = []
@@ -373,6 +375,15 @@ def convert(
             warnings.warn(f"floating bodies not fitted: {exc}", stacklevel=2)
     results.sort(key=lambda r: r.number)
     return ConvertSummary(output, settings, results, time.perf_counter() - started)
+
+
+def _remove_stale_temporaries(output: str, name: str) -> None:
+    """Remove what a killed run left half-written: its frames' and manifest's temporaries."""
+
+    def ours(target: str) -> bool:
+        return target == MANIFEST or output_layout.number_of(target, name) is not None
+
+    output_layout.remove_stale_temporaries(output, ours)
 
 
 def _holds_bodies(frame: ParticleFrame) -> bool:

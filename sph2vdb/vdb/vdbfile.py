@@ -1060,6 +1060,31 @@ def transform_bytes(voxel_size: float) -> bytes:
     return _string("UniformScaleMap") + struct.pack("<15d", *fields)
 
 
+HEADER_SIZE = struct.calcsize("<qIIIB") + 36  # ... and the UUID's 36 characters
+OLDEST_FILE_VERSION = 213  # the oldest file version OpenVDB 12 still reads
+
+
+def is_whole(path) -> bool:
+    """Whether ``path`` looks like a whole ``.vdb`` file, from its size and header alone.
+
+    False for a missing or empty file, a wrong magic number, a file version older than
+    OpenVDB 12 reads, or a file that ends with its header.  A cheap check (one small read) for a
+    rerun deciding which frames are done; it does not read the grids.
+    """
+    try:
+        with open(path, "rb") as handle:
+            head = handle.read(HEADER_SIZE + 1)
+    except OSError:
+        return False
+    if len(head) <= HEADER_SIZE:
+        return False
+    magic, version, _, _, _ = struct.unpack_from("<qIIIB", head)
+    if magic != MAGIC or version < OLDEST_FILE_VERSION:  # OpenVDB 12 itself writes 225
+        return False
+    text = head[struct.calcsize("<qIIIB") : HEADER_SIZE]
+    return text.isascii() and text.count(b"-") == 4
+
+
 def header_bytes() -> bytes:
     """Magic, file and library versions, "has grid offsets", and a random UUID."""
     head = struct.pack("<qIIIB", MAGIC, FILE_VERSION, *LIBRARY_VERSION, 1)

@@ -3,6 +3,7 @@ nothing half-written and nothing outside the output folder."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -75,3 +76,37 @@ def test_info_into_a_closed_pipe_ends_quietly(sequence):
     _, err = child.communicate(timeout=300)
     assert child.returncode != 0
     assert b"Traceback" not in err and b"BrokenPipe" not in err, err.decode()
+
+
+def dead_pid():
+    """The PID of a process that has ended (a killed run's)."""
+    child = subprocess.Popen([sys.executable, "-c", "pass"])
+    child.wait()
+    return child.pid
+
+
+def test_a_rerun_redoes_frames_that_are_not_whole_and_removes_stale_temporaries(sequence,
+                                                                                 tmp_path):
+    out = tmp_path / "out"
+    sph2vdb.convert(sequence, out, dp=DP)
+    whole = (out / "fluid_0002.vdb").read_bytes()
+    (out / "fluid_0001.vdb").write_bytes(b"")  # a zero-byte frame
+    broken = bytearray(whole)
+    broken[:8] = b"NOTAVDB!"  # a header that does not read
+    (out / "fluid_0002.vdb").write_bytes(bytes(broken))
+    stale = out / f".fluid_0001.vdb.{dead_pid()}.0a1b2c3d.tmp"
+    stale_manifest = out / f".manifest.json.{dead_pid()}.0a1b2c3d.tmp"
+    live = out / f".fluid_0002.vdb.{os.getpid()}.0a1b2c3d.tmp"  # a writer still at work
+    foreign = out / ".notes.txt.1.0a1b2c3d.tmp"  # not a file of ours
+    for path in (stale, stale_manifest, live, foreign):
+        path.write_bytes(b"")
+    again = sph2vdb.convert(sequence, out, dp=DP)
+    assert sorted(f.number for f in again.written) == [1, 2] and not again.skipped
+    assert (out / "fluid_0002.vdb").read_bytes()[64:] == whole[64:]  # past the header's UUID
+    assert (out / "fluid_0001.vdb").stat().st_size > 0
+    assert not stale.exists() and not stale_manifest.exists()
+    assert live.exists() and foreign.exists()
+    third = sph2vdb.convert(sequence, out, dp=DP)
+    assert len(third.skipped) == 2 and not third.written
+    sph2vdb.convert(sequence, out, dp=DP, compress=True, overwrite=True)  # OpenVDB's own files
+    assert len(sph2vdb.convert(sequence, out, dp=DP).skipped) == 2
