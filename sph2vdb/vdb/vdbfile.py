@@ -29,6 +29,7 @@ leaf: value mask) then the leaf buffers (value mask and mask-compressed values).
 
 from __future__ import annotations
 
+import hashlib
 import os
 import struct
 import threading
@@ -1085,10 +1086,33 @@ def is_whole(path) -> bool:
     return text.isascii() and text.count(b"-") == 4
 
 
-def header_bytes() -> bytes:
-    """Magic, file and library versions, "has grid offsets", and a random UUID."""
+def file_uuid(grids, file_metadata: bytes, metadata, half: bool) -> str:
+    """The file's UUID, derived from what the file holds, so identical runs give identical files.
+
+    A hash (BLAKE2b) of the format and library versions, the half setting, the file's metadata
+    and, per grid, its name, class, voxel size, background, tolerance, metadata and the bytes of
+    its tiles' origins and values: everything the file's bytes follow from.  Farm caches and
+    checksums can then compare files; two files with other content still get other UUIDs.
+    """
+    digest = hashlib.blake2b(digest_size=16)
+    digest.update(struct.pack("<III?", FILE_VERSION, *LIBRARY_VERSION[:2], bool(half)))
+    digest.update(file_metadata)
+    for grid, extra in zip(grids, metadata, strict=True):
+        head = (grid.name, grid.grid_class, float(grid.voxel_size), float(grid.background),
+                float(grid.tolerance))  # fmt: skip
+        digest.update(repr(head).encode("utf-8"))
+        digest.update(metadata_bytes(extra))
+        for array in (grid.origins, grid.values):
+            array = np.ascontiguousarray(array)
+            digest.update(repr((array.dtype.str, array.shape)).encode("ascii"))
+            digest.update(array.reshape(-1).view(np.uint8))
+    return str(uuid.UUID(bytes=digest.digest(), version=4))
+
+
+def header_bytes(file_id: str | None = None) -> bytes:
+    """Magic, file and library versions, "has grid offsets", and the UUID (random if not given)."""
     head = struct.pack("<qIIIB", MAGIC, FILE_VERSION, *LIBRARY_VERSION, 1)
-    return head + str(uuid.uuid4()).upper().encode("ascii")
+    return head + (file_id or str(uuid.uuid4())).upper().encode("ascii")
 
 
 def tree_type(grid: SparseGrid, half: bool) -> str:
@@ -1162,11 +1186,13 @@ def write_grids(
         the bytes are the same with any number.
     """
     workers = _Workers(THREADS if threads is None else threads)
-    head = header_bytes() + metadata_bytes(file_metadata) + struct.pack("<i", len(grids))
+    metadata = metadata or [{} for _ in grids]
+    file_meta = metadata_bytes(file_metadata)
+    file_id = file_uuid(grids, file_meta, metadata, half)
+    head = header_bytes(file_id) + file_meta + struct.pack("<i", len(grids))
     handle.write(head)
     pos = len(head)
     names = unique_names([g.name for g in grids])
-    metadata = metadata or [{} for _ in grids]
     chunk_buffers = [np.empty(_CHUNK + _MAX_LEAF_BYTES, np.uint8) for _ in range(workers.threads)]
     for grid, name, extra in zip(grids, names, metadata, strict=True):
         encoded = encode_grid(grid, half=half, workers=workers)

@@ -110,3 +110,13 @@ def test_a_rerun_redoes_frames_that_are_not_whole_and_removes_stale_temporaries(
     assert len(third.skipped) == 2 and not third.written
     sph2vdb.convert(sequence, out, dp=DP, compress=True, overwrite=True)  # OpenVDB's own files
     assert len(sph2vdb.convert(sequence, out, dp=DP).skipped) == 2
+
+
+def test_two_identical_runs_give_byte_identical_files(sequence, tmp_path):
+    for out in ("a", "b"):
+        sph2vdb.convert(sequence, tmp_path / out, dp=DP)
+    for number in (1, 2):
+        first = (tmp_path / "a" / f"fluid_{number:04d}.vdb").read_bytes()
+        assert first == (tmp_path / "b" / f"fluid_{number:04d}.vdb").read_bytes()
+    one, two = ((tmp_path / "a" / f"fluid_{n:04d}.vdb").read_bytes()[21:57] for n in (1, 2))
+    assert one != two  # the UUID follows the content: other grids, another UUID

@@ -235,11 +235,11 @@ def test_info_blender_and_file_layout(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "surface" in text and "level set" in text and "velocity" in text
     assert f"{sphere_active():,}" in text or str(sphere_active()) in text
-    # uncompressed, so the bytes are the values: a second write differs only in the UUID
+    # the UUID follows the content: a second write of the same grids is the same file
     again = tmp_path / "again.vdb"
     write_vdb(again, [sphere(), fog(), velocity()], META)
     a, b = ours.read_bytes(), again.read_bytes()
-    assert a[:21] == b[:21] and a[57:] == b[57:] and a[21:57] != b[21:57]
+    assert a == b
     assert a[:8] == b" BDV\0\0\0\0" and int.from_bytes(a[8:12], "little") == 224
     assert os.stat(ours).st_mode & 0o777 == 0o666 & ~_umask()
 
@@ -333,7 +333,6 @@ def test_bytes_independent_of_threads(tmp_path, monkeypatch):
     # small work units so that both threads take several scan tasks and chunks of every grid
     monkeypatch.setattr(vdbfile, "_SCAN_TILES", 3)
     monkeypatch.setattr(vdbfile, "_CHUNK", 5000)
-    monkeypatch.setattr(vdbfile, "header_bytes", lambda: b"same header")
     files = []
     for threads in (1, 2, 3):
         monkeypatch.setattr(vdbfile, "THREADS", threads)
