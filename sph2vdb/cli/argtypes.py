@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 
 #: The paper whose method the renders and the foam follow, as help texts name it.
 PAPER = '"Advanced fluid visualisation with DualSPHysics and Blender"'
@@ -11,8 +12,8 @@ PAPER = '"Advanced fluid visualisation with DualSPHysics and Blender"'
 def positive_float(text: str) -> float:
     """A number > 0."""
     value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be positive, not {text}")
+    if not math.isfinite(value) or not value > 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, not {text}")
     return value
 
 

@@ -69,8 +69,6 @@ class ConvertSummary:
 
 def grids_for_frame(frame: ParticleFrame, settings: ConvertSettings):
     """Splat one frame into its grids (the settings must be resolved)."""
-    from ..splat import splat_frame
-
     frame.check_finite()
     notes = []
     velocity = frame.velocity
@@ -91,7 +89,17 @@ def grids_for_frame(frame: ParticleFrame, settings: ConvertSettings):
         if values.ndim != 1:
             raise InputError(frame.source, f"array {name!r} is not a scalar per particle")
         attributes[name] = values.astype(np.float32)
-    grids = splat_frame(
+    try:
+        grids = _splat(frame, settings, velocity, attributes)
+    except ValueError as exc:  # the particles' extent does not fit the grids (a stray particle)
+        raise InputError(frame.source, str(exc)) from None
+    return list(grids.values()), notes
+
+
+def _splat(frame: ParticleFrame, settings: ConvertSettings, velocity, attributes):
+    from ..splat import splat_frame
+
+    return splat_frame(
         frame.positions,
         voxel_size=settings.voxel_size,
         h=settings.smoothing_length,
@@ -105,7 +113,6 @@ def grids_for_frame(frame: ParticleFrame, settings: ConvertSettings):
         particle_radius=settings.particle_radius,
         velocity_voxel_size=settings.velocity_voxel_size,
     )
-    return list(grids.values()), notes
 
 
 def convert_frame(

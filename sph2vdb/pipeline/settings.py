@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import dataclass, field
 
@@ -96,8 +97,8 @@ class ConvertSettings:
             "particle_radius",
         ):
             value = getattr(self, name)
-            if value is not None and not value > 0:
-                raise ValueError(f"{name} must be positive, not {value}")
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, not {value}")
         if self.half_width < 1:
             raise ValueError("half_width must be at least 1 voxel")
         if self.smoothing < 0:
@@ -117,6 +118,12 @@ class ConvertSettings:
                 raise InputError(
                     first.source, f"cannot estimate the particle spacing: {exc}"
                 ) from exc
+            if not (math.isfinite(out.dp) and out.dp > 0):
+                raise InputError(
+                    first.source,
+                    f"cannot estimate the particle spacing ({out.dp:g} m: the particles lie at "
+                    "one point); give --dp",
+                )
         if out.voxel_size is None:
             out.voxel_size = out.dp / 2.0
         if out.velocity_voxel_size is None:

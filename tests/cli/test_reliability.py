@@ -120,3 +120,38 @@ def test_two_identical_runs_give_byte_identical_files(sequence, tmp_path):
         assert first == (tmp_path / "b" / f"fluid_{number:04d}.vdb").read_bytes()
     one, two = ((tmp_path / "a" / f"fluid_{n:04d}.vdb").read_bytes()[21:57] for n in (1, 2))
     assert one != two  # the UUID follows the content: other grids, another UUID
+
+
+@pytest.mark.parametrize("option", ["--voxel-size", "--dp", "--smoothing-length"])
+@pytest.mark.parametrize("value", ["inf", "-inf", "nan"])
+def test_an_infinite_length_is_a_usage_error(sequence, tmp_path, capsys, option, value):
+    out = tmp_path / "out"
+    line = usage_error(capsys, "convert", str(sequence), "-o", str(out), option, value)
+    assert option in line and not out.exists()
+    with pytest.raises(Sph2VdbError, match="finite"):
+        sph2vdb.convert(sequence, out, **{option[2:].replace("-", "_"): float(value)})
+    assert not out.exists()
+
+
+def run_cli(*argv):
+    return subprocess.run([sys.executable, "-m", "sph2vdb", *argv], capture_output=True,
+                          text=True, timeout=300)
+
+
+@pytest.mark.parametrize("case", ["one point", "stray"])
+def test_degenerate_particles_are_one_line_naming_the_file(tmp_path, case):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    positions = block()
+    if case == "one point":
+        positions[:] = 0.5  # spacing 0
+    else:
+        positions[0] = 1e30  # one stray particle 1e30 m away
+    np.savez(folder / "f_0001.npz", positions=positions, velocity=np.zeros_like(positions))
+    out = tmp_path / "out"
+    done = run_cli("convert", str(folder), "-o", str(out))
+    assert done.returncode == 1
+    lines = [line for line in done.stderr.splitlines() if not line.startswith("[")]  # progress
+    assert len(lines) == 1 and lines[0].startswith("sph2vdb: "), done.stderr
+    assert "f_0001.npz" in done.stderr and "Traceback" not in done.stderr
+    assert not list(out.glob("*.vdb")) if out.exists() else True
