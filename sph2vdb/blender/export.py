@@ -14,7 +14,7 @@ import os
 from pathlib import Path
 
 from ..errors import InputError, OutputError, Sph2VdbError
-from .job import run_job
+from .job import require_bpy, run_job
 from .render import PRESETS, list_vdb_frames, select_frames
 
 CHILD_MODULE = "blender_addon.export_scene"
@@ -101,6 +101,7 @@ def export_usd(vdb_dir, usd_path=None, *, progress=None, verbose=False, **option
     --------
     >>> export_usd("out", "scene.usd", alembic="surface.abc")  # doctest: +SKIP
     """
+    require_bpy()  # before any checks of the input: without bpy none of it can be used
     job = export_job(vdb_dir, usd_path, **options)
     kwargs = {} if progress is None else {"progress": progress}
     written = [Path(p) for p in (job["output"]["usd"], job["output"]["alembic"]) if p]

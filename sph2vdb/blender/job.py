@@ -41,6 +41,16 @@ def _stderr_progress(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
 
 
+#: What ``render``, ``export-usd`` and ``demo`` say when Blender's ``bpy`` is not installed.
+BPY_HINT = "rendering needs Blender's bpy module: pip install 'sph2vdb[blender]'"
+
+
+def require_bpy() -> None:
+    """Raise the one-line :data:`BPY_HINT` unless ``bpy`` is installed (without importing it)."""
+    if importlib.util.find_spec("bpy") is None:
+        raise Sph2VdbError(BPY_HINT)
+
+
 def addon_root() -> str:
     """The folder that holds the ``blender_addon`` package, for the child's ``PYTHONPATH``.
 
@@ -115,6 +125,7 @@ def run_job(
         With the child's one-line error, or with its exit status and the
         last lines of its output when it died without one.
     """
+    require_bpy()
     job = {"version": JOB_VERSION, **job}
     before = {folder: _partials(folder) for folder in output_dirs}
     try:

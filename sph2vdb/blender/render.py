@@ -25,7 +25,7 @@ from ..output_layout import (
     numbered_files,
     read_manifest,
 )
-from .job import run_job
+from .job import require_bpy, run_job
 
 CHILD_MODULE = "blender_addon.render_setup"
 PRESETS = ("clear", "ocean", "murky")
@@ -328,6 +328,7 @@ def render(vdb_dir, out_dir, *, progress=None, verbose=False, **options) -> list
     --------
     >>> render("out", "frames", frames="0:30:10", resolution="320x180")  # doctest: +SKIP
     """
+    require_bpy()  # before any checks of the input: without bpy none of it can be used
     job = render_job(vdb_dir, out_dir, **options)
     kwargs = {} if progress is None else {"progress": progress}
     run_job(CHILD_MODULE, job, verbose=verbose, output_dirs=_output_dirs(job), **kwargs)
@@ -364,6 +365,7 @@ def render_preview(vdb_dir, png_path, frame=None, resolution=(320, 180), samples
     """
     target = Path(png_path)
     target.parent.mkdir(parents=True, exist_ok=True)
+    require_bpy()  # before any checks of the input: without bpy none of it can be used
     job = preview_job(vdb_dir, target, frame, resolution, samples)
     run_job(CHILD_MODULE, job, progress=None, output_dirs=_output_dirs(job))
     return target

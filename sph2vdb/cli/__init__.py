@@ -238,8 +238,10 @@ def run_job(args) -> int:
 
 def run_demo(args) -> int:
     """The main job: convert with foam, then render a preview of the middle frame."""
+    from ..blender.job import require_bpy
     from ..blender.render import render_preview
 
+    require_bpy()  # before the conversion, not after it
     args.foam = True
     status = run_convert(args)
     if status:

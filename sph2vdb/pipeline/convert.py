@@ -347,6 +347,13 @@ def convert(
         raise Sph2VdbError(str(exc)) from None
     if not isinstance(jobs, int) or jobs < 1:
         raise Sph2VdbError(f"jobs must be 1 or more, not {jobs!r}")
+    if settings.compress:
+        from ..vdb import load_openvdb
+
+        try:
+            load_openvdb()  # once, here: not once per frame, naming each input file
+        except Sph2VdbError as exc:
+            raise Sph2VdbError(f"--compress: {exc}") from None
     tasks = find_frames(input, frames)
     settings, first = _resolve_from_first_readable(tasks, settings, keep_going)
     prepare_output(output, settings, overwrite)

@@ -155,3 +155,39 @@ def test_degenerate_particles_are_one_line_naming_the_file(tmp_path, case):
     assert len(lines) == 1 and lines[0].startswith("sph2vdb: "), done.stderr
     assert "f_0001.npz" in done.stderr and "Traceback" not in done.stderr
     assert not list(out.glob("*.vdb")) if out.exists() else True
+
+
+@pytest.fixture()
+def no_bpy(monkeypatch):
+    """As if Blender's bpy were not installed (sph2vdb without its [blender] extra)."""
+    import importlib.util
+
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *rest: None if name == "bpy" else find_spec(name, *rest))
+
+
+@pytest.mark.parametrize("command", ["render", "export-usd", "demo"])
+def test_blender_commands_without_bpy_say_so_in_one_line(no_bpy, sequence, tmp_path, capsys,
+                                                          command):
+    source = sequence if command == "demo" else tmp_path / "converted"
+    target = tmp_path / ("scene.usd" if command == "export-usd" else "frames")
+    assert main([command, str(source), "-o", str(target)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "sph2vdb[blender]" in err, err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["in"]
+
+
+def test_compress_without_openvdb_is_one_line_naming_the_option(monkeypatch, sequence,
+                                                                tmp_path, capsys):
+    import sph2vdb.vdb as vdb
+
+    def missing():
+        raise Sph2VdbError(vdb.INSTALL_HINT)
+
+    monkeypatch.setattr(vdb, "load_openvdb", missing)
+    out = tmp_path / "out"
+    assert main(["convert", str(sequence), "-o", str(out), "--dp", "0.02", "--compress"]) == 1
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and err.startswith("sph2vdb: --compress: "), err
+    assert "frame_0001" not in err and not out.exists()
