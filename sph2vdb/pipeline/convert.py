@@ -246,20 +246,38 @@ def _run_local(tasks, settings, output, overwrite, jobs, on_result):
             os.environ["NUMBA_NUM_THREADS"] = saved
 
 
-def _run_dask(tasks, settings, output, overwrite, scheduler, jobs, on_result):
+#: Seconds to wait for a Dask scheduler to answer before saying it cannot be reached.
+SCHEDULER_TIMEOUT = 10
+
+
+def _connect_dask(scheduler: str, jobs: int):
+    """``(client, cluster or None)`` for ``--scheduler``: a local cluster or an address.
+
+    Raises
+    ------
+    Sph2VdbError
+        One line naming ``--scheduler`` when Dask is missing or the scheduler cannot be reached.
+    """
     try:
         from dask.distributed import Client, LocalCluster
-        from dask.distributed import as_completed as dask_completed
     except ImportError:
         raise Sph2VdbError(
             "Dask is not installed: pip install 'dask[distributed]' to use --scheduler"
         ) from None
-    cluster = None
     if scheduler == "local":
         cluster = LocalCluster(n_workers=max(jobs, 1), threads_per_worker=1, dashboard_address=None)
-        client = Client(cluster)
-    else:
-        client = Client(scheduler)
+        return Client(cluster), cluster
+    try:
+        return Client(scheduler, timeout=SCHEDULER_TIMEOUT), None
+    except (OSError, ValueError, TypeError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise Sph2VdbError(f"--scheduler {scheduler}: cannot connect ({reason})") from None
+
+
+def _run_dask(tasks, settings, output, overwrite, connection, on_result):
+    from dask.distributed import as_completed as dask_completed
+
+    client, _ = connection
     try:
         futures = [
             client.submit(convert_frame, task, settings, output, overwrite=overwrite, pure=False)
@@ -268,9 +286,16 @@ def _run_dask(tasks, settings, output, overwrite, scheduler, jobs, on_result):
         for future in dask_completed(futures):
             on_result(future.result())
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        _close_dask(connection)
+
+
+def _close_dask(connection) -> None:
+    if connection is None:
+        return
+    client, cluster = connection
+    client.close()
+    if cluster is not None:
+        cluster.close()
 
 
 def convert(
@@ -356,9 +381,15 @@ def convert(
             raise Sph2VdbError(f"--compress: {exc}") from None
     tasks = find_frames(input, frames)
     settings, first = _resolve_from_first_readable(tasks, settings, keep_going)
-    prepare_output(output, settings, overwrite)
-    _remove_stale_temporaries(output, settings.name)
-    write_manifest(output, settings, [])
+    # reach the scheduler before anything is written: an unreachable one leaves no output
+    connection = _connect_dask(scheduler, jobs) if scheduler else None
+    try:
+        prepare_output(output, settings, overwrite)
+        _remove_stale_temporaries(output, settings.name)
+        write_manifest(output, settings, [])
+    except BaseException:
+        _close_dask(connection)
+        raise
 
     results: list[FrameResult] = []
 
@@ -372,8 +403,8 @@ def convert(
             raise InputError(result.source, result.error.split(": ", 1)[-1])
 
     try:
-        if scheduler:
-            _run_dask(tasks, settings, output, overwrite, scheduler, jobs, collect)
+        if connection:
+            _run_dask(tasks, settings, output, overwrite, connection, collect)
         else:
             _run_local(tasks, settings, output, overwrite, jobs, collect)
     finally:

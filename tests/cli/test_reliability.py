@@ -191,3 +191,17 @@ def test_compress_without_openvdb_is_one_line_naming_the_option(monkeypatch, seq
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and err.startswith("sph2vdb: --compress: "), err
     assert "frame_0001" not in err and not out.exists()
+
+
+def test_an_unreachable_scheduler_is_one_line_soon_and_writes_nothing(sequence, tmp_path,
+                                                                       capsys):
+    import time
+
+    out = tmp_path / "out"
+    started = time.monotonic()
+    status = main(["convert", str(sequence), "-o", str(out), "--dp", "0.02",
+                   "--scheduler", "tcp://127.0.0.1:1"])
+    assert status == 1 and time.monotonic() - started < 25
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and err.startswith("sph2vdb: --scheduler tcp://127.0.0.1:1"), err
+    assert not out.exists()
