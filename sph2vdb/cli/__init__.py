@@ -13,7 +13,7 @@ import warnings
 
 from ..errors import Sph2VdbError
 from ..version import __version__
-from .argtypes import PAPER, frame_range, positive_float
+from .argtypes import PAPER, file_prefix, frame_range, positive_float, positive_int
 
 
 def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
@@ -113,7 +113,9 @@ def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
         "takes several times longer (default: sph2vdb's own uncompressed writer; both read "
         "back the same)",
     )
-    grid.add_argument("--name", help="output file prefix: NAME_0000.vdb (default: fluid)")
+    grid.add_argument(
+        "--name", type=file_prefix, help="output file prefix: NAME_0000.vdb (default: fluid)"
+    )
     run = parser.add_argument_group("run")
     run.add_argument(
         "--frames",
@@ -124,7 +126,7 @@ def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
     run.add_argument(
         "--jobs",
         "-j",
-        type=int,
+        type=positive_int,
         default=1,
         help="frames converted at once in separate processes (default: 1)",
     )
@@ -246,8 +248,10 @@ def run_job(args) -> int:
 
 def run_demo(args) -> int:
     """The main job: convert with foam, then render a preview of the middle frame."""
+    from ..blender.job import require_bpy
     from ..blender.render import render_preview
 
+    require_bpy()  # before the conversion, not after it
     args.foam = True
     status = run_convert(args)
     if status:
@@ -426,7 +430,14 @@ def main(argv=None) -> int:
     warnings.simplefilter("always")
     warnings.showwarning = _show_warning
     try:
-        return args.run(args)
+        status = args.run(args)
+        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
+        return status
+    except BrokenPipeError:
+        # `sph2vdb info ... | head`: the reader has gone; end quietly, as a SIGPIPE would.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
     except Sph2VdbError as exc:
         print(f"sph2vdb: {exc}", file=sys.stderr)
         return 1

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 
 #: The paper whose method the renders and the foam follow, as help texts name it.
 PAPER = '"Advanced fluid visualisation with DualSPHysics and Blender"'
@@ -11,8 +12,19 @@ PAPER = '"Advanced fluid visualisation with DualSPHysics and Blender"'
 def positive_float(text: str) -> float:
     """A number > 0."""
     value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be positive, not {text}")
+    if not math.isfinite(value) or not value > 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, not {text}")
+    return value
+
+
+def positive_int(text: str) -> int:
+    """A whole number >= 1 (a count of jobs, workers ...)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a whole number, not {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be 1 or more, not {text}")
     return value
 
 
@@ -22,6 +34,16 @@ def non_negative_float(text: str) -> float:
     if value < 0:
         raise argparse.ArgumentTypeError(f"must not be negative, not {text}")
     return value
+
+
+def file_prefix(text: str) -> str:
+    """A ``--name``: a file prefix that keeps every file in the output folder."""
+    from ..output_layout import name_problem
+
+    problem = name_problem(text)
+    if problem:
+        raise argparse.ArgumentTypeError(f"{problem}, not {text!r}")
+    return text
 
 
 def frame_range(text: str) -> str:

@@ -70,8 +70,6 @@ class ConvertSummary:
 
 def grids_for_frame(frame: ParticleFrame, settings: ConvertSettings):
     """Splat one frame into its grids (the settings must be resolved)."""
-    from ..splat import splat_frame
-
     frame.check_finite()
     notes = []
     velocity = frame.velocity
@@ -92,7 +90,17 @@ def grids_for_frame(frame: ParticleFrame, settings: ConvertSettings):
         if values.ndim != 1:
             raise InputError(frame.source, f"array {name!r} is not a scalar per particle")
         attributes[name] = values.astype(np.float32)
-    grids = splat_frame(
+    try:
+        grids = _splat(frame, settings, velocity, attributes)
+    except ValueError as exc:  # the particles' extent does not fit the grids (a stray particle)
+        raise InputError(frame.source, str(exc)) from None
+    return list(grids.values()), notes
+
+
+def _splat(frame: ParticleFrame, settings: ConvertSettings, velocity, attributes):
+    from ..splat import splat_frame
+
+    return splat_frame(
         frame.positions,
         voxel_size=settings.voxel_size,
         h=settings.smoothing_length,
@@ -107,7 +115,6 @@ def grids_for_frame(frame: ParticleFrame, settings: ConvertSettings):
         particle_radius=settings.particle_radius,
         velocity_voxel_size=settings.velocity_voxel_size,
     )
-    return list(grids.values()), notes
 
 
 def convert_frame(
@@ -119,11 +126,12 @@ def convert_frame(
     Dask worker can carry on with other frames.
     """
     from ..vdb import write_vdb
+    from ..vdb.vdbfile import is_whole
 
     started = time.perf_counter()
     target = os.path.join(output, frame_file_name(frame_file.number, settings.name))
     result = FrameResult(frame_file.number, frame_file.path, file=target)
-    if os.path.exists(target) and not overwrite:
+    if not overwrite and is_whole(target):  # a zero-byte or broken file is redone
         result.skipped = True
         return result
     try:
@@ -244,20 +252,38 @@ def _run_local(tasks, settings, output, overwrite, jobs, on_result):
             os.environ["NUMBA_NUM_THREADS"] = saved
 
 
-def _run_dask(tasks, settings, output, overwrite, scheduler, jobs, on_result):
+#: Seconds to wait for a Dask scheduler to answer before saying it cannot be reached.
+SCHEDULER_TIMEOUT = 10
+
+
+def _connect_dask(scheduler: str, jobs: int):
+    """``(client, cluster or None)`` for ``--scheduler``: a local cluster or an address.
+
+    Raises
+    ------
+    Sph2VdbError
+        One line naming ``--scheduler`` when Dask is missing or the scheduler cannot be reached.
+    """
     try:
         from dask.distributed import Client, LocalCluster
-        from dask.distributed import as_completed as dask_completed
     except ImportError:
         raise Sph2VdbError(
             "Dask is not installed: pip install 'dask[distributed]' to use --scheduler"
         ) from None
-    cluster = None
     if scheduler == "local":
         cluster = LocalCluster(n_workers=max(jobs, 1), threads_per_worker=1, dashboard_address=None)
-        client = Client(cluster)
-    else:
-        client = Client(scheduler)
+        return Client(cluster), cluster
+    try:
+        return Client(scheduler, timeout=SCHEDULER_TIMEOUT), None
+    except (OSError, ValueError, TypeError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        raise Sph2VdbError(f"--scheduler {scheduler}: cannot connect ({reason})") from None
+
+
+def _run_dask(tasks, settings, output, overwrite, connection, on_result):
+    from dask.distributed import as_completed as dask_completed
+
+    client, _ = connection
     try:
         futures = [
             client.submit(convert_frame, task, settings, output, overwrite=overwrite, pure=False)
@@ -266,9 +292,16 @@ def _run_dask(tasks, settings, output, overwrite, scheduler, jobs, on_result):
         for future in dask_completed(futures):
             on_result(future.result())
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        _close_dask(connection)
+
+
+def _close_dask(connection) -> None:
+    if connection is None:
+        return
+    client, cluster = connection
+    client.close()
+    if cluster is not None:
+        cluster.close()
 
 
 def convert(
@@ -343,10 +376,26 @@ def convert(
         settings.validate()
     except ValueError as exc:
         raise Sph2VdbError(str(exc)) from None
+    if not isinstance(jobs, int) or jobs < 1:
+        raise Sph2VdbError(f"jobs must be 1 or more, not {jobs!r}")
+    if settings.compress:
+        from ..vdb import load_openvdb
+
+        try:
+            load_openvdb()  # once, here: not once per frame, naming each input file
+        except Sph2VdbError as exc:
+            raise Sph2VdbError(f"--compress: {exc}") from None
     tasks = find_frames(input, frames)
     settings, first = _resolve_from_first_readable(tasks, settings, keep_going)
-    prepare_output(output, settings, overwrite)
-    write_manifest(output, settings, [])
+    # reach the scheduler before anything is written: an unreachable one leaves no output
+    connection = _connect_dask(scheduler, jobs) if scheduler else None
+    try:
+        prepare_output(output, settings, overwrite)
+        _remove_stale_temporaries(output, settings.name)
+        write_manifest(output, settings, [])
+    except BaseException:
+        _close_dask(connection)
+        raise
     if hasattr(progress, "state") and not warmup.kernels_ready(settings):
         progress.state("compiling kernels, first run only ...")
 
@@ -362,8 +411,8 @@ def convert(
             raise InputError(result.source, result.error.split(": ", 1)[-1])
 
     try:
-        if scheduler:
-            _run_dask(tasks, settings, output, overwrite, scheduler, jobs, collect)
+        if connection:
+            _run_dask(tasks, settings, output, overwrite, connection, collect)
         else:
             _run_local(tasks, settings, output, overwrite, jobs, collect)
     finally:
@@ -379,6 +428,15 @@ def convert(
             warnings.warn(f"floating bodies not fitted: {exc}", stacklevel=2)
     results.sort(key=lambda r: r.number)
     return ConvertSummary(output, settings, results, time.perf_counter() - started)
+
+
+def _remove_stale_temporaries(output: str, name: str) -> None:
+    """Remove what a killed run left half-written: its frames' and manifest's temporaries."""
+
+    def ours(target: str) -> bool:
+        return target == MANIFEST or output_layout.number_of(target, name) is not None
+
+    output_layout.remove_stale_temporaries(output, ours)
 
 
 def _holds_bodies(frame: ParticleFrame) -> bool:

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import dataclass, field
 
 from ..errors import InputError
 from ..frame import ParticleFrame
 from ..io.spacing import particle_spacing
-from ..output_layout import DEFAULT_NAME
+from ..output_layout import DEFAULT_NAME, name_problem
 
 SURFACE_METHODS = ("zhu-bridson", "spheres", "colour-field")
 VELOCITY_MODES = ("auto", "require", "off")
@@ -103,8 +104,8 @@ class ConvertSettings:
             "particle_radius",
         ):
             value = getattr(self, name)
-            if value is not None and not value > 0:
-                raise ValueError(f"{name} must be positive, not {value}")
+            if value is not None and not (math.isfinite(value) and value > 0):
+                raise ValueError(f"{name} must be a finite number > 0, not {value}")
         if self.half_width < 1:
             raise ValueError("half_width must be at least 1 voxel")
         if self.smoothing < 0:
@@ -113,6 +114,9 @@ class ConvertSettings:
             raise ValueError(
                 f"surface_denoise must be between 0 and 4 voxels, not {self.surface_denoise}"
             )
+        problem = name_problem(self.name)
+        if problem:
+            raise ValueError(f"name {problem}, not {self.name!r}")
 
     def resolved(self, first: ParticleFrame) -> ConvertSettings:
         """Return a copy with every data-derived default filled in from the first frame."""
@@ -125,6 +129,12 @@ class ConvertSettings:
                 raise InputError(
                     first.source, f"cannot estimate the particle spacing: {exc}"
                 ) from exc
+            if not (math.isfinite(out.dp) and out.dp > 0):
+                raise InputError(
+                    first.source,
+                    f"cannot estimate the particle spacing ({out.dp:g} m: the particles lie at "
+                    "one point); give --dp",
+                )
         if out.voxel_size is None:
             out.voxel_size = out.dp / 2.0
         if out.velocity_voxel_size is None:
