@@ -151,7 +151,8 @@ def test_degenerate_particles_are_one_line_naming_the_file(tmp_path, case):
     out = tmp_path / "out"
     done = run_cli("convert", str(folder), "-o", str(out))
     assert done.returncode == 1
-    lines = [line for line in done.stderr.splitlines() if not line.startswith("[")]  # progress
+    progress = ("[", "compiling kernels")
+    lines = [line for line in done.stderr.splitlines() if not line.startswith(progress)]
     assert len(lines) == 1 and lines[0].startswith("sph2vdb: "), done.stderr
     assert "f_0001.npz" in done.stderr and "Traceback" not in done.stderr
     assert not list(out.glob("*.vdb")) if out.exists() else True
