@@ -238,7 +238,7 @@ def test_foam_spray_bubbles_are_separate_points_with_radius_and_velocity(addon, 
 
 def test_an_empty_foam_frame_gives_no_points_and_spares_the_others(addon, tmp_path):
     """A diffuse file without vertices (Blender 4.5's Import PLY reports an error) is no foam."""
-    from blender_fixtures import PLY_DTYPE, write_ply
+    from helpers.blender_fixtures import PLY_DTYPE, write_ply
 
     info = make_sequence(tmp_path / "quiet", frames=range(1, 4))
     write_ply(info.folder / "diffuse_0002.ply", np.zeros(0, dtype=PLY_DTYPE))
