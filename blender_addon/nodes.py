@@ -366,20 +366,18 @@ def _has_input_structs(modifier: bpy.types.Modifier) -> bool:
     return hasattr(getattr(modifier, "properties", None), "inputs")
 
 
+def _inputs(modifier: bpy.types.Modifier):
+    """The group's input sockets (panels and outputs left out)."""
+    items = modifier.node_group.interface.items_tree
+    return [item for item in items if getattr(item, "in_out", None) == "INPUT"]
+
+
 def input_identifier(modifier: bpy.types.Modifier, name: str) -> str:
     """Identifier (``Socket_N``) of the Geometry Nodes modifier input called ``name``."""
-    for item in modifier.node_group.interface.items_tree:
-        if getattr(item, "in_out", None) == "INPUT" and item.name == name:
+    for item in _inputs(modifier):
+        if item.name == name:
             return item.identifier
     raise KeyError(name)
-
-
-def _input_identifiers(modifier: bpy.types.Modifier) -> list[str]:
-    return [
-        item.identifier
-        for item in modifier.node_group.interface.items_tree
-        if getattr(item, "in_out", None) == "INPUT"
-    ]
 
 
 def modifier_input_prop(modifier: bpy.types.Modifier, name: str) -> tuple[object, str]:
@@ -420,7 +418,7 @@ def get_modifier_input(modifier: bpy.types.Modifier, name: str):
 
 def copy_modifier_inputs(source: bpy.types.Modifier, target: bpy.types.Modifier) -> None:
     """Give ``target`` (same node group) every input value of ``source``."""
-    for identifier in _input_identifiers(source):
+    for identifier in (item.identifier for item in _inputs(source)):
         try:
             value = _get_input(source, identifier)
         except KeyError:  # an input left at its default has no ID property before 5.3
