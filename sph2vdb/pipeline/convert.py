@@ -43,7 +43,16 @@ class FrameResult:
     seconds: float = 0.0
     skipped: bool = False
     error: str | None = None
+    error_path: str | None = None  # the file at fault: the input, or the output not written
+    error_in_output: bool = False
     warnings: list[str] = field(default_factory=list)
+
+    def raise_error(self) -> None:
+        """Raise the frame's error again, naming the file at fault (for a pool's results)."""
+        if self.error:
+            path = self.error_path or self.source
+            problem = self.error.removeprefix(f"{path}: ")
+            raise (OutputError if self.error_in_output else InputError)(path, problem)
 
 
 @dataclass
@@ -155,6 +164,8 @@ def convert_frame(
         )
     except Sph2VdbError as exc:
         result.error = str(exc)
+        result.error_path = getattr(exc, "path", None)
+        result.error_in_output = isinstance(exc, OutputError)
         result.file = None
     result.seconds = time.perf_counter() - started
     return result
@@ -407,8 +418,8 @@ def convert(
             warnings.warn(note, stacklevel=2)
         if progress:
             progress(result, len(results), len(tasks))
-        if result.error and not keep_going:
-            raise InputError(result.source, result.error.split(": ", 1)[-1])
+        if not keep_going:
+            result.raise_error()
 
     try:
         if connection:
