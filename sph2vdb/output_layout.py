@@ -78,6 +78,7 @@ MANIFEST = "manifest.json"
 BODIES_FILE = "bodies.json"
 BOUNDARY_FILE = "boundary.obj"
 STATE_FOLDER = "foam_state"
+LOCK_FILE = ".sph2vdb.lock"  # held by the run writing into the folder (its PID inside)
 
 
 def name_problem(name) -> str | None:

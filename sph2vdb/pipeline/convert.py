@@ -8,6 +8,7 @@ come back as small :class:`FrameResult` records for the manifest and summary.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 import time
@@ -28,6 +29,7 @@ from ..output_layout import MANIFEST, frame_time, write_json
 from ..output_layout import frame_file as frame_file_name
 from ..version import __version__
 from . import warmup
+from .lock import writing_into
 from .settings import ConvertSettings
 
 
@@ -400,43 +402,47 @@ def convert(
     settings, first = _resolve_from_first_readable(tasks, settings, keep_going)
     # reach the scheduler before anything is written: an unreachable one leaves no output
     connection = _connect_dask(scheduler, jobs) if scheduler else None
+    held = contextlib.ExitStack()  # the output folder's lock, until the bodies are written
     try:
         prepare_output(output, settings, overwrite)
+        held.enter_context(writing_into(output))
         _remove_stale_temporaries(output, settings.name)
         write_manifest(output, settings, [])
     except BaseException:
+        held.close()
         _close_dask(connection)
         raise
-    if hasattr(progress, "state") and not warmup.kernels_ready(settings):
-        progress.state("compiling kernels, first run only ...")
+    with held:
+        if hasattr(progress, "state") and not warmup.kernels_ready(settings):
+            progress.state("compiling kernels, first run only ...")
 
-    results: list[FrameResult] = []
+        results: list[FrameResult] = []
 
-    def collect(result: FrameResult) -> None:
-        results.append(result)
-        for note in result.warnings:
-            warnings.warn(note, stacklevel=2)
-        if progress:
-            progress(result, len(results), len(tasks))
-        if not keep_going:
-            result.raise_error()
-
-    try:
-        if connection:
-            _run_dask(tasks, settings, output, overwrite, connection, collect)
-        else:
-            _run_local(tasks, settings, output, overwrite, jobs, collect)
-    finally:
-        write_manifest(output, settings, results)
-    if bodies and _holds_bodies(first):
-        from ..bodies import bodies_from_sequence
+        def collect(result: FrameResult) -> None:
+            results.append(result)
+            for note in result.warnings:
+                warnings.warn(note, stacklevel=2)
+            if progress:
+                progress(result, len(results), len(tasks))
+            if not keep_going:
+                result.raise_error()
 
         try:
-            bodies_from_sequence(input, output, frames=frames, particles="boundary")
-        except Sph2VdbError as exc:
-            if not keep_going:
-                raise
-            warnings.warn(f"floating bodies not fitted: {exc}", stacklevel=2)
+            if connection:
+                _run_dask(tasks, settings, output, overwrite, connection, collect)
+            else:
+                _run_local(tasks, settings, output, overwrite, jobs, collect)
+        finally:
+            write_manifest(output, settings, results)
+        if bodies and _holds_bodies(first):
+            from ..bodies import bodies_from_sequence
+
+            try:
+                bodies_from_sequence(input, output, frames=frames, particles="boundary")
+            except Sph2VdbError as exc:
+                if not keep_going:
+                    raise
+                warnings.warn(f"floating bodies not fitted: {exc}", stacklevel=2)
     results.sort(key=lambda r: r.number)
     return ConvertSummary(output, settings, results, time.perf_counter() - started)
 

@@ -23,6 +23,7 @@ from .. import output_layout
 from ..errors import InputError, OutputError
 from ..foam.settings import FoamSettings
 from ..output_layout import STATE_FOLDER, write_json
+from .lock import writing_into
 
 
 @dataclass
@@ -135,11 +136,6 @@ def generate_foam(
     InputError, OutputError
         For bad input (unless ``keep_going``) or an unusable output folder.
     """
-    from ..foam.runtime.generator import FoamGenerator
-    from ..foam.runtime.output import OutputOptions, write_frame
-    from ..foam.runtime.plot import history_row, plot_history
-    from ..foam.runtime.state import resume_point, save_state, state_path
-    from ..io import read_particles
     from ..io.sequence import find_frames
 
     out = stream or sys.stdout
@@ -151,6 +147,20 @@ def generate_foam(
         os.makedirs(os.path.join(outdir, STATE_FOLDER), exist_ok=True)
     except OSError as exc:
         raise OutputError(outdir, f"cannot create the output folder ({exc.strerror})") from None
+
+    with writing_into(outdir):  # one writer at a time in the folder
+        return _foam_sequence(
+            input, outdir, frame_files, settings, keep_going, restart, fog, plot, out, err
+        )
+
+
+def _foam_sequence(input, outdir, frame_files, settings, keep_going, restart, fog, plot, out, err):
+    """The body of :func:`generate_foam`, the output folder ready and locked."""
+    from ..foam.runtime.generator import FoamGenerator
+    from ..foam.runtime.output import OutputOptions, write_frame
+    from ..foam.runtime.plot import history_row, plot_history
+    from ..foam.runtime.state import resume_point, save_state, state_path
+    from ..io import read_particles
 
     gen = FoamGenerator(settings)
     numbers = [f.number for f in frame_files]

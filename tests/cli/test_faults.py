@@ -96,3 +96,36 @@ def test_the_manifest_follows_the_umask_like_the_frames(sequence, tmp_path, mask
     modes = {p.name: p.stat().st_mode & 0o777 for p in (tmp_path / "out").iterdir()}
     assert modes == {MANIFEST: 0o666 & ~mask, "fluid_0001.vdb": 0o666 & ~mask,
                      "fluid_0002.vdb": 0o666 & ~mask}
+
+
+def hold_the_lock(folder):
+    """A real process holding ``folder``'s lock, as a run that is writing into it does."""
+    code = ("import sys, time\nfrom sph2vdb.pipeline.lock import writing_into\n"
+            "with writing_into(sys.argv[1]):\n    print('holding', flush=True)\n"
+            "    time.sleep(600)\n")
+    holder = subprocess.Popen([sys.executable, "-c", code, str(folder)], stdout=subprocess.PIPE,
+                              text=True)
+    assert holder.stdout.readline() == "holding\n"
+    return holder
+
+
+def test_a_second_writer_into_a_folder_is_refused_naming_the_first_and_takes_over_its_lock(
+        sequence, tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    holder = hold_the_lock(out)
+    try:
+        assert main(["convert", str(sequence), "-o", str(out), "--dp", "0.02"]) == 1
+        assert one_line(capsys) == (
+            f"sph2vdb: {out}: another sph2vdb run is writing into it (pid {holder.pid}); wait "
+            "for it to end or choose another folder")
+        assert main(["foam", str(sequence), "-o", str(out), "--dt", "0.1"]) == 1
+        assert f"(pid {holder.pid})" in one_line(capsys)
+        assert sorted(p.name for p in out.iterdir()) == [".sph2vdb.lock", "foam_state"]
+    finally:
+        holder.kill()  # as kill -9: its lock file stays behind, holding a dead PID
+        holder.wait()
+    assert (out / ".sph2vdb.lock").read_text().split()[0] == str(holder.pid)
+    summary = sph2vdb.convert(sequence, out, dp=DP)
+    assert len(summary.written) == 2
+    assert not (out / ".sph2vdb.lock").exists()  # the run took the stale lock over, then let go
