@@ -30,6 +30,7 @@ from ..output_layout import frame_file as frame_file_name
 from ..version import __version__
 from . import warmup
 from .lock import writing_into
+from .orphans import die_with_parent
 from .settings import ConvertSettings
 
 
@@ -251,7 +252,12 @@ def _run_local(tasks, settings, output, overwrite, jobs, on_result):
     os.environ["NUMBA_NUM_THREADS"] = threads
     try:
         context = multiprocessing.get_context("spawn")  # fork after OpenMP start-up can hang
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+        with ProcessPoolExecutor(
+            max_workers=jobs,
+            mp_context=context,
+            initializer=die_with_parent,
+            initargs=(os.getpid(),),
+        ) as pool:
             futures = [
                 pool.submit(convert_frame, task, settings, output, overwrite=overwrite)
                 for task in tasks

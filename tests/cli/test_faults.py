@@ -129,3 +129,61 @@ def test_a_second_writer_into_a_folder_is_refused_naming_the_first_and_takes_ove
     summary = sph2vdb.convert(sequence, out, dp=DP)
     assert len(summary.written) == 2
     assert not (out / ".sph2vdb.lock").exists()  # the run took the stale lock over, then let go
+
+
+def children_of(pid: int) -> set[int]:
+    """The live (not zombie) processes whose parent is ``pid``, from /proc."""
+    found = set()
+    for entry in os.listdir("/proc"):
+        if not entry.isdigit():
+            continue
+        try:
+            with open(f"/proc/{entry}/stat") as handle:
+                fields = handle.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if fields[0] != "Z" and int(fields[1]) == pid:
+            found.add(int(entry))
+    return found
+
+
+def alive(pids) -> set[int]:
+    living = set()
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/stat") as handle:
+                if handle.read().rsplit(")", 1)[1].split()[0] != "Z":
+                    living.add(pid)
+        except OSError:
+            pass
+    return living
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+def test_the_workers_of_convert_jobs_die_with_it_on_kill_9(tmp_path):
+    import time
+
+    source = write_sequence(tmp_path / "in", numbers=range(1, 13), n=(20, 20, 20))
+    out = tmp_path / "out"
+    command = subprocess.Popen([sys.executable, "-m", "sph2vdb", "convert", str(source), "-o",
+                                str(out), "--dp", "0.02", "--jobs", "2"],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    workers: set[int] = set()
+    try:
+        deadline = time.monotonic() + 300
+        while not list(out.glob("fluid_*.vdb")):  # the workers are at work on the next frames
+            assert command.poll() is None and time.monotonic() < deadline
+            workers |= children_of(command.pid)
+            time.sleep(0.05)
+        workers |= children_of(command.pid)
+    finally:
+        command.kill()
+        command.wait()
+    written = sorted(p.name for p in out.glob("fluid_*.vdb"))
+    assert len(workers) >= 2 and len(written) < 12
+    deadline = time.monotonic() + 5
+    while alive(workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not alive(workers)
+    time.sleep(1.0)
+    assert sorted(p.name for p in out.glob("fluid_*.vdb")) == written  # nothing after the kill
