@@ -196,6 +196,10 @@ def _foam_sequence(input, outdir, frame_files, settings, keep_going, restart, fo
             skip(ff.number, exc)
             return None
 
+    if start + 1 < len(frame_files):  # frames to step after the first: they need a clock
+        first = read(frame_files[start])
+        if first is not None:
+            gen.check_clock(first)  # before the first pass, not after it
     if settings.thresholds == "auto" and gen.thresholds is None and start < len(frame_files):
         began = time.perf_counter()
 

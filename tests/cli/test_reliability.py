@@ -206,3 +206,13 @@ def test_an_unreachable_scheduler_is_one_line_soon_and_writes_nothing(sequence, 
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and err.startswith("sph2vdb: --scheduler tcp://127.0.0.1:1"), err
     assert not out.exists()
+
+
+def test_foam_without_an_output_interval_fails_before_its_first_pass(sequence, tmp_path):
+    out = tmp_path / "out"  # the frames have no time, no case gives TimeOut, no --dt
+    done = run_cli("foam", str(sequence), "-o", str(out))
+    assert done.returncode == 1
+    lines = (done.stdout + done.stderr).strip().splitlines()
+    assert lines == [f"sph2vdb: {sequence / 'frame_0001.npz'}: frame has no time and the case "
+                     "gives no output interval; pass dt (--dt SECONDS)"]
+    assert not list(out.rglob("*.npz")) and not list(out.rglob("*.json"))

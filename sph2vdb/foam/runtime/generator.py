@@ -49,6 +49,8 @@ from .particles import DiffuseParticles, ParticlePool
 
 log = logging.getLogger(__name__)
 
+_NO_INTERVAL = "frame has no time and the case gives no output interval; pass dt (--dt SECONDS)"
+
 _ID_NAMES = ("Idp", "idp", "id", "ID", "Id", "ids")
 _STREAMS_PER_STEP = 1024  # random-number streams reserved for the sub-steps of one frame
 
@@ -264,6 +266,19 @@ class FoamGenerator:
             )
         frame.check_finite()
 
+    def check_clock(self, frame: ParticleFrame) -> None:
+        """Raise :class:`InputError` when frames like ``frame`` cannot be put on a clock.
+
+        A frame without a time of its own needs the output interval (``dt``, else the case's
+        ``TimeOut``); a sequence lacking both fails at its second frame, so a caller checks
+        its first frame up front, before the long first pass.
+        """
+        if frame.time is not None or self.settings.dt:
+            return
+        case = self.case or resolve_case(frame, self.settings)
+        if case.time_out is None:
+            raise InputError(frame.source or "<frame>", _NO_INTERVAL)
+
     def _frame_time(self, frame: ParticleFrame, number: int | None) -> float:
         dt = self.settings.dt or (self.case.time_out if self.case else None)
         t = frame_time(frame.time, number, dt)
@@ -273,10 +288,7 @@ class FoamGenerator:
         if dt is None and last is None:
             return 0.0  # the first frame only starts the clock
         if dt is None:
-            raise InputError(
-                frame.source or "<frame>",
-                "frame has no time and the case gives no output interval; pass dt (--dt SECONDS)",
-            )
+            raise InputError(frame.source or "<frame>", _NO_INTERVAL)
         return 0.0 if last is None else last + dt  # no frame number: one interval on
 
     def _potentials(self, frame: ParticleFrame, min_kinetic=None) -> tuple[np.ndarray, Potentials]:
