@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,6 +11,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..frame import ParticleFrame
+from ..io.dualsphysics_case import parse_case_xml
 from ..output_layout import write_text
 from .fit import TYPE_FIXED
 
@@ -126,8 +126,8 @@ def _read_outline(path: Path) -> tuple[np.ndarray, list[list[int]], np.ndarray |
 def _outline_files(case_xml: Path) -> list[tuple[Path, set[int]]]:
     """GenCase's ``<vtkout>`` list: (outline file, its Mk values) beside the case XML."""
     try:
-        root = ET.parse(case_xml).getroot()
-    except (OSError, ET.ParseError):
+        root = parse_case_xml(case_xml)
+    except InputError:
         return []
     found = []
     for entry in root.iter("vtkfile"):

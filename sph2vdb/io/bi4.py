@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import os
 import struct
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -513,6 +514,31 @@ def _check_case_matches(path: str, xml, case: dict, meta: dict) -> None:
             )
 
 
+#: Case XMLs found unreadable, each said once a process (not once a frame).
+_UNREADABLE_CASES: set[str] = set()
+
+
+def _found_case(xml: Path | None) -> tuple[Path | None, dict]:
+    """The case XML found beside a Part file and its facts; (None, {}) with one warning if
+    it cannot be read.
+
+    The ``.bi4`` files hold what a frame needs (positions, velocities, the case's constants):
+    a case XML that cannot be read costs only its extra facts (the output interval, the mk
+    blocks' floating bodies), so the reading goes on without it.
+    """
+    from . import dualsphysics_case
+
+    if xml is None:
+        return None, {}
+    try:
+        return xml, dualsphysics_case.read_case(xml)
+    except InputError as exc:
+        if str(exc) not in _UNREADABLE_CASES:
+            _UNREADABLE_CASES.add(str(exc))
+            warnings.warn(f"{exc}; going on with what the .bi4 files hold", stacklevel=3)
+        return None, {}
+
+
 def read(
     path: str | os.PathLike,
     particles: str = "fluid",
@@ -585,12 +611,12 @@ def read(
     head = read_head(head_path) if head_path.is_file() else None
     meta = _header_meta(head["values"]) if head is not None else {}
     meta.update(_header_meta(root.values))
-    xml = (
-        Path(case_xml)
-        if case_xml is not None
-        else dualsphysics_case.find_case_xml(folder, root.values.get("CaseName"))
-    )
-    case = dualsphysics_case.read_case(xml) if xml is not None else {}
+    if case_xml is not None:
+        xml, case = Path(case_xml), dualsphysics_case.read_case(case_xml)
+    else:
+        xml, case = _found_case(
+            dualsphysics_case.find_case_xml(folder, root.values.get("CaseName"))
+        )
     _check_case_matches(path, xml, case, meta)
     # The XML prints the constants in decimal; the binary files keep some as float32.
     meta.update(case)

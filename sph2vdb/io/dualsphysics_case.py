@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import os
+import re
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -71,6 +72,41 @@ def _mk_blocks(particles) -> list[dict]:
     return blocks
 
 
+_DECLARATION = re.compile(rb"<\?xml\b[^>]*\?>")
+_ENCODING = re.compile(rb"""encoding\s*=\s*["']([A-Za-z0-9._-]+)["']""")
+
+
+def parse_case_xml(xml_path: str | os.PathLike) -> ET.Element:
+    """The root element of a case XML, read as leniently as DualSPHysics reads it.
+
+    DualSPHysics' parser (TinyXML) takes an ``<?xml ...?>`` declaration that is not at the
+    very start, after a comment, as some cases have it; the standard library's parser refuses
+    such a file, so the declaration is set aside (its encoding kept) and the rest parsed.
+
+    Raises
+    ------
+    InputError
+        When the file is missing, cannot be read or is not XML even so.
+    """
+    xml_path = os.fspath(xml_path)
+    try:
+        with open(xml_path, "rb") as handle:
+            data = handle.read()
+        try:
+            return ET.fromstring(data)
+        except ET.ParseError:
+            declaration = _DECLARATION.search(data)
+            if declaration is None or declaration.start() == 0:
+                raise
+        encoding = _ENCODING.search(declaration.group())
+        rest = data[: declaration.start()] + data[declaration.end() :]
+        return ET.fromstring(rest.decode(encoding.group(1).decode() if encoding else "utf-8"))
+    except FileNotFoundError:
+        raise InputError(xml_path, "no such file") from None
+    except (ET.ParseError, OSError, UnicodeError, LookupError) as exc:
+        raise InputError(xml_path, f"not a readable XML file ({exc})") from None
+
+
 def read_case(xml_path: str | os.PathLike) -> dict:
     """Read the facts of a case from its GenCase XML.
 
@@ -105,12 +141,7 @@ def read_case(xml_path: str | os.PathLike) -> dict:
     (0.02, (0.0, 0.0, -9.81))
     """
     xml_path = os.fspath(xml_path)
-    try:
-        root = ET.parse(xml_path).getroot()
-    except FileNotFoundError:
-        raise InputError(xml_path, "no such file") from None
-    except (ET.ParseError, OSError) as exc:
-        raise InputError(xml_path, f"not a readable XML file ({exc})") from None
+    root = parse_case_xml(xml_path)
     if root.tag != "case":
         raise InputError(xml_path, f"not a DualSPHysics case (root element <{root.tag}>)")
     try:
@@ -181,8 +212,8 @@ def _facts(root) -> dict:
 
 def _is_gencase_output(path: Path) -> bool:
     try:
-        root = ET.parse(path).getroot()
-    except (ET.ParseError, OSError):
+        root = parse_case_xml(path)
+    except InputError:
         return False
     return root.tag == "case" and root.find("execution/constants") is not None
 

@@ -129,6 +129,20 @@ def _splat(frame: ParticleFrame, settings: ConvertSettings, velocity, attributes
     )
 
 
+@contextlib.contextmanager
+def reported_warnings():
+    """Collect the warnings raised in the block into the list it yields, instead of showing them.
+
+    A frame's warnings travel back to the command with its result (from a pool's process or
+    a Dask worker too), where each different one is shown once.
+    """
+    said: list[str] = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        yield said
+    said.extend(str(w.message) for w in caught)
+
+
 def convert_frame(
     frame_file: FrameFile, settings: ConvertSettings, output: str, *, overwrite: bool = False
 ) -> FrameResult:
@@ -147,12 +161,15 @@ def convert_frame(
         result.skipped = True
         return result
     try:
-        frame = read_particles(frame_file.path, particles=settings.particles)
+        with reported_warnings() as said:  # a worker's warnings go back with its result
+            frame = read_particles(frame_file.path, particles=settings.particles)
+        result.warnings += said
         # the first frame of a process: compile on two cores
         warmup.prepare(settings, grids_for_frame, frame)
         result.particles = len(frame)
         result.time = frame_time(frame.time, frame_file.number, frame.meta.get("time_out"))
-        grids, result.warnings = grids_for_frame(frame, settings)
+        grids, notes = grids_for_frame(frame, settings)
+        result.warnings += notes
         del frame  # the particles are done with: free them before the grids are copied
         metadata = {
             "frame": frame_file.number,
@@ -405,7 +422,17 @@ def convert(
         except Sph2VdbError as exc:
             raise Sph2VdbError(f"--compress: {exc}") from None
     tasks = find_frames(input, frames)
-    settings, first = _resolve_from_first_readable(tasks, settings, keep_going)
+    shown: set[str] = set()
+
+    def say(notes) -> None:
+        for note in notes:
+            if note not in shown:
+                shown.add(note)
+                warnings.warn(note, stacklevel=3)
+
+    with reported_warnings() as said:
+        settings, first = _resolve_from_first_readable(tasks, settings, keep_going)
+    say(said)
     # reach the scheduler before anything is written: an unreachable one leaves no output
     connection = _connect_dask(scheduler, jobs) if scheduler else None
     held = contextlib.ExitStack()  # the output folder's lock, until the bodies are written
@@ -426,8 +453,7 @@ def convert(
 
         def collect(result: FrameResult) -> None:
             results.append(result)
-            for note in result.warnings:
-                warnings.warn(note, stacklevel=2)
+            say(result.warnings)
             if progress:
                 progress(result, len(results), len(tasks))
             if not keep_going:

@@ -792,3 +792,39 @@ def test_bad_bi4_files(ds, tmp_path):
         with pytest.raises(InputError, match=message):
             read_particles(path)
     assert len(read_jbd(ds / "dambreak_box_v54/data/PartInfo.ibi4")) == 32  # list file
+
+
+# --------------------------------------------------------------------------- odd case files
+
+
+def case_copy(ds, tmp_path, xml_text: bytes):
+    """Two frames of the dam break with its head, beside a case XML holding ``xml_text``."""
+    data = tmp_path / "data"
+    data.mkdir()
+    for name in ("Part_0000.bi4", "Part_0001.bi4", "Part_Head.ibi4"):
+        (data / name).write_bytes((ds / "dambreak_v54" / "data" / name).read_bytes())
+    (tmp_path / "CaseDambreak.xml").write_bytes(xml_text)
+    return data
+
+
+def test_a_case_xml_with_a_comment_before_its_declaration_reads_as_dualsphysics_reads_it(
+        ds, tmp_path):
+    original = ds / "dambreak_v54" / "CaseDambreak.xml"
+    data = case_copy(ds, tmp_path, b"<!-- made by a case generator -->\n" + original.read_bytes())
+    assert read_case(tmp_path / "CaseDambreak.xml") == read_case(original)
+    frame = read_particles(data / "Part_0001.bi4")
+    assert frame.meta["time_out"] == 0.05 and len(frame) == N_FLUID  # facts of the XML
+
+
+def test_an_unreadable_case_xml_is_one_warning_and_the_bi4_files_are_read(ds, tmp_path, capsys):
+    from sph2vdb.cli import main
+
+    data = case_copy(ds, tmp_path, b"<case><execution> cut short")
+    files = [str(data / "Part_0000.bi4"), str(data / "Part_0001.bi4")]
+    assert main(["info", *files]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert err == [f"sph2vdb: warning: {tmp_path / 'CaseDambreak.xml'}: not a readable XML file "
+                   "(no element found: line 1, column 27); going on with what the .bi4 files hold"]
+    frame = read_particles(files[1])
+    assert len(frame) == N_FLUID and frame.time == pytest.approx(0.05, abs=1e-3)
+    assert frame.meta["dp"] == pytest.approx(0.02) and "time_out" not in frame.meta

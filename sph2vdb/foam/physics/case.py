@@ -11,7 +11,6 @@ import logging
 import math
 import os
 import re
-import xml.etree.ElementTree as ET
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -112,9 +111,12 @@ def simulation_domain(xml_path: str) -> tuple | None:
     the user's ``simulationdomain`` terms (``default + 50%`` ...), which
     DualSPHysics applies to them; particles outside are lost by the solver too.
     """
+    from ...errors import InputError
+    from ...io.dualsphysics_case import parse_case_xml
+
     try:
-        root = ET.parse(xml_path).getroot()
-    except (ET.ParseError, OSError):
+        root = parse_case_xml(xml_path)
+    except InputError:
         return None
     box = root.find("execution/particles/_summary/positions")
     if box is None or box.find("posmin") is None or box.find("posmax") is None:
