@@ -514,8 +514,41 @@ def _check_case_matches(path: str, xml, case: dict, meta: dict) -> None:
             )
 
 
-#: Case XMLs found unreadable, each said once a process (not once a frame).
-_UNREADABLE_CASES: set[str] = set()
+#: Warnings about the files beside the Part files, each said once a process (not once a frame).
+_SAID: set[str] = set()
+
+
+def _warn_once(message: str) -> None:
+    if message not in _SAID:
+        _SAID.add(message)
+        warnings.warn(message, stacklevel=4)
+
+
+#: What a head and the Part files of one case agree on.
+_CASE_IDENTITY = ("CaseName", "CaseNp", "CaseNfixed", "CaseNmoving", "CaseNfloat", "CaseNfluid")
+
+
+def _matching_head(head_path: Path, values: dict) -> dict | None:
+    """``Part_Head.ibi4`` of the Part file's own case; None, with one warning, for another's.
+
+    A head copied from another case would give the particles that case's mk blocks (so the
+    bodies its names) and gravity: it is left out when its case name or particle counts
+    differ from the Part file's.
+    """
+    head = read_head(head_path)
+    theirs = head["values"]
+    if all(theirs.get(key) == values[key] for key in _CASE_IDENTITY if key in values):
+        return head
+
+    def case(facts: dict) -> str:
+        count = facts.get("CaseNp")
+        return f"{facts.get('CaseName')!r} ({count:,} particles)" if count else "?"
+
+    _warn_once(
+        f"{head_path}: is the head of case {case(theirs)}, not of the Part files' case "
+        f"{case(values)}; left out"
+    )
+    return None
 
 
 def _found_case(xml: Path | None) -> tuple[Path | None, dict]:
@@ -533,9 +566,7 @@ def _found_case(xml: Path | None) -> tuple[Path | None, dict]:
     try:
         return xml, dualsphysics_case.read_case(xml)
     except InputError as exc:
-        if str(exc) not in _UNREADABLE_CASES:
-            _UNREADABLE_CASES.add(str(exc))
-            warnings.warn(f"{exc}; going on with what the .bi4 files hold", stacklevel=3)
+        _warn_once(f"{exc}; going on with what the .bi4 files hold")
         return None, {}
 
 
@@ -608,7 +639,7 @@ def read(
 
     folder = Path(path).parent
     head_path = folder / "Part_Head.ibi4"
-    head = read_head(head_path) if head_path.is_file() else None
+    head = _matching_head(head_path, root.values) if head_path.is_file() else None
     meta = _header_meta(head["values"]) if head is not None else {}
     meta.update(_header_meta(root.values))
     if case_xml is not None:
