@@ -109,5 +109,7 @@ def print_summary(summary, stream=None) -> None:
         f"surface {s.surface} (denoised {s.surface_denoise:g} voxels), kernel {s.kernel}",
         file=stream,
     )
+    if summary.strays:
+        print(summary.strays, file=stream)
     for failure in summary.failures:
         print(f"  failed: {failure.error}", file=stream)

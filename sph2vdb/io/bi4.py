@@ -491,6 +491,8 @@ def _header_meta(values: dict) -> dict:
     for key, name in names.items():
         if key in values:
             meta[name] = values[key]
+    if "MapPosMin" in values and "MapPosMax" in values:  # the solver's domain
+        meta["solver_domain"] = (tuple(values["MapPosMin"]), tuple(values["MapPosMax"]))
     if "Gravity" in values:
         meta["gravity"] = tuple(float(g) for g in values["Gravity"])
     for key, name in (

@@ -32,6 +32,7 @@ from . import warmup
 from .lock import writing_into
 from .orphans import die_with_parent
 from .settings import ConvertSettings
+from .strays import drop_strays
 
 
 @dataclass
@@ -49,6 +50,8 @@ class FrameResult:
     error_path: str | None = None  # the file at fault: the input, or the output not written
     error_in_output: bool = False
     warnings: list[str] = field(default_factory=list)
+    strays: int = 0  # particles dropped far from the rest (see strays.drop_strays)
+    stray_rule: str | None = None
 
     def raise_error(self) -> None:
         """Raise the frame's error again, naming the file at fault (for a pool's results)."""
@@ -78,6 +81,19 @@ class ConvertSummary:
     @property
     def skipped(self) -> list[FrameResult]:
         return [f for f in self.frames if f.skipped]
+
+    @property
+    def strays(self) -> str | None:
+        """One line on the stray particles dropped, or None when there were none."""
+        hit = [f for f in self.frames if f.strays]
+        if not hit:
+            return None
+        count = sum(f.strays for f in hit)
+        rules = " or ".join(sorted({f.stray_rule for f in hit}))
+        return (
+            f"{count:,} stray particle{'s' * (count != 1)} dropped in {len(hit)} "
+            f"frame{'s' * (len(hit) != 1)} ({rules})"
+        )
 
 
 def grids_for_frame(frame: ParticleFrame, settings: ConvertSettings):
@@ -164,6 +180,7 @@ def convert_frame(
         with reported_warnings() as said:  # a worker's warnings go back with its result
             frame = read_particles(frame_file.path, particles=settings.particles)
         result.warnings += said
+        frame, result.strays, result.stray_rule = drop_strays(frame)
         # the first frame of a process: compile on two cores
         warmup.prepare(settings, grids_for_frame, frame)
         result.particles = len(frame)

@@ -138,7 +138,7 @@ def run_cli(*argv):
                           text=True, timeout=300)
 
 
-@pytest.mark.parametrize("case", ["one point", "stray"])
+@pytest.mark.parametrize("case", ["one point", "scattered"])
 def test_degenerate_particles_are_one_line_naming_the_file(tmp_path, case):
     folder = tmp_path / "in"
     folder.mkdir()
@@ -146,7 +146,7 @@ def test_degenerate_particles_are_one_line_naming_the_file(tmp_path, case):
     if case == "one point":
         positions[:] = 0.5  # spacing 0
     else:
-        positions[0] = 1e30  # one stray particle 1e30 m away
+        positions[::10] = 1e30  # a tenth of the particles 1e30 m away: no bulk, no strays
     np.savez(folder / "f_0001.npz", positions=positions, velocity=np.zeros_like(positions))
     out = tmp_path / "out"
     done = run_cli("convert", str(folder), "-o", str(out))
@@ -216,3 +216,25 @@ def test_foam_without_an_output_interval_fails_before_its_first_pass(sequence, t
     assert lines == [f"sph2vdb: {sequence / 'frame_0001.npz'}: frame has no time and the case "
                      "gives no output interval; pass dt (--dt SECONDS)"]
     assert not list(out.rglob("*.npz")) and not list(out.rglob("*.json"))
+
+
+def test_a_stray_particle_far_from_the_rest_is_dropped_and_counted(tmp_path):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    positions = block()
+    for number, stray in ((1, 1e30), (2, -3e4)):
+        moved = positions.copy()
+        moved[7] = stray  # one particle 1e30 m (then 30 km) away
+        np.savez(folder / f"f_{number:04d}.npz", positions=moved, velocity=np.zeros_like(moved))
+    rest = np.delete(positions, 7, axis=0)  # the same frame without the stray
+    np.savez(folder / "f_0003.npz", positions=rest, velocity=np.zeros_like(rest))
+    out = tmp_path / "out"
+    done = run_cli("convert", str(folder), "-o", str(out), "--dp", "0.02")
+    assert done.returncode == 0, done.stderr
+    assert "2 stray particles dropped in 2 frames (more than 10 x the bulk's size away from it)" \
+        in done.stderr.splitlines()
+    reference = np.frombuffer((out / "fluid_0003.vdb").read_bytes(), np.uint8)
+    for number in (1, 2):  # the grids of the other particles, as if the stray were not there:
+        data = np.frombuffer((out / f"fluid_{number:04d}.vdb").read_bytes(), np.uint8)
+        assert len(data) == len(reference)  # only the UUID and the frame's number differ
+        assert np.count_nonzero(data != reference) < 40
