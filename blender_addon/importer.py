@@ -32,7 +32,13 @@ from . import bodies as bodies_module  # the name `boundary` is a keyword argume
 from . import foam_points, gridinfo, materials, nodes
 from . import lighting as lighting_module  # the name `lighting` is a keyword argument
 from .output_layout import MANIFEST
-from .sequence import MissingFileError, SimulationImportError, contiguous_first_file, scan
+from .sequence import (
+    HOLD_LIMIT,
+    MissingFileError,
+    SimulationImportError,
+    contiguous_first_file,
+    scan,
+)
 
 __all__ = [
     "ImportOptions", "import_simulation", "build_scene", "SimulationImportError",
@@ -330,10 +336,12 @@ def _read_input(folder, o: ImportOptions) -> _Input:
         have = ", ".join(sorted(first_grids))
         raise SimulationImportError(f"{first_path.name} has no grid {o.science_grid!r} "
                                     f"(grids: {have})")
-    gaps = seq.gaps
-    if gaps:
-        shown = ", ".join(map(str, gaps[:5])) + (" ..." if len(gaps) > 5 else "")
-        found.append(f"{len(gaps)} missing frame(s) ({shown}): each holds the previous file")
+    if seq.gap_count:
+        shown = ", ".join(map(str, seq.gaps(5))) + (" ..." if seq.gap_count > 5 else "")
+        shows = ("each holds the previous file" if seq.holds_gaps else
+                 f"more than {HOLD_LIMIT:,} frames from the first file to the last, so they "
+                 "are not held and show no water")
+        found.append(f"{seq.gap_count:,} missing frame(s) ({shown}): {shows}")
     last_grids = gridinfo.read_grids(str(seq.files[seq.last])) if seq.last != seq.first else {}
     return _Input(seq, first_path, first_grids, last_grids, found)
 

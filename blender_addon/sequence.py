@@ -10,6 +10,7 @@ the previous file in a side folder, so each missing frame holds the last one bef
 
 from __future__ import annotations
 
+import itertools
 import os
 import re
 import shutil
@@ -37,6 +38,10 @@ class MissingFileError(SimulationImportError, FileNotFoundError):
 
 
 HOLD_FOLDER = ".sph2vdb_hold"
+#: The most links a side folder of held frames may get (one per number from the first file to
+#: the last).  A sparser folder (frames 4 and 1000000) is shown as it is: a missing frame then
+#: shows nothing, and a render of its files (which only renders the files' own frames) is right.
+HOLD_LIMIT = 20_000
 _NUMBERED = re.compile(r"^(?P<prefix>.*?)(?P<digits>\d+)\.vdb$", re.IGNORECASE)
 
 
@@ -63,10 +68,29 @@ class FluidSequence:
         return self.numbers[-1]
 
     @property
-    def gaps(self) -> list[int]:
-        """File numbers missing between the first and the last."""
-        have = set(self.files)
-        return [n for n in range(self.first, self.last + 1) if n not in have]
+    def gap_count(self) -> int:
+        """How many file numbers are missing between the first and the last."""
+        return self.last - self.first + 1 - len(self.files)
+
+    def gaps(self, limit: int | None = None) -> list[int]:
+        """The file numbers missing between the first and the last (the first ``limit``).
+
+        Found from the files, not by counting through the range, so a sparse folder (frames
+        4 and 1000000) costs no more than its files.
+        """
+        missing: list[int] = []
+        numbers = self.numbers
+        for before, after in zip(numbers, numbers[1:], strict=False):
+            room = None if limit is None else limit - len(missing)
+            missing.extend(itertools.islice(range(before + 1, after), room))
+            if limit is not None and len(missing) >= limit:
+                break
+        return missing
+
+    @property
+    def holds_gaps(self) -> bool:
+        """True when a missing frame shows the file before it (:func:`contiguous_first_file`)."""
+        return 0 < self.gap_count and self.last - self.first + 1 <= HOLD_LIMIT
 
     @property
     def time_step(self) -> float | None:
@@ -167,10 +191,11 @@ def contiguous_first_file(seq: FluidSequence) -> Path:
     Without gaps this is the first file itself.  With gaps, a side folder ``.sph2vdb_hold``
     gets one link per number; a missing number links to the file before it (the frame holds).
     The side folder never adds files next to the real frames, so other tools reading the
-    output folder are not confused.
+    output folder are not confused.  A range longer than :data:`HOLD_LIMIT` numbers is not
+    held (the first file itself again; see :attr:`FluidSequence.holds_gaps`).
     """
     first = seq.files[seq.first]
-    if not seq.gaps:
+    if not seq.holds_gaps:
         return first
     digits = len(_NUMBERED.match(first.name)["digits"])
     hold = _hold_folder(
@@ -188,7 +213,8 @@ def contiguous_diffuse_folder(folder, merged: bool = False) -> Path:
     """
     folder = Path(bpy_abspath(str(folder)))
     plys = diffuse_files(folder, merged)
-    if not plys or all(n in plys for n in range(min(plys), max(plys) + 1)):
+    span = max(plys) - min(plys) + 1 if plys else 0
+    if span == len(plys) or span > HOLD_LIMIT:  # no gap, or too sparse to hold (see above)
         return folder
     stem = "diffuse_merged_" if merged else "diffuse_"
     return _hold_folder(folder, lambda hold: _fill(hold, plys, stem, ".ply", 4))

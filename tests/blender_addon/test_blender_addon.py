@@ -428,6 +428,24 @@ def test_foam_holds_the_previous_file_across_a_gap(addon, tmp_path):
         "diffuse_0001.ply", "diffuse_0002.ply", "diffuse_0004.ply", "diffuse_0005.ply"]
 
 
+def test_a_sparse_folder_is_not_held_link_by_link_and_shows_its_own_files(addon, tmp_path):
+    info = make_sequence(tmp_path / "sparse", frames=[4, 100_000], step=(1e-5, 0.0, 0.0))
+    with pytest.warns(importer.SequenceWarning, match="not held"):
+        made = importer.import_simulation(info.folder, camera=False, backdrop=False)
+    assert "99,995 missing frame(s) (5, 6, 7, 8, 9 ...): more than 20,000 frames from the first " \
+        "file to the last, so they are not held and show no water" in made["warnings"]
+    assert not (info.folder / ".sph2vdb_hold").exists()  # not 99,997 links
+    for number in (4, 100_000):  # each file's own frame shows that file, fluid and foam
+        pos, _, _ = evaluated_mesh(made["surface"], number)
+        centre = 0.5 * (pos.min(axis=0) + pos.max(axis=0))
+        assert centre == pytest.approx(info.center(number), abs=info.voxel), number
+        pos, _ = points_of(made["foam"], number)
+        want = diffuse_points(info.center(number), info.radius, info.velocity, seed=number)
+        assert np.sort(pos[:, 0]) == pytest.approx(np.sort(want[want["type"] == 1]["x"]),
+                                                   abs=1e-5), number
+    assert sorted(p.name for p in info.folder.iterdir() if p.name.startswith(".")) == []
+
+
 def test_missing_hdri_is_a_clear_error_and_changes_nothing(addon, seq, tmp_path):
     with pytest.raises(MissingFileError, match="HDRI file not found"):
         importer.import_simulation(seq.folder, hdri=str(tmp_path / "nope.exr"))
