@@ -416,3 +416,19 @@ def test_malformed_frames_is_a_usage_error(command, sphere_seq, tmp_path, capsys
     err = capsys.readouterr().err
     assert "--frames" in err and "holds no frames" in err
     assert not (tmp_path / "out.usd").exists()
+
+
+def test_a_sparse_folder_renders_its_own_frames_without_a_link_per_number(tmp_path):
+    """Frames 4 and 1000000 (issue 11, item 3): two images, each with its file's water."""
+    info = make_sequence(tmp_path / "sparse", frames=[4, 1_000_000], radius=0.5,
+                         step=(1e-6, 0.0, 0.0), start=(-0.5, 0.0, 0.6), diffuse=False)
+    out = tmp_path / "frames"
+    assert cli([str(info.folder), "-o", str(out), *ALPHA_ONLY[2:], "--no-motion-blur"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["frame_0004.png", "frame_1000000.png"]
+    assert not (info.folder / ".sph2vdb_hold").exists()
+    columns = []
+    for name in ("frame_0004.png", "frame_1000000.png"):
+        alpha = read_png(out / name)[..., 3]
+        assert (alpha > 0.9).sum() > 40, name  # the water is there
+        columns.append(np.nonzero(alpha > 0.9)[1].mean())
+    assert columns[1] > columns[0] + 2  # and it is each file's: the sphere moved 1 m in +x
