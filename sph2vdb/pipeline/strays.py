@@ -43,7 +43,14 @@ def drop_strays(frame: ParticleFrame) -> tuple[ParticleFrame, int, str | None]:
     """The frame without its stray particles, how many were dropped, and by which rule.
 
     Returns the frame itself (no copy) and ``(frame, 0, None)`` when none strays.
+
+    Raises
+    ------
+    InputError
+        For NaN or infinite positions: a broken file, not a stray (see
+        :meth:`ParticleFrame.check_finite`).
     """
+    frame.check_finite()
     if len(frame) == 0:
         return frame, 0, None
     low, high, rule = stray_bounds(frame)

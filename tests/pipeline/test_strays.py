@@ -30,3 +30,15 @@ def test_without_a_domain_the_bound_is_ten_times_the_bulk():
     kept, dropped, rule = drop_strays(frame)
     assert dropped == 1 and rule == NEAR_BULK
     np.testing.assert_array_equal(kept.positions, np.vstack([bulk, near]))
+
+
+def test_a_nan_position_is_an_error_not_a_stray():
+    import pytest
+
+    from sph2vdb.errors import InputError
+    from sph2vdb.frame import ParticleFrame
+
+    positions = np.zeros((10, 3), np.float32)
+    positions[4] = np.nan
+    with pytest.raises(InputError, match="1 particle positions are NaN or infinite"):
+        drop_strays(ParticleFrame(positions, source="f.npz"))
