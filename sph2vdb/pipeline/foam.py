@@ -144,7 +144,7 @@ def generate_foam(
     input, outdir = os.fspath(input), os.fspath(output)
     frame_files = find_frames(input, frames)
     try:
-        os.makedirs(os.path.join(outdir, STATE_FOLDER), exist_ok=True)
+        os.makedirs(outdir, exist_ok=True)  # foam_state/ comes with its first file, once locked
     except OSError as exc:
         raise OutputError(outdir, f"cannot create the output folder ({exc.strerror})") from None
 

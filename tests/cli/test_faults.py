@@ -121,7 +121,7 @@ def test_a_second_writer_into_a_folder_is_refused_naming_the_first_and_takes_ove
             "for it to end or choose another folder")
         assert main(["foam", str(sequence), "-o", str(out), "--dt", "0.1"]) == 1
         assert f"(pid {holder.pid})" in one_line(capsys)
-        assert sorted(p.name for p in out.iterdir()) == [".sph2vdb.lock", "foam_state"]
+        assert sorted(p.name for p in out.iterdir()) == [".sph2vdb.lock"]  # nothing written
     finally:
         holder.kill()  # as kill -9: its lock file stays behind, holding a dead PID
         holder.wait()
