@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import os
 import struct
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -490,6 +491,8 @@ def _header_meta(values: dict) -> dict:
     for key, name in names.items():
         if key in values:
             meta[name] = values[key]
+    if "MapPosMin" in values and "MapPosMax" in values:  # the solver's domain
+        meta["solver_domain"] = (tuple(values["MapPosMin"]), tuple(values["MapPosMax"]))
     if "Gravity" in values:
         meta["gravity"] = tuple(float(g) for g in values["Gravity"])
     for key, name in (
@@ -511,6 +514,62 @@ def _check_case_matches(path: str, xml, case: dict, meta: dict) -> None:
             raise InputError(
                 path, f"case XML {os.fspath(xml)} has {key} {case[key]}, the file has {meta[key]}"
             )
+
+
+#: Warnings about the files beside the Part files, each said once a process (not once a frame).
+_SAID: set[str] = set()
+
+
+def _warn_once(message: str) -> None:
+    if message not in _SAID:
+        _SAID.add(message)
+        warnings.warn(message, stacklevel=4)
+
+
+#: What a head and the Part files of one case agree on.
+_CASE_IDENTITY = ("CaseName", "CaseNp", "CaseNfixed", "CaseNmoving", "CaseNfloat", "CaseNfluid")
+
+
+def _matching_head(head_path: Path, values: dict) -> dict | None:
+    """``Part_Head.ibi4`` of the Part file's own case; None, with one warning, for another's.
+
+    A head copied from another case would give the particles that case's mk blocks (so the
+    bodies its names) and gravity: it is left out when its case name or particle counts
+    differ from the Part file's.
+    """
+    head = read_head(head_path)
+    theirs = head["values"]
+    if all(theirs.get(key) == values[key] for key in _CASE_IDENTITY if key in values):
+        return head
+
+    def case(facts: dict) -> str:
+        count = facts.get("CaseNp")
+        return f"{facts.get('CaseName')!r} ({count:,} particles)" if count else "?"
+
+    _warn_once(
+        f"{head_path}: is the head of case {case(theirs)}, not of the Part files' case "
+        f"{case(values)}; left out"
+    )
+    return None
+
+
+def _found_case(xml: Path | None) -> tuple[Path | None, dict]:
+    """The case XML found beside a Part file and its facts; (None, {}) with one warning if
+    it cannot be read.
+
+    The ``.bi4`` files hold what a frame needs (positions, velocities, the case's constants):
+    a case XML that cannot be read costs only its extra facts (the output interval, the mk
+    blocks' floating bodies), so the reading goes on without it.
+    """
+    from . import dualsphysics_case
+
+    if xml is None:
+        return None, {}
+    try:
+        return xml, dualsphysics_case.read_case(xml)
+    except InputError as exc:
+        _warn_once(f"{exc}; going on with what the .bi4 files hold")
+        return None, {}
 
 
 def read(
@@ -582,15 +641,15 @@ def read(
 
     folder = Path(path).parent
     head_path = folder / "Part_Head.ibi4"
-    head = read_head(head_path) if head_path.is_file() else None
+    head = _matching_head(head_path, root.values) if head_path.is_file() else None
     meta = _header_meta(head["values"]) if head is not None else {}
     meta.update(_header_meta(root.values))
-    xml = (
-        Path(case_xml)
-        if case_xml is not None
-        else dualsphysics_case.find_case_xml(folder, root.values.get("CaseName"))
-    )
-    case = dualsphysics_case.read_case(xml) if xml is not None else {}
+    if case_xml is not None:
+        xml, case = Path(case_xml), dualsphysics_case.read_case(case_xml)
+    else:
+        xml, case = _found_case(
+            dualsphysics_case.find_case_xml(folder, root.values.get("CaseName"))
+        )
     _check_case_matches(path, xml, case, meta)
     # The XML prints the constants in decimal; the binary files keep some as float32.
     meta.update(case)

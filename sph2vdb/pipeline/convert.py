@@ -8,6 +8,7 @@ come back as small :class:`FrameResult` records for the manifest and summary.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 import time
@@ -28,7 +29,10 @@ from ..output_layout import MANIFEST, frame_time, write_json
 from ..output_layout import frame_file as frame_file_name
 from ..version import __version__
 from . import warmup
+from .lock import writing_into
+from .orphans import die_with_parent
 from .settings import ConvertSettings
+from .strays import drop_strays
 
 
 @dataclass
@@ -43,7 +47,18 @@ class FrameResult:
     seconds: float = 0.0
     skipped: bool = False
     error: str | None = None
+    error_path: str | None = None  # the file at fault: the input, or the output not written
+    error_in_output: bool = False
     warnings: list[str] = field(default_factory=list)
+    strays: int = 0  # particles dropped far from the rest (see strays.drop_strays)
+    stray_rule: str | None = None
+
+    def raise_error(self) -> None:
+        """Raise the frame's error again, naming the file at fault (for a pool's results)."""
+        if self.error:
+            path = self.error_path or self.source
+            problem = self.error.removeprefix(f"{path}: ")
+            raise (OutputError if self.error_in_output else InputError)(path, problem)
 
 
 @dataclass
@@ -66,6 +81,19 @@ class ConvertSummary:
     @property
     def skipped(self) -> list[FrameResult]:
         return [f for f in self.frames if f.skipped]
+
+    @property
+    def strays(self) -> str | None:
+        """One line on the stray particles dropped, or None when there were none."""
+        hit = [f for f in self.frames if f.strays]
+        if not hit:
+            return None
+        count = sum(f.strays for f in hit)
+        rules = " or ".join(sorted({f.stray_rule for f in hit}))
+        return (
+            f"{count:,} stray particle{'s' * (count != 1)} dropped in {len(hit)} "
+            f"frame{'s' * (len(hit) != 1)} ({rules})"
+        )
 
 
 def grids_for_frame(frame: ParticleFrame, settings: ConvertSettings):
@@ -117,6 +145,20 @@ def _splat(frame: ParticleFrame, settings: ConvertSettings, velocity, attributes
     )
 
 
+@contextlib.contextmanager
+def reported_warnings():
+    """Collect the warnings raised in the block into the list it yields, instead of showing them.
+
+    A frame's warnings travel back to the command with its result (from a pool's process or
+    a Dask worker too), where each different one is shown once.
+    """
+    said: list[str] = []
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        yield said
+    said.extend(str(w.message) for w in caught)
+
+
 def convert_frame(
     frame_file: FrameFile, settings: ConvertSettings, output: str, *, overwrite: bool = False
 ) -> FrameResult:
@@ -135,12 +177,16 @@ def convert_frame(
         result.skipped = True
         return result
     try:
-        frame = read_particles(frame_file.path, particles=settings.particles)
+        with reported_warnings() as said:  # a worker's warnings go back with its result
+            frame = read_particles(frame_file.path, particles=settings.particles)
+        result.warnings += said
+        frame, result.strays, result.stray_rule = drop_strays(frame)
         # the first frame of a process: compile on two cores
         warmup.prepare(settings, grids_for_frame, frame)
         result.particles = len(frame)
         result.time = frame_time(frame.time, frame_file.number, frame.meta.get("time_out"))
-        grids, result.warnings = grids_for_frame(frame, settings)
+        grids, notes = grids_for_frame(frame, settings)
+        result.warnings += notes
         del frame  # the particles are done with: free them before the grids are copied
         metadata = {
             "frame": frame_file.number,
@@ -155,6 +201,8 @@ def convert_frame(
         )
     except Sph2VdbError as exc:
         result.error = str(exc)
+        result.error_path = getattr(exc, "path", None)
+        result.error_in_output = isinstance(exc, OutputError)
         result.file = None
     result.seconds = time.perf_counter() - started
     return result
@@ -238,7 +286,12 @@ def _run_local(tasks, settings, output, overwrite, jobs, on_result):
     os.environ["NUMBA_NUM_THREADS"] = threads
     try:
         context = multiprocessing.get_context("spawn")  # fork after OpenMP start-up can hang
-        with ProcessPoolExecutor(max_workers=jobs, mp_context=context) as pool:
+        with ProcessPoolExecutor(
+            max_workers=jobs,
+            mp_context=context,
+            initializer=die_with_parent,
+            initargs=(os.getpid(),),
+        ) as pool:
             futures = [
                 pool.submit(convert_frame, task, settings, output, overwrite=overwrite)
                 for task in tasks
@@ -386,46 +439,59 @@ def convert(
         except Sph2VdbError as exc:
             raise Sph2VdbError(f"--compress: {exc}") from None
     tasks = find_frames(input, frames)
-    settings, first = _resolve_from_first_readable(tasks, settings, keep_going)
+    shown: set[str] = set()
+
+    def say(notes) -> None:
+        for note in notes:
+            if note not in shown:
+                shown.add(note)
+                warnings.warn(note, stacklevel=3)
+
+    with reported_warnings() as said:
+        settings, first = _resolve_from_first_readable(tasks, settings, keep_going)
+    say(said)
     # reach the scheduler before anything is written: an unreachable one leaves no output
     connection = _connect_dask(scheduler, jobs) if scheduler else None
+    held = contextlib.ExitStack()  # the output folder's lock, until the bodies are written
     try:
         prepare_output(output, settings, overwrite)
+        held.enter_context(writing_into(output))
         _remove_stale_temporaries(output, settings.name)
         write_manifest(output, settings, [])
     except BaseException:
+        held.close()
         _close_dask(connection)
         raise
-    if hasattr(progress, "state") and not warmup.kernels_ready(settings):
-        progress.state("compiling kernels, first run only ...")
+    with held:
+        if hasattr(progress, "state") and not warmup.kernels_ready(settings):
+            progress.state("compiling kernels, first run only ...")
 
-    results: list[FrameResult] = []
+        results: list[FrameResult] = []
 
-    def collect(result: FrameResult) -> None:
-        results.append(result)
-        for note in result.warnings:
-            warnings.warn(note, stacklevel=2)
-        if progress:
-            progress(result, len(results), len(tasks))
-        if result.error and not keep_going:
-            raise InputError(result.source, result.error.split(": ", 1)[-1])
-
-    try:
-        if connection:
-            _run_dask(tasks, settings, output, overwrite, connection, collect)
-        else:
-            _run_local(tasks, settings, output, overwrite, jobs, collect)
-    finally:
-        write_manifest(output, settings, results)
-    if bodies and _holds_bodies(first):
-        from ..bodies import bodies_from_sequence
+        def collect(result: FrameResult) -> None:
+            results.append(result)
+            say(result.warnings)
+            if progress:
+                progress(result, len(results), len(tasks))
+            if not keep_going:
+                result.raise_error()
 
         try:
-            bodies_from_sequence(input, output, frames=frames, particles="boundary")
-        except Sph2VdbError as exc:
-            if not keep_going:
-                raise
-            warnings.warn(f"floating bodies not fitted: {exc}", stacklevel=2)
+            if connection:
+                _run_dask(tasks, settings, output, overwrite, connection, collect)
+            else:
+                _run_local(tasks, settings, output, overwrite, jobs, collect)
+        finally:
+            write_manifest(output, settings, results)
+        if bodies and _holds_bodies(first):
+            from ..bodies import bodies_from_sequence
+
+            try:
+                bodies_from_sequence(input, output, frames=frames, particles="boundary")
+            except Sph2VdbError as exc:
+                if not keep_going:
+                    raise
+                warnings.warn(f"floating bodies not fitted: {exc}", stacklevel=2)
     results.sort(key=lambda r: r.number)
     return ConvertSummary(output, settings, results, time.perf_counter() - started)
 

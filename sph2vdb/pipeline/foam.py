@@ -23,6 +23,7 @@ from .. import output_layout
 from ..errors import InputError, OutputError
 from ..foam.settings import FoamSettings
 from ..output_layout import STATE_FOLDER, write_json
+from .lock import writing_into
 
 
 @dataclass
@@ -135,11 +136,6 @@ def generate_foam(
     InputError, OutputError
         For bad input (unless ``keep_going``) or an unusable output folder.
     """
-    from ..foam.runtime.generator import FoamGenerator
-    from ..foam.runtime.output import OutputOptions, write_frame
-    from ..foam.runtime.plot import history_row, plot_history
-    from ..foam.runtime.state import resume_point, save_state, state_path
-    from ..io import read_particles
     from ..io.sequence import find_frames
 
     out = stream or sys.stdout
@@ -148,9 +144,23 @@ def generate_foam(
     input, outdir = os.fspath(input), os.fspath(output)
     frame_files = find_frames(input, frames)
     try:
-        os.makedirs(os.path.join(outdir, STATE_FOLDER), exist_ok=True)
+        os.makedirs(outdir, exist_ok=True)  # foam_state/ comes with its first file, once locked
     except OSError as exc:
         raise OutputError(outdir, f"cannot create the output folder ({exc.strerror})") from None
+
+    with writing_into(outdir):  # one writer at a time in the folder
+        return _foam_sequence(
+            input, outdir, frame_files, settings, keep_going, restart, fog, plot, out, err
+        )
+
+
+def _foam_sequence(input, outdir, frame_files, settings, keep_going, restart, fog, plot, out, err):
+    """The body of :func:`generate_foam`, the output folder ready and locked."""
+    from ..foam.runtime.generator import FoamGenerator
+    from ..foam.runtime.output import OutputOptions, write_frame
+    from ..foam.runtime.plot import history_row, plot_history
+    from ..foam.runtime.state import resume_point, save_state, state_path
+    from ..io import read_particles
 
     gen = FoamGenerator(settings)
     numbers = [f.number for f in frame_files]
@@ -186,6 +196,10 @@ def generate_foam(
             skip(ff.number, exc)
             return None
 
+    if start + 1 < len(frame_files):  # frames to step after the first: they need a clock
+        first = read(frame_files[start])
+        if first is not None:
+            gen.check_clock(first)  # before the first pass, not after it
     if settings.thresholds == "auto" and gen.thresholds is None and start < len(frame_files):
         began = time.perf_counter()
 
