@@ -52,7 +52,8 @@ def load_openvdb():
     Raises
     ------
     Sph2VdbError
-        With a one-line install hint when no copy is found.
+        With a one-line install hint when no copy is found, or the reason
+        when the copy found cannot be loaded.
     """
     global _openvdb
     if _openvdb is not None:
@@ -69,8 +70,12 @@ def load_openvdb():
             try:
                 _openvdb = importlib.import_module("openvdb")
                 return _openvdb
-            except ImportError:
+            except ImportError as error:
                 sys.path.remove(folder)
+                # found but not loadable (e.g. another TBB already loaded): say why, not "install"
+                raise Sph2VdbError(
+                    f"OpenVDB's Python module in {folder} cannot be loaded: {error}"
+                ) from None
     raise Sph2VdbError(INSTALL_HINT)
 
 
