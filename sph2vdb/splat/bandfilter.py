@@ -32,9 +32,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
-from .grids import TILE
+from .grids import TILE, in_parts
 
 HALF = TILE // 2  # a tile's side on the half-resolution lattice
 BOUND = 0.5  # voxels: the default largest change
@@ -42,10 +42,16 @@ CORRECTION = 1.5  # the default factor of the curvature correction
 MAX_SIGMA = 4.0  # voxels: a truncation radius of 2.5 sigma on the coarse lattice reaches one tile
 
 
-@njit(cache=True, parallel=True)
-def _coarsen(phi, out):
-    """2 x 2 x 2 block means of every tile."""
-    for t in prange(phi.shape[0]):
+# Serial kernels free of the GIL, each over tiles t0 to t1, run in parts on threads by
+# in_parts: as parallel=True (prange) kernels these four took 20 CPU s of a cold first
+# frame's compile.
+PARTS = 32  # parts of a pass over the tiles, handed out to the threads as they come free
+
+
+@njit(cache=True, nogil=True)
+def _coarsen(t0, t1, phi, out):
+    """2 x 2 x 2 block means of tiles ``t0`` to ``t1``."""
+    for t in range(t0, t1):
         for a in range(HALF):
             for b in range(HALF):
                 for c in range(HALF):
@@ -55,9 +61,6 @@ def _coarsen(phi, out):
                             for k in range(2):
                                 s += phi[t, 2 * a + i, 2 * b + j, 2 * c + k]
                     out[t, a, b, c] = s * np.float32(0.125)
-
-
-CHUNK = 16  # tiles a thread takes at once (its scratch arrays are made once per chunk)
 
 
 @njit(cache=True)
@@ -85,64 +88,63 @@ def _gather(c, table, t, pad):
                                 pad[x, y, dk * HALF + d] = c[t, ia, jb, kd]
 
 
-@njit(cache=True, parallel=True)
-def _gaussian(c, table, weights, out):
-    """Separable filter of every coarse tile with the symmetric ``weights`` (2 r + 1 taps)."""
+@njit(cache=True, nogil=True)
+def _gaussian(t0, t1, c, table, weights, out):
+    """Separable filter of coarse tiles ``t0`` to ``t1`` with the symmetric ``weights``.
+
+    ``weights`` has 2 r + 1 taps.
+    """
     r = (weights.shape[0] - 1) // 2
     lo = HALF - r  # the padded block's first voxel a tap reaches
-    n = c.shape[0]
-    for chunk in prange((n + CHUNK - 1) // CHUNK):
-        pad = np.empty((3 * HALF, 3 * HALF, 3 * HALF), np.float32)
-        xs = np.empty((HALF, 3 * HALF, 3 * HALF), np.float32)
-        ys = np.empty((HALF, HALF, 3 * HALF), np.float32)
-        for t in range(chunk * CHUNK, min(n, (chunk + 1) * CHUNK)):
-            _gather(c, table, t, pad)
-            xs[:] = 0.0
-            for a in range(HALF):
+    pad = np.empty((3 * HALF, 3 * HALF, 3 * HALF), np.float32)
+    xs = np.empty((HALF, 3 * HALF, 3 * HALF), np.float32)
+    ys = np.empty((HALF, HALF, 3 * HALF), np.float32)
+    for t in range(t0, t1):
+        _gather(c, table, t, pad)
+        xs[:] = 0.0
+        for a in range(HALF):
+            for s in range(2 * r + 1):
+                w = weights[s]
+                for b in range(lo, 2 * HALF + r):
+                    for d in range(lo, 2 * HALF + r):
+                        xs[a, b, d] += w * pad[lo + a + s, b, d]
+        ys[:] = 0.0
+        for a in range(HALF):
+            for b in range(HALF):
                 for s in range(2 * r + 1):
                     w = weights[s]
-                    for b in range(lo, 2 * HALF + r):
-                        for d in range(lo, 2 * HALF + r):
-                            xs[a, b, d] += w * pad[lo + a + s, b, d]
-            ys[:] = 0.0
-            for a in range(HALF):
-                for b in range(HALF):
+                    for d in range(lo, 2 * HALF + r):
+                        ys[a, b, d] += w * xs[a, lo + b + s, d]
+        for a in range(HALF):
+            for b in range(HALF):
+                for d in range(HALF):
+                    total = np.float32(0.0)
                     for s in range(2 * r + 1):
-                        w = weights[s]
-                        for d in range(lo, 2 * HALF + r):
-                            ys[a, b, d] += w * xs[a, lo + b + s, d]
-            for a in range(HALF):
-                for b in range(HALF):
-                    for d in range(HALF):
-                        total = np.float32(0.0)
-                        for s in range(2 * r + 1):
-                            total += weights[s] * ys[a, b, lo + d + s]
-                        out[t, a, b, d] = total
+                        total += weights[s] * ys[a, b, lo + d + s]
+                    out[t, a, b, d] = total
 
 
-@njit(cache=True, parallel=True)
-def _corrected(v, w, table, scale, out):
-    """``v - scale * lap(w)`` on the coarse lattice (7-point Laplacian, coarse spacing)."""
-    n = v.shape[0]
-    for chunk in prange((n + CHUNK - 1) // CHUNK):
-        pad = np.empty((3 * HALF, 3 * HALF, 3 * HALF), np.float32)
-        for t in range(chunk * CHUNK, min(n, (chunk + 1) * CHUNK)):
-            _gather(w, table, t, pad)
-            for a in range(HALF, 2 * HALF):
-                for b in range(HALF, 2 * HALF):
-                    for d in range(HALF, 2 * HALF):
-                        lap = (
-                            pad[a - 1, b, d]
-                            + pad[a + 1, b, d]
-                            + pad[a, b - 1, d]
-                            + pad[a, b + 1, d]
-                            + pad[a, b, d - 1]
-                            + pad[a, b, d + 1]
-                            - np.float32(6.0) * pad[a, b, d]
-                        )
-                        out[t, a - HALF, b - HALF, d - HALF] = v[
-                            t, a - HALF, b - HALF, d - HALF
-                        ] - (scale * lap)
+@njit(cache=True, nogil=True)
+def _corrected(t0, t1, v, w, table, scale, out):
+    """``v - scale * lap(w)`` on coarse tiles ``t0`` to ``t1`` (7-point Laplacian)."""
+    pad = np.empty((3 * HALF, 3 * HALF, 3 * HALF), np.float32)
+    for t in range(t0, t1):
+        _gather(w, table, t, pad)
+        for a in range(HALF, 2 * HALF):
+            for b in range(HALF, 2 * HALF):
+                for d in range(HALF, 2 * HALF):
+                    lap = (
+                        pad[a - 1, b, d]
+                        + pad[a + 1, b, d]
+                        + pad[a, b - 1, d]
+                        + pad[a, b + 1, d]
+                        + pad[a, b, d - 1]
+                        + pad[a, b, d + 1]
+                        - np.float32(6.0) * pad[a, b, d]
+                    )
+                    out[t, a - HALF, b - HALF, d - HALF] = v[t, a - HALF, b - HALF, d - HALF] - (
+                        scale * lap
+                    )
 
 
 @njit(cache=True)
@@ -155,38 +157,36 @@ def _lerp_index(i):
     return HALF - 1 + (i + 1) // 2, np.float32(0.25) if i % 2 else np.float32(0.75)
 
 
-@njit(cache=True, parallel=True)
-def _refine(c, table, phi, bound, cap, out):
+@njit(cache=True, nogil=True)
+def _refine(t0, t1, c, table, phi, bound, cap, out):
     """Trilinear interpolation back to the voxels, held within ``bound`` of ``phi`` and ``cap``."""
-    n = phi.shape[0]
-    for chunk in prange((n + CHUNK - 1) // CHUNK):
-        pad = np.empty((3 * HALF, 3 * HALF, 3 * HALF), np.float32)
-        xs = np.empty((TILE, HALF + 2, HALF + 2), np.float32)
-        ys = np.empty((TILE, TILE, HALF + 2), np.float32)
-        for t in range(chunk * CHUNK, min(n, (chunk + 1) * CHUNK)):
-            _gather(c, table, t, pad)
-            for i in range(TILE):
-                a, f = _lerp_index(i)
-                for b in range(HALF + 2):
-                    for d in range(HALF + 2):
-                        y = HALF - 1 + b
-                        z = HALF - 1 + d
-                        xs[i, b, d] = (np.float32(1.0) - f) * pad[a, y, z] + f * pad[a + 1, y, z]
-            for i in range(TILE):
-                for j in range(TILE):
-                    b, f = _lerp_index(j)
-                    b -= HALF - 1
-                    for d in range(HALF + 2):
-                        ys[i, j, d] = (np.float32(1.0) - f) * xs[i, b, d] + f * xs[i, b + 1, d]
-            for i in range(TILE):
-                for j in range(TILE):
-                    for k in range(TILE):
-                        d, f = _lerp_index(k)
-                        d -= HALF - 1
-                        v = (np.float32(1.0) - f) * ys[i, j, d] + f * ys[i, j, d + 1]
-                        p = phi[t, i, j, k]
-                        v = min(max(v, p - bound), p + bound)
-                        out[t, i, j, k] = min(max(v, -cap), cap)
+    pad = np.empty((3 * HALF, 3 * HALF, 3 * HALF), np.float32)
+    xs = np.empty((TILE, HALF + 2, HALF + 2), np.float32)
+    ys = np.empty((TILE, TILE, HALF + 2), np.float32)
+    for t in range(t0, t1):
+        _gather(c, table, t, pad)
+        for i in range(TILE):
+            a, f = _lerp_index(i)
+            for b in range(HALF + 2):
+                for d in range(HALF + 2):
+                    y = HALF - 1 + b
+                    z = HALF - 1 + d
+                    xs[i, b, d] = (np.float32(1.0) - f) * pad[a, y, z] + f * pad[a + 1, y, z]
+        for i in range(TILE):
+            for j in range(TILE):
+                b, f = _lerp_index(j)
+                b -= HALF - 1
+                for d in range(HALF + 2):
+                    ys[i, j, d] = (np.float32(1.0) - f) * xs[i, b, d] + f * xs[i, b + 1, d]
+        for i in range(TILE):
+            for j in range(TILE):
+                for k in range(TILE):
+                    d, f = _lerp_index(k)
+                    d -= HALF - 1
+                    v = (np.float32(1.0) - f) * ys[i, j, d] + f * ys[i, j, d + 1]
+                    p = phi[t, i, j, k]
+                    v = min(max(v, p - bound), p + bound)
+                    out[t, i, j, k] = min(max(v, -cap), cap)
 
 
 def _weights(sigma_coarse: float) -> np.ndarray:
@@ -236,15 +236,17 @@ def denoise(
     sc = sigma / 2.0  # on the half-resolution lattice
     weights = _weights(sc)
     coarse = np.empty((len(phi), HALF, HALF, HALF), np.float32)
-    _coarsen(phi, coarse)
+    n = len(phi)
+    in_parts(_coarsen, n, PARTS, phi, coarse)
     v = np.empty_like(coarse)
-    _gaussian(coarse, table, weights, v)
+    in_parts(_gaussian, n, PARTS, coarse, table, weights, v)
     if correction:
         w = np.empty_like(coarse)
-        _gaussian(v, table, weights, w)
+        in_parts(_gaussian, n, PARTS, v, table, weights, w)
         # the block means are no longer needed: their array takes the result
-        _corrected(v, w, table, np.float32(correction * sc * sc / 2.0), coarse)
+        scale = np.float32(correction * sc * sc / 2.0)
+        in_parts(_corrected, n, PARTS, v, w, table, scale, coarse)
         v = coarse
     out = np.empty_like(phi)
-    _refine(v, table, phi, np.float32(bound), np.float32(cap), out)
+    in_parts(_refine, n, PARTS, v, table, phi, np.float32(bound), np.float32(cap), out)
     return out

@@ -11,10 +11,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from . import levelset
-from .grids import TILE
+from .grids import TILE, in_parts
 
 # Particles are sorted by (tile, sub-cell): each tile is split into 2^3 half-tile
 # sub-cells, so a tile gathers only from the sub-cells its kernels can reach
@@ -24,15 +24,23 @@ _HALF_TILE = TILE // 2
 _KEY_BITS = 20
 _KEY_OFFSET = 1 << (_KEY_BITS - 1)
 _KEY_MASK = (1 << _KEY_BITS) - 1
+# The kernels are serial and free of the GIL, run over parts of their items by in_parts: as
+# parallel=True (prange) kernels they cost several times more to compile.
+_PARTS = 32  # parts of a pass, handed out to the threads as they come free
 
 
-@njit(cache=True, parallel=True)
 def voxel_coords(positions, inv_voxel):
     """Positions in voxel units (float32, computed in float64) and (tile, sub-cell) keys."""
-    n = positions.shape[0]
+    n = len(positions)
     u = np.empty((n, 3), np.float32)
     keys = np.empty(n, np.int64)
-    for p in prange(n):
+    in_parts(_voxel_coords, n, _PARTS, positions, float(inv_voxel), u, keys)
+    return u, keys
+
+
+@njit(cache=True, nogil=True)
+def _voxel_coords(p0, p1, positions, inv_voxel, u, keys):
+    for p in range(p0, p1):
         key = 0
         sub = 0
         for a in range(3):
@@ -43,37 +51,54 @@ def voxel_coords(positions, inv_voxel):
             key = (key << _KEY_BITS) | (tile + _KEY_OFFSET)
             sub = (sub << 1) | (half - 2 * tile)
         keys[p] = (key << 3) | sub
-    return u, keys
 
 
 _RADIX_BITS = 16
 
 
-@njit(cache=True, parallel=True)
 def _radix_pass(keys, order, out, shift, chunks):
     """One stable counting-sort pass of ``order`` by the 16-bit digit of ``keys`` at ``shift``.
 
     Each of ``chunks`` consecutive slices is counted and scattered by one
     thread; the order produced is the same for any chunking.
     """
+    counts = np.zeros((chunks, 1 << _RADIX_BITS), np.int64)
+    in_parts(_radix_count, chunks, chunks, keys, order, shift, counts)
+    _exclusive_prefix(counts)
+    in_parts(_radix_scatter, chunks, chunks, keys, order, shift, counts, out)
+
+
+@njit(cache=True, nogil=True)
+def _radix_count(c0, c1, keys, order, shift, counts):
+    """Digit counts of chunks ``c0`` to ``c1`` of ``order``, into ``counts[chunk, digit]``."""
     n = order.shape[0]
-    radix = 1 << _RADIX_BITS
-    mask = radix - 1
+    chunks, radix = counts.shape
     size = (n + chunks - 1) // chunks
-    counts = np.zeros((chunks, radix), np.int64)
-    for c in prange(chunks):
+    for c in range(c0, c1):
         for p in range(c * size, min(n, (c + 1) * size)):
-            counts[c, (keys[order[p]] >> shift) & mask] += 1
-    # exclusive prefix over (digit, chunk): chunk c of digit d follows chunks < c of d
+            counts[c, (keys[order[p]] >> shift) & (radix - 1)] += 1
+
+
+@njit(cache=True)
+def _exclusive_prefix(counts):
+    """Exclusive prefix over (digit, chunk): chunk c of digit d follows chunks < c of d."""
     total = 0
-    for d in range(radix):
-        for c in range(chunks):
+    for d in range(counts.shape[1]):
+        for c in range(counts.shape[0]):
             here = counts[c, d]
             counts[c, d] = total
             total += here
-    for c in prange(chunks):
+
+
+@njit(cache=True, nogil=True)
+def _radix_scatter(c0, c1, keys, order, shift, counts, out):
+    """Scatter chunks ``c0`` to ``c1`` of ``order`` to the places ``counts`` holds."""
+    n = order.shape[0]
+    chunks, radix = counts.shape
+    size = (n + chunks - 1) // chunks
+    for c in range(c0, c1):
         for p in range(c * size, min(n, (c + 1) * size)):
-            d = (keys[order[p]] >> shift) & mask
+            d = (keys[order[p]] >> shift) & (radix - 1)
             out[counts[c, d]] = order[p]
             counts[c, d] += 1
 
@@ -100,13 +125,18 @@ def stable_argsort(keys: np.ndarray) -> np.ndarray:
     return order
 
 
-@njit(cache=True, parallel=True)
 def take_rows(u, order):
-    out = np.empty((order.shape[0], u.shape[1]), u.dtype)
-    for p in prange(order.shape[0]):
+    """``u[order]`` for a 2-D ``u``, on the threads."""
+    out = np.empty((len(order), u.shape[1]), u.dtype)
+    in_parts(_take_rows, len(order), _PARTS, u, order, out)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _take_rows(p0, p1, u, order, out):
+    for p in range(p0, p1):
         for a in range(u.shape[1]):
             out[p, a] = u[order[p], a]
-    return out
 
 
 @njit(cache=True)
@@ -135,19 +165,23 @@ def _sub_cells(sorted_keys):
     return coords, ranges
 
 
-@njit(cache=True, parallel=True)
 def _sub_boxes(ranges, u):
     """Bounding box (voxel units) of the particles of every occupied sub-cell."""
-    tiles = ranges.shape[0]
+    tiles = len(ranges)
     lo = np.full((tiles, 8, 3), np.inf)
     hi = np.full((tiles, 8, 3), -np.inf)
-    for o in prange(tiles):
+    in_parts(_sub_boxes_part, tiles, _PARTS, ranges, u, lo, hi)
+    return lo, hi
+
+
+@njit(cache=True, nogil=True)
+def _sub_boxes_part(o0, o1, ranges, u, lo, hi):
+    for o in range(o0, o1):
         for s in range(8):
             for p in range(ranges[o, s, 0], ranges[o, s, 1]):
                 for a in range(3):
                     lo[o, s, a] = min(lo[o, s, a], u[p, a])
                     hi[o, s, a] = max(hi[o, s, a], u[p, a])
-    return lo, hi
 
 
 @njit(cache=True)
@@ -189,17 +223,22 @@ def sub_in_reach(slot, sub, reach_tiles, first, last):
     return True
 
 
-@njit(cache=True, parallel=True)
 def _nearest_to_tiles(tile_coords, table, ranges, u, reach_tiles, first, last, enough):
     """Squared distance from each tile's voxel centres to the nearest particle (or inf).
 
     The search stops at a distance below ``enough`` (squared): callers only
     classify tiles, so a closer particle changes nothing.
     """
-    n = tile_coords.shape[0]
-    out = np.full(n, np.inf)
+    out = np.full(len(tile_coords), np.inf)
+    args = (tile_coords, table, ranges, u, reach_tiles, first, last, float(enough), out)
+    in_parts(_nearest_part, len(tile_coords), _PARTS, *args)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _nearest_part(t0, t1, tile_coords, table, ranges, u, reach_tiles, first, last, enough, out):
     centre = table.shape[1] // 2  # the tile itself first: its particles end most searches
-    for t in prange(n):
+    for t in range(t0, t1):
         best = np.inf
         for step in range(table.shape[1]):
             slot = (centre + step) % table.shape[1]
@@ -217,7 +256,6 @@ def _nearest_to_tiles(tile_coords, table, ranges, u, reach_tiles, first, last, e
                         d2 += (x - c) * (x - c)
                     best = min(best, d2)
         out[t] = best
-    return out
 
 
 def reach_of(distance):
