@@ -17,7 +17,6 @@ from numba import njit
 from .kernels import SUPPORT, kernel, kernel_id, kernel_shape
 
 
-@njit(cache=True)
 def _flat_face(kind, h, radius, samples):
     """Mean Zhu-Bridson offset and mean union-of-spheres height over a flat lattice face.
 
@@ -25,38 +24,26 @@ def _flat_face(kind, h, radius, samples):
     continuum it samples ends at z = 0.  Returns ``(offset, height)`` averaged
     over ``samples^2`` points of one lattice cell: ``offset`` is ``|x - xbar|`` at
     z = 0 (kernel ``kind``, smoothing length ``h``), ``height`` the top of the
-    union of spheres of radius ``radius``.
+    union of spheres of radius ``radius``.  In NumPy, not Numba: it runs once per
+    setting, and compiling it cost more than a second of the first frame.
     """
     reach = int(math.ceil(max(SUPPORT * h, radius))) + 1
-    offset = 0.0
-    height = 0.0
-    for a in range(samples):
-        for b in range(samples):
-            x = (a + 0.5) / samples
-            y = (b + 0.5) / samples
-            total = 0.0
-            ox = 0.0
-            oy = 0.0
-            oz = 0.0
-            top = -np.inf
-            for i in range(-reach, reach + 1):
-                for j in range(-reach, reach + 1):
-                    for layer in range(reach + 1):
-                        dx = x - i
-                        dy = y - j
-                        dz = layer + 0.5
-                        w = kernel(kind, math.sqrt(dx * dx + dy * dy + dz * dz), h)
-                        total += w
-                        ox += w * dx
-                        oy += w * dy
-                        oz += w * dz
-                        lateral = radius * radius - dx * dx - dy * dy
-                        if lateral >= 0.0:
-                            top = max(top, math.sqrt(lateral) - dz)
-            offset += math.sqrt(ox * ox + oy * oy + oz * oz) / total
-            height += top
-    n = samples * samples
-    return offset / n, height / n
+    s = (np.arange(samples) + 0.5) / samples
+    near = np.arange(-reach, reach + 1, dtype=np.float64)
+    # axes: sample a, sample b, lattice i, lattice j, layer
+    dx = (s[:, None] - near[None, :])[:, None, :, None, None]
+    dy = (s[:, None] - near[None, :])[None, :, None, :, None]
+    dz = (np.arange(reach + 1) + 0.5)[None, None, None, None, :]
+    # the normalisation cancels in the weighted mean: the kernel's shape suffices
+    w = kernel_shape.py_func(kind, np.sqrt(dx * dx + dy * dy + dz * dz) / h)
+    total = w.sum(axis=(2, 3, 4))
+    ox, oy, oz = ((w * d).sum(axis=(2, 3, 4)) for d in (dx, dy, dz))
+    offset = np.sqrt(ox * ox + oy * oy + oz * oz) / total
+    lateral = radius * radius - dx * dx - dy * dy
+    with np.errstate(invalid="ignore"):
+        tops = np.where(lateral >= 0.0, np.sqrt(lateral) - dz, -np.inf)
+    height = tops.max(axis=(2, 3, 4))
+    return float(offset.mean()), float(height.mean())
 
 
 @njit(cache=True)
@@ -84,7 +71,8 @@ def face_slope(kernel_name: str, h: float) -> float:
 @cache
 def _unit_face_slope(kind: int) -> float:
     r = np.linspace(0.0, SUPPORT, 4001)
-    w = np.array([centre_value(kind, 1.0) * kernel_shape(kind, np.float32(x)) for x in r])
+    shape = kernel_shape.py_func(kind, r.astype(np.float32))  # the gather's float32 values
+    w = centre_value(kind, 1.0) * shape.astype(np.float64)
     f = w * r
     # The trapezoidal rule as numpy writes it (np.trapz in 1.x, np.trapezoid in 2.x).
     return float(2.0 * math.pi * (np.diff(r) * (f[1:] + f[:-1]) / 2.0).sum())
