@@ -26,8 +26,8 @@ _pools: dict[int, ThreadPoolExecutor] = {}  # by thread count
 def in_parts(kernel, n: int, parts: int, *args) -> None:
     """Run ``kernel(start, stop, *args)`` over items ``[0, n)`` in ``parts`` parts on threads.
 
-    For the serial tile kernels compiled with ``nogil=True``, whose items
-    (tiles) are independent: Python threads, as many as Numba's thread count,
+    For the serial kernels compiled with ``nogil=True`` whose items (tiles,
+    particles, sort chunks) are independent: Python threads, as many as Numba's thread count,
     take the parts as they come free.  The parts depend on ``n`` and ``parts``
     only, never on the thread count (the gather reuses scratch within a part).
     A ``prange`` loop would do the same, but Numba's parallel passes and a
