@@ -6,10 +6,10 @@ import os
 from pathlib import Path
 
 from ..errors import InputError
-from ..frame import ParticleFrame
 from ..output_layout import BODIES_FILE, BOUNDARY_FILE, frame_time
 from .boundary import Mesh, boundary_meshes, write_obj
-from .fit import TYPE_FIXED, fit_bodies
+from .fit import fit_bodies
+from .sources import BodySources, bound_bodies, declared_bodies, find_sources, read_body_frame
 from .tracks import write_bodies_json
 
 
@@ -27,7 +27,9 @@ def bodies_from_sequence(
     Parameters
     ----------
     input : str or os.PathLike
-        Anything :func:`sph2vdb.io.sequence.find_frames` accepts (folder, glob, pattern).
+        Anything :func:`sph2vdb.io.sequence.find_frames` accepts (folder, glob,
+        pattern).  For PartVTK's ``PartFluid`` files the bodies are read from
+        their ``PartFloating``/``PartMoving`` siblings (see :mod:`.sources`).
     outdir : str or os.PathLike
         The output folder (created when missing).
     frames : str, optional
@@ -38,14 +40,17 @@ def bodies_from_sequence(
         Only these bodies.
     boundary : bool
         Also write the static boundary mesh ``boundary.obj`` when one can be made
-        (from GenCase's outlines, else from the first file's fixed particles).
+        (from GenCase's outlines, else from the fixed particles of the first
+        file, or of the first ``PartBound`` file beside a ``PartFluid`` sequence).
 
     Returns
     -------
     dict
         ``bodies`` (path of bodies.json, or None when the input holds no body
         particles), ``tracks`` (list of BodyTrack), ``boundary`` (path or None)
-        and ``boundary_source`` (``"outlines"``, ``"particles"`` or ``"none"``).
+        ``boundary_source`` (``"outlines"``, ``"particles"`` or ``"none"``) and
+        ``notes``: one line for the bodies the case declares (its XML, or a
+        ``PartBound`` file) that no file holds, naming the files looked for.
 
     Examples
     --------
@@ -53,24 +58,38 @@ def bodies_from_sequence(
     >>> result["tracks"][0].name, result["boundary_source"]  # doctest: +SKIP
     ('floating_mk60', 'outlines')
     """
-    from ..io.dualsphysics_case import find_case_xml, read_case
     from ..io.sequence import find_frames
 
     outdir = os.fspath(outdir)
     tasks = find_frames(input, frames)
-    loaded, numbers = _body_frames(tasks, particles)
-    case_xml = _case_xml_of(tasks[0].path, loaded[0] if loaded else None, find_case_xml)
-    result = {"bodies": None, "tracks": [], "boundary": None, "boundary_source": "none"}
+    sources = find_sources(tasks, particles)
+    case_xml = _case_xml_beside(tasks[0].path)
+    case = _read_case(case_xml)
+    if mk is None and case.get("mk_blocks") and not declared_bodies(case, particles):
+        loaded, numbers = [], []  # the case has none: no need to read every frame
+    else:
+        loaded, numbers = _body_frames(sources, particles, case)
+    if loaded and loaded[0].meta.get("case_xml"):
+        case_xml = Path(loaded[0].meta["case_xml"])  # the one the reader matched by case name
+        case = _read_case(case_xml)
+    result = {
+        "bodies": None,
+        "tracks": [],
+        "boundary": None,
+        "boundary_source": "none",
+        "notes": [],
+    }
     tracks = []
     if loaded:
-        interval = None
-        if case_xml is not None and any(f.time is None for f in loaded):
-            interval = read_case(case_xml).get("time_out")
+        interval = case.get("time_out")
         times = [frame_time(f.time, n, interval) for f, n in zip(loaded, numbers, strict=True)]
         tracks = fit_bodies(loaded, mk, numbers=numbers, times=times)
+    note = _missing_bodies_note(sources, case, case_xml, particles, mk, tracks)
+    if note:
+        result["notes"].append(note)
     extra = {}
     if boundary:
-        meshes, source = _boundary_for(tasks[0].path, case_xml, [t.mk for t in tracks])
+        meshes, source = _boundary_for(sources.bound_file, case_xml, case, [t.mk for t in tracks])
         if meshes:
             result["boundary"] = write_obj(os.path.join(outdir, BOUNDARY_FILE), meshes)
             result["boundary_source"] = source
@@ -85,40 +104,57 @@ def bodies_from_sequence(
     return result
 
 
-def _body_frames(tasks, particles: str) -> tuple[list[ParticleFrame], list[int]]:
+def _body_frames(sources: BodySources, particles: str, case: dict):
     """Read the body particles of every frame; none when the files cannot tell bodies apart."""
-    from ..io import read_particles
-
     loaded, numbers = [], []
-    for task in tasks:
-        try:
-            frame = read_particles(task.path, particles=particles)
-        except InputError as exc:
-            if exc.problem.startswith(f"no {particles} particles"):
-                continue  # e.g. a fluid-only file in a mixed sequence
-            raise
-        if "Type" not in frame.arrays and "Mk" not in frame.arrays:
+    for number in sorted(sources.body_files):
+        frame = read_body_frame(sources.body_files[number], particles, case)
+        if frame is None:
             return [], []  # no particle kinds: the reader returned everything, not a body
-        if particles == "boundary" and "Type" in frame.arrays:
-            frame = frame.select(frame.arrays["Type"] != TYPE_FIXED)
         if len(frame):
             loaded.append(frame)
-            numbers.append(task.number)
+            numbers.append(number)
     return loaded, numbers
 
 
-def _case_xml_of(path: str, frame: ParticleFrame | None, find_case_xml) -> Path | None:
-    """The case XML the reader used, else one GenCase wrote beside (or above) the data."""
-    if frame is not None and frame.meta.get("case_xml"):
-        return Path(frame.meta["case_xml"])
-    try:
-        return find_case_xml(Path(path).parent)
-    except InputError:
+def _case_xml_beside(path: str) -> Path | None:
+    """The GenCase XML beside the data or in the case folder above it."""
+    from ..io.dualsphysics_case import find_case_xml
+
+    return find_case_xml(Path(path).parent)
+
+
+def _read_case(case_xml: Path | None) -> dict:
+    from ..io.dualsphysics_case import read_case
+
+    return read_case(case_xml) if case_xml is not None else {}
+
+
+def _missing_bodies_note(sources, case, case_xml, particles, mk, tracks) -> str | None:
+    """One line naming the bodies the case declares but no file holds, and the files looked for."""
+    expected = {b["mk"]: b["type"] for b in declared_bodies(case, particles, mk)}
+    declared_by = case_xml.name if case_xml is not None else None
+    if sources.exported:
+        in_bound = bound_bodies(sources.bound_file, particles, mk)
+        for body_mk, kind in in_bound.items():
+            expected.setdefault(body_mk, kind)
+        if in_bound and declared_by is None:
+            declared_by = os.path.basename(sources.bound_file)
+    missing = sorted(set(expected) - {t.mk for t in tracks})
+    if not missing:
         return None
+    kinds = sorted({expected[m] for m in missing})
+    bodies = "body" if len(missing) == 1 else "bodies"
+    return (
+        f"{'/'.join(kinds)} {bodies} Mk {', '.join(map(str, missing))} of {declared_by} "
+        f"not found: looked for {' and '.join(sources.looked_for[k] for k in kinds)}"
+    )
 
 
-def _boundary_for(path: str, case_xml: Path | None, body_mks) -> tuple[list[Mesh], str]:
-    """Outlines from the case XML, else the first file's fixed particles when it has them."""
+def _boundary_for(
+    bound_file: str | None, case_xml: Path | None, case: dict, body_mks
+) -> tuple[list[Mesh], str]:
+    """Outlines from the case XML, else the fixed particles of ``bound_file`` when it has them."""
     from ..io import read_particles
 
     exclude = [m for m in body_mks if m is not None]
@@ -126,17 +162,15 @@ def _boundary_for(path: str, case_xml: Path | None, body_mks) -> tuple[list[Mesh
         meshes, source = boundary_meshes(case_xml=case_xml, exclude_mk=exclude)
         if meshes:
             return meshes, source
+    if bound_file is None:
+        return [], "none"
     try:
-        fixed = read_particles(path, particles="fixed")
+        fixed = read_particles(bound_file, particles="fixed")
     except InputError:
         return [], "none"
     if "Type" not in fixed.arrays:
         return [], "none"  # cannot tell the boundary from the fluid
-    dp = fixed.meta.get("dp")
-    if not dp and case_xml is not None:
-        from ..io.dualsphysics_case import read_case
-
-        dp = read_case(case_xml).get("dp")
+    dp = fixed.meta.get("dp") or case.get("dp")
     if not dp:
         return [], "none"
     return boundary_meshes(fixed, spacing=dp, exclude_mk=exclude)

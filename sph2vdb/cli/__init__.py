@@ -285,23 +285,15 @@ def run_info(args) -> int:
 
 def run_bodies(args) -> int:
     from ..bodies import bodies_from_sequence
+    from .progress import bodies_lines
 
     result = bodies_from_sequence(
         args.input, args.output, frames=args.frames, particles=args.particles, mk=args.mk
     )
-    for track in result["tracks"]:
-        print(
-            f"{track.name}: {track.count} particles, {len(track.numbers)} frames, "
-            f"worst RMS {max(track.rms):.2e} m",
-            file=sys.stderr,
-        )
-    if not result["tracks"]:
+    for line in bodies_lines(result):
+        print(line, file=sys.stderr)
+    if not result["tracks"] and not result["notes"]:
         print(f"sph2vdb: {args.input}: no {args.particles} body particles found", file=sys.stderr)
-    if result["boundary"]:
-        print(
-            f"static boundary ({result['boundary_source']}) -> {result['boundary']}",
-            file=sys.stderr,
-        )
     return 0 if result["tracks"] else 1
 
 

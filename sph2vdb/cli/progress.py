@@ -111,3 +111,19 @@ def print_summary(summary, stream=None) -> None:
     )
     for failure in summary.failures:
         print(f"  failed: {failure.error}", file=stream)
+    if summary.bodies:
+        for line in bodies_lines(summary.bodies):
+            print(line, file=stream)
+
+
+def bodies_lines(result: dict) -> list[str]:
+    """What :func:`sph2vdb.bodies.bodies_from_sequence` wrote and could not find, a line each."""
+    lines = [
+        f"{track.name}: {track.count} particles, {len(track.numbers)} frames, "
+        f"worst RMS {max(track.rms):.2e} m -> {result['bodies']}"
+        for track in result["tracks"]
+    ]
+    lines.extend(f"bodies: {note}" for note in result["notes"])
+    if result["boundary"]:
+        lines.append(f"static boundary ({result['boundary_source']}) -> {result['boundary']}")
+    return lines

@@ -470,6 +470,11 @@ def _mk_of_ids(ids: np.ndarray, blocks: list[MkBlock]) -> np.ndarray:
     return np.array([b.mk for b in blocks], dtype=np.uint16)[index]
 
 
+def case_mk_of_ids(ids: np.ndarray, case: dict) -> np.ndarray:
+    """Mk of every particle id from a case XML's id blocks (``read_case(...)["mk_blocks"]``)."""
+    return _mk_of_ids(ids, _mk_blocks_from_case(case))
+
+
 def _header_meta(values: dict) -> dict:
     """Case facts from a Part file's (or head's) values, under frame.meta's names."""
     meta = {}

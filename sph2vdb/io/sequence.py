@@ -173,7 +173,7 @@ def find_frames(
     """
     text = os.path.expanduser(os.fspath(input))
     if os.path.isfile(text):
-        found = [FrameFile(_name_number(text, default=0), text)]
+        found = [FrameFile(name_number(text, default=0), text)]
     elif os.path.isdir(text):
         found = _from_folder(text)
     elif _PRINTF.search(text) or _BRACES.search(text):
@@ -205,14 +205,15 @@ def _strip_suffix(name: str) -> str:
     return os.path.splitext(name)[0]
 
 
-def _last_digits(name: str) -> re.Match | None:
+def last_digits(name: str) -> re.Match | None:
     """The last run of digits in a file name's stem, or None."""
     matches = list(_DIGITS.finditer(_strip_suffix(name)))
     return matches[-1] if matches else None
 
 
-def _name_number(path: str, default: int | None = None) -> int | None:
-    match = _last_digits(os.path.basename(path))
+def name_number(path: str, default: int | None = None) -> int | None:
+    """The frame number in a file's name (its last run of digits), else ``default``."""
+    match = last_digits(os.path.basename(path))
     return int(match.group()) if match else default
 
 
@@ -228,7 +229,7 @@ def _from_folder(folder: str) -> list[FrameFile]:
     names = [n for n in names if os.path.isfile(os.path.join(folder, n))]
     families: dict[tuple[str, str], list[FrameFile]] = {}
     for name in names:
-        match = _last_digits(name)
+        match = last_digits(name)
         if match is None:
             continue
         key = (name[: match.start()], name[match.end() :])
@@ -265,7 +266,7 @@ def _from_glob(pattern: str) -> list[FrameFile]:
     paths = sorted(p for p in glob.glob(pattern) if os.path.isfile(p))
     if not paths:
         raise InputError(pattern, "matches no files")
-    numbered = [FrameFile(n, p) for p in paths if (n := _name_number(p)) is not None]
+    numbered = [FrameFile(n, p) for p in paths if (n := name_number(p)) is not None]
     if numbered:
         return numbered
     if len(paths) == 1:

@@ -54,6 +54,7 @@ class ConvertSummary:
     settings: ConvertSettings
     frames: list[FrameResult]
     seconds: float
+    bodies: dict | None = None  # what bodies_from_sequence wrote and noted; None when not run
 
     @property
     def failures(self) -> list[FrameResult]:
@@ -345,9 +346,13 @@ def convert(
     progress : callable, optional
         Called as ``progress(result, done, total)`` after every frame.
     bodies : bool
-        When the files hold DualSPHysics floating or moving bodies (``.bi4``),
-        also fit their rigid motion into ``bodies.json`` and write the static
-        boundary as ``boundary.obj`` (see :mod:`sph2vdb.bodies`).
+        For DualSPHysics output, also fit the floating and moving bodies' rigid
+        motion into ``bodies.json`` and write the static boundary as
+        ``boundary.obj`` (see :mod:`sph2vdb.bodies`): from ``.bi4`` files, or
+        from the ``PartFloating``/``PartMoving``/``PartBound`` files and GenCase
+        outlines beside a ``PartFluid`` sequence.  What was written, and a line
+        for each body the case declares but no file holds, are in
+        ``ConvertSummary.bodies``.
     **options
         ConvertSettings fields, as a shortcut for ``settings``.
 
@@ -386,7 +391,7 @@ def convert(
         except Sph2VdbError as exc:
             raise Sph2VdbError(f"--compress: {exc}") from None
     tasks = find_frames(input, frames)
-    settings, first = _resolve_from_first_readable(tasks, settings, keep_going)
+    settings = _resolve_from_first_readable(tasks, settings, keep_going)
     # reach the scheduler before anything is written: an unreachable one leaves no output
     connection = _connect_dask(scheduler, jobs) if scheduler else None
     try:
@@ -417,17 +422,24 @@ def convert(
             _run_local(tasks, settings, output, overwrite, jobs, collect)
     finally:
         write_manifest(output, settings, results)
-    if bodies and _holds_bodies(first):
-        from ..bodies import bodies_from_sequence
-
-        try:
-            bodies_from_sequence(input, output, frames=frames, particles="boundary")
-        except Sph2VdbError as exc:
-            if not keep_going:
-                raise
-            warnings.warn(f"floating bodies not fitted: {exc}", stacklevel=2)
+    body_result = _bodies(input, output, frames, keep_going) if bodies else None
     results.sort(key=lambda r: r.number)
-    return ConvertSummary(output, settings, results, time.perf_counter() - started)
+    return ConvertSummary(
+        output, settings, results, time.perf_counter() - started, bodies=body_result
+    )
+
+
+def _bodies(input, output, frames, keep_going) -> dict | None:
+    """Fit the sequence's floating/moving bodies and write the static boundary, when it has them."""
+    from ..bodies import bodies_from_sequence
+
+    try:
+        return bodies_from_sequence(input, output, frames=frames, particles="boundary")
+    except Sph2VdbError as exc:
+        if not keep_going:
+            raise
+        warnings.warn(f"floating bodies not fitted: {exc}", stacklevel=3)
+        return None
 
 
 def _remove_stale_temporaries(output: str, name: str) -> None:
@@ -439,13 +451,8 @@ def _remove_stale_temporaries(output: str, name: str) -> None:
     output_layout.remove_stale_temporaries(output, ours)
 
 
-def _holds_bodies(frame: ParticleFrame) -> bool:
-    """True when a DualSPHysics file says its case has floating or moving particles."""
-    return (frame.meta.get("nfloating") or 0) + (frame.meta.get("nmoving") or 0) > 0
-
-
 def _resolve_from_first_readable(tasks, settings, keep_going):
-    """Settings with the sequence's defaults from its first frame, and that frame.
+    """Settings with the sequence's defaults from its first frame.
 
     With ``keep_going`` the first readable frame decides.
     """
@@ -455,7 +462,7 @@ def _resolve_from_first_readable(tasks, settings, keep_going):
             first = read_particles(task.path, particles=settings.particles)
             if len(first) == 0 and settings.dp is None:
                 raise InputError(task.path, "has no particles to derive the spacing from")
-            return settings.resolved(first), first
+            return settings.resolved(first)
         except InputError as exc:
             if not keep_going:
                 raise
