@@ -391,7 +391,7 @@ def convert(
         except Sph2VdbError as exc:
             raise Sph2VdbError(f"--compress: {exc}") from None
     tasks = find_frames(input, frames)
-    settings = _resolve_from_first_readable(tasks, settings, keep_going)
+    settings, first = _resolve_from_first_readable(tasks, settings, keep_going)
     # reach the scheduler before anything is written: an unreachable one leaves no output
     connection = _connect_dask(scheduler, jobs) if scheduler else None
     try:
@@ -422,7 +422,9 @@ def convert(
             _run_local(tasks, settings, output, overwrite, jobs, collect)
     finally:
         write_manifest(output, settings, results)
-    body_result = _bodies(input, output, frames, keep_going) if bodies else None
+    body_result = None
+    if bodies and _from_dualsphysics(first):
+        body_result = _bodies(input, output, frames, keep_going)
     results.sort(key=lambda r: r.number)
     return ConvertSummary(
         output, settings, results, time.perf_counter() - started, bodies=body_result
@@ -451,8 +453,13 @@ def _remove_stale_temporaries(output: str, name: str) -> None:
     output_layout.remove_stale_temporaries(output, ours)
 
 
+def _from_dualsphysics(frame: ParticleFrame) -> bool:
+    """True for DualSPHysics output (particle kinds, or a case): it may have bodies and a tank."""
+    return "Type" in frame.arrays or "Mk" in frame.arrays or bool(frame.meta.get("case_xml"))
+
+
 def _resolve_from_first_readable(tasks, settings, keep_going):
-    """Settings with the sequence's defaults from its first frame.
+    """Settings with the sequence's defaults from its first frame, and that frame.
 
     With ``keep_going`` the first readable frame decides.
     """
@@ -462,7 +469,7 @@ def _resolve_from_first_readable(tasks, settings, keep_going):
             first = read_particles(task.path, particles=settings.particles)
             if len(first) == 0 and settings.dp is None:
                 raise InputError(task.path, "has no particles to derive the spacing from")
-            return settings.resolved(first)
+            return settings.resolved(first), first
         except InputError as exc:
             if not keep_going:
                 raise

@@ -112,6 +112,20 @@ def test_without_outlines_the_tank_comes_from_partbound(box_case, tmp_path):
     assert tank_b["boundary_mk10"][:, 2].min() == pytest.approx(0.0, abs=1e-6)
 
 
+def test_a_case_without_bodies_still_gets_its_tank_from_either_form(shared_data, tmp_path):
+    case = shared_data / "dualsphysics" / "dambreak_v54"  # no outlines: the tank from particles
+    results = [
+        bodies.bodies_from_sequence(case / form, tmp_path / form, particles="boundary")
+        for form in ("data", "particles")
+    ]
+    for result in results:
+        assert result["tracks"] == [] and result["notes"] == []
+        assert result["boundary_source"] == "particles"
+    assert Path(results[1]["boundary"]).read_text() == Path(results[0]["boundary"]).read_text()
+    objects = ["boundary_mk10", "boundary_mk11", "boundary_mk20"]  # tank, building, its left wall
+    assert sorted(_obj_vertices(results[1]["boundary"])) == objects
+
+
 def test_a_body_without_its_files_is_named_in_one_line(box_case, tmp_path, capsys):
     case = _case_copy(box_case, tmp_path / "case", floating=False)
     result = bodies.bodies_from_sequence(case / "particles", tmp_path / "out", particles="boundary")
