@@ -310,11 +310,13 @@ def _box_mesh(name: str, lo, hi):
 
 
 def create_proxy(body: dict, *, collection=None, material=None, name: str | None = None):
-    """A textured box standing in for ``body``, placed at its rest pose (not yet keyed).
+    """A textured box standing in for ``body``, placed where it is at its first frame (not keyed).
 
     The box spans the body's rest particle bounds grown by ``dp / 2`` on every
     side (particles sit half a spacing inside the solid's surface), with its
-    origin at the rest centroid so it turns about its centre of mass.
+    origin at the rest centroid so it turns about its centre of mass.  It is
+    moved by the first frame's transform: the identity, unless the frames were
+    chosen from later in the run (the rest pose is the run's first output).
     """
     centroid = Vector(body["centroid"])
     half = 0.5 * float(body.get("dp") or 0.0)
@@ -322,7 +324,7 @@ def create_proxy(body: dict, *, collection=None, material=None, name: str | None
     hi = Vector(body["bounds"]["max"]) - centroid + Vector((half, half, half))
     name = name or body.get("name", "body")
     obj = bpy.data.objects.new(name, _box_mesh(name, lo, hi))
-    obj.location = centroid
+    obj.matrix_world = body_matrices(body)[0] @ Matrix.Translation(centroid)
     obj.data.materials.append(material or wood_material())
     (collection or bpy.context.scene.collection).objects.link(obj)
     return obj

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -154,6 +154,11 @@ class BodyTrack:
 
     def __len__(self) -> int:
         return len(self.numbers)
+
+    def frames_from(self, start: int) -> BodyTrack:
+        """The track without its first ``start`` frames; the rest pose stays what it was."""
+        per_frame = ("numbers", "times", "rotations", "translations", "rms", "max_error")
+        return replace(self, **{name: getattr(self, name)[start:] for name in per_frame})
 
     def transform(self, points: np.ndarray, index: int) -> np.ndarray:
         """Move rest-pose ``points`` (N, 3) to where they are at frame ``index``."""

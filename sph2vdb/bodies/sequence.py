@@ -65,10 +65,12 @@ def bodies_from_sequence(
     sources = find_sources(tasks, particles)
     case_xml = _case_xml_beside(tasks[0].path)
     case = _read_case(case_xml)
+    rest = None
     if mk is None and case.get("mk_blocks") and not declared_bodies(case, particles):
         loaded, numbers = [], []  # the case has none: no need to read every frame
     else:
         loaded, numbers = _body_frames(sources, particles, case)
+        rest = _rest_frame(input, frames, numbers, particles, case) if loaded else None
     if loaded and loaded[0].meta.get("case_xml"):
         case_xml = Path(loaded[0].meta["case_xml"])  # the one the reader matched by case name
         case = _read_case(case_xml)
@@ -82,8 +84,12 @@ def bodies_from_sequence(
     tracks = []
     if loaded:
         interval = case.get("time_out")
+        if rest is not None:
+            loaded, numbers = [rest[1], *loaded], [rest[0], *numbers]
         times = [frame_time(f.time, n, interval) for f, n in zip(loaded, numbers, strict=True)]
         tracks = fit_bodies(loaded, mk, numbers=numbers, times=times)
+        if rest is not None:
+            tracks = [t.frames_from(1) for t in tracks]
     note = _missing_bodies_note(sources, case, case_xml, particles, mk, tracks)
     if note:
         result["notes"].append(note)
@@ -115,6 +121,24 @@ def _body_frames(sources: BodySources, particles: str, case: dict):
             loaded.append(frame)
             numbers.append(number)
     return loaded, numbers
+
+
+def _rest_frame(input, frames, numbers, particles, case):
+    """``(number, frame)`` of the whole sequence's first body frame when ``frames`` starts later.
+
+    The rest pose is the body as the run starts, whatever frames are chosen: a box
+    that has turned by the first chosen frame still gets its own shape as proxy.
+    """
+    from ..io.sequence import find_frames
+
+    if frames is None:
+        return None
+    whole = find_sources(find_frames(input), particles)
+    first = min(whole.body_files, default=None)
+    if first is None or first >= numbers[0]:
+        return None
+    frame = read_body_frame(whole.body_files[first], particles, case)
+    return (first, frame) if frame is not None and len(frame) else None
 
 
 def _case_xml_beside(path: str) -> Path | None:

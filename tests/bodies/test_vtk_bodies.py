@@ -215,3 +215,37 @@ def test_the_addon_places_and_moves_the_box_of_the_vtk_export(box_case, tmp_path
         np.testing.assert_allclose(world[:3, 3], centres[i], atol=1e-5)
         np.testing.assert_allclose(world[:3, :3], track.rotations[i], atol=1e-5)
     assert np.linalg.norm(centres[22] - centres[0]) > 0.05  # the water has carried it off
+
+
+def test_frames_chosen_late_in_the_run_keep_the_rest_pose_of_its_start(box_case, tmp_path):
+    """By frame 20 the box has turned: its rest bounds must still be those of the upright box."""
+    whole = bodies.bodies_from_sequence(box_case / "particles", tmp_path / "all")["tracks"][0]
+    (late,) = bodies.bodies_from_sequence(
+        box_case / "particles", tmp_path / "late", frames="20:24"
+    )["tracks"]
+    assert list(late.numbers) == [20, 21, 22, 23]
+    np.testing.assert_array_equal(late.bounds_min, whole.bounds_min)
+    np.testing.assert_array_equal(late.bounds_max, whole.bounds_max)
+    np.testing.assert_allclose(late.rotations, whole.rotations[20:24], atol=1e-12)
+    np.testing.assert_allclose(late.translations, whole.translations[20:24], atol=1e-12)
+    turned = np.degrees(np.arccos(np.clip((np.trace(late.rotations[0]) - 1) / 2, -1, 1)))
+    assert turned > 30  # so an upright box fitted at frame 20 would be a different box
+
+
+@pytest.mark.blender
+def test_the_addon_proxy_of_late_frames_sits_where_the_box_is(box_case, tmp_path):
+    bpy = pytest.importorskip("bpy")
+    from blender_addon.bodies import add_body_proxies, scene_frames
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    result = bodies.bodies_from_sequence(box_case / "particles", tmp_path, frames="20:24")
+    (track,) = result["tracks"]
+    scene = bpy.context.scene
+    (box,) = add_body_proxies(str(tmp_path), scene=scene)
+    np.testing.assert_allclose(box.dimensions, [0.12, 0.14, 0.12], atol=1e-6)
+    centres = track.centres()
+    for i, frame in enumerate(scene_frames(scene, track.numbers)):
+        scene.frame_set(frame)
+        world = np.array(box.matrix_world, dtype=np.float64)
+        np.testing.assert_allclose(world[:3, 3], centres[i], atol=1e-5)
+        np.testing.assert_allclose(world[:3, :3], track.rotations[i], atol=1e-5)
