@@ -69,6 +69,7 @@ class ConvertSummary:
     settings: ConvertSettings
     frames: list[FrameResult]
     seconds: float
+    bodies: dict | None = None  # what bodies_from_sequence wrote and noted; None when not run
 
     @property
     def failures(self) -> list[FrameResult]:
@@ -398,9 +399,13 @@ def convert(
     progress : callable, optional
         Called as ``progress(result, done, total)`` after every frame.
     bodies : bool
-        When the files hold DualSPHysics floating or moving bodies (``.bi4``),
-        also fit their rigid motion into ``bodies.json`` and write the static
-        boundary as ``boundary.obj`` (see :mod:`sph2vdb.bodies`).
+        For DualSPHysics output, also fit the floating and moving bodies' rigid
+        motion into ``bodies.json`` and write the static boundary as
+        ``boundary.obj`` (see :mod:`sph2vdb.bodies`): from ``.bi4`` files, or
+        from the ``PartFloating``/``PartMoving``/``PartBound`` files and GenCase
+        outlines beside a ``PartFluid`` sequence.  What was written, and a line
+        for each body the case declares but no file holds, are in
+        ``ConvertSummary.bodies``.
     **options
         ConvertSettings fields, as a shortcut for ``settings``.
 
@@ -483,17 +488,26 @@ def convert(
                 _run_local(tasks, settings, output, overwrite, jobs, collect)
         finally:
             write_manifest(output, settings, results)
-        if bodies and _holds_bodies(first):
-            from ..bodies import bodies_from_sequence
-
-            try:
-                bodies_from_sequence(input, output, frames=frames, particles="boundary")
-            except Sph2VdbError as exc:
-                if not keep_going:
-                    raise
-                warnings.warn(f"floating bodies not fitted: {exc}", stacklevel=2)
+        body_result = None
+        if bodies and _from_dualsphysics(first):
+            body_result = _bodies(input, output, frames, keep_going)
     results.sort(key=lambda r: r.number)
-    return ConvertSummary(output, settings, results, time.perf_counter() - started)
+    return ConvertSummary(
+        output, settings, results, time.perf_counter() - started, bodies=body_result
+    )
+
+
+def _bodies(input, output, frames, keep_going) -> dict | None:
+    """Fit the sequence's floating/moving bodies and write the static boundary, when it has them."""
+    from ..bodies import bodies_from_sequence
+
+    try:
+        return bodies_from_sequence(input, output, frames=frames, particles="boundary")
+    except Sph2VdbError as exc:
+        if not keep_going:
+            raise
+        warnings.warn(f"floating bodies not fitted: {exc}", stacklevel=3)
+        return None
 
 
 def _remove_stale_temporaries(output: str, name: str) -> None:
@@ -505,9 +519,9 @@ def _remove_stale_temporaries(output: str, name: str) -> None:
     output_layout.remove_stale_temporaries(output, ours)
 
 
-def _holds_bodies(frame: ParticleFrame) -> bool:
-    """True when a DualSPHysics file says its case has floating or moving particles."""
-    return (frame.meta.get("nfloating") or 0) + (frame.meta.get("nmoving") or 0) > 0
+def _from_dualsphysics(frame: ParticleFrame) -> bool:
+    """True for DualSPHysics output (particle kinds, or a case): it may have bodies and a tank."""
+    return "Type" in frame.arrays or "Mk" in frame.arrays or bool(frame.meta.get("case_xml"))
 
 
 def _resolve_from_first_readable(tasks, settings, keep_going):
