@@ -63,8 +63,9 @@ def dam_break_block(n: int, seed: int = 0):
     return pos.astype(np.float32), vel.astype(np.float32)
 
 
-def write_partvtk(path: str, pos: np.ndarray, vel: np.ndarray) -> None:
-    """Write a legacy binary VTK file laid out like DualSPHysics' PartVTK output."""
+def write_partvtk(path: str, pos: np.ndarray, vel: np.ndarray, rhop=None, dp: float = DP) -> None:
+    """Write a legacy binary VTK file laid out like DualSPHysics' PartVTK output
+    (density ``rhop``, 1000 where not given; mass that of a particle of spacing ``dp``)."""
     n = len(pos)
     big = ">f4"
     with open(path, "wb") as f:
@@ -81,8 +82,8 @@ def write_partvtk(path: str, pos: np.ndarray, vel: np.ndarray) -> None:
         f.write(b"\nFIELD FieldData 5\n")
         arrays = [
             ("Vel", vel, "float"),
-            ("Rhop", np.full(n, 1000.0), "float"),
-            ("Mass", np.full(n, 1000.0 * DP**3), "float"),
+            ("Rhop", np.full(n, 1000.0) if rhop is None else rhop, "float"),
+            ("Mass", np.full(n, 1000.0 * dp**3), "float"),
             ("Press", np.zeros(n), "float"),
             ("Type", np.full(n, 3), "unsigned_char"),
         ]
