@@ -218,7 +218,8 @@ def peer_params(f: ParticleFrame, settings: FoamSettings) -> peer.Params:
         domain=(tuple(map(float, lo)), tuple(map(float, hi))),
         trapped_air=(0.0, 1.0), wave_crest=(0.0, 1.0), kinetic=(0.0, 1.0),  # set from its maxima
         k_ta=settings.k_ta, k_wc=settings.k_wc,
-        spray=settings.spray_max, bubbles=settings.bubble_min, k_b=settings.k_b, k_d=settings.k_d,
+        spray=settings.spray_max, bubbles=settings.bubble_min, k_b=settings.k_b,
+        k_d=min(settings.k_d * FRAME_DT, 1.0),  # its drag is the fraction closed in one step
     )  # fmt: skip
 
 
