@@ -237,10 +237,9 @@ def one_each(p: peer.Params) -> peer.Params:
 
 
 def spread(values) -> str:
-    """Median (min-max) of positive figures."""
+    """Median (min-max) of positive figures, to three significant digits."""
     v = sorted(values)
-    digits = 2 if v[-1] < 100 else 0
-    return f"{statistics.median(v):.{digits}f} ({v[0]:.{digits}f}–{v[-1]:.{digits}f})"
+    return f"{statistics.median(v):.3g} ({v[0]:.3g}–{v[-1]:.3g})"
 
 
 class Row:
