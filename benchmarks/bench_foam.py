@@ -237,9 +237,13 @@ def one_each(p: peer.Params) -> peer.Params:
 
 
 def spread(values) -> str:
-    """Median (min-max) of positive figures, to three significant digits."""
+    """Median (min-max) of positive figures, to three significant digits (units from 100 on)."""
     v = sorted(values)
-    return f"{statistics.median(v):.3g} ({v[0]:.3g}–{v[-1]:.3g})"
+
+    def fig(x: float) -> str:
+        return f"{x:.0f}" if x >= 100 else f"{x:.3g}"
+
+    return f"{fig(statistics.median(v))} ({fig(v[0])}–{fig(v[-1])})"
 
 
 class Row:
