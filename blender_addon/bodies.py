@@ -426,7 +426,8 @@ def cutaway_material(lo, hi, *, name: str = "SPH2VDB Tank", wall: float | None =
     nodes, links = tree.nodes, tree.links
     principled = nodes.get("Principled BSDF")
     principled.name = principled.label = "Tank BSDF"
-    principled.inputs["Base Color"].default_value = (0.40, 0.41, 0.42, 1.0)
+    # Light warm concrete: the blue-green water stands out on it, as on the sand backdrop.
+    principled.inputs["Base Color"].default_value = (0.52, 0.47, 0.40, 1.0)
     principled.inputs["Roughness"].default_value = 0.75
     output = nodes.get("Material Output")
     output.location = (900, 0)

@@ -5,6 +5,12 @@ which imports the PLY of the current frame itself (Import PLY node, path built f
 frame).  The modifier's sequence inputs are driven by the fluid's Volume datablock (start,
 duration, offset, mode) with plain single-property drivers, which need no Python at render
 time, so foam always shows the same file number as the fluid and no frame handler is used.
+
+Whitewater is drawn as production renders draw it: many small points at about the physical
+size of the diffuse particles, a cloud of them around each particle (the particle stands for
+the air in its neighbourhood), rather than one large ball.  Each type has its own cloud
+(:data:`DIFFUSE_LOOKS`): foam a flat layer on the surface, spray a few droplets, bubbles a loose
+cloud under the water.
 """
 
 from __future__ import annotations
@@ -17,6 +23,20 @@ MODIFIER = "SPH2VDB Diffuse"
 
 #: (object suffix, ``type`` value in the PLY) for the three objects.
 KINDS = (("foam", 1), ("spray", 0), ("bubbles", 2))
+
+#: Cloud of each type: points per particle, cloud radius in particle radii, vertical extent
+#: of the cloud relative to its width.  Foam is the densest and lies flat on the water;
+#: spray keeps its droplets close so motion blur streaks each one; bubbles are a loose cloud.
+DIFFUSE_LOOKS = {
+    "foam": {"points": 8, "spread": 4.0, "flatten": 0.3},
+    "spray": {"points": 3, "spread": 1.5, "flatten": 1.0},
+    "bubbles": {"points": 4, "spread": 3.0, "flatten": 1.0},
+}
+
+
+def points_per_particle(kind: str, density: float = 1.0) -> int:
+    """Points drawn per particle of ``kind`` with ``density`` times the default count (>= 1)."""
+    return max(1, round(DIFFUSE_LOOKS[kind]["points"] * density))
 
 # Volume property feeding each modifier input through a driver.
 _DRIVEN = (
@@ -57,12 +77,13 @@ def _drive(obj: bpy.types.Object, modifier, volume: bpy.types.Volume) -> None:
 
 def add_diffuse_objects(collection: bpy.types.Collection, name: str, folder: str,
                         volume_obj: bpy.types.Object, *, velocity_scale: float = 1.0,
-                        radius_scale: float = 1.0, merged: bool = False,
+                        radius_scale: float = 1.0, density: float = 1.0, merged: bool = False,
                         kinds=("foam", "spray", "bubbles")) -> dict[str, bpy.types.Object]:
     """Create one point object per diffuse type; returns ``{kind: object}``.
 
     ``volume_obj`` is the fluid's Volume object: the objects follow its sequence settings and
-    are parented to it.
+    are parented to it.  ``radius_scale`` multiplies each point's radius, ``density`` the
+    number of points per particle of :data:`DIFFUSE_LOOKS`.
     """
     group = nodes.diffuse_group()
     # where a diffuse file is missing, the one before it holds, as the fluid's frames do
@@ -80,9 +101,16 @@ def add_diffuse_objects(collection: bpy.types.Collection, name: str, folder: str
         mesh.materials.append(mat)
         mod = obj.modifiers.new(MODIFIER, "NODES")
         mod.node_group = group
+        look = DIFFUSE_LOOKS[kind]
         nodes.set_modifier_inputs(mod, Path_Format=fmt, Type=type_value, Material=mat,
                                   Velocity_Scale=float(velocity_scale),
-                                  Radius_Scale=float(radius_scale))
+                                  Radius_Scale=float(radius_scale),
+                                  Points_per_Particle=points_per_particle(kind, density),
+                                  Spread=float(look["spread"]), Flatten=float(look["flatten"]))
+        if kind == "bubbles":
+            # Air pockets in water cast no shadow (the material hides them from shadow rays
+            # too; this spares Cycles the shader calls).
+            obj.visible_shadow = False
         _drive(obj, mod, volume_obj.data)
         created[kind] = obj
     return created

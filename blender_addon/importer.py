@@ -41,9 +41,12 @@ __all__ = [
 
 SURFACE_MODIFIER = "SPH2VDB Surface"
 LIGHTING_CHOICES = ("sky", "hdri", "none")
-#: Default render size of diffuse particles relative to their physical radius: the 2-6 mm
-#: particles stand for clusters of smaller ones, and at preview size they would be specks.
-FOAM_SCALE = 2.5
+#: Default render size of diffuse points relative to the particles' physical radius: each
+#: particle is drawn as a cloud of points of its own size (see ``foam_points.DIFFUSE_LOOKS``).
+FOAM_SCALE = 1.0
+#: Default shutter in frames: about a 100 degree shutter, as action footage is shot; water
+#: and spray streak along their motion without smearing into a haze (0.5 did, on the dam break).
+SHUTTER = 0.3
 #: Default mean-filter passes on the level set: removes most of the particle-layer stripes
 #: of h = dp splatting while moving the surface by well under a voxel.
 SMOOTHING = 2
@@ -138,6 +141,15 @@ def _box(objects):
             tuple(max(c[i] for c in corners) for i in range(3)))
 
 
+def _floor_box(tanks, fluid_bounds):
+    """The tanks' box cut off at the top of the fluid, or None without tanks."""
+    box = _box(tanks)
+    if box is None:
+        return None
+    top = min(box[1][2], fluid_bounds[1][2])
+    return box[0], (box[1][0], box[1][1], max(top, box[0][2]))
+
+
 def _new_object(name, data, collection, parent=None):
     obj = bpy.data.objects.new(name, data)
     collection.objects.link(obj)
@@ -185,6 +197,7 @@ class ImportOptions:
     foam: bool = True
     foam_merged: bool = False
     foam_scale: float = FOAM_SCALE
+    foam_density: float = 1.0
     foam_volume: bool = False
     science_grid: str | None = None
     boundary: bool = True
@@ -192,12 +205,14 @@ class ImportOptions:
     smoothing: int | None = None
     adaptivity: float = 0.0
     motion_blur: bool = True
-    shutter: float = 0.5
+    shutter: float = SHUTTER
     lighting: str = "sky"
     hdri: str | None = None
     hdri_strength: float = 1.0
     backdrop: bool = True
     camera: bool = True
+    sun: bool = True
+    color_management: bool = True
     caustics: bool = False
     set_frame_range: bool = True
 
@@ -211,6 +226,8 @@ class ImportOptions:
             o.smoothing = default_smoothing(o.motion_blur)
         if o.foam_scale <= 0:
             raise SimulationImportError("foam_scale must be positive")
+        if o.foam_density <= 0:
+            raise SimulationImportError("foam_density must be positive")
         if o.material not in materials.WATER_PRESETS:
             raise SimulationImportError(
                 f"unknown material {o.material!r}; choose from "
@@ -254,6 +271,9 @@ def import_simulation(folder, *, scene: bpy.types.Scene | None = None, **options
     foam_scale : float
         Render radius of the diffuse points relative to the radius in the files
         (default :data:`FOAM_SCALE`); the "Size" of each point object in the Foam panel.
+    foam_density : float
+        Number of points drawn per diffuse particle, relative to each type's default
+        (``foam_points.DIFFUSE_LOOKS``); fewer for fast previews.
     foam_volume : bool
         Add a Volume object rendering the ``foam``/``spray``/``bubble`` fog grids, if present.
     science_grid : str, optional
@@ -273,8 +293,14 @@ def import_simulation(folder, *, scene: bpy.types.Scene | None = None, **options
         leave the world alone.  Passing ``hdri`` implies ``"hdri"``.
     backdrop, camera : bool
         Add a floor plane under the fluid and a camera framing it (the scene camera).
+    sun : bool
+        Light the scene with a sun lamp at the sky's sun (crisp shadows and highlights; the
+        sky's own sun disc is then off); ``False`` leaves the sun in the sky texture.
+    color_management : bool
+        Set the default look's view transform, contrast and exposure
+        (:func:`lighting.apply_view`); ``False`` keeps the scene's.
     caustics : bool
-        Flag surface, backdrop, sun and world for Cycles shadow caustics (adds a sun lamp).
+        Flag surface, backdrop, sun and world for Cycles shadow caustics (adds the sun lamp).
     set_frame_range : bool
         Set the scene's frame range to the sequence.
     scene : bpy.types.Scene, optional
@@ -353,7 +379,7 @@ def _timing(scene, seq, o: ImportOptions) -> float:
 def _world(scene, o: ImportOptions):
     """The world first: an unreadable HDRI fails before any object exists."""
     if o.lighting == "sky":
-        return lighting_module.sky_world(scene)
+        return lighting_module.sky_world(scene, sun_disc=not (o.sun or o.caustics))
     if o.lighting == "hdri":
         try:
             return lighting_module.hdri_world(scene, o.hdri, strength=o.hdri_strength)
@@ -395,7 +421,8 @@ def _add_foam(made, name, seq, collection, root, folder_str, vscale, o: ImportOp
     if plys and nodes.has_import_ply_node():
         parts = foam_points.add_diffuse_objects(collection, name, folder_str, root,
                                                 velocity_scale=vscale, merged=o.foam_merged,
-                                                radius_scale=float(o.foam_scale))
+                                                radius_scale=float(o.foam_scale),
+                                                density=float(o.foam_density))
         for kind, obj in parts.items():
             _tag(obj, kind.upper(), root, folder_str)
             made[kind] = obj
@@ -444,8 +471,12 @@ def _add_surroundings(made, name, inp, collection, root, folder_str, scene, o: I
         except (OSError, ValueError, IndexError) as exc:
             made["warnings"].append(f"{obj_file.name} not imported: {exc}")
     obstacles = [b for b in made["boundary"] if b.get("sph2vdb_role") != "TANK"]
-    # The camera frames the fluid and the obstacles in it; the floor goes under everything.
-    framed = gridinfo.union([b for b in (bounds, _box(obstacles)) if b]) or bounds
+    tanks = [b for b in made["boundary"] if b.get("sph2vdb_role") == "TANK"]
+    # The camera frames the fluid, the obstacles in it and the tank's floor up to the water's
+    # height (a tall tank's empty upper walls would push the water into a corner of the image);
+    # the backdrop goes under everything.
+    framed = gridinfo.union([b for b in (bounds, _box(obstacles), _floor_box(tanks, bounds))
+                             if b]) or bounds
     ground = gridinfo.union([b for b in (bounds, _box(made["boundary"])) if b]) or bounds
     if o.backdrop:
         obj = lighting_module.add_backdrop(collection, f"{name} Backdrop", ground)
@@ -456,12 +487,14 @@ def _add_surroundings(made, name, inp, collection, root, folder_str, scene, o: I
         obj = lighting_module.add_camera(collection, f"{name} Camera", framed, scene)
         _tag(obj, "CAMERA", root, folder_str)
         made["camera"] = obj
-    if o.caustics:
+    if o.sun or o.caustics:
         sun = lighting_module.add_sun(collection, f"{name} Sun")
         _tag(sun, "LIGHT", root, folder_str)
         made["sun"] = sun
+    if o.caustics:
         receivers = [made["backdrop"]] if made["backdrop"] else []
-        materials.set_caustics(casters=[made["surface"]], receivers=receivers, lights=[sun],
+        materials.set_caustics(casters=[made["surface"]], receivers=receivers,
+                               lights=[made["sun"]],
                                world=made["world"])
 
 
@@ -471,6 +504,8 @@ def _render_settings(scene, seq, o: ImportOptions):
     render.engine = "CYCLES"
     render.use_motion_blur = bool(o.motion_blur)
     render.motion_blur_shutter = float(o.shutter)
+    if o.color_management:
+        lighting_module.apply_view(scene)
     if o.set_frame_range:
         start = seq.first + int(o.frame_offset)
         scene.frame_start = max(start, 0)

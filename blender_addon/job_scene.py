@@ -96,7 +96,7 @@ def import_sequence(job: dict, **options) -> PreparedScene:
     of the job's own settings; the importer's warnings become progress lines.
     Floating bodies in ``bodies.json`` get their textured proxies.
     """
-    from .importer import SimulationImportError, import_simulation
+    from .importer import SHUTTER, SimulationImportError, import_simulation
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     # The importer frames its camera for the scene's aspect ratio: set the size first.
@@ -106,13 +106,13 @@ def import_sequence(job: dict, **options) -> PreparedScene:
         "material": settings.get("preset", "clear"),
         "foam": settings.get("foam", True),
         "motion_blur": settings.get("motion_blur", True),
-        "shutter": settings.get("shutter", 0.5),
+        "shutter": settings.get("shutter", SHUTTER),
         "backdrop": settings.get("backdrop", True),
         # The tank and obstacles of boundary.obj, the tank's near walls cut away.
         "boundary": settings.get("boundary", True),
         "cutaway": settings.get("cutaway", True),
     }
-    for key in ("foam_scale", "smoothing"):
+    for key in ("foam_scale", "foam_density", "smoothing"):
         if settings.get(key) is not None:
             kwargs[key] = settings[key]
     if settings.get("hdri"):

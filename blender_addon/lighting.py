@@ -85,9 +85,29 @@ def _nishita_ground(tree, sky):
     return next(s for s in mix.outputs if s.identifier == "Result_Color")
 
 
-def sky_world(scene: bpy.types.Scene, *, strength: float = 0.3, sun_elevation: float = 35.0,
-              sun_rotation: float = 30.0) -> bpy.types.World:
-    """Give ``scene`` a physical sky world (angles in degrees) and return it."""
+#: The default light: a sun low enough to cast long, visible shadows across the tank and to
+#: rake the water's surface, from the camera's side so the highlights face it.  The sky fills
+#: the shadows in blue; its own sun disc is off when the lamp stands for the sun.
+SUN_ELEVATION = 35.0
+SUN_ROTATION = 30.0
+SUN_STRENGTH = 4.0
+SKY_STRENGTH = 0.15
+#: Colour management of the default look: AgX keeps bright foam and sun glints from clipping
+#: to flat white, and its medium-high contrast look gives the water depth.  AgX bleaches
+#: bright colours towards white, so the exposure is lowered until the sunlit sand keeps its
+#: colour (at 0 it rendered as pale grey next to pale water).
+VIEW_TRANSFORM = "AgX"
+VIEW_LOOK = "AgX - Medium High Contrast"
+EXPOSURE = -1.25
+
+
+def sky_world(scene: bpy.types.Scene, *, strength: float = SKY_STRENGTH,
+              sun_elevation: float = SUN_ELEVATION, sun_rotation: float = SUN_ROTATION,
+              sun_disc: bool = True) -> bpy.types.World:
+    """Give ``scene`` a physical sky world (angles in degrees) and return it.
+
+    ``sun_disc=False`` leaves the sun out of the sky, for scenes lit by a sun lamp.
+    """
     world = _fresh_world(SKY_WORLD)
     tree = world.node_tree
     sky = tree.nodes.new("ShaderNodeTexSky")
@@ -97,6 +117,8 @@ def sky_world(scene: bpy.types.Scene, *, strength: float = 0.3, sun_elevation: f
     if hasattr(sky, "sun_elevation"):
         sky.sun_elevation = math.radians(sun_elevation)
         sky.sun_rotation = math.radians(sun_rotation)
+    if hasattr(sky, "sun_disc"):
+        sky.sun_disc = bool(sun_disc)
     background = tree.nodes.new("ShaderNodeBackground")
     background.name = background.label = "Sky Strength"
     background.inputs["Strength"].default_value = strength
@@ -155,17 +177,30 @@ def hdri_world(scene: bpy.types.Scene, path: str, *, strength: float = 1.0,
     return world
 
 
-def add_sun(collection: bpy.types.Collection, name: str, *, strength: float = 3.0,
-            elevation: float = 35.0, rotation: float = 30.0) -> bpy.types.Object:
-    """A sun lamp at the sky's sun direction (needed as a light for shadow caustics)."""
+def add_sun(collection: bpy.types.Collection, name: str, *, strength: float = SUN_STRENGTH,
+            elevation: float = SUN_ELEVATION, rotation: float = SUN_ROTATION) -> bpy.types.Object:
+    """A sun lamp at the sky's sun direction: crisp shadows, highlights, shadow caustics."""
     light = bpy.data.lights.new(name, "SUN")
     light.energy = strength
-    light.angle = math.radians(0.5)
+    # About twice the real sun's disc: shadows stay crisp, glints on the water a little wider.
+    light.angle = math.radians(1.0)
     obj = bpy.data.objects.new(name, light)
     # A sun shines along its -Z: tilt it down from the zenith by (90 - elevation).
     obj.rotation_euler = (math.radians(90.0 - elevation), 0.0, math.radians(rotation + 90.0))
     collection.objects.link(obj)
     return obj
+
+
+def apply_view(scene: bpy.types.Scene, *, exposure: float = EXPOSURE) -> None:
+    """The default look's colour management: AgX, medium-high contrast, ``exposure`` stops."""
+    view = scene.view_settings
+    view.view_transform = VIEW_TRANSFORM
+    try:
+        view.look = VIEW_LOOK
+    except TypeError:  # a colour configuration without AgX's looks: keep its base look
+        pass
+    view.exposure = float(exposure)
+    view.gamma = 1.0
 
 
 def add_backdrop(collection: bpy.types.Collection, name: str, bounds,

@@ -24,11 +24,14 @@ BUBBLE_IOR = 1.0 / WATER_IOR
 #: scattering albedo (black: no scattering), ``absorption_color`` the colour that survives
 #: absorption (white: none), ``density`` scales both, per metre.
 WATER_PRESETS: dict[str, dict] = {
+    # The default.  Stronger absorption than real water (whose red fades over metres), so a
+    # tank-sized pool tints with depth: 0.3 m keeps about two thirds of the red, most of the
+    # green and blue (absorption per metre: density x (1 - absorption colour)).
     "clear": {
         "label": "Clear water",
         "scatter_color": (0.0, 0.0, 0.0, 1.0),
-        "absorption_color": (0.60, 0.90, 0.95, 1.0),
-        "density": 1.5,
+        "absorption_color": (0.25, 0.70, 0.80, 1.0),
+        "density": 2.0,
         "anisotropy": 0.0,
         "roughness": 0.0,
     },
@@ -52,6 +55,10 @@ WATER_PRESETS: dict[str, dict] = {
 
 #: Diffuse particle types as written in ``diffuse_NNNN.ply`` (``type`` property).
 DIFFUSE_TYPES = {"spray": 0, "foam": 1, "bubbles": 2}
+#: Share of foam's light that passes through it (a thin layer of foam glows when back-lit).
+FOAM_TRANSLUCENCY = 0.35
+#: How much of a bubble shows, where it shows at all (through the water): a faint white.
+BUBBLE_OPACITY = 0.35
 
 
 def _fresh_tree(material: bpy.types.Material) -> bpy.types.NodeTree:
@@ -163,37 +170,76 @@ def set_refraction(material: bpy.types.Material, enabled: bool) -> None:
 
 
 def diffuse_material(kind: str, name: str | None = None) -> bpy.types.Material:
-    """Material for one diffuse type: ``"foam"``, ``"spray"`` or ``"bubbles"``."""
+    """Material for one diffuse type: ``"foam"``, ``"spray"`` or ``"bubbles"``.
+
+    The points are drawn at about their physical size, many to a particle, so each look is
+    that of the stuff itself rather than of a ball: foam a bright, slightly translucent white;
+    spray bright, partly clear droplets; bubbles faint and seen only through the water.
+    """
     if kind not in DIFFUSE_TYPES:
         raise ValueError(f"unknown diffuse type {kind!r}; choose from {sorted(DIFFUSE_TYPES)}")
     mat = _new_material(name or f"SPH2VDB {kind.capitalize()}")
     tree = mat.node_tree
-    out = _node(tree, "ShaderNodeOutputMaterial", 300, 0, "Output")
+    out = _node(tree, "ShaderNodeOutputMaterial", 600, 0, "Output")
     bsdf = _node(tree, "ShaderNodeBsdfPrincipled", 0, 0, "Diffuse BSDF")
     bsdf.inputs["Base Color"].default_value = (0.95, 0.97, 1.0, 1.0)
-    if kind == "foam":
-        # Dense white foam: many tiny bubbles scatter light, so it is a rough, bright,
-        # slightly translucent white (short subsurface paths, no emission).
-        bsdf.inputs["Base Color"].default_value = (0.97, 0.98, 1.0, 1.0)
-        bsdf.inputs["Roughness"].default_value = 0.6
-        bsdf.inputs["Subsurface Weight"].default_value = 0.5
-        bsdf.inputs["Subsurface Radius"].default_value = (1.0, 1.0, 1.0)
-        bsdf.inputs["Subsurface Scale"].default_value = 0.003
-        bsdf.inputs["Specular IOR Level"].default_value = 0.3
-    elif kind == "spray":
-        # Droplets: part refractive, mostly white from many small interfaces.
-        bsdf.inputs["Roughness"].default_value = 0.2
-        bsdf.inputs["IOR"].default_value = WATER_IOR
-        bsdf.inputs["Transmission Weight"].default_value = 0.35
-    else:
-        # Air in water: refraction with the inverted relative index, and some white from
-        # the clouds of smaller bubbles around each, so they read through the water.
-        bsdf.inputs["Base Color"].default_value = (1.0, 1.0, 1.0, 1.0)
-        bsdf.inputs["Roughness"].default_value = 0.1
-        bsdf.inputs["IOR"].default_value = BUBBLE_IOR
-        bsdf.inputs["Transmission Weight"].default_value = 0.5
-    tree.links.new(bsdf.outputs[0], out.inputs["Surface"])
+    surface = {"foam": _foam_shader, "spray": _spray_shader, "bubbles": _bubble_shader}[kind]
+    tree.links.new(surface(tree, bsdf), out.inputs["Surface"])
     return mat
+
+
+def _foam_shader(tree, bsdf):
+    """Foam: a rough white whose many small bubbles also let some light through."""
+    bsdf.inputs["Base Color"].default_value = (0.97, 0.98, 1.0, 1.0)
+    bsdf.inputs["Roughness"].default_value = 0.7
+    bsdf.inputs["Specular IOR Level"].default_value = 0.3
+    glow = _node(tree, "ShaderNodeBsdfTranslucent", 0, -300, "Foam Translucency",
+                 Color=(0.9, 0.95, 1.0, 1.0))
+    mix = _node(tree, "ShaderNodeMixShader", 300, 0, "Foam Mix", Fac=FOAM_TRANSLUCENCY)
+    tree.links.new(bsdf.outputs[0], mix.inputs[1])
+    tree.links.new(glow.outputs[0], mix.inputs[2])
+    return mix.outputs[0]
+
+
+def _spray_shader(tree, bsdf):
+    """Spray: droplets, clear in part, bright in the many small highlights of their faces."""
+    bsdf.inputs["Base Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+    bsdf.inputs["Roughness"].default_value = 0.15
+    bsdf.inputs["IOR"].default_value = WATER_IOR
+    bsdf.inputs["Transmission Weight"].default_value = 0.3
+    return bsdf.outputs[0]
+
+
+def _bubble_shader(tree, bsdf):
+    """Bubbles: invisible to camera and shadow rays, faint to rays that came through water.
+
+    A camera ray meets a bubble directly only where no water covers it (a bubble the foam
+    model left outside the water, or one between the camera and the surface); there it is
+    drawn as nothing.  Behind the water surface the ray has been refracted, so it is a
+    transmission ray and sees the faint white of the air pocket.
+    """
+    bsdf.inputs["Base Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+    bsdf.inputs["Roughness"].default_value = 0.2
+    bsdf.inputs["IOR"].default_value = BUBBLE_IOR
+    bsdf.inputs["Transmission Weight"].default_value = 0.5
+    links = tree.links
+    path = _node(tree, "ShaderNodeLightPath", -300, 300, "Bubble Rays")
+    hidden = _node(tree, "ShaderNodeMath", 0, 300, "Hidden From Camera And Shadows")
+    hidden.operation = "MAXIMUM"
+    links.new(path.outputs["Is Camera Ray"], hidden.inputs[0])
+    links.new(path.outputs["Is Shadow Ray"], hidden.inputs[1])
+    # Weight of the bubble: BUBBLE_OPACITY where seen, 0 where hidden.
+    weight = _node(tree, "ShaderNodeMath", 200, 300, "Bubble Weight")
+    weight.operation = "MULTIPLY_ADD"
+    links.new(hidden.outputs[0], weight.inputs[0])
+    weight.inputs[1].default_value = -BUBBLE_OPACITY
+    weight.inputs[2].default_value = BUBBLE_OPACITY
+    clear = _node(tree, "ShaderNodeBsdfTransparent", 0, -300, "Bubble Clear")
+    mix = _node(tree, "ShaderNodeMixShader", 450, 0, "Bubble Mix")
+    links.new(weight.outputs[0], mix.inputs[0])
+    links.new(clear.outputs[0], mix.inputs[1])
+    links.new(bsdf.outputs[0], mix.inputs[2])
+    return mix.outputs[0]
 
 
 def foam_volume_material(name: str = "SPH2VDB Foam Volume", density: float = 20.0,
@@ -289,8 +335,14 @@ def science_material(grid: str, value_range: tuple[float, float], *, name: str |
 # backdrop, textures, caustics
 
 
+#: The ground's two tile colours: warm sand, which the blue-green of the water stands out
+#: against (a grey floor under clear water reads as grey glass), light enough that the
+#: shadows of the water and the bodies show on it.
+GROUND_COLORS = ((0.50, 0.40, 0.27, 1.0), (0.40, 0.31, 0.20, 1.0))
+
+
 def backdrop_material(name: str = "SPH2VDB Backdrop", tile: float = 0.25) -> bpy.types.Material:
-    """A neutral grey checker (tiles of ``tile`` metres), which shows refraction through water."""
+    """A warm sand checker (tiles of ``tile`` metres), which shows refraction through water."""
     mat = _new_material(name)
     tree = mat.node_tree
     links = tree.links
@@ -298,7 +350,7 @@ def backdrop_material(name: str = "SPH2VDB Backdrop", tile: float = 0.25) -> bpy
     bsdf = _node(tree, "ShaderNodeBsdfPrincipled", 300, 0, "Backdrop BSDF", Roughness=0.8)
     coords = _node(tree, "ShaderNodeTexCoord", -400, 0)
     checker = _node(tree, "ShaderNodeTexChecker", 0, 0, "Checker",
-                    Color1=(0.55, 0.55, 0.55, 1.0), Color2=(0.35, 0.35, 0.35, 1.0),
+                    Color1=GROUND_COLORS[0], Color2=GROUND_COLORS[1],
                     Scale=1.0 / max(tile, 1e-6))
     links.new(coords.outputs["Object"], checker.inputs["Vector"])
     links.new(checker.outputs["Color"], bsdf.inputs["Base Color"])

@@ -9,7 +9,9 @@ Two groups, each an ordinary node tree users can open and edit:
 ``SPH2VDB Diffuse Points``
     Loads ``diffuse_NNNN.ply`` for the current scene frame with an Import PLY node whose path is
     built from the frame, keeps one particle type, and turns the vertices into points with the
-    file's ``radius`` and a ``velocity`` attribute.  The frame-to-file mapping mirrors a Volume
+    file's ``radius`` and a ``velocity`` attribute; each particle can become a cloud of jittered
+    points (seeded by the particle's ``id``, so a cloud travels with its particle from frame to
+    frame instead of flickering).  The frame-to-file mapping mirrors a Volume
     sequence (start, duration, offset, mode), so no frame-change handler is needed.
 
 The groups are rebuilt when missing and reused otherwise; a custom property records the
@@ -24,7 +26,7 @@ SURFACE_GROUP = "SPH2VDB Surface"
 DIFFUSE_GROUP = "SPH2VDB Diffuse Points"
 _VERSION_KEY = "sph2vdb_layout"
 _SURFACE_VERSION = 1
-_DIFFUSE_VERSION = 1
+_DIFFUSE_VERSION = 2
 
 #: Volume sequence modes in the order of their enum values (used by drivers and Index Switch).
 SEQUENCE_MODES = ("CLIP", "EXTEND", "REPEAT", "PING_PONG")
@@ -297,7 +299,14 @@ def diffuse_group() -> bpy.types.NodeTree:
             description="0 clip, 1 extend, 2 repeat, 3 ping-pong (as the Volume sequence)")
     _socket(tree, "Type", "Int", default=-1, lo=-1, hi=2,
             description="Particle type kept: 0 spray, 1 foam, 2 bubble, -1 all")
-    _socket(tree, "Radius Scale", "Float", default=1.0, lo=0.0)
+    _socket(tree, "Radius Scale", "Float", default=1.0, lo=0.0,
+            description="Render radius of each point relative to the radius in the file")
+    _socket(tree, "Points per Particle", "Int", default=1, lo=1, hi=64,
+            description="Jittered points drawn for each diffuse particle")
+    _socket(tree, "Spread", "Float", default=0.0, lo=0.0,
+            description="Radius of each particle's cloud of points, in file radii")
+    _socket(tree, "Flatten", "Float", default=1.0, lo=0.0, hi=1.0,
+            description="Vertical extent of the cloud relative to its width (foam lies flat)")
     _socket(tree, "Velocity Scale", "Float", default=1.0)
     _socket(tree, "Material", "Material")
 
@@ -331,9 +340,11 @@ def diffuse_group() -> bpy.types.NodeTree:
     radius.inputs["Name"].default_value = "radius"
     scaled = _math(tree, "MULTIPLY", radius.outputs["Attribute"], gin.outputs["Radius Scale"],
                    2500, -300)
+    cloud = _jittered_cloud(tree, gin, delete.outputs["Geometry"], radius.outputs["Attribute"],
+                            2500, 700)
     points = _node(tree, "GeometryNodeMeshToPoints", 2700, 300, "Mesh to Points",
                    mode="VERTICES")
-    links.new(delete.outputs["Geometry"], points.inputs["Mesh"])
+    links.new(cloud, points.inputs["Mesh"])
     links.new(scaled, points.inputs["Radius"])
 
     combine = _node(tree, "ShaderNodeCombineXYZ", 2700, -100)
@@ -355,6 +366,61 @@ def diffuse_group() -> bpy.types.NodeTree:
     links.new(gin.outputs["Material"], mat.inputs["Material"])
     links.new(mat.outputs["Geometry"], gout.inputs["Geometry"])
     return tree
+
+
+def _random(tree, data_type, lo, hi, ident, seed, x, y):
+    """A Random Value node of ``data_type`` between ``lo`` and ``hi``; returns its output."""
+    node = _node(tree, "FunctionNodeRandomValue", x, y, data_type=data_type)
+    # Min/Max exist once per data type; only the pair of the chosen type is enabled.
+    live = [s for s in node.inputs if s.enabled]
+    named = {s.name: s for s in live}
+    named["Min"].default_value = lo
+    named["Max"].default_value = hi
+    tree.links.new(ident, named["ID"])
+    tree.links.new(seed, named["Seed"])
+    return next(s for s in node.outputs if s.enabled)
+
+
+def _jittered_cloud(tree, gin, geometry, radius, x, y):
+    """``Points per Particle`` copies of each vertex, spread uniformly in a (flattened) ball.
+
+    The random numbers are keyed by the particle's ``id`` and the copy's index, so the same
+    particle gets the same cloud in every frame: the cloud moves with it and does not flicker.
+    """
+    links = tree.links
+    dup = _node(tree, "GeometryNodeDuplicateElements", x, y, "Points per Particle",
+                domain="POINT")
+    links.new(geometry, dup.inputs["Geometry"])
+    links.new(gin.outputs["Points per Particle"], dup.inputs["Amount"])
+    ident = _node(tree, "GeometryNodeInputNamedAttribute", x, y - 200, data_type="INT")
+    ident.inputs["Name"].default_value = "id"
+    copy = dup.outputs["Duplicate Index"]
+    # Two seeds per copy: one for the direction, one for the distance.
+    seed_dir = _math(tree, "MULTIPLY", copy, 2.0, x + 200, y - 300)
+    seed_len = _math(tree, "ADD", seed_dir, 1.0, x + 400, y - 300)
+    direction = _random(tree, "FLOAT_VECTOR", (-1.0, -1.0, -1.0), (1.0, 1.0, 1.0),
+                        ident.outputs["Attribute"], seed_dir, x + 400, y - 100)
+    unit = _node(tree, "ShaderNodeVectorMath", x + 600, y - 100, operation="NORMALIZE")
+    links.new(direction, unit.inputs[0])
+    # Uniform in the ball: the distance is the cube root of a uniform number.
+    fraction = _random(tree, "FLOAT", 0.0, 1.0, ident.outputs["Attribute"], seed_len,
+                       x + 600, y - 300)
+    distance = _math(tree, "MULTIPLY", _math(tree, "POWER", fraction, 1.0 / 3.0, x + 800, y - 300),
+                     _math(tree, "MULTIPLY", radius, gin.outputs["Spread"], x + 800, y - 450),
+                     x + 1000, y - 300)
+    squash = _node(tree, "ShaderNodeCombineXYZ", x + 800, y - 600)
+    squash.inputs["X"].default_value = squash.inputs["Y"].default_value = 1.0
+    links.new(gin.outputs["Flatten"], squash.inputs["Z"])
+    shape = _node(tree, "ShaderNodeVectorMath", x + 1000, y - 100, operation="MULTIPLY")
+    links.new(unit.outputs["Vector"], shape.inputs[0])
+    links.new(squash.outputs[0], shape.inputs[1])
+    offset = _node(tree, "ShaderNodeVectorMath", x + 1200, y - 100, operation="SCALE")
+    links.new(shape.outputs["Vector"], offset.inputs[0])
+    links.new(distance, offset.inputs["Scale"])
+    moved = _node(tree, "GeometryNodeSetPosition", x + 1400, y, "Jitter")
+    links.new(dup.outputs["Geometry"], moved.inputs["Geometry"])
+    links.new(offset.outputs["Vector"], moved.inputs["Offset"])
+    return moved.outputs["Geometry"]
 
 
 # Geometry Nodes modifier inputs.  Blender up to 5.2 stores them as ID properties of the

@@ -209,7 +209,7 @@ class SPH2VDB_OT_import_simulation(bpy.types.Operator, ImportHelper, _JobRunner)
     caustics: BoolProperty(name="Shadow Caustics", default=False)
     # Motion blur
     motion_blur: BoolProperty(name="Motion Blur", default=True)
-    shutter: FloatProperty(name="Shutter", default=0.5, min=0.0, max=2.0,
+    shutter: FloatProperty(name="Shutter", default=importer.SHUTTER, min=0.0, max=2.0,
                            description="Shutter time in frames")
     # Conversion of raw particles
     output: StringProperty(name="Output Folder", subtype="DIR_PATH", default="",

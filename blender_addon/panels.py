@@ -148,6 +148,7 @@ class SPH2VDB_PT_fluid_foam(_FluidPanel, bpy.types.Panel):
                      icon="RESTRICT_RENDER_OFF")
             row.label(text=part.name)
             row.prop(*nodes.modifier_input_prop(mod, "Radius Scale"), text="Size")
+            row.prop(*nodes.modifier_input_prop(mod, "Points per Particle"), text="Points")
 
 
 class SPH2VDB_PT_texture(bpy.types.Panel):

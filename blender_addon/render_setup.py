@@ -41,6 +41,11 @@ def configure_render(scene: bpy.types.Scene, render: dict, look: dict) -> tuple[
     scene.render.engine = "CYCLES"
     scene.cycles.device = "CPU"
     scene.cycles.samples = int(render["samples"])
+    if "bounces" in render:
+        scene.cycles.max_bounces = int(render["bounces"])
+        scene.cycles.transmission_bounces = int(render["transmission_bounces"])
+        # Transparent surfaces (bubbles, the cut-away walls) must not end a path early.
+        scene.cycles.transparent_max_bounces = max(int(render["bounces"]), 8)
     denoise = bool(render.get("denoise", True)) and denoiser_available()
     scene.cycles.use_denoising = denoise
     if denoise:

@@ -31,6 +31,15 @@ CHILD_MODULE = "blender_addon.render_setup"
 PRESETS = ("clear", "ocean", "murky")
 FRAME_NAME = "frame_{number:04d}"
 _DEFAULT_FPS = 24.0
+#: Render qualities: Cycles samples, light bounces (total and through glass: refracted water
+#: needs several to show the floor through two surfaces) and the share of the whitewater
+#: points (``foam_points.DIFFUSE_LOOKS``) that are drawn.  ``final`` is the default look;
+#: ``preview`` is a fast check of framing and timing with the same scene.
+QUALITIES: dict[str, dict] = {
+    "preview": {"samples": 8, "bounces": 6, "transmission_bounces": 6, "foam_density": 0.34},
+    "final": {"samples": 32, "bounces": 12, "transmission_bounces": 12, "foam_density": 1.0},
+}
+DEFAULT_QUALITY = "final"
 
 
 def list_vdb_frames(vdb_dir: str | os.PathLike) -> list[dict]:
@@ -160,7 +169,8 @@ def render_job(
     *,
     frames: str | FrameRange | None = None,
     preset: str = "clear",
-    samples: int = 32,
+    quality: str = DEFAULT_QUALITY,
+    samples: int | None = None,
     resolution: str | tuple | None = None,
     blend: str | os.PathLike | None = None,
     exr: bool = False,
@@ -176,7 +186,7 @@ def render_job(
     smoothing: int | None = None,
     transparent: bool = False,
     motion_blur: bool = True,
-    shutter: float = 0.5,
+    shutter: float = 0.3,
     compositing: str | None = None,
     background: str | os.PathLike | None = None,
     denoise: bool = True,
@@ -189,6 +199,11 @@ def render_job(
         raise InputError(vdb_dir, f"no frame in {frames!r}")
     if preset not in PRESETS:
         raise Sph2VdbError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+    if quality not in QUALITIES:
+        choices = ", ".join(QUALITIES)
+        raise Sph2VdbError(f"unknown quality {quality!r}; choose one of {choices}")
+    settings = QUALITIES[quality]
+    samples = settings["samples"] if samples is None else samples
     if samples < 1:
         raise Sph2VdbError(f"samples must be at least 1, got {samples}")
     if foam_scale is not None and not foam_scale > 0:
@@ -229,6 +244,7 @@ def render_job(
             "boundary": bool(boundary),
             "cutaway": bool(cutaway),
             "foam_scale": None if foam_scale is None else float(foam_scale),
+            "foam_density": float(settings["foam_density"]),
             "smoothing": None if smoothing is None else int(smoothing),
             "transparent": bool(transparent),
             "motion_blur": bool(motion_blur),
@@ -236,7 +252,14 @@ def render_job(
             "compositing": compositing,
             "background": _existing_file(background, "background plate"),
         },
-        "render": {"samples": int(samples), "resolution": resolution, "denoise": bool(denoise)},
+        "render": {
+            "quality": quality,
+            "samples": int(samples),
+            "bounces": int(settings["bounces"]),
+            "transmission_bounces": int(settings["transmission_bounces"]),
+            "resolution": resolution,
+            "denoise": bool(denoise),
+        },
         "save_blend": str(Path(save_blend).absolute()) if save_blend else None,
     }
 
@@ -263,8 +286,12 @@ def render(vdb_dir, out_dir, *, progress=None, verbose=False, **options) -> list
         ``sph2vdb convert`` (``"12"`` is frame 12 alone).
     preset : {"clear", "ocean", "murky"}
         Water material.
-    samples : int
-        Cycles samples a pixel (denoised with OpenImageDenoise when available).
+    quality : {"final", "preview"}
+        Samples, light bounces and whitewater points of :data:`QUALITIES`: ``final`` (the
+        default) for the finished look, ``preview`` for a fast check of the same scene.
+    samples : int, optional
+        Cycles samples a pixel (denoised with OpenImageDenoise when available); default
+        the quality's.
     resolution : str or (int, int), optional
         ``"WxH"``, ``"N%"`` or a pair; default: the scene's own.
     blend : path, optional
@@ -291,8 +318,9 @@ def render(vdb_dir, out_dir, *, progress=None, verbose=False, **options) -> list
         Make the tank's walls between the camera and the water invisible to
         the camera (they still cast shadows); ``False`` shows every wall.
     foam_scale : float, optional
-        Render radius of foam, spray and bubbles relative to the radius in
-        the files; default the add-on's (2.5).
+        Render radius of the foam, spray and bubble points relative to the
+        radius in the files; default the add-on's (1: physical size, each
+        particle drawn as a cloud of such points).
     smoothing : int, optional
         Mean-filter passes on the level set before meshing; default the
         add-on's (2; 0 with motion blur before Blender 5.3, whose SDF filter
@@ -300,7 +328,8 @@ def render(vdb_dir, out_dir, *, progress=None, verbose=False, **options) -> list
     transparent : bool
         Render the background transparent (RGBA PNG), for compositing elsewhere.
     shutter : float
-        Shutter time in frames.
+        Shutter time in frames (default 0.3: fast water and spray streak
+        without smearing into a haze).
     compositing : str, optional
         Compositing look: ``none``, ``natural``, ``cinematic`` or ``dramatic``.
     background : path, optional
@@ -337,7 +366,7 @@ def render(vdb_dir, out_dir, *, progress=None, verbose=False, **options) -> list
     return [out / (FRAME_NAME.format(number=f["number"]) + ext) for f in job["frames"]]
 
 
-def render_preview(vdb_dir, png_path, frame=None, resolution=(320, 180), samples=16) -> Path:
+def render_preview(vdb_dir, png_path, frame=None, resolution=(320, 180), samples=None) -> Path:
     """Render one frame of a converted folder to a PNG, for a quick look.
 
     Parameters
@@ -350,8 +379,8 @@ def render_preview(vdb_dir, png_path, frame=None, resolution=(320, 180), samples
         Source frame number; default the middle frame of the sequence.
     resolution : (int, int)
         Width and height in pixels.
-    samples : int
-        Cycles samples a pixel.
+    samples : int, optional
+        Cycles samples a pixel; default the preview quality's.
 
     Returns
     -------
@@ -371,7 +400,7 @@ def render_preview(vdb_dir, png_path, frame=None, resolution=(320, 180), samples
     return target
 
 
-def preview_job(vdb_dir, png_path, frame=None, resolution=(320, 180), samples=16) -> dict:
+def preview_job(vdb_dir, png_path, frame=None, resolution=(320, 180), samples=None) -> dict:
     """The job :func:`render_preview` runs (parameters as there), for callers that time it."""
     frames = list_vdb_frames(vdb_dir)
     number = frames[len(frames) // 2]["number"] if frame is None else int(frame)
@@ -380,6 +409,7 @@ def preview_job(vdb_dir, png_path, frame=None, resolution=(320, 180), samples=16
         vdb_dir,
         target.parent,
         frames=FrameRange(number, number + 1),
+        quality="preview",
         samples=samples,
         resolution=tuple(resolution),
         # A still for a quick look: no motion blur, so the surface can be smoothed (the

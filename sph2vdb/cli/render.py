@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..blender.render import PRESETS, render
+from ..blender.render import DEFAULT_QUALITY, PRESETS, QUALITIES, render
 from .argtypes import frame_range
 from .blender import run_blender
 
@@ -26,7 +26,17 @@ def add_arguments(parser) -> None:
         help="source frame numbers to render, STOP excluded (N: one frame)",
     )
     parser.add_argument("--preset", choices=PRESETS, default="clear", help="water material")
-    parser.add_argument("--samples", type=int, default=32, help="Cycles samples (default 32)")
+    parser.add_argument(
+        "--quality",
+        choices=tuple(QUALITIES),
+        default=DEFAULT_QUALITY,
+        help="final (default): the finished look; preview: fewer samples, bounces "
+        "and whitewater points, for a fast check",
+    )
+    parser.add_argument(
+        "--samples", type=int, help="Cycles samples (default: the quality's, final "
+        f"{QUALITIES['final']['samples']}, preview {QUALITIES['preview']['samples']})"
+    )
     parser.add_argument(
         "--resolution",
         metavar="WxH|N%",
@@ -55,7 +65,9 @@ def add_arguments(parser) -> None:
     parser.add_argument(
         "--background", metavar="PLATE", help="image or movie composited under the render"
     )
-    parser.add_argument("--shutter", type=float, default=0.5, help="shutter in frames")
+    parser.add_argument(
+        "--shutter", type=float, default=0.3, help="shutter in frames (default 0.3)"
+    )
     parser.add_argument(
         "--no-motion-blur", dest="motion_blur", action="store_false", help="switch motion blur off"
     )
@@ -87,8 +99,8 @@ def add_arguments(parser) -> None:
         "--foam-scale",
         type=float,
         metavar="FACTOR",
-        help="render radius of foam/spray/bubbles relative to the radius in "
-        "the files (default 2.5)",
+        help="render radius of the foam/spray/bubble points relative to the "
+        "radius in the files (default 1: physical size)",
     )
     parser.add_argument(
         "--smoothing",
@@ -109,6 +121,7 @@ def add_arguments(parser) -> None:
 OPTIONS = (
     "frames",
     "preset",
+    "quality",
     "samples",
     "resolution",
     "blend",
