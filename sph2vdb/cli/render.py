@@ -34,8 +34,10 @@ def add_arguments(parser) -> None:
         "and whitewater points, for a fast check",
     )
     parser.add_argument(
-        "--samples", type=int, help="Cycles samples (default: the quality's, final "
-        f"{QUALITIES['final']['samples']}, preview {QUALITIES['preview']['samples']})"
+        "--samples",
+        type=int,
+        help="Cycles samples (default: the quality's, final "
+        f"{QUALITIES['final']['samples']}, preview {QUALITIES['preview']['samples']})",
     )
     parser.add_argument(
         "--resolution",
