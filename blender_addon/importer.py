@@ -47,6 +47,8 @@ FOAM_SCALE = 1.0
 #: Default shutter in frames: about a 100 degree shutter, as action footage is shot; water
 #: and spray streak along their motion without smearing into a haze (0.5 did, on the dam break).
 SHUTTER = 0.3
+#: Transparent bounces a ray may make: bubbles and the cut-away walls are crossed this way.
+TRANSPARENT_BOUNCES = 32
 #: Default mean-filter passes on the level set: removes most of the particle-layer stripes
 #: of h = dp splatting while moving the surface by well under a voxel.
 SMOOTHING = 2
@@ -542,6 +544,10 @@ def build_scene(folder, options: ImportOptions, scene: bpy.types.Scene) -> dict:
     made["surface"] = surface
     if o.foam:
         _add_foam(made, name, seq, collection, root, folder_str, vscale, o)
+        # A camera ray crosses every bubble point it meets (they are transparent to it):
+        # allow for a dense cloud, or the ray stops there and draws a black speck.
+        scene.cycles.transparent_max_bounces = max(scene.cycles.transparent_max_bounces,
+                                                   TRANSPARENT_BOUNCES)
     if o.foam_volume:
         _add_foam_volume(made, name, inp, collection, root, folder_str)
     if o.science_grid:

@@ -44,8 +44,6 @@ def configure_render(scene: bpy.types.Scene, render: dict, look: dict) -> tuple[
     if "bounces" in render:
         scene.cycles.max_bounces = int(render["bounces"])
         scene.cycles.transmission_bounces = int(render["transmission_bounces"])
-        # Transparent surfaces (bubbles, the cut-away walls) must not end a path early.
-        scene.cycles.transparent_max_bounces = max(int(render["bounces"]), 8)
     denoise = bool(render.get("denoise", True)) and denoiser_available()
     scene.cycles.use_denoising = denoise
     if denoise:

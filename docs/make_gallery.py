@@ -266,8 +266,10 @@ def _rung_scene(job: dict, stem: str):
     job["scene"].update(preset=WATER, foam=at["f_foam"], motion_blur=at["g_motion_blur"],
                         backdrop=at["c_basic"] or stem == "a_particles", bodies=at["c_basic"],
                         boundary=True, shutter=SHUTTER)
+    # Rung (b) brings its own grey world and viewer light instead of the sky and the sun.
     prepared = job_scene.import_sequence(
-        job, lighting="sky" if at["c_basic"] or stem == "a_particles" else "none")
+        job, lighting="sky" if at["c_basic"] or stem == "a_particles" else "none",
+        sun=stem != "b_surface")
     scene = prepared.scene
     surface = next(o for o in scene.objects if o.get("sph2vdb_role") == "SURFACE")
     if stem == "a_particles":

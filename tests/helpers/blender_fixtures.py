@@ -399,3 +399,63 @@ def grow(mask, steps):
         nxt[:, :-1] |= out[:, 1:]
         out = nxt
     return out
+
+
+def make_pool(folder, diffuse=None, *, half=(0.5, 0.5), depth=0.2, voxel=0.02) -> Path:
+    """A still pool: one file holding the level set of a box of water on z = 0.
+
+    The box spans ``±half`` in x and y and ``0..depth`` in z; ``diffuse`` (a :data:`PLY_DTYPE`
+    array) is written as the frame's ``diffuse_0001.ply`` (an empty file when None).
+    """
+    vdb = openvdb_module()
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    band = 3.0 * voxel
+    lo_w = np.array([-half[0], -half[1], 0.0])
+    hi_w = np.array([half[0], half[1], depth])
+    lo = np.floor(lo_w / voxel).astype(int) - 4
+    hi = np.ceil(hi_w / voxel).astype(int) + 4
+    idx = np.stack(np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi, strict=True)],
+                               indexing="ij"), axis=-1)
+    pos = idx * voxel
+    # Signed distance to the box: positive outside, negative inside.
+    q = np.abs(pos - 0.5 * (lo_w + hi_w)) - 0.5 * (hi_w - lo_w)
+    outside = np.linalg.norm(np.maximum(q, 0.0), axis=-1)
+    inside = np.minimum(q.max(axis=-1), 0.0)
+    sdf = np.clip(outside + inside, -band, band).astype(np.float32)
+    surface = vdb.FloatGrid(background=band)
+    surface.name = "surface"
+    surface.transform = vdb.createLinearTransform(voxelSize=voxel)
+    surface.gridClass = vdb.GridClass.LEVEL_SET
+    surface.copyFromArray(np.ascontiguousarray(sdf), ijk=tuple(int(v) for v in lo))
+    surface["frame"] = 1
+    vdb.write(str(folder / "fluid_0001.vdb"), grids=[surface])
+    del surface
+    write_ply(folder / "diffuse_0001.ply",
+              np.zeros(0, dtype=PLY_DTYPE) if diffuse is None else diffuse)
+    doc = {
+        "sph2vdb": "test-fixture",
+        "settings": {"voxel_size": voxel, "dp": 2 * voxel, "h": 2 * voxel},
+        "bounds": {"min": lo_w.tolist(), "max": hi_w.tolist()},
+        "frames": [{"number": 1, "time": 0.0, "source": "pool.vtk", "file": "fluid_0001.vdb"}],
+    }
+    (folder / "manifest.json").write_text(json.dumps(doc, indent=1))
+    return folder
+
+
+def diffuse_patch(kind: int, centre, size, z, count=400, radius=0.004, seed=0) -> np.ndarray:
+    """``count`` diffuse particles of type ``kind`` at random in a square patch at height ``z``.
+
+    ``z`` is a number or a (low, high) range.
+    """
+    rng = np.random.default_rng(seed)
+    pts = np.zeros(count, dtype=PLY_DTYPE)
+    pts["x"] = centre[0] + rng.uniform(-0.5, 0.5, count) * size
+    pts["y"] = centre[1] + rng.uniform(-0.5, 0.5, count) * size
+    zlo, zhi = (z, z) if np.isscalar(z) else z
+    pts["z"] = rng.uniform(zlo, zhi, count)
+    pts["type"] = kind
+    pts["lifetime"] = 1.0
+    pts["radius"] = radius
+    pts["id"] = np.arange(count)
+    return pts

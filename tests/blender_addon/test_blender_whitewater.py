@@ -1,0 +1,210 @@
+"""Whitewater and the default look, seen in small Cycles renders of a still pool.
+
+The pool is a 1 x 1 x 0.2 m box of water (``make_pool``); patches of foam on its surface and of
+bubbles in and above it are written as ``diffuse_0001.ply``.  Renders are 96 x 54 linear EXRs
+with the importer's default scene (camera, sun, sky, ground), so the pixels compared are what a
+user gets without options.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from helpers.blender_fixtures import (  # noqa: E402
+    diffuse_patch,
+    grow,
+    make_pool,
+    points_of,
+    projected_mask,
+    render,
+    write_ply,
+)
+
+import blender_addon  # noqa: E402
+from blender_addon import foam_points, importer, nodes  # noqa: E402
+
+pytestmark = pytest.mark.blender
+
+SIZE = (96, 54)
+SAMPLES = 8
+DEPTH = 0.2
+PATCH = {"centre": (0.0, 0.0), "size": 0.4}
+FOAM, BUBBLE = 1, 2
+LUMA = np.array([0.2126, 0.7152, 0.0722])
+
+
+def _import(folder):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    blender_addon.register()
+    try:
+        return importer.import_simulation(folder)
+    finally:
+        blender_addon.unregister()
+
+
+def _patch_pixels(scene, z):
+    """Pixels inside the patch's square at height ``z``, seen from the scene camera."""
+    from bpy_extras.object_utils import world_to_camera_view
+    from mathutils import Vector
+
+    (cx, cy), half = PATCH["centre"], 0.5 * PATCH["size"]
+    corners = [(cx + sx * half, cy + sy * half, z) for sx in (-1, 1) for sy in (-1, 1)]
+    ndc = np.array([tuple(world_to_camera_view(scene, scene.camera, Vector(c)))[:2]
+                    for c in corners])
+    w, h = SIZE
+    xs, ys = ndc[:, 0] * w, (1.0 - ndc[:, 1]) * h  # row 0 is the top
+    mask = np.zeros((h, w), bool)
+    # Shrink the box by a pixel on each side: the patch's edges are ragged.
+    mask[int(ys.min()) + 1:int(ys.max()) - 1, int(xs.min()) + 1:int(xs.max()) - 1] = True
+    return mask
+
+
+@pytest.fixture(scope="module")
+def pool_renders(tmp_path_factory):
+    """Linear renders of the pool bare, with foam on it, with bubbles above and in it."""
+    root = tmp_path_factory.mktemp("pool")
+    cases = {
+        "bare": None,
+        "foam": diffuse_patch(FOAM, PATCH["centre"], PATCH["size"], DEPTH + 0.003),
+        "bubbles_above": diffuse_patch(BUBBLE, PATCH["centre"], PATCH["size"],
+                                       (DEPTH + 0.02, DEPTH + 0.06)),
+        "bubbles_in": diffuse_patch(BUBBLE, PATCH["centre"], PATCH["size"],
+                                    (DEPTH - 0.08, DEPTH - 0.02)),
+    }
+    out = {}
+    for name, points in cases.items():
+        made = _import(make_pool(root / name, points, depth=DEPTH))
+        scene = bpy.context.scene
+        scene.frame_set(1)
+        pixels = render(root, name, *SIZE, samples=SAMPLES)[..., :3]
+        out[name] = pixels
+        if name == "bare":
+            out["water"] = projected_mask(made["surface"], 1)
+            out["patch"] = _patch_pixels(scene, DEPTH)
+            out["patch_above"] = _patch_pixels(scene, DEPTH + 0.04)
+    return out
+
+
+def _luma(pixels, mask):
+    return float((pixels[mask] @ LUMA).mean())
+
+
+def _white(pixels):
+    """Pixels that read as white: bright and almost without colour."""
+    top, low = pixels.max(axis=-1), pixels.min(axis=-1)
+    return (top > 0.35) & (low > 0.85 * top)
+
+
+def test_foam_is_brighter_than_the_water_around_it(pool_renders):
+    r = pool_renders
+    patch, water = r["patch"], r["water"] & ~grow(r["patch"], 3)
+    assert patch.sum() > 20 and water.sum() > 100
+    foam, bare = _luma(r["foam"], patch), _luma(r["bare"], patch)
+    assert foam > 2.0 * _luma(r["foam"], water)
+    assert foam > 2.0 * bare
+    # and it reads as white foam, not as a few balls: most of the patch is white
+    assert _white(r["foam"])[patch].mean() > 0.5
+
+
+def test_bubbles_are_not_drawn_on_top_of_the_water(pool_renders):
+    r = pool_renders
+    # Above the water a camera ray meets the bubbles first: they must not show at all.
+    above = r["patch_above"]
+    change = abs(_luma(r["bubbles_above"], above) - _luma(r["bare"], above))
+    assert change < 0.05 * _luma(r["bare"], above)
+    assert not _white(r["bubbles_above"])[above].any()
+
+
+def test_bubbles_in_the_water_are_faint(pool_renders):
+    r = pool_renders
+    patch = r["patch"]
+    bare = _luma(r["bare"], patch)
+    seen = _luma(r["bubbles_in"], patch) - bare
+    foam = _luma(r["foam"], patch) - bare
+    assert 0.0 < seen < 0.35 * foam  # seen through the water, but far fainter than foam
+    assert _white(r["bubbles_in"])[patch].mean() < 0.1
+
+
+def test_calm_pool_without_foam_has_no_white_pixels(pool_renders):
+    r = pool_renders
+    assert not _white(r["bare"])[r["water"]].any()
+
+
+def test_default_look_sets_water_apart_from_the_ground(pool_renders):
+    r = pool_renders
+    bare = r["bare"]
+    water = r["water"] & ~grow(~r["water"], 1)
+    ground = ~grow(r["water"], 2)
+    ground[: SIZE[1] // 3] = False  # the upper third is sky or far ground
+    mean_water, mean_ground = bare[water].mean(axis=0), bare[ground].mean(axis=0)
+    # the water is the bluer of the two by a clear margin: blue / red
+    assert mean_water[2] / mean_water[0] > 1.5 * mean_ground[2] / mean_ground[0]
+    # and the ground is lit: sunlit sand, not a dark void
+    assert mean_ground.max() > 0.1
+
+
+# --------------------------------------------------------------------------------------------
+# the clouds of points
+
+
+@pytest.fixture()
+def addon():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    blender_addon.register()
+    yield blender_addon
+    blender_addon.unregister()
+
+
+def test_each_particle_becomes_a_stable_cloud_of_small_points(addon, tmp_path):
+    """N points per particle, inside its flattened ball, the same cloud whatever the frame."""
+    particles = diffuse_patch(FOAM, (0.0, 0.0), 0.2, DEPTH, count=5, radius=0.01)
+    folder = make_pool(tmp_path / "moved", particles)
+    # a second frame: the same water, the same particles 5 cm further along x
+    moved = particles.copy()
+    moved["x"] += 0.05
+    shutil.copy(folder / "fluid_0001.vdb", folder / "fluid_0002.vdb")
+    write_ply(folder / "diffuse_0002.ply", moved)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    manifest["frames"].append({**manifest["frames"][0], "number": 2, "time": 0.04,
+                               "file": "fluid_0002.vdb"})
+    (folder / "manifest.json").write_text(json.dumps(manifest))
+    made = importer.import_simulation(folder, camera=False, backdrop=False)
+    look = foam_points.DIFFUSE_LOOKS["foam"]
+    count = foam_points.points_per_particle("foam")
+    assert count == look["points"] > 1
+
+    pos1, attrs = points_of(made["foam"], 1)
+    assert len(pos1) == count * len(particles)
+    centres = np.stack([particles["x"], particles["y"], particles["z"]], axis=1)
+    # every point is the physical size and lies in the cloud of one particle
+    assert np.allclose(attrs["radius"], 0.01 * importer.FOAM_SCALE, rtol=1e-5)
+    reach = look["spread"] * 0.01
+    scaled = (pos1[:, None, :] - centres[None]) / [1.0, 1.0, look["flatten"]]
+    nearest = np.linalg.norm(scaled, axis=-1).min(axis=1)
+    assert nearest.max() <= reach * 1.001
+    # the clouds are spread out, not collapsed onto their centres
+    assert np.median(nearest) > 0.3 * reach
+
+    pos2, _ = points_of(made["foam"], 2)
+    shift = np.sort(pos2[:, 0]) - np.sort(pos1[:, 0])
+    assert np.allclose(shift, 0.05, atol=1e-5)
+    assert np.allclose(np.sort(pos2[:, 2]), np.sort(pos1[:, 2]), atol=1e-6)
+
+
+def test_foam_density_scales_the_points_and_bubbles_cast_no_shadow(addon, tmp_path):
+    particles = diffuse_patch(BUBBLE, (0.0, 0.0), 0.2, DEPTH - 0.05, count=6)
+    made = importer.import_simulation(make_pool(tmp_path / "b", particles), camera=False,
+                                      backdrop=False, foam_density=0.5)
+    pos, _ = points_of(made["bubbles"], 1)
+    assert len(pos) == foam_points.points_per_particle("bubbles", 0.5) * 6
+    assert foam_points.points_per_particle("bubbles", 0.5) < foam_points.DIFFUSE_LOOKS[
+        "bubbles"]["points"]
+    assert made["bubbles"].visible_shadow is False and made["foam"].visible_shadow is True
+    mod = made["bubbles"].modifiers[foam_points.MODIFIER]
+    assert nodes.modifier_input_prop(mod, "Spread")
