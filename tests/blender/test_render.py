@@ -168,6 +168,31 @@ def test_job_holds_what_the_child_needs(sphere_seq, tmp_path):
         rn.render_job(sphere_seq.folder, tmp_path, foam_scale=0.0)
 
 
+def test_quality_sets_samples_bounces_and_whitewater_points(sphere_seq, tmp_path, capsys):
+    final = rn.render_job(sphere_seq.folder, tmp_path)
+    preview = rn.render_job(sphere_seq.folder, tmp_path, quality="preview")
+    assert final["render"]["quality"] == rn.DEFAULT_QUALITY == "final"
+    for job, name in ((final, "final"), (preview, "preview")):
+        want = rn.QUALITIES[name]
+        assert job["render"]["samples"] == want["samples"]
+        assert job["render"]["bounces"] == want["bounces"]
+        assert job["scene"]["foam_density"] == want["foam_density"]
+    # the preview is the cheaper one on every count
+    assert preview["render"]["samples"] < final["render"]["samples"]
+    assert preview["render"]["bounces"] < final["render"]["bounces"]
+    assert preview["scene"]["foam_density"] < final["scene"]["foam_density"]
+    # explicit samples win over the quality's
+    assert rn.render_job(sphere_seq.folder, tmp_path, quality="preview",
+                         samples=5)["render"]["samples"] == 5
+    with pytest.raises(rn.Sph2VdbError, match="unknown quality 'draft'"):
+        rn.render_job(sphere_seq.folder, tmp_path, quality="draft")
+    out = tmp_path / "frames"
+    with pytest.raises(SystemExit) as exit_info:
+        cli([str(sphere_seq.folder), "-o", str(out), "--quality", "draft"])
+    assert exit_info.value.code == 2 and "--quality" in capsys.readouterr().err
+    assert not out.exists()
+
+
 @pytest.mark.parametrize(
     "case",
     ["empty folder", "missing folder", "missing blend", "missing hdri", "missing plate",

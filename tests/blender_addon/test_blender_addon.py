@@ -169,7 +169,8 @@ def test_import_creates_volume_surface_foam_nodes_and_materials(addon, seq):
     assert bpy.context.scene.world.node_tree.nodes["Sky"].bl_idname == "ShaderNodeTexSky"
     scene = bpy.context.scene
     assert (scene.frame_start, scene.frame_end) == (1, 5)
-    assert scene.render.use_motion_blur and scene.render.motion_blur_shutter == 0.5
+    assert scene.render.use_motion_blur
+    assert scene.render.motion_blur_shutter == pytest.approx(importer.SHUTTER)
     assert scene.render.engine == "CYCLES"
     # Grids of the shown file.
     bpy.context.scene.frame_set(2)
