@@ -34,7 +34,7 @@ from helpers.blender_fixtures import (  # noqa: E402
 )
 
 import blender_addon  # noqa: E402
-from blender_addon import importer, jobs, materials, nodes, operators  # noqa: E402
+from blender_addon import foam_points, importer, jobs, materials, nodes, operators  # noqa: E402
 from blender_addon.sequence import MissingFileError, SimulationImportError  # noqa: E402
 
 pytestmark = pytest.mark.blender
@@ -63,6 +63,17 @@ def addon():
     blender_addon.register()
     yield blender_addon
     blender_addon.unregister()
+
+
+def one_point_per_particle(made):
+    """Draw each diffuse particle as one point at its own position (no cloud), so a test can
+    compare the points with the particles of the file; the clouds have their own tests in
+    ``test_blender_whitewater.py``."""
+    for kind in ("foam", "spray", "bubbles"):
+        if made.get(kind) is not None:
+            mod = made[kind].modifiers[foam_points.MODIFIER]
+            nodes.set_modifier_inputs(mod, Points_per_Particle=1, Spread=0.0)
+    return made
 
 
 # --------------------------------------------------------------------------------------------
@@ -223,7 +234,8 @@ def test_surface_matches_level_set_and_carries_velocity(addon, seq):
 def test_foam_spray_bubbles_are_separate_points_with_radius_and_velocity(addon, seq):
     from helpers.blender_fixtures import diffuse_points as expected_points
 
-    made = importer.import_simulation(seq.folder, camera=False, backdrop=False, foam_scale=1.0)
+    made = one_point_per_particle(
+        importer.import_simulation(seq.folder, camera=False, backdrop=False, foam_scale=1.0))
     for kind, type_value in (("spray", 0), ("foam", 1), ("bubbles", 2)):
         for frame in (2, 5):
             pos, attrs = points_of(made[kind], frame)
@@ -243,7 +255,8 @@ def test_an_empty_foam_frame_gives_no_points_and_spares_the_others(addon, tmp_pa
 
     info = make_sequence(tmp_path / "quiet", frames=range(1, 4))
     write_ply(info.folder / "diffuse_0002.ply", np.zeros(0, dtype=PLY_DTYPE))
-    made = importer.import_simulation(info.folder, camera=False, backdrop=False)
+    made = one_point_per_particle(
+        importer.import_simulation(info.folder, camera=False, backdrop=False))
     for frame, count in ((1, 10), (2, 0), (3, 10)):
         pos, _ = points_of(made["foam"], frame)
         assert len(pos) == count
@@ -252,7 +265,8 @@ def test_an_empty_foam_frame_gives_no_points_and_spares_the_others(addon, tmp_pa
 def test_foam_scale_sets_the_render_radius(addon, seq):
     from helpers.blender_fixtures import diffuse_points as expected_points
 
-    made = importer.import_simulation(seq.folder, camera=False, backdrop=False)
+    made = one_point_per_particle(
+        importer.import_simulation(seq.folder, camera=False, backdrop=False))
     pos, attrs = points_of(made["foam"], 2)
     want = expected_points(seq.center(2), seq.radius, seq.velocity, seed=2)
     want = want[want["type"] == 1]
@@ -263,7 +277,8 @@ def test_foam_scale_sets_the_render_radius(addon, seq):
 
 
 def test_foam_follows_the_volume_sequence_settings(addon, seq):
-    made = importer.import_simulation(seq.folder, camera=False, backdrop=False)
+    made = one_point_per_particle(
+        importer.import_simulation(seq.folder, camera=False, backdrop=False))
     vol, foam = made["volume"], made["foam"]
     # Hold (EXTEND) the last file after the end, shifted by 2 frames.
     vol.data.frame_start = 3
@@ -416,7 +431,8 @@ def test_gaps_warn_and_hold_the_previous_file(addon, tmp_path):
 def test_foam_holds_the_previous_file_across_a_gap(addon, tmp_path):
     info = make_sequence(tmp_path / "gappy", frames=[1, 2, 4, 5])
     with pytest.warns(importer.SequenceWarning, match="missing frame"):
-        made = importer.import_simulation(info.folder, camera=False, backdrop=False)
+        made = one_point_per_particle(
+            importer.import_simulation(info.folder, camera=False, backdrop=False))
     # Frame 3 shows file 2's foam, as the fluid does; frames 4 and 5 their own.
     for frame, number in ((2, 2), (3, 2), (4, 4), (5, 5)):
         pos, _ = points_of(made["foam"], frame)
@@ -581,7 +597,8 @@ def test_generate_foam_operator_runs_a_child_and_loads_the_points(addon, tmp_pat
         assert bpy.ops.sph2vdb.generate_foam() == {"FINISHED"}
     foam = next(c for c in made["volume"].children if c.sph2vdb.role == "FOAM")
     pos, attrs = points_of(foam, 2)
-    assert len(pos) == 10 and np.all(attrs["type"] == 1)
+    per_particle = foam_points.points_per_particle("foam")
+    assert len(pos) == 10 * per_particle and np.all(attrs["type"] == 1)
     status = bpy.context.window_manager.sph2vdb_job
     assert not status.running and status.progress == 1.0
 
@@ -735,7 +752,8 @@ def test_fluid_panels_draw_the_sequence_water_motion_and_foam_settings(addon, se
 def test_foam_paths_are_formatted_on_4_5_and_5_x(addon, seq):
     """Blender 4.5 and 5.x build the file name with Format String (4.3-4.4 pad and join)."""
     assert nodes.has_format_string() == (bpy.app.version >= (4, 5, 0))
-    made = importer.import_simulation(seq.folder, camera=False, backdrop=False)
+    made = one_point_per_particle(
+        importer.import_simulation(seq.folder, camera=False, backdrop=False))
     tree = made["foam"].modifiers["SPH2VDB Diffuse"].node_group
     kinds = {n.bl_idname for n in tree.nodes}
     assert "FunctionNodeFormatString" in kinds and "GeometryNodeStringJoin" not in kinds
