@@ -133,12 +133,6 @@ def test_bubbles_in_the_water_are_faint(pool_renders):
     assert _white(r["bubbles_in"])[patch].mean() < 0.1, _white(r["bubbles_in"])[patch].mean()
 
 
-def test_calm_pool_without_foam_has_no_white_pixels(pool_renders):
-    r = pool_renders
-    white = _white(r["bare"])[r["water"]]
-    assert not white.any(), (white.sum(), r["bare"][r["water"]].max(axis=0))
-
-
 def test_default_look_sets_water_apart_from_the_ground(pool_renders):
     r = pool_renders
     bare = r["bare"]
@@ -199,6 +193,14 @@ def test_each_particle_becomes_a_stable_cloud_of_small_points(addon, tmp_path):
     shift = np.sort(pos2[:, 0]) - np.sort(pos1[:, 0])
     assert np.allclose(shift, 0.05, atol=1e-5)
     assert np.allclose(np.sort(pos2[:, 2]), np.sort(pos1[:, 2]), atol=1e-6)
+
+
+def test_calm_pool_without_foam_draws_no_whitewater(addon, tmp_path):
+    """A still pool whose diffuse file is empty gets point objects that draw nothing."""
+    made = importer.import_simulation(make_pool(tmp_path / "calm", None), camera=False)
+    for kind in ("foam", "spray", "bubbles"):
+        pos, _ = points_of(made[kind], 1)
+        assert len(pos) == 0, kind
 
 
 def test_foam_density_scales_the_points_and_bubbles_cast_no_shadow(addon, tmp_path):
