@@ -91,14 +91,14 @@ def _nishita_ground(tree, sky):
 SUN_ELEVATION = 35.0
 SUN_ROTATION = 30.0
 SUN_STRENGTH = 4.0
-SKY_STRENGTH = 0.15
+SKY_STRENGTH = 0.3
 #: Colour management of the default look: AgX keeps bright foam and sun glints from clipping
 #: to flat white, and its medium-high contrast look gives the water depth.  AgX bleaches
 #: bright colours towards white, so the exposure is lowered until the sunlit sand keeps its
 #: colour (at 0 it rendered as pale grey next to pale water).
 VIEW_TRANSFORM = "AgX"
 VIEW_LOOK = "AgX - Medium High Contrast"
-EXPOSURE = -1.25
+EXPOSURE = -0.6
 
 
 def sky_world(scene: bpy.types.Scene, *, strength: float = SKY_STRENGTH,

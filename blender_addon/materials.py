@@ -31,7 +31,7 @@ WATER_PRESETS: dict[str, dict] = {
         "label": "Clear water",
         "scatter_color": (0.0, 0.0, 0.0, 1.0),
         "absorption_color": (0.25, 0.70, 0.80, 1.0),
-        "density": 2.0,
+        "density": 1.2,
         "anisotropy": 0.0,
         "roughness": 0.0,
     },
