@@ -13,7 +13,14 @@ import warnings
 
 from ..errors import Sph2VdbError
 from ..version import __version__
-from .argtypes import PAPER, file_prefix, frame_range, positive_float, positive_int
+from .argtypes import (
+    PAPER,
+    file_prefix,
+    frame_range,
+    memory_size,
+    positive_float,
+    positive_int,
+)
 
 
 def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
@@ -137,6 +144,14 @@ def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
         "such as tcp://host:8786 (default: no Dask)",
     )
     run.add_argument(
+        "--max-memory",
+        metavar="SIZE",
+        type=memory_size,
+        help="memory one frame's conversion may take, e.g. 4G: a frame estimated above it "
+        "is converted in spatial blocks (same grids), one whose grids alone exceed it is "
+        "refused before anything is written (default: half of the machine's memory)",
+    )
+    run.add_argument(
         "--overwrite",
         action="store_true",
         help="replace frames already written and earlier settings",
@@ -181,6 +196,7 @@ _SETTING_OPTIONS = (
     "half",
     "compress",
     "name",
+    "max_memory",
 )
 
 

@@ -28,6 +28,22 @@ def positive_int(text: str) -> int:
     return value
 
 
+_UNITS = {"": 1, "k": 1 << 10, "m": 1 << 20, "g": 1 << 30, "t": 1 << 40}
+
+
+def memory_size(text: str) -> int:
+    """A size in bytes with binary units: ``4G``, ``800M``, ``1.5GB``, ``2048k`` or bytes."""
+    raw = text.strip().lower().removesuffix("b").removesuffix("i")
+    unit = raw[-1:] if raw[-1:] in _UNITS else ""
+    try:
+        value = float(raw[: len(raw) - len(unit)])
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a size such as 800M or 4G, not {text!r}") from None
+    if not (math.isfinite(value) and value * _UNITS[unit] >= 1):
+        raise argparse.ArgumentTypeError(f"must be a size of at least one byte, not {text!r}")
+    return int(value * _UNITS[unit])
+
+
 def non_negative_float(text: str) -> float:
     """A number >= 0."""
     value = float(text)

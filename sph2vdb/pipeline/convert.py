@@ -92,29 +92,68 @@ def grids_for_frame(frame: ParticleFrame, settings: ConvertSettings):
         attributes[name] = values.astype(np.float32)
     try:
         grids = _splat(frame, settings, velocity, attributes)
-    except ValueError as exc:  # the particles' extent does not fit the grids (a stray particle)
-        raise InputError(frame.source, str(exc)) from None
+    except ValueError as exc:  # over the memory bound, or a stray particle beyond the lattice
+        raise InputError(frame.source, _explained(exc)) from None
     return list(grids.values()), notes
+
+
+#: What to change when a frame is over its memory bound.
+MEMORY_HINT = "use a larger --voxel-size, a smaller --half-width or --h, or raise --max-memory"
+
+
+def _explained(exc: ValueError) -> str:
+    from ..splat.budget import OverBudget
+
+    return f"{exc}; {MEMORY_HINT}" if isinstance(exc, OverBudget) else str(exc)
+
+
+def _splat_options(frame: ParticleFrame, settings: ConvertSettings, velocity, attributes):
+    """The arguments of :func:`sph2vdb.splat.splat_frame` for one frame."""
+    from ..splat.budget import default_max_memory
+
+    return {
+        "voxel_size": settings.voxel_size,
+        "h": settings.smoothing_length,
+        "kernel": settings.kernel,
+        "volumes": particle_volumes(frame, settings.dp),
+        "velocity": velocity,
+        "attributes": attributes,
+        "surface": settings.surface,
+        "half_width": settings.half_width,
+        "smoothing": settings.smoothing,
+        "denoise": settings.surface_denoise,
+        "particle_radius": settings.particle_radius,
+        "velocity_voxel_size": settings.velocity_voxel_size,
+        "max_memory": settings.max_memory or default_max_memory(),
+    }
 
 
 def _splat(frame: ParticleFrame, settings: ConvertSettings, velocity, attributes):
     from ..splat import splat_frame
 
-    return splat_frame(
-        frame.positions,
-        voxel_size=settings.voxel_size,
-        h=settings.smoothing_length,
-        kernel=settings.kernel,
-        volumes=particle_volumes(frame, settings.dp),
-        velocity=velocity,
-        attributes=attributes,
-        surface=settings.surface,
-        half_width=settings.half_width,
-        smoothing=settings.smoothing,
-        denoise=settings.surface_denoise,
-        particle_radius=settings.particle_radius,
-        velocity_voxel_size=settings.velocity_voxel_size,
-    )
+    return splat_frame(frame.positions, **_splat_options(frame, settings, velocity, attributes))
+
+
+def check_memory(frame: ParticleFrame, settings: ConvertSettings) -> None:
+    """Refuse a frame whose conversion cannot fit its memory bound, before anything is allocated.
+
+    The estimate (:func:`sph2vdb.splat.plan_frame`) counts tiles on a coarse
+    lattice, so a setting that would need terabytes is refused in milliseconds.
+
+    Raises
+    ------
+    InputError
+        Naming the frame, the estimate, the bound and the options to change.
+    """
+    from ..splat import plan_frame
+
+    frame.check_finite()
+    velocity = None if settings.velocity == "off" else frame.velocity
+    attributes = {name: np.zeros(1, np.float32) for name in settings.attributes}
+    try:
+        plan_frame(frame.positions, **_splat_options(frame, settings, velocity, attributes))
+    except ValueError as exc:
+        raise InputError(frame.source, _explained(exc)) from None
 
 
 def convert_frame(
@@ -167,6 +206,7 @@ def _settings_key(settings: ConvertSettings) -> dict:
     data = settings.to_dict()
     data.pop("dp_source", None)
     data.pop("compress", None)  # only how the file is stored: the grids are the same
+    data.pop("max_memory", None)  # only how the frame is computed: the grids are the same
     return data
 
 
@@ -387,6 +427,7 @@ def convert(
             raise Sph2VdbError(f"--compress: {exc}") from None
     tasks = find_frames(input, frames)
     settings, first = _resolve_from_first_readable(tasks, settings, keep_going)
+    check_memory(first, settings)  # a memory bomb is refused before the output folder is touched
     # reach the scheduler before anything is written: an unreachable one leaves no output
     connection = _connect_dask(scheduler, jobs) if scheduler else None
     try:

@@ -66,6 +66,12 @@ class ConvertSettings:
         the grids are the same, so frames written either way can be mixed.
     name : str
         Output file prefix: ``NAME_0000.vdb``.
+    max_memory : int or None
+        Bytes one frame's splatting may take, estimated before it starts
+        (:mod:`sph2vdb.splat.budget`); None: half of the memory of the machine
+        converting the frame.  A frame over it is converted in spatial blocks
+        with the same grids; one whose grids alone would exceed it is refused.
+        How a frame is computed, not what it holds: not compared with earlier runs.
     """
 
     dp: float | None = None
@@ -84,6 +90,7 @@ class ConvertSettings:
     half: bool = False
     compress: bool = False
     name: str = DEFAULT_NAME
+    max_memory: int | None = None
     dp_source: str = field(default="user", compare=False)
 
     def validate(self) -> None:
@@ -114,6 +121,10 @@ class ConvertSettings:
             raise ValueError(
                 f"surface_denoise must be between 0 and 4 voxels, not {self.surface_denoise}"
             )
+        if self.max_memory is not None and not (
+            isinstance(self.max_memory, int) and self.max_memory > 0
+        ):
+            raise ValueError(f"max_memory must be a number of bytes > 0, not {self.max_memory!r}")
         problem = name_problem(self.name)
         if problem:
             raise ValueError(f"name {problem}, not {self.name!r}")

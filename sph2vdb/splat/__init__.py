@@ -78,9 +78,11 @@ face where it belongs; :mod:`sph2vdb.splat.levelset` redistances and smooths.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
-from . import bandfilter, levelset
+from . import bandfilter, blocks, budget, levelset
 from .binning import layout, reach_of, take_rows
 from .calibration import centre_value, face_slope, flat_face_calibration
 from .gather import (
@@ -201,6 +203,8 @@ def splat_frame(
     density: bool = True,
     velocity_voxel_size: float | None = None,
     denoise: float = DENOISE,
+    max_memory: int | None = None,
+    block_tiles: int | None = None,
 ) -> dict[str, SparseGrid]:
     """Splat one particle frame into surface, density, velocity and attribute grids.
 
@@ -251,6 +255,15 @@ def splat_frame(
         Shepard average at every 2nd (4th, 8th) voxel of the gather, at almost
         no cost (a coarse velocity grid is 8 times smaller to store and
         write); other sizes take a gather of their own.
+    max_memory : int, optional
+        Bytes the splatting may take (estimated up front, see
+        :mod:`sph2vdb.splat.budget`).  A frame whose estimate exceeds it is
+        splatted in spatial blocks (:mod:`sph2vdb.splat.blocks`), with the same
+        grids; one whose grids alone exceed it raises
+        :class:`~sph2vdb.splat.budget.OverBudget`.  None: no bound.
+    block_tiles : int, optional
+        Splat in blocks of this many tiles a side, whatever the estimate (a
+        multiple of the velocity lattice's stride).
 
     Returns
     -------
@@ -282,7 +295,23 @@ def splat_frame(
         density=density,
         velocity_voxel_size=velocity_voxel_size,
         denoise=denoise,
+        max_memory=max_memory,
+        block_tiles=block_tiles,
     )
+
+
+def plan_frame(positions: np.ndarray, **settings) -> budget.Plan:
+    """How :func:`splat_frame` would splat these particles with these settings.
+
+    Takes :func:`splat_frame`'s arguments (``velocity`` and ``attributes`` may
+    be stand-ins of the right length: only their presence and count matter) and
+    estimates the memory without splatting: a :class:`~sph2vdb.splat.budget.Plan`,
+    or :class:`~sph2vdb.splat.budget.OverBudget` when ``max_memory`` cannot hold it.
+    """
+    settings = {"kernel": "wendland", "surface": "zhu-bridson", "half_width": 3,
+                "smoothing": 0, "particle_radius": None, "density": True,
+                "denoise": DENOISE, "velocity": None, "attributes": None, **settings}  # fmt: skip
+    return _splat(_as_positions(positions), settings.pop("volumes"), plan_only=True, **settings)
 
 
 def _splat(
@@ -301,6 +330,10 @@ def _splat(
     density,
     velocity_voxel_size=None,
     denoise=0.0,
+    mean_volume=None,
+    max_memory=None,
+    block_tiles=None,
+    plan_only=False,
 ):
     _check_common(voxel_size, h)
     if not 0 <= denoise <= bandfilter.MAX_SIGMA:
@@ -317,31 +350,42 @@ def _splat(
         raise ValueError("volumes must be positive and finite")
     attributes = dict(attributes or {})
     h_vox = h / voxel_size
-    support = SUPPORT * h_vox
-    spacing = float(np.cbrt(vol.mean(dtype=np.float64))) / voxel_size if n else 1.0
-
-    # raw radius and how far the band reaches beyond the particles, in voxels
-    shift = 0.0
-    if method == ZHU_BRIDSON:
-        if particle_radius:
-            radius = particle_radius / voxel_size
-        else:
-            radius = flat_face_calibration(kernel, round(h_vox / spacing, 6))[0] * spacing
-        reach = max(radius, 0.5 * spacing) + half_width
-    elif method == SPHERES:
-        radius = particle_radius / voxel_size if particle_radius else spacing
-        if radius >= support:
-            raise ValueError("particle_radius must be below the kernel support 2 h")
-        shift = flat_face_calibration(kernel, 1.0, round(radius / spacing, 6))[1] * spacing
-        reach = radius + half_width
-    else:
-        radius = 0.0
-        reach = 0.5 * spacing + half_width
-    pad = max(support, reach + 1.0)
-    cap = float(half_width) + max(shift, 0.0)
+    if mean_volume is None:
+        mean_volume = float(vol.mean(dtype=np.float64)) if n else voxel_size**3
+    spacing = float(np.cbrt(mean_volume)) / voxel_size
+    reach = band_reach(kernel, method, h_vox, spacing, half_width, particle_radius, voxel_size)
+    support, pad, radius, shift, cap = reach
 
     velocity = None if velocity is None else np.asarray(velocity, np.float32).reshape(n, 3)
     stride, velocity_voxel = _velocity_lattice(voxel_size, velocity_voxel_size)
+    if plan_only or (n and (max_memory or block_tiles)):
+        widest = velocity_voxel / voxel_size if velocity is not None else 1.0
+        unit = stride if velocity is not None and stride > 1 else 1
+        margin = blocks.halo(*reach[:2], cap, denoise, smoothing, surface=method >= 0,
+                             widest_voxel=max(widest, 1.0))  # fmt: skip
+        if block_tiles is None:
+            per_tile = budget.tile_bytes(
+                surface=method >= 0,
+                velocity_stride=0 if velocity is None else max(stride, 1),
+                attributes=len(attributes),
+                ring=reach_of(max(pad, support))[0],
+            )
+            plan = budget.plan(positions, voxel_size, pad=pad, halo=margin, per_tile=per_tile,
+                               attributes=len(attributes), bound=max_memory or 1 << 62,
+                               unit=unit)  # fmt: skip
+            if plan_only:
+                return plan
+            block_tiles = plan.block_tiles
+        elif block_tiles % unit:
+            raise ValueError(f"block_tiles must be a multiple of the velocity stride {unit}")
+        if block_tiles:
+            return _in_blocks(
+                positions, vol, velocity, attributes, block_tiles, margin, pad,
+                voxel_size=voxel_size, h=h, kernel=kernel, surface=surface,
+                half_width=half_width, smoothing=smoothing, particle_radius=particle_radius,
+                density=density, velocity_voxel_size=velocity_voxel_size, denoise=denoise,
+                mean_volume=mean_volume,
+            )  # fmt: skip
     if n == 0:
         with_velocity = velocity is not None
         return _empty(
@@ -362,6 +406,7 @@ def _splat(
             smoothing=0,
             particle_radius=None,
             density=False,
+            mean_volume=mean_volume,
         )["velocity"]
         velocity = None
         stride = 1
@@ -419,6 +464,66 @@ def _splat(
     for a, key in enumerate(names):
         grids[key] = SparseGrid(key, voxel_size, near, attr_out[a])
     return grids
+
+
+class Reach(NamedTuple):
+    """How far a frame's grids reach beyond its particles, in voxels."""
+
+    support: float  # the kernel's support 2 h
+    pad: float  # the farthest tile computed: the support or the band's outer edge
+    radius: float  # the raw level set's particle radius
+    shift: float  # the level set's final offset (spheres), 0 otherwise
+    cap: float  # the band's half width in the redistancing, shift included
+
+
+def band_reach(kernel, method, h_vox, spacing, half_width, particle_radius, voxel_size) -> Reach:
+    """The :class:`Reach` of a level-set ``method`` (``spacing``: the mean ``dp`` in voxels)."""
+    support = SUPPORT * h_vox
+    shift = 0.0
+    if method == ZHU_BRIDSON:
+        if particle_radius:
+            radius = particle_radius / voxel_size
+        else:
+            radius = flat_face_calibration(kernel, round(h_vox / spacing, 6))[0] * spacing
+        reach = max(radius, 0.5 * spacing) + half_width
+    elif method == SPHERES:
+        radius = particle_radius / voxel_size if particle_radius else spacing
+        if radius >= support:
+            raise ValueError("particle_radius must be below the kernel support 2 h")
+        shift = flat_face_calibration(kernel, 1.0, round(radius / spacing, 6))[1] * spacing
+        reach = radius + half_width
+    else:
+        radius = 0.0
+        reach = 0.5 * spacing + half_width
+    pad = max(support, reach + 1.0)
+    return Reach(support, pad, radius, shift, float(half_width) + max(shift, 0.0))
+
+
+def _in_blocks(positions, vol, velocity, attributes, block_tiles, margin, pad, *, density,
+               **common):  # fmt: skip
+    """The grids of :func:`_splat` computed block by block (see :mod:`sph2vdb.splat.blocks`)."""
+    pieces = []
+    for block, rows in blocks.split(positions, common["voxel_size"], block_tiles, margin, pad):
+        grids = _splat(
+            positions[rows],
+            vol[rows] if len(vol) > 1 else vol[0],
+            velocity=None if velocity is None else velocity[rows],
+            attributes={k: _rows_of(v, rows) for k, v in attributes.items()},
+            density=True,  # its tiles tell which surface tiles come first
+            **common,
+        )  # fmt: skip
+        pieces.append(blocks.owned(grids, block, common["voxel_size"], block_tiles))
+        del grids
+    grids = blocks.merge(pieces)
+    if not density:
+        del grids["density"]
+    return grids
+
+
+def _rows_of(values, rows):
+    """The rows of a per-particle array; a scalar stays as it is."""
+    values = np.asarray(values)
+    return values[rows] if values.ndim and len(values) > 1 else values
 
 
 def _velocity_lattice(voxel_size, velocity_voxel_size):
