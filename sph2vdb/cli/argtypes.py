@@ -38,7 +38,8 @@ def memory_size(text: str) -> int:
     try:
         value = float(raw[: len(raw) - len(unit)])
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a size such as 800M or 4G, not {text!r}") from None
+        problem = f"must be a size such as 800M or 4G, not {text!r}"
+        raise argparse.ArgumentTypeError(problem) from None
     if not (math.isfinite(value) and value * _UNITS[unit] >= 1):
         raise argparse.ArgumentTypeError(f"must be a size of at least one byte, not {text!r}")
     return int(value * _UNITS[unit])

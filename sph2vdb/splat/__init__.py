@@ -567,12 +567,14 @@ def _surface(phi0, table, origins, voxel_size, half_width, cap, shift, smoothing
     ``phi0`` and ``table`` come from :func:`sph2vdb.splat.levelset.band_domain`; values
     are returned in world units with everything beyond the band at the background.
     """
-    phi = levelset.solve(phi0, table, cap)
+    coords = origins // TILE  # the world lattice's checkerboard: the same in blocks
+    phi = levelset.solve(phi0, table, cap, coords=coords)
     del phi0
     if denoise:
-        phi = levelset.solve(bandfilter.denoise(phi, table, cap, denoise), table, cap)
+        phi = bandfilter.denoise(phi, table, cap, denoise)
+        phi = levelset.solve(phi, table, cap, coords=coords)
     if smoothing:
-        phi = levelset.smooth(phi, table, cap, smoothing)
+        phi = levelset.smooth(phi, table, cap, smoothing, coords)
     if shift:
         phi += np.float32(shift)
     band = np.abs(phi) < half_width

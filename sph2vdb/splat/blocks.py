@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
+from dataclasses import replace
 
 import numpy as np
 
@@ -105,9 +106,7 @@ def owned(
         near = None
         if grid.grid_class == LEVEL_SET:
             near = np.isin(levelset.tile_keys(grid.origins[mine] // TILE), fog_keys)
-        piece = SparseGrid(grid.name, grid.voxel_size, grid.origins[mine], grid.values[mine],
-                           grid.background, grid.grid_class, grid.tolerance, grid.metadata)  # fmt: skip
-        out[name] = (piece, near)
+        out[name] = (replace(grid, origins=grid.origins[mine], values=grid.values[mine]), near)
     return out
 
 
@@ -138,7 +137,5 @@ def merge(pieces: list[dict[str, tuple[SparseGrid, np.ndarray | None]]]) -> dict
             at += count
             grid.values = np.empty((0,) + grid.values.shape[1:], grid.values.dtype)
         del parts
-        grids[name] = SparseGrid(first.name, first.voxel_size, origins[order], values,
-                                 first.background, first.grid_class, first.tolerance,
-                                 first.metadata)  # fmt: skip
+        grids[name] = replace(first, origins=origins[order], values=values)
     return grids

@@ -62,7 +62,7 @@ class Estimate:
 
 
 def tile_bytes(*, surface: bool, velocity_stride: int, attributes: int, ring: int) -> tuple:
-    """``(working, output)`` bytes per computed tile.
+    """``(working, output, largest)`` bytes per computed tile (``largest``: the largest grid's).
 
     ``velocity_stride`` is 0 without velocity, else the coarse lattice's stride
     (a velocity on a lattice of its own counts as stride 1); ``ring`` is the
@@ -73,55 +73,122 @@ def tile_bytes(*, surface: bool, velocity_stride: int, attributes: int, ring: in
     output = fog + velocity + attributes * fog + (fog if surface else 0)
     table = (2 * ring + 1) ** 3 * 8 + 27 * 8  # the gather's table and the level set's
     working = output + table + (_LEVEL_SET_TILE if surface else 0) + 3 * 8  # + coordinates
-    return working, output
+    return working, output, max(fog, velocity)
 
 
-def count_tiles(positions: np.ndarray, voxel_size: float, reach: float) -> tuple[int, float]:
-    """``(occupied, near)``: tiles holding a particle, and tiles within ``reach`` voxels of one.
+@dataclass(frozen=True)
+class Footprint:
+    """Where a frame's tiles lie, counted before any is computed.
+
+    Attributes
+    ----------
+    particles : int
+    occupied : int
+        Tiles holding a particle.
+    tiles : float
+        Tiles within the band's reach of a particle (the tiles computed).
+    near : ndarray of int64, shape (T, 3) or None
+        Their coordinates when the reach is a ring or two of tiles (the usual
+        settings), None when they are only counted on a coarser lattice.
+    held : ndarray of int64, shape (T,) or None
+        The particles in each of them.
+    """
+
+    particles: int
+    occupied: int
+    tiles: float
+    near: np.ndarray | None = None
+    held: np.ndarray | None = None
+
+
+def footprint(positions: np.ndarray, voxel_size: float, reach: float) -> Footprint:
+    """Count the tiles holding a particle and those within ``reach`` voxels of one.
 
     The second is counted on a lattice of groups of ``g`` tiles (``g`` grows
     with ``reach`` so that a group's neighbourhood is a few groups wide): the
     groups holding a particle, dilated by the reach, times ``g^3``.  For the
-    usual reach of one tile this is the occupied tiles dilated by one ring; for
-    huge reaches it stays an estimate within a small factor.
+    usual reach of one or two tiles (``g = 1``) these are the occupied tiles
+    dilated by one or two rings, listed; for huge reaches an estimate within
+    a small factor, in milliseconds.
     """
     n = len(positions)
     if n == 0:
-        return 0, 0.0
+        return Footprint(0, 0, 0.0)
     scaled = np.asarray(positions, np.float64) / (voxel_size * TILE)
     ring = max(1, math.ceil(reach / TILE))
     group = max(1, math.ceil(ring / 2))
-    occupied = len(_unique_cells(scaled, 1.0))
-    cells = _unique_cells(scaled, float(group))
+    occupied, counts = _unique_cells(scaled, 1.0)
+    cells = occupied if group == 1 else _unique_cells(scaled, float(group))[0]
     rings = math.ceil(ring / group)
     # the groups within `rings` of an occupied one, found by offsetting their keys
     span = np.arange(-rings, rings + 1)
     offsets = np.stack(np.meshgrid(span, span, span, indexing="ij"), -1).reshape(-1, 3)
-    if len(cells) * len(offsets) > 1 << 25:  # too many to list: every group's box, no overlap
-        near = float(len(cells)) * len(offsets)
-    else:
-        near = float(len(np.unique(_pack((cells[:, None, :] + offsets).reshape(-1, 3)))))
-    # never more than the box around everything, dilated
-    box = np.ptp(scaled, axis=0) + 2 * ring + 1
-    return occupied, min(near * group**3, float(np.prod(box)))
+    box = np.ptp(scaled, axis=0) + 2 * ring + 1  # never more than the box around everything
+    if len(cells) * len(offsets) > 1 << 25 or not _packable(cells):  # count, do not list
+        tiles = float(len(cells)) * len(offsets) * group**3
+        return Footprint(n, len(occupied), min(tiles, float(np.prod(box))))
+    keys = np.unique(_pack((cells[:, None, :] + offsets).reshape(-1, 3)))
+    if group > 1:
+        return Footprint(n, len(occupied), min(len(keys) * group**3, float(np.prod(box))))
+    held = np.zeros(len(keys), np.int64)
+    held[np.searchsorted(keys, _pack(occupied))] = counts
+    return Footprint(n, len(occupied), float(len(keys)), _unpack(keys), held)
 
 
-def _unique_cells(scaled: np.ndarray, size: float) -> np.ndarray:
-    """The distinct cells of edge ``size`` (in tiles) holding a point, as integer coordinates."""
+def _unique_cells(scaled: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct cells of edge ``size`` (in tiles) holding a point, and their point counts."""
     cells = np.floor(scaled / size)
-    cells -= cells.min(axis=0)
-    if cells.max() >= 1 << 20:  # a scene too wide for the packing: it is refused anyway
-        return np.unique(cells.astype(np.int64), axis=0)
-    keys = np.unique(_pack(cells.astype(np.int64)))
-    out = np.empty((len(keys), 3), np.int64)
-    for a in range(3):
-        out[:, a] = (keys >> (21 * (2 - a))) & ((1 << 21) - 1)
-    return out - (1 << 10)
+    if not _packable(cells):  # beyond the lattice's reach: such frames are refused anyway
+        return np.unique(cells.astype(np.int64), axis=0, return_counts=True)
+    keys, counts = np.unique(_pack(cells.astype(np.int64)), return_counts=True)
+    return _unpack(keys), counts
+
+
+# cells are packed 21 bits an axis, with room for the dilation's negative offsets
+_PACK_BITS = 21
+_PACK_OFFSET = 1 << 20
+
+
+def _packable(cells: np.ndarray) -> bool:
+    return bool(np.abs(cells).max() < _PACK_OFFSET - 8)
 
 
 def _pack(cells: np.ndarray) -> np.ndarray:
-    c = cells + (1 << 10)  # room for the dilation's negative offsets
-    return (c[:, 0] << 42) | (c[:, 1] << 21) | c[:, 2]
+    c = cells + _PACK_OFFSET
+    return (c[:, 0] << (2 * _PACK_BITS)) | (c[:, 1] << _PACK_BITS) | c[:, 2]
+
+
+def _unpack(keys: np.ndarray) -> np.ndarray:
+    out = np.empty((len(keys), 3), np.int64)
+    for a in range(3):
+        out[:, a] = (keys >> (_PACK_BITS * (2 - a))) & ((1 << _PACK_BITS) - 1)
+    return out - _PACK_OFFSET
+
+
+def _largest_window(near: np.ndarray, weights: np.ndarray, edge: int, halo: int) -> float | None:
+    """The largest sum of ``weights`` over the blocks' windows, or None when too wide to map.
+
+    Block ``b`` (of ``edge`` tiles) reads the tiles in ``[b edge - halo,
+    (b + 1) edge + halo)`` on every axis; sums come from a summed-volume table
+    of the tiles' bounding box.
+    """
+    lo = near.min(axis=0)
+    span = near.max(axis=0) - lo + 1
+    if np.prod(span + 1) > 1 << 26:
+        return None
+    table = np.zeros(tuple(span + 1), np.float64)
+    np.add.at(table, tuple((near - lo + 1).T), weights)
+    for axis in range(3):
+        np.cumsum(table, axis=axis, out=table)
+    blocks = np.unique(np.floor_divide(near, edge), axis=0)
+    a = np.clip(blocks * edge - halo - lo, 0, span)
+    b = np.clip((blocks + 1) * edge + halo - lo, 0, span)
+    total = np.zeros(len(blocks))
+    for corner in range(8):  # inclusion-exclusion over the window's corners
+        pick = [(b if corner >> axis & 1 else a)[:, axis] for axis in range(3)]
+        sign = (-1) ** (3 - bin(corner).count("1"))
+        total += sign * table[pick[0], pick[1], pick[2]]
+    return float(total.max())
 
 
 def machine_memory() -> int:
@@ -181,7 +248,7 @@ class Plan:
 
     whole: Estimate
     block_tiles: int | None
-    block: Estimate | None = None
+    peak: float | None = None  # bytes, in blocks: what stays plus the largest block
 
 
 def plan(
@@ -190,7 +257,7 @@ def plan(
     *,
     pad: float,
     halo: float,
-    per_tile: tuple[int, int],
+    per_tile: tuple[int, int, int],
     attributes: int,
     bound: int,
     unit: int = 1,
@@ -205,8 +272,8 @@ def plan(
         The farthest a computed tile lies from a particle, in voxels.
     halo : float
         The blocks' halo, in voxels (:func:`sph2vdb.splat.blocks.halo`).
-    per_tile : (int, int)
-        Working and output bytes per tile (:func:`tile_bytes`).
+    per_tile : (int, int, int)
+        Working, output and largest grid's bytes per tile (:func:`tile_bytes`).
     attributes : int
         Attribute grids.
     bound : int
@@ -222,25 +289,29 @@ def plan(
     """
     n = len(positions)
     per_particle = PER_PARTICLE + attributes * PER_ATTRIBUTE_PARTICLE
-    occupied, tiles = count_tiles(positions, voxel_size, pad)
-    working, output = per_tile
-    whole = Estimate(n, tiles, n * per_particle + tiles * working, tiles * output)
+    where = footprint(positions, voxel_size, pad)
+    working, output, largest_grid = per_tile
+    whole = Estimate(n, where.tiles, n * per_particle + where.tiles * working, where.tiles * output)
     if whole.working <= bound:
         return Plan(whole, None)
-    # in blocks, the frame's particles and the finished grids stay; each block adds its own
-    # arrays, for at most a cube of (edge + 2 halo) tiles as full of particles as the frame
-    kept = n * (PER_PARTICLE // 2) + 2 * whole.output
-    density = n / max(occupied, 1)
-    halo_tiles = halo / TILE
+    # in blocks, the frame's particles and the finished grids stay (one grid twice while the
+    # blocks' pieces are put together); each block adds its own arrays for its window's tiles
+    kept = n * (PER_PARTICLE // 2) + whole.output + where.tiles * largest_grid
+    halo_tiles = math.ceil(halo / TILE) + 1
 
-    def block(edge: int) -> Estimate:
-        count = min((edge + 2 * halo_tiles) ** 3, tiles)
-        inside = min(count * density, n)
-        return Estimate(int(inside), count, inside * per_particle + count * working, 0.0)
+    def block(edge: int) -> float:
+        if where.near is not None:
+            weights = working + per_particle * where.held.astype(np.float64)
+            largest = _largest_window(where.near, weights, edge, halo_tiles)
+            if largest is not None:
+                return largest
+        # unmapped: a full cube of tiles, as full of particles as the frame's tiles on average
+        count = min((edge + 2 * halo_tiles) ** 3, where.tiles)
+        return count * (working + per_particle * n / max(where.occupied, 1))
 
     edge = unit
-    if kept + block(edge).working > bound:
-        raise OverBudget(whole, kept + block(edge).working, bound)
-    while kept + block(2 * edge).working <= bound and (2 * edge) ** 3 < tiles:
+    if kept + block(edge) > bound:
+        raise OverBudget(whole, kept + block(edge), bound)
+    while kept + block(2 * edge) <= bound and (2 * edge) ** 3 < where.tiles:
         edge *= 2
-    return Plan(whole, edge, block(edge))
+    return Plan(whole, edge, kept + block(edge))

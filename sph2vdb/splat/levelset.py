@@ -723,11 +723,20 @@ def band_domain(phi0: np.ndarray, table: np.ndarray, cap: float):
     return tiles, np.ascontiguousarray(phi0[tiles]), remap[table[tiles]]
 
 
-def solve(phi0: np.ndarray, table: np.ndarray, cap: float, max_sweeps: int | None = None):
+def solve(
+    phi0: np.ndarray,
+    table: np.ndarray,
+    cap: float,
+    max_sweeps: int | None = None,
+    coords: np.ndarray | None = None,
+):
     """Redistance tiles that already hold the whole band (see :func:`redistance`).
 
     Parameters are those of :func:`redistance`, with ``phi0`` and ``table`` as
     returned by :func:`band_domain`.  Returns the signed distance, shape of ``phi0``.
+    With the tiles' ``coords`` (T, 3) the checkerboard's colours are those of
+    the world lattice, so that any part of a level set holding a tile sweeps it
+    in the same order (a frame splatted in blocks gives the same values).
     """
     phi = np.empty_like(phi0)
     fixed = np.empty((len(phi0), TILE), np.uint64)
@@ -736,7 +745,7 @@ def solve(phi0: np.ndarray, table: np.ndarray, cap: float, max_sweeps: int | Non
     # information moves one voxel a sweep; a diagonal path to distance cap takes cap*sqrt(3)
     limit = max_sweeps if max_sweeps is not None else int(math.ceil(cap * math.sqrt(3.0))) + 2
     live = _within_reach(fixed, faces, cap)
-    colour = _checkerboard(faces)
+    colour = _checkerboard(faces) if coords is None else (coords.sum(axis=1) & 1).astype(np.int8)
     fresh = (live != 0).any(axis=1)
     pending = np.zeros_like(live)
     sent = np.zeros((len(phi), 6), np.uint64)
@@ -791,7 +800,9 @@ def _laplacian_step(t0, t1, phi, table, cap, out):
                     out[t, i, j, k] = 0.5 * v + 0.5 * (total / 6.0)
 
 
-def smooth(phi: np.ndarray, table: np.ndarray, cap: float, passes: int) -> np.ndarray:
+def smooth(
+    phi: np.ndarray, table: np.ndarray, cap: float, passes: int, coords: np.ndarray | None = None
+) -> np.ndarray:
     """Mean-curvature smoothing of a signed distance in the band, re-normalised after each pass.
 
     On a signed distance the Laplacian equals the mean curvature, so each pass
@@ -809,6 +820,8 @@ def smooth(phi: np.ndarray, table: np.ndarray, cap: float, passes: int) -> np.nd
         Band half width in voxels.
     passes : int
         Number of smoothing passes.
+    coords : ndarray of int, shape (D, 3), optional
+        The tiles' coordinates, for :func:`solve`.
 
     Returns
     -------
@@ -817,5 +830,5 @@ def smooth(phi: np.ndarray, table: np.ndarray, cap: float, passes: int) -> np.nd
     out = np.empty_like(phi)
     for _ in range(passes):
         in_parts(_laplacian_step, len(phi), _PARTS, phi, table, np.float32(cap), out)
-        phi = solve(out, table, cap)
+        phi = solve(out, table, cap, coords=coords)
     return phi

@@ -1,0 +1,77 @@
+"""A frame splatted in spatial blocks gives the grids of the frame splatted at once, bit for bit."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sph2vdb.splat import plan_frame, splat_frame
+from sph2vdb.splat.blocks import split
+
+DP = 0.02
+
+
+def water(seed=3):
+    """A jittered dam-break block, a thin sheet and a few drops: surfaces of every kind."""
+    rng = np.random.default_rng(seed)
+    axes = [DP * np.arange(n) for n in (26, 10, 8)]
+    bulk = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    sheet = bulk[(bulk[:, 2] < 1.5 * DP)] + np.array([0.55, 0.0, 0.02])
+    drops = rng.uniform((0.1, 0.05, 0.3), (0.9, 0.15, 0.4), (12, 3))
+    pos = np.concatenate((bulk, sheet, drops)) + rng.normal(0, 0.08 * DP, (1, 3))
+    pos += rng.normal(0.0, 0.1 * DP, pos.shape)
+    vel = np.stack((np.sin(7 * pos[:, 0]), pos[:, 1], -pos[:, 2]), -1)
+    return pos.astype(np.float32), vel.astype(np.float32), rng.uniform(0, 1, len(pos))
+
+
+SETTINGS = {"voxel_size": DP / 2, "h": DP, "volumes": DP**3}
+
+
+def assert_same(whole, blocked):
+    assert list(whole) == list(blocked)
+    for name, grid in whole.items():
+        other = blocked[name]
+        assert np.array_equal(grid.origins, other.origins), name  # same tiles, same order
+        assert grid.values.tobytes() == other.values.tobytes(), name
+        assert (grid.background, grid.grid_class) == (other.background, other.grid_class)
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        {"velocity_voxel_size": DP},  # coarse velocity (stride 2), the convert default
+        {"surface": "spheres", "smoothing": 1, "denoise": 0.0},
+        {"surface": "colour-field", "velocity_voxel_size": 1.5 * DP},  # a lattice of its own
+    ],
+)
+def test_blocks_give_the_grids_of_the_whole_frame(extra):
+    pos, vel, press = water()
+    kw = {**SETTINGS, "velocity": vel, "attributes": {"Press": press}, **extra}
+    whole = splat_frame(pos, **kw)
+    blocks = list(split(pos, DP / 2, 2, 0, 8.0))
+    assert len(blocks) > 4  # the frame spans several blocks of 2 tiles
+    assert_same(whole, splat_frame(pos, block_tiles=2, **kw))
+
+
+def test_a_bound_below_the_estimate_splits_the_frame_and_keeps_the_grids():
+    pos, vel, _ = water()
+    kw = {**SETTINGS, "velocity": vel, "velocity_voxel_size": DP}
+    whole = plan_frame(pos, **kw).whole
+    bound = int(whole.working * 0.9)  # a little less than the frame at once
+    plan = plan_frame(pos, max_memory=bound, **kw)
+    assert plan.block_tiles is not None and plan.block_tiles % 2 == 0  # the velocity stride
+    assert_same(splat_frame(pos, **kw), splat_frame(pos, max_memory=bound, **kw))
+
+
+def test_every_particle_lies_in_its_own_block_and_halo_only():
+    pos, _, _ = water()
+    voxel, tiles, halo = DP / 2, 2, 5
+    seen = np.zeros(len(pos), int)
+    for block, rows in split(pos, voxel, tiles, halo, 8.0):
+        cells = np.floor(pos[rows] / voxel)
+        lo, hi = block * tiles * 8 - halo, (block + 1) * tiles * 8 + halo
+        assert ((cells >= lo) & (cells < hi)).all()
+        home = np.all(np.floor_divide(cells, tiles * 8) == block, axis=1)
+        seen[rows[home]] += 1
+        assert np.all(np.diff(rows) > 0)  # the frame's order, which the sums follow
+    assert (seen == 1).all()

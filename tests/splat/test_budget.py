@@ -1,0 +1,73 @@
+"""The memory estimate of a frame: counts that follow the lattice, bombs refused before any
+big allocation."""
+
+from __future__ import annotations
+
+import tracemalloc
+
+import numpy as np
+import pytest
+
+from sph2vdb.splat import plan_frame
+from sph2vdb.splat.budget import OverBudget, default_max_memory, footprint, machine_memory
+
+
+def count_tiles(positions, voxel, reach):
+    where = footprint(positions, voxel, reach)
+    return where.occupied, where.tiles
+
+
+DP = 0.02
+
+
+def test_one_particle_occupies_one_tile_and_reaches_its_ring():
+    voxel = DP / 2
+    one = np.array([[4.5, 4.5, 4.5]]) * voxel  # the middle of tile (0, 0, 0)
+    assert count_tiles(one, voxel, 5.0) == (1, 27)
+    assert count_tiles(one, voxel, 12.0) == (1, 125)  # two rings of tiles
+    # two particles 10 tiles apart: two rings that do not overlap
+    two = np.concatenate((one, one + 80 * voxel))
+    assert count_tiles(two, voxel, 5.0) == (2, 54)
+
+
+def test_a_lattice_block_counts_its_tiles_and_their_ring():
+    voxel = DP / 2
+    axes = [DP * (0.25 + np.arange(n)) for n in (16, 8, 4)]  # 32 x 16 x 8 voxels: 4 x 2 x 1 tiles
+    pos = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    occupied, near = count_tiles(pos, voxel, 5.0)
+    assert (occupied, near) == (8, 6 * 4 * 3)
+
+
+def test_the_estimate_grows_with_the_lattice_it_needs():
+    rng = np.random.default_rng(1)
+    pos = rng.uniform(0, 0.4, (2000, 3)).astype(np.float32)
+    coarse = plan_frame(pos, voxel_size=DP / 2, h=DP, volumes=DP**3).whole
+    fine = plan_frame(pos, voxel_size=DP / 4, h=DP, volumes=DP**3).whole
+    assert fine.tiles > 6 * coarse.tiles  # 8 times the voxels, about as many more tiles
+    assert fine.working > 6 * coarse.working
+
+
+@pytest.mark.parametrize(
+    "settings", [{"voxel_size": 1e-5}, {"voxel_size": 1e-7}, {"half_width": 100000}]
+)
+def test_a_memory_bomb_is_refused_before_anything_big_is_allocated(settings):
+    rng = np.random.default_rng(2)
+    pos = rng.uniform(0, 1.0, (5000, 3)).astype(np.float32)
+    kw = {"voxel_size": DP / 2, "h": DP, "volumes": DP**3, **settings}
+    tracemalloc.start()
+    try:
+        with pytest.raises(OverBudget) as refused:
+            plan_frame(pos, max_memory=8 << 30, **kw)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 64 << 20  # the estimate itself: megabytes, not the terabytes it refuses
+    assert refused.value.needed > 1 << 40 and refused.value.bound == 8 << 30
+    assert "8 GB" in str(refused.value) and "TB" in str(refused.value)
+
+
+def test_the_default_bound_is_half_the_machine():
+    with open("/proc/meminfo") as handle:
+        total = int(handle.readline().split()[1]) * 1024
+    assert machine_memory() == total
+    assert default_max_memory() == total // 2
