@@ -66,16 +66,22 @@ def split(
     farthest a tile lies from a particle) of a particle, in lexicographic order.
     """
     width = block_tiles * TILE
-    cells = np.floor(positions * np.float64(1.0 / voxel_size)).astype(np.int64)
+    cells = np.empty(positions.shape, np.int32)  # voxel indices, a chunk at a time
+    for start in range(0, len(positions), 1 << 20):
+        part = positions[start : start + (1 << 20)] * np.float64(1.0 / voxel_size)
+        cells[start : start + len(part)] = np.floor(part)
     reach = math.ceil((pad + TILE) / width)
     held = np.unique(np.floor_divide(cells, width), axis=0)
     span = np.arange(-reach, reach + 1)
     offsets = np.stack(np.meshgrid(span, span, span, indexing="ij"), -1).reshape(-1, 3)
     candidates = np.unique((held[:, None, :] + offsets).reshape(-1, 3), axis=0)
+    inside = np.empty(len(positions), np.bool_)
     for block in candidates:
         lo = block * width - halo_voxels
         hi = (block + 1) * width + halo_voxels
-        inside = np.all((cells >= lo) & (cells < hi), axis=1)
+        inside[:] = True
+        for a in range(3):  # one axis at a time: no (N, 3) temporaries
+            inside &= (cells[:, a] >= lo[a]) & (cells[:, a] < hi[a])
         rows = np.flatnonzero(inside)
         if len(rows):
             yield block, rows

@@ -114,34 +114,46 @@ def footprint(positions: np.ndarray, voxel_size: float, reach: float) -> Footpri
     n = len(positions)
     if n == 0:
         return Footprint(0, 0, 0.0)
-    scaled = np.asarray(positions, np.float64) / (voxel_size * TILE)
+    scale = 1.0 / (voxel_size * TILE)
     ring = max(1, math.ceil(reach / TILE))
     group = max(1, math.ceil(ring / 2))
-    occupied, counts = _unique_cells(scaled, 1.0)
-    cells = occupied if group == 1 else _unique_cells(scaled, float(group))[0]
+    occupied, counts = _unique_cells(positions, scale)
+    cells = occupied if group == 1 else _unique_cells(positions, scale / group)[0]
     rings = math.ceil(ring / group)
     # the groups within `rings` of an occupied one, found by offsetting their keys
     span = np.arange(-rings, rings + 1)
     offsets = np.stack(np.meshgrid(span, span, span, indexing="ij"), -1).reshape(-1, 3)
-    box = np.ptp(scaled, axis=0) + 2 * ring + 1  # never more than the box around everything
+    extent = (positions.max(axis=0).astype(np.float64) - positions.min(axis=0)) * scale
+    box = float(np.prod(extent + 2 * ring + 1))  # never more than the box around everything
     if len(cells) * len(offsets) > 1 << 25 or not _packable(cells):  # count, do not list
-        tiles = float(len(cells)) * len(offsets) * group**3
-        return Footprint(n, len(occupied), min(tiles, float(np.prod(box))))
+        return Footprint(n, len(occupied), min(float(len(cells)) * len(offsets) * group**3, box))
     keys = np.unique(_pack((cells[:, None, :] + offsets).reshape(-1, 3)))
     if group > 1:
-        return Footprint(n, len(occupied), min(len(keys) * group**3, float(np.prod(box))))
+        return Footprint(n, len(occupied), min(len(keys) * group**3, box))
     held = np.zeros(len(keys), np.int64)
     held[np.searchsorted(keys, _pack(occupied))] = counts
     return Footprint(n, len(occupied), float(len(keys)), _unpack(keys), held)
 
 
-def _unique_cells(scaled: np.ndarray, size: float) -> tuple[np.ndarray, np.ndarray]:
-    """The distinct cells of edge ``size`` (in tiles) holding a point, and their point counts."""
-    cells = np.floor(scaled / size)
-    if not _packable(cells):  # beyond the lattice's reach: such frames are refused anyway
-        return np.unique(cells.astype(np.int64), axis=0, return_counts=True)
-    keys, counts = np.unique(_pack(cells.astype(np.int64)), return_counts=True)
-    return _unpack(keys), counts
+_CHUNK = 1 << 20  # particles binned at once: the estimate's own memory stays a few tens of MB
+
+
+def _unique_cells(positions: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """The distinct cells ``floor(x * scale)`` holding a particle, and their particle counts."""
+    found = []
+    for start in range(0, len(positions), _CHUNK):
+        cells = np.floor(positions[start : start + _CHUNK] * scale)
+        if not _packable(cells):  # beyond the lattice's reach: such frames are refused anyway
+            found.append(np.unique(cells.astype(np.int64), axis=0, return_counts=True))
+            continue
+        keys, counts = np.unique(_pack(cells.astype(np.int64)), return_counts=True)
+        found.append((_unpack(keys), counts))
+    cells = np.concatenate([c for c, _ in found])
+    counts = np.concatenate([k for _, k in found])
+    if len(found) == 1:
+        return cells, counts
+    cells, which = np.unique(cells, axis=0, return_inverse=True)
+    return cells, np.bincount(which.reshape(-1), weights=counts).astype(np.int64)
 
 
 # cells are packed 21 bits an axis, with room for the dilation's negative offsets
@@ -150,7 +162,7 @@ _PACK_OFFSET = 1 << 20
 
 
 def _packable(cells: np.ndarray) -> bool:
-    return bool(np.abs(cells).max() < _PACK_OFFSET - 8)
+    return len(cells) == 0 or bool(np.abs(cells).max() < _PACK_OFFSET - 8)
 
 
 def _pack(cells: np.ndarray) -> np.ndarray:

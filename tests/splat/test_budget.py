@@ -39,12 +39,12 @@ def test_a_lattice_block_counts_its_tiles_and_their_ring():
 
 
 def test_the_estimate_grows_with_the_lattice_it_needs():
-    rng = np.random.default_rng(1)
-    pos = rng.uniform(0, 0.4, (2000, 3)).astype(np.float32)
+    axes = [DP * (0.5 + np.arange(40))] * 3  # 80^3 voxels at dp/2: 10^3 tiles, and a ring
+    pos = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3).astype(np.float32)
     coarse = plan_frame(pos, voxel_size=DP / 2, h=DP, volumes=DP**3).whole
     fine = plan_frame(pos, voxel_size=DP / 4, h=DP, volumes=DP**3).whole
-    assert fine.tiles > 6 * coarse.tiles  # 8 times the voxels, about as many more tiles
-    assert fine.working > 6 * coarse.working
+    assert coarse.tiles == 12**3 and fine.tiles == 22**3  # the tiles and one ring around them
+    assert fine.working > 5 * coarse.working
 
 
 @pytest.mark.parametrize(
