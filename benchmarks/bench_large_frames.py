@@ -16,6 +16,10 @@ shared machine wall times are unreliable, CPU times less so.
 Usage::
 
     python benchmarks/bench_large_frames.py [--sizes 1M,4M,10M,20M] [--bounds default,3G]
+    python benchmarks/bench_large_frames.py --runs 1M:default,4M:1200M,10M:3G
+
+``--runs`` gives the pairs to run (each size is made once); otherwise every
+size is run under every bound.
 """
 
 from __future__ import annotations
@@ -89,6 +93,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="1M,4M,10M,20M")
     parser.add_argument("--bounds", default="default,3G")
+    parser.add_argument("--runs", help="SIZE:BOUND pairs, comma-separated")
     parser.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.child:
@@ -100,13 +105,18 @@ def main() -> None:
     print(f"{'particles':>10} {'bound':>8} {'plan':>14} {'estimate':>10} {'peak RSS':>10} "
           f"{'wall s':>8} {'CPU s':>8} {'file':>9}  load (1 min)")  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="bench_large_") as tmp:
-        for text in args.sizes.split(","):
+        if args.runs:
+            pairs = [pair.split(":") for pair in args.runs.split(",")]
+        else:
+            pairs = [(size, b) for size in args.sizes.split(",") for b in args.bounds.split(",")]
+        sizes = list(dict.fromkeys(size for size, _ in pairs))
+        for text in sizes:
             n = _size(text)
             path = os.path.join(tmp, f"frame_{n}.npz")
             pos, vel = dam_break_block(n)
             np.savez(path, positions=pos, velocity=vel)
             del pos, vel
-            for bound in args.bounds.split(","):
+            for bound in [b for size, b in pairs if size == text]:
                 out = tempfile.mkdtemp(dir=tmp)
                 env = {**os.environ, "PYTHONPATH": os.getcwd()}
                 run = subprocess.run(

@@ -7,6 +7,7 @@ import pytest
 
 from sph2vdb.splat import plan_frame, splat_frame
 from sph2vdb.splat.blocks import split
+from sph2vdb.splat.budget import OverBudget
 
 DP = 0.02
 
@@ -53,14 +54,33 @@ def test_blocks_give_the_grids_of_the_whole_frame(extra):
     assert_same(whole, splat_frame(pos, block_tiles=2, **kw))
 
 
+def long_channel():
+    """A channel 300 dp long: many times the blocks' halo (about 9 tiles), so blocks pay off."""
+    rng = np.random.default_rng(5)
+    axes = [DP * np.arange(n) for n in (300, 4, 4)]
+    pos = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    pos += rng.normal(0.0, 0.1 * DP, pos.shape)
+    return pos.astype(np.float32), np.sin(pos).astype(np.float32)
+
+
 def test_a_bound_below_the_estimate_splits_the_frame_and_keeps_the_grids():
-    pos, vel, _ = water()
+    pos, vel = long_channel()
     kw = {**SETTINGS, "velocity": vel, "velocity_voxel_size": DP}
     whole = plan_frame(pos, **kw).whole
     bound = int(whole.working * 0.9)  # a little less than the frame at once
     plan = plan_frame(pos, max_memory=bound, **kw)
     assert plan.block_tiles is not None and plan.block_tiles % 2 == 0  # the velocity stride
+    assert plan.peak <= bound
     assert_same(splat_frame(pos, **kw), splat_frame(pos, max_memory=bound, **kw))
+
+
+def test_a_frame_within_one_halo_is_refused_rather_than_blocked_for_nothing():
+    pos, vel, _ = water()  # 0.5 m: a block and its halo hold all of it
+    kw = {**SETTINGS, "velocity": vel, "velocity_voxel_size": DP}
+    whole = plan_frame(pos, **kw).whole
+    with pytest.raises(OverBudget) as refused:
+        plan_frame(pos, max_memory=int(whole.working * 0.9), **kw)
+    assert refused.value.needed > whole.working * 0.9
 
 
 def test_every_particle_lies_in_its_own_block_and_halo_only():
