@@ -204,7 +204,7 @@ def splat_frame(
     velocity_voxel_size: float | None = None,
     denoise: float = DENOISE,
     max_memory: int | None = None,
-    block_tiles: int | None = None,
+    block_tiles: int | tuple[int, int, int] | None = None,
 ) -> dict[str, SparseGrid]:
     """Splat one particle frame into surface, density, velocity and attribute grids.
 
@@ -261,9 +261,9 @@ def splat_frame(
         splatted in spatial blocks (:mod:`sph2vdb.splat.blocks`), with the same
         grids; one whose grids alone exceed it raises
         :class:`~sph2vdb.splat.budget.OverBudget`.  None: no bound.
-    block_tiles : int, optional
-        Splat in blocks of this many tiles a side, whatever the estimate (a
-        multiple of the velocity lattice's stride).
+    block_tiles : int or (int, int, int), optional
+        Splat in blocks of this many tiles a side (or per axis), whatever the
+        estimate (multiples of the velocity lattice's stride).
 
     Returns
     -------
@@ -376,9 +376,9 @@ def _splat(
             if plan_only:
                 return plan
             block_tiles = plan.block_tiles
-        elif block_tiles % unit:
-            raise ValueError(f"block_tiles must be a multiple of the velocity stride {unit}")
-        if block_tiles:
+        elif np.any(np.asarray(block_tiles) % unit) or np.any(np.asarray(block_tiles) < 1):
+            raise ValueError(f"block_tiles must be multiples of the velocity stride {unit}")
+        if block_tiles is not None:
             return _in_blocks(
                 positions, vol, velocity, attributes, block_tiles, margin, pad,
                 voxel_size=voxel_size, h=h, kernel=kernel, surface=surface,

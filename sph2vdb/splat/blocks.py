@@ -1,11 +1,11 @@
 """A frame splatted in spatial blocks whose grids equal those of the whole frame.
 
-A block is a cube of ``block_tiles^3`` tiles of the world-anchored lattice
-(block ``b`` holds the tiles whose origin lies in ``[b, b + 1) * block_tiles *
-8`` voxels on every axis).  It is splatted from its own particles plus those
-within a halo around it, and keeps only the tiles it owns, so every tile is
-computed by exactly one block.  The halo is wide enough that nothing an owned
-tile's values follow from is missing:
+A block is a box of ``block_tiles`` (three edges, in tiles) of the
+world-anchored lattice: block ``b`` holds the tiles whose origin lies in
+``[b, b + 1) * block_tiles * 8`` voxels, axis by axis.  It is splatted from its
+own particles plus those within a halo around it, and keeps only the tiles it
+owns, so every tile is computed by exactly one block.  The halo is wide enough
+that nothing an owned tile's values follow from is missing:
 
 - a fog, velocity or attribute voxel sums the particles within the kernel's
   support, so the support (plus a tile, for the coarse or separate velocity
@@ -57,7 +57,7 @@ def halo(support: float, pad: float, cap: float, denoise: float, smoothing: int,
 
 
 def split(
-    positions: np.ndarray, voxel_size: float, block_tiles: int, halo_voxels: int, pad: float
+    positions: np.ndarray, voxel_size: float, block_tiles, halo_voxels: int, pad: float
 ) -> Iterator[tuple[np.ndarray, np.ndarray]]:
     """``(block, rows)`` of every block that may own a tile: its coordinates and its particles.
 
@@ -65,15 +65,15 @@ def split(
     ``halo_voxels`` of the block; blocks are those within ``pad`` voxels (the
     farthest a tile lies from a particle) of a particle, in lexicographic order.
     """
-    width = block_tiles * TILE
+    width = np.broadcast_to(np.asarray(block_tiles, np.int64), 3) * TILE
     cells = np.empty(positions.shape, np.int32)  # voxel indices, a chunk at a time
     for start in range(0, len(positions), 1 << 20):
         part = positions[start : start + (1 << 20)] * np.float64(1.0 / voxel_size)
         cells[start : start + len(part)] = np.floor(part)
-    reach = math.ceil((pad + TILE) / width)
+    reach = np.ceil((pad + TILE) / width).astype(np.int64)
     held = np.unique(np.floor_divide(cells, width), axis=0)
-    span = np.arange(-reach, reach + 1)
-    offsets = np.stack(np.meshgrid(span, span, span, indexing="ij"), -1).reshape(-1, 3)
+    spans = [np.arange(-r, r + 1) for r in reach]
+    offsets = np.stack(np.meshgrid(*spans, indexing="ij"), -1).reshape(-1, 3)
     candidates = np.unique((held[:, None, :] + offsets).reshape(-1, 3), axis=0)
     inside = np.empty(len(positions), np.bool_)
     for block in candidates:
@@ -87,18 +87,18 @@ def split(
             yield block, rows
 
 
-def owner(origins: np.ndarray, grid_voxel: float, voxel_size: float, block_tiles: int):
+def owner(origins: np.ndarray, grid_voxel: float, voxel_size: float, block_tiles):
     """The block owning each tile of a grid: the one holding its origin (block coordinates).
 
     In float64: for lattices whose voxel is a whole number of the block
     lattice's voxels this is exact; for others it is still one owner per tile.
     """
-    scale = grid_voxel / voxel_size / (block_tiles * TILE)
+    scale = grid_voxel / voxel_size / (np.broadcast_to(np.asarray(block_tiles), 3) * TILE)
     return np.floor(origins * scale).astype(np.int64)
 
 
 def owned(
-    grids: dict[str, SparseGrid], block: np.ndarray, voxel_size: float, block_tiles: int
+    grids: dict[str, SparseGrid], block: np.ndarray, voxel_size: float, block_tiles
 ) -> dict[str, tuple[SparseGrid, np.ndarray | None]]:
     """The tiles of each grid that ``block`` owns; for the surface, also which are fog tiles.
 

@@ -177,30 +177,41 @@ def _unpack(keys: np.ndarray) -> np.ndarray:
     return out - _PACK_OFFSET
 
 
-def _largest_window(near: np.ndarray, weights: np.ndarray, edge: int, halo: int) -> float | None:
-    """The largest sum of ``weights`` over the blocks' windows, or None when too wide to map.
+class _Windows:
+    """Sums of per-tile weights over the windows blocks read, from a summed-volume table.
 
-    Block ``b`` (of ``edge`` tiles) reads the tiles in ``[b edge - halo,
-    (b + 1) edge + halo)`` on every axis; sums come from a summed-volume table
-    of the tiles' bounding box.
+    Block ``b`` of edges ``e`` (tiles) reads the tiles in ``[b e - halo, (b + 1) e + halo)``,
+    axis by axis.
     """
-    lo = near.min(axis=0)
-    span = near.max(axis=0) - lo + 1
-    if np.prod(span + 1) > 1 << 26:
-        return None
-    table = np.zeros(tuple(span + 1), np.float64)
-    np.add.at(table, tuple((near - lo + 1).T), weights)
-    for axis in range(3):
-        np.cumsum(table, axis=axis, out=table)
-    blocks = np.unique(np.floor_divide(near, edge), axis=0)
-    a = np.clip(blocks * edge - halo - lo, 0, span)
-    b = np.clip((blocks + 1) * edge + halo - lo, 0, span)
-    total = np.zeros(len(blocks))
-    for corner in range(8):  # inclusion-exclusion over the window's corners
-        pick = [(b if corner >> axis & 1 else a)[:, axis] for axis in range(3)]
-        sign = (-1) ** (3 - bin(corner).count("1"))
-        total += sign * table[pick[0], pick[1], pick[2]]
-    return float(total.max())
+
+    def __init__(self, near: np.ndarray, weights: np.ndarray, halo: int):
+        self.halo = halo
+        self.lo, self.hi = near.min(axis=0), near.max(axis=0)
+        self.span = self.hi - self.lo + 1
+        self.table = None
+        if np.prod(self.span + 1) <= 1 << 26:  # else too wide to map: None below
+            self.table = np.zeros(tuple(self.span + 1), np.float64)
+            np.add.at(self.table, tuple((near - self.lo + 1).T), weights)
+            for axis in range(3):
+                np.cumsum(self.table, axis=axis, out=self.table)
+
+    def sums(self, edges: np.ndarray) -> tuple[float, float, int] | None:
+        """``(largest, total, blocks)``: the largest window's sum, all windows' and their count."""
+        if self.table is None:
+            return None
+        # every block of the box around the tiles, axis by axis (the empty ones sum to 0)
+        ends = []
+        for axis in range(3):
+            block = np.arange(self.lo[axis] // edges[axis], self.hi[axis] // edges[axis] + 1)
+            start = block * edges[axis] - self.halo - self.lo[axis]
+            stop = (block + 1) * edges[axis] + self.halo - self.lo[axis]
+            ends.append((np.clip(start, 0, self.span[axis]), np.clip(stop, 0, self.span[axis])))
+        total = np.zeros(tuple(len(a) for a, _ in ends))
+        for corner in range(8):  # inclusion-exclusion over the window's corners
+            pick = [ends[axis][corner >> axis & 1] for axis in range(3)]
+            sign = (-1) ** (3 - bin(corner).count("1"))
+            total += sign * self.table[np.ix_(*pick)]
+        return float(total.max()), float(total.sum()), int(np.count_nonzero(total > 0))
 
 
 def machine_memory() -> int:
@@ -256,10 +267,10 @@ class OverBudget(ValueError):
 
 @dataclass(frozen=True)
 class Plan:
-    """How a frame is splatted: at once (``block_tiles`` None) or in blocks of that many tiles."""
+    """How a frame is splatted: at once (``block_tiles`` None) or in blocks of these edges."""
 
     whole: Estimate
-    block_tiles: int | None
+    block_tiles: tuple[int, int, int] | None
     peak: float | None = None  # bytes, in blocks: what stays plus the largest block
 
 
@@ -310,20 +321,43 @@ def plan(
     # blocks' pieces are put together); each block adds its own arrays for its window's tiles
     kept = n * (PER_PARTICLE // 2) + whole.output + where.tiles * largest_grid
     halo_tiles = math.ceil(halo / TILE) + 1
+    if where.near is not None:
+        weights = working + per_particle * where.held.astype(np.float64)
+        windows = _Windows(where.near, weights, halo_tiles)
+        if windows.table is not None:
+            return _best_boxes(whole, windows, kept, bound, unit)
+    # unmapped: cubes of `unit` tiles, as full of particles as the frame's tiles on average
+    count = min((unit + 2 * halo_tiles) ** 3, where.tiles)
+    needed = kept + count * (working + per_particle * n / max(where.occupied, 1))
+    if needed > bound:
+        raise OverBudget(whole, needed, bound)
+    return Plan(whole, (unit,) * 3, needed)
 
-    def block(edge: int) -> float:
-        if where.near is not None:
-            weights = working + per_particle * where.held.astype(np.float64)
-            largest = _largest_window(where.near, weights, edge, halo_tiles)
-            if largest is not None:
-                return largest
-        # unmapped: a full cube of tiles, as full of particles as the frame's tiles on average
-        count = min((edge + 2 * halo_tiles) ** 3, where.tiles)
-        return count * (working + per_particle * n / max(where.occupied, 1))
 
-    edge = unit
-    if kept + block(edge) > bound:
-        raise OverBudget(whole, kept + block(edge), bound)
-    while kept + block(2 * edge) <= bound and (2 * edge) ** 3 < where.tiles:
-        edge *= 2
-    return Plan(whole, edge, kept + block(edge))
+def _best_boxes(whole: Estimate, windows: _Windows, kept: float, bound: int, unit: int) -> Plan:
+    """The block edges (powers of two times ``unit``, per axis) with the least work that fit.
+
+    The work is the sum over blocks of their windows (halos computed again); a
+    long frame gets slabs across it, a big one boxes.
+    """
+    choices = []
+    for span in windows.span:
+        edges, edge = [], unit
+        while True:
+            edges.append(edge)
+            if edge >= span + 1:  # holds the whole axis (in one or two blocks)
+                break
+            edge *= 2
+        choices.append(edges)
+    best, smallest = None, math.inf
+    for ex in choices[0]:
+        for ey in choices[1]:
+            for ez in choices[2]:
+                edges = np.array((ex, ey, ez), np.int64)
+                largest, total, count = windows.sums(edges)
+                smallest = min(smallest, largest)
+                if kept + largest <= bound and (best is None or (total, count) < best[0]):
+                    best = ((total, count), (ex, ey, ez), kept + largest)
+    if best is None:
+        raise OverBudget(whole, kept + smallest, bound)
+    return Plan(whole, best[1], best[2])

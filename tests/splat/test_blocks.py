@@ -69,7 +69,7 @@ def test_a_bound_below_the_estimate_splits_the_frame_and_keeps_the_grids():
     whole = plan_frame(pos, **kw).whole
     bound = int(whole.working * 0.9)  # a little less than the frame at once
     plan = plan_frame(pos, max_memory=bound, **kw)
-    assert plan.block_tiles is not None and plan.block_tiles % 2 == 0  # the velocity stride
+    assert plan.block_tiles is not None and all(e % 2 == 0 for e in plan.block_tiles)  # stride
     assert plan.peak <= bound
     assert_same(splat_frame(pos, **kw), splat_frame(pos, max_memory=bound, **kw))
 
