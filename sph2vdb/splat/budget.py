@@ -143,8 +143,8 @@ def _unique_cells(positions: np.ndarray, scale: float) -> tuple[np.ndarray, np.n
     found = []
     for start in range(0, len(positions), _CHUNK):
         cells = np.floor(positions[start : start + _CHUNK] * scale)
-        if not _packable(cells):  # beyond the lattice's reach: such frames are refused anyway
-            found.append(np.unique(cells.astype(np.int64), axis=0, return_counts=True))
+        if not _packable(cells):  # beyond the lattice's reach (a stray particle): counted as floats
+            found.append(np.unique(cells, axis=0, return_counts=True))
             continue
         keys, counts = np.unique(_pack(cells.astype(np.int64)), return_counts=True)
         found.append((_unpack(keys), counts))
