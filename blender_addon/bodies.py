@@ -477,11 +477,13 @@ def _box_of(vertices) -> tuple[Vector, Vector]:
     return Vector(points.min(axis=0)), Vector(points.max(axis=0))
 
 
-def is_container(lo, hi, fluid_bounds) -> bool:
+def is_container(lo, hi, fluid_bounds, band: float = 0.0) -> bool:
     """Whether a boundary object with box ``lo``..``hi`` is the tank holding the fluid.
 
     True when the fluid's horizontal centre lies inside the object's horizontal extent and
-    the fluid is no wider than the object (10 % slack for the narrow band around it).
+    the fluid is no wider than the object.  The fluid's box includes the level set's narrow
+    band, ``band`` wide on each side (world units), so the fluid may exceed the object by
+    twice that, or by 10 % where the band is not known.
     """
     if fluid_bounds is None:
         return False
@@ -489,7 +491,8 @@ def is_container(lo, hi, fluid_bounds) -> bool:
     centre = 0.5 * (flo + fhi)
     for i in range(2):
         extent = hi[i] - lo[i]
-        if not lo[i] <= centre[i] <= hi[i] or (fhi[i] - flo[i]) > 1.1 * extent + 1e-9:
+        allowed = max(1.1 * extent, extent + 2.0 * band) + 1e-9
+        if not lo[i] <= centre[i] <= hi[i] or (fhi[i] - flo[i]) > allowed:
             return False
         if extent < 0.5 * (fhi[i] - flo[i]):
             return False
@@ -497,7 +500,7 @@ def is_container(lo, hi, fluid_bounds) -> bool:
 
 
 def import_boundary(path: str, *, collection=None, material=None, fluid_bounds=None,
-                    cutaway: bool = True) -> list:
+                    band: float = 0.0, cutaway: bool = True) -> list:
     """Import ``boundary.obj`` (the static tank and obstacles) as one mesh object per Mk.
 
     Parameters
@@ -512,6 +515,8 @@ def import_boundary(path: str, *, collection=None, material=None, fluid_bounds=N
     fluid_bounds : (min, max), optional
         The fluid's world box; an object around it is the tank (:func:`is_container`),
         tagged ``sph2vdb_role = "TANK"`` (obstacles are ``"BOUNDARY"``).
+    band : float
+        Width of the narrow band the fluid's box includes on each side (world units).
     cutaway : bool
         Let the camera see through the tank walls between it and the water.
 
@@ -532,7 +537,7 @@ def import_boundary(path: str, *, collection=None, material=None, fluid_bounds=N
         mesh = bpy.data.meshes.new(name)
         mesh.from_pydata(vertices, [], faces)
         mesh.update()
-        tank = bool(vertices) and is_container(*_box_of(vertices), fluid_bounds)
+        tank = bool(vertices) and is_container(*_box_of(vertices), fluid_bounds, band)
         if tank and cutaway and material is None:
             mesh.materials.append(cutaway_material(*_box_of(vertices), name=f"{name} Tank"))
         else:

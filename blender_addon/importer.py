@@ -131,6 +131,17 @@ def _bounds(seq, first_grids, last_grids):
     return gridinfo.union(boxes) or ((-1.0, -1.0, 0.0), (1.0, 1.0, 1.0))
 
 
+def _band_width(seq) -> float:
+    """How far the grids reach beyond the water (world units): the band and one voxel."""
+    settings = seq.manifest.get("settings")
+    if not isinstance(settings, dict):
+        return 0.0
+    try:
+        return (float(settings["half_width"]) + 1.0) * float(settings["voxel_size"])
+    except (KeyError, TypeError, ValueError):
+        return 0.0
+
+
 def _volume_material_slot(obj, material):
     """Give ``obj`` its own material while it shares the Volume datablock with others."""
     if not obj.data.materials:
@@ -477,7 +488,8 @@ def _add_surroundings(made, name, inp, collection, root, folder_str, scene, o: I
     if o.boundary and obj_file.is_file():
         try:
             made["boundary"] = bodies_module.import_boundary(
-                str(obj_file), collection=collection, fluid_bounds=bounds, cutaway=o.cutaway)
+                str(obj_file), collection=collection, fluid_bounds=bounds,
+                band=_band_width(inp.seq), cutaway=o.cutaway)
         except (OSError, ValueError, IndexError) as exc:
             made["warnings"].append(f"{obj_file.name} not imported: {exc}")
     obstacles = [b for b in made["boundary"] if b.get("sph2vdb_role") != "TANK"]

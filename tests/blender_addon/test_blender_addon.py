@@ -919,3 +919,17 @@ def test_motion_blur_keeps_the_smoothing_where_blender_is_safe(addon, seq):
                                           motion_blur=True)
         mod = made["surface"].modifiers[importer.SURFACE_MODIFIER]
         assert nodes.get_modifier_input(mod, "Mean Iterations") == importer.default_smoothing(True)
+
+
+def test_a_narrow_flume_is_the_tank_once_the_band_is_allowed_for():
+    # the wave flume of samples/wave_floating: 0.22 m wide inside its outline, while the
+    # fluid's grids reach (3 + 1) voxels of 0.01 m beyond the water on each side: 0.26 m
+    from blender_addon import bodies
+
+    flume = ((0.0, 0.0, 0.0), (1.9, 0.22, 0.3))
+    fluid = ((0.0, -0.02, 0.0), (1.9, 0.24, 0.2))
+    assert not bodies.is_container(*flume, fluid)  # 10 % slack alone: 0.242 m
+    assert bodies.is_container(*flume, fluid, band=0.04)
+    # the band does not make a post in the water a tank
+    post = ((0.9, 0.08, 0.0), (1.0, 0.14, 0.3))
+    assert not bodies.is_container(*post, fluid, band=0.04)
