@@ -57,6 +57,14 @@ class FrameProgress:
             self.stream.write(text + "\n")
             self.stream.flush()
 
+    def note(self, text: str) -> None:
+        """A line that stays (e.g. where the run goes: the Dask scheduler and dashboard)."""
+        if self._bar is not None:
+            self._bar.write(text, file=self.stream)
+        else:
+            self.stream.write(text + "\n")
+            self.stream.flush()
+
     def __call__(self, result, done: int, total: int) -> None:
         self.particles += getattr(result, "particles", 0)
         now = time.perf_counter()

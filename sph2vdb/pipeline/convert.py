@@ -28,6 +28,7 @@ from ..output_layout import MANIFEST, frame_time, write_json
 from ..output_layout import frame_file as frame_file_name
 from ..version import __version__
 from . import warmup
+from .cluster import Cluster, connect
 from .settings import ConvertSettings
 
 
@@ -252,56 +253,25 @@ def _run_local(tasks, settings, output, overwrite, jobs, on_result):
             os.environ["NUMBA_NUM_THREADS"] = saved
 
 
-#: Seconds to wait for a Dask scheduler to answer before saying it cannot be reached.
-SCHEDULER_TIMEOUT = 10
+def _run_dask(tasks, settings, output, overwrite, cluster, on_result):
+    """Convert the frames on the cluster, with absolute paths; results carry the paths as given."""
+    given = {task.number: task for task in tasks}
+    absolute = [FrameFile(t.number, os.path.abspath(t.path)) for t in tasks]
 
+    def as_given(result: FrameResult) -> None:
+        result.source = given[result.number].path
+        if result.file:
+            result.file = os.path.join(output, os.path.basename(result.file))
+        on_result(result)
 
-def _connect_dask(scheduler: str, jobs: int):
-    """``(client, cluster or None)`` for ``--scheduler``: a local cluster or an address.
+    def lost(task: FrameFile, message: str) -> None:
+        source = given[task.number].path
+        on_result(FrameResult(task.number, source, error=f"{source}: {message}"))
 
-    Raises
-    ------
-    Sph2VdbError
-        One line naming ``--scheduler`` when Dask is missing or the scheduler cannot be reached.
-    """
-    try:
-        from dask.distributed import Client, LocalCluster
-    except ImportError:
-        raise Sph2VdbError(
-            "Dask is not installed: pip install 'dask[distributed]' to use --scheduler"
-        ) from None
-    if scheduler == "local":
-        cluster = LocalCluster(n_workers=max(jobs, 1), threads_per_worker=1, dashboard_address=None)
-        return Client(cluster), cluster
-    try:
-        return Client(scheduler, timeout=SCHEDULER_TIMEOUT), None
-    except (OSError, ValueError, TypeError) as exc:
-        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise Sph2VdbError(f"--scheduler {scheduler}: cannot connect ({reason})") from None
-
-
-def _run_dask(tasks, settings, output, overwrite, connection, on_result):
-    from dask.distributed import as_completed as dask_completed
-
-    client, _ = connection
-    try:
-        futures = [
-            client.submit(convert_frame, task, settings, output, overwrite=overwrite, pure=False)
-            for task in tasks
-        ]
-        for future in dask_completed(futures):
-            on_result(future.result())
-    finally:
-        _close_dask(connection)
-
-
-def _close_dask(connection) -> None:
-    if connection is None:
-        return
-    client, cluster = connection
-    client.close()
-    if cluster is not None:
-        cluster.close()
+    cluster.run_tasks(
+        convert_frame, absolute, as_given, lost, settings, os.path.abspath(output),
+        overwrite=overwrite,
+    )  # fmt: skip
 
 
 def convert(
@@ -311,7 +281,7 @@ def convert(
     frames: str | None = None,
     settings: ConvertSettings | None = None,
     jobs: int = 1,
-    scheduler: str | None = None,
+    scheduler: str | Cluster | None = None,
     overwrite: bool = False,
     keep_going: bool = False,
     progress: Callable[[FrameResult, int, int], None] | None = None,
@@ -334,16 +304,20 @@ def convert(
     jobs : int
         Frames converted at once (local processes, or Dask workers with
         ``scheduler="local"``).
-    scheduler : str, optional
+    scheduler : str or Cluster, optional
         ``"local"`` for a local Dask cluster, or a Dask scheduler address
-        (``tcp://host:8786``) whose workers see the same paths.
+        (``tcp://host:8786``) whose workers see the same paths (checked before the first
+        frame is sent), or a :class:`~sph2vdb.pipeline.cluster.Cluster` already connected
+        (left open).
     overwrite : bool
         Replace frames already written (and earlier settings).
     keep_going : bool
         Convert the other frames when one fails; failures are listed in the
         summary.  Without it the first failure raises.
     progress : callable, optional
-        Called as ``progress(result, done, total)`` after every frame.
+        Called as ``progress(result, done, total)`` after every frame; its ``state(text)``
+        and ``note(text)`` methods, when it has them, get what the run is doing and where
+        it runs (the Dask scheduler and dashboard).
     bodies : bool
         When the files hold DualSPHysics floating or moving bodies (``.bi4``),
         also fit their rigid motion into ``bodies.json`` and write the static
@@ -388,13 +362,20 @@ def convert(
     tasks = find_frames(input, frames)
     settings, first = _resolve_from_first_readable(tasks, settings, keep_going)
     # reach the scheduler before anything is written: an unreachable one leaves no output
-    connection = _connect_dask(scheduler, jobs) if scheduler else None
+    cluster = connect(scheduler, jobs) if isinstance(scheduler, str) else scheduler
     try:
+        if cluster:
+            cluster.check_paths(readable=[os.path.abspath(t.path) for t in tasks])
+            if hasattr(progress, "note"):
+                cluster.announce(progress.note)
         prepare_output(output, settings, overwrite)
+        if cluster:
+            cluster.check_paths(writable=[os.path.abspath(output)])
         _remove_stale_temporaries(output, settings.name)
         write_manifest(output, settings, [])
     except BaseException:
-        _close_dask(connection)
+        if cluster is not scheduler:
+            cluster.close()
         raise
     if hasattr(progress, "state") and not warmup.kernels_ready(settings):
         progress.state("compiling kernels, first run only ...")
@@ -411,12 +392,17 @@ def convert(
             raise InputError(result.source, result.error.split(": ", 1)[-1])
 
     try:
-        if connection:
-            _run_dask(tasks, settings, output, overwrite, connection, collect)
+        if cluster:
+            _run_dask(tasks, settings, output, overwrite, cluster, collect)
         else:
             _run_local(tasks, settings, output, overwrite, jobs, collect)
     finally:
         write_manifest(output, settings, results)
+        if cluster:
+            # a worker killed mid-frame left its temporary; its frame was redone elsewhere
+            cluster.remove_stale_temporaries(output, _our_targets(settings.name))
+            if cluster is not scheduler:
+                cluster.close()
     if bodies and _holds_bodies(first):
         from ..bodies import bodies_from_sequence
 
@@ -432,11 +418,16 @@ def convert(
 
 def _remove_stale_temporaries(output: str, name: str) -> None:
     """Remove what a killed run left half-written: its frames' and manifest's temporaries."""
+    output_layout.remove_stale_temporaries(output, _our_targets(name))
+
+
+def _our_targets(name: str) -> Callable[[str], bool]:
+    """Which temporaries' targets are a conversion's own: its frames and its manifest."""
 
     def ours(target: str) -> bool:
         return target == MANIFEST or output_layout.number_of(target, name) is not None
 
-    output_layout.remove_stale_temporaries(output, ours)
+    return ours
 
 
 def _holds_bodies(frame: ParticleFrame) -> bool:
