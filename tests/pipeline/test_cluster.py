@@ -89,3 +89,111 @@ def test_each_worker_is_asked_whether_it_sees_the_inputs_and_can_write_the_outpu
         cluster.check_paths(readable=[str(seen), str(missing)])
     with pytest.raises(Sph2VdbError, match=r"cannot write to .*in\.npz.*shared storage\)?$"):
         cluster.check_paths(writable=[str(seen)])  # a file, not a folder: nothing can go in it
+
+
+def test_a_worker_killed_mid_run_leaves_the_files_of_a_serial_run(tmp_path, two_workers):
+    """Issue 12.2: SIGKILL of a busy worker; its frame is redone elsewhere, nothing partial."""
+    source = write_sequence(tmp_path / "in", range(1, 7), n=(24, 20, 16))
+    serial = sph2vdb.convert(source, tmp_path / "serial", dp=DP)
+    client = two_workers
+    pids = client.run(os.getpid)
+    killed = []
+
+    def kill_a_busy_worker(result, done, total):
+        if killed:
+            return
+        busy = {worker: keys for worker, keys in client.processing().items() if keys}
+        worker = sorted(busy)[0]  # five frames are left for two workers: both are busy
+        os.kill(pids[worker], signal.SIGKILL)
+        killed.append(busy[worker])
+
+    summary = sph2vdb.convert(
+        source, tmp_path / "dask", dp=DP, scheduler=Cluster(client), progress=kill_a_busy_worker
+    )
+    assert killed and killed[0], "the worker was killed while it had a frame"
+    assert [f.number for f in summary.written] == list(range(1, 7)) and not summary.failures
+    assert file_bytes(tmp_path / "dask") == file_bytes(tmp_path / "serial")
+    assert len(file_bytes(tmp_path / "serial")) == len(serial.written) == 6
+    assert leftovers(tmp_path / "dask") == []
+    client.wait_for_workers(2, timeout=120)  # the nanny started a new one
+
+
+def test_a_bad_frame_on_the_cluster_is_reported_once_by_name(tmp_path, two_workers):
+    source = write_sequence(tmp_path / "in", (1, 2, 3))
+    (source / "frame_0002.npz").write_bytes(b"not a zip")
+    summary = sph2vdb.convert(
+        source, tmp_path / "out", dp=DP, scheduler=Cluster(two_workers), keep_going=True
+    )
+    assert [f.number for f in summary.written] == [1, 3]
+    assert [f.number for f in summary.failures] == [2]
+    assert "frame_0002.npz" in summary.failures[0].error
+    with pytest.raises(InputError, match="frame_0002.npz"):
+        sph2vdb.convert(source, tmp_path / "stop", dp=DP, scheduler=Cluster(two_workers))
+
+
+def test_a_frame_that_kills_every_worker_is_given_up_by_name(tmp_path, two_workers, monkeypatch):
+    """A frame whose conversion kills the process (a crash, the OOM killer) is not retried
+    forever: after Dask's allowed failures it is one failure naming the file."""
+    import dask
+
+    source = write_sequence(tmp_path / "in", (2,))
+    crashing = source / "frame_0002.npz"
+
+    def convert_or_crash(task, *args, **kwargs):
+        from sph2vdb.pipeline.convert import convert_frame
+
+        if task.path.endswith("frame_0002.npz"):
+            os.kill(os.getpid(), signal.SIGKILL)
+        return convert_frame(task, *args, **kwargs)
+
+    monkeypatch.setattr("sph2vdb.pipeline.convert.convert_frame", convert_or_crash)
+    with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
+        two_workers.run_on_scheduler(_set_allowed_failures, 1)
+        try:
+            summary = sph2vdb.convert(
+                source, tmp_path / "out", dp=DP, scheduler=Cluster(two_workers), keep_going=True
+            )
+        finally:
+            two_workers.run_on_scheduler(_set_allowed_failures, 3)
+    assert summary.written == []
+    (failure,) = summary.failures
+    assert failure.source == str(crashing)
+    assert failure.error == f"{crashing}: lost 2 Dask workers while working on it " \
+        "(out of memory or a crash), not tried again"
+    two_workers.wait_for_workers(2, timeout=120)
+
+
+def _set_allowed_failures(count, dask_scheduler=None):
+    dask_scheduler.allowed_failures = count
+
+
+def run_cli(*argv, **popen):
+    env = {**os.environ, "PYTHONPATH": os.getcwd()}
+    return subprocess.Popen(
+        [sys.executable, "-m", "sph2vdb.cli", *argv], env=env, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True, **popen,
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("how", [signal.SIGINT, signal.SIGKILL], ids=["ctrl-c", "kill-9"])
+def test_a_client_stopped_mid_run_leaves_a_folder_a_rerun_completes(tmp_path, two_workers, how):
+    source = write_sequence(tmp_path / "in", range(1, 9), n=(24, 20, 16))
+    sph2vdb.convert(source, tmp_path / "serial", dp=DP)
+    out = tmp_path / "out"
+    address = two_workers.scheduler.address
+    argv = ("convert", str(source), "-o", str(out), "--dp", str(DP), "--scheduler", address)
+    client = run_cli(*argv)
+    deadline = time.monotonic() + 120
+    while not list(out.glob("fluid_*.vdb")) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    client.send_signal(how)
+    _, err = client.communicate(timeout=60)
+    if how == signal.SIGINT:
+        assert client.returncode == 130 and err.strip().endswith("sph2vdb: interrupted"), err
+    assert 1 <= len(list(out.glob("fluid_*.vdb"))) < 8
+    rerun = run_cli(*argv)
+    _, err = rerun.communicate(timeout=300)
+    assert rerun.returncode == 0, err
+    assert "frames written" in err and "skipped" in err
+    assert file_bytes(out) == file_bytes(tmp_path / "serial")
+    assert leftovers(out) == []
