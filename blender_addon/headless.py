@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import os
 import sys
+import threading
+import time
 import traceback
 from collections.abc import Callable
 
@@ -83,6 +85,7 @@ def run_main(task: Callable[[dict], None], argv: list[str] | None = None) -> int
     if len(argv) != 1:
         report_error("usage: python -m blender_addon.render_setup JOB.json")
         return 2
+    die_with_parent()
     try:
         task(load_job(argv[0]))
     except JobError as exc:
@@ -93,6 +96,22 @@ def run_main(task: Callable[[dict], None], argv: list[str] | None = None) -> int
         report_error(f"{type(exc).__name__}: {exc}")
         return 1
     return 0
+
+
+def die_with_parent(interval: float = 1.0) -> None:
+    """End this child when the process that started it is gone (kill -9 of the parent).
+
+    A Dask worker or a ``sph2vdb`` killed outright cannot stop its Blender child, which
+    would go on rendering frames nobody waits for; the orphan notices its new parent.
+    """
+    parent = os.getppid()
+
+    def watch():
+        while os.getppid() == parent:
+            time.sleep(interval)
+        os._exit(128 + 9)
+
+    threading.Thread(target=watch, name="sph2vdb-parent-watch", daemon=True).start()
 
 
 def exit_now(status: int) -> None:

@@ -121,6 +121,10 @@ def render_frames(prepared, job: dict, size: tuple[int, int]) -> list[str]:
     os.makedirs(out_dir, exist_ok=True)
     want_png = not output["exr"]
     want_video = bool(output.get("video"))
+    # A render farm's chunk keeps the PNGs of EXR frames here for the video cut at the end.
+    keep_png = output.get("video_frames_dir") if output["exr"] else None
+    if keep_png:
+        os.makedirs(keep_png, exist_ok=True)
     scratch = tempfile.mkdtemp(prefix=".partial-", dir=out_dir)
     find_exr = exr_route(scene, os.path.join(scratch, "exr")) if output["exr"] else None
     video_frames = []
@@ -132,11 +136,13 @@ def render_frames(prepared, job: dict, size: tuple[int, int]) -> list[str]:
             scene.frame_set(prepared.scene_frame(number))
             png = os.path.join(scratch, name + ".png")
             scene.render.filepath = png
-            bpy.ops.render.render(write_still=want_png or want_video)
+            bpy.ops.render.render(write_still=want_png or want_video or bool(keep_png))
             video_source = png
             if want_png:
                 video_source = output.get("still") or os.path.join(out_dir, name + ".png")
                 os.replace(png, video_source)
+            elif keep_png:
+                os.replace(png, os.path.join(keep_png, name + ".png"))
             if find_exr is not None:
                 exr = find_exr(scene.frame_current)
                 os.replace(exr, os.path.join(out_dir, name + ".exr"))
@@ -154,8 +160,30 @@ def render_frames(prepared, job: dict, size: tuple[int, int]) -> list[str]:
     return video_frames
 
 
+def run_video(job: dict) -> None:
+    """Cut ``job["video"]`` from ``job["images"]`` (frames rendered on a farm, see
+    :func:`sph2vdb.blender.farm.write_video`)."""
+    from .video import write_video
+
+    images = job["images"]
+    missing = [path for path in images if not os.path.isfile(path)]
+    if missing:
+        raise JobError(f"{missing[0]}: frame missing, no video cut")
+    first = bpy.data.images.load(images[0])
+    try:
+        size = tuple(first.size)
+    finally:
+        bpy.data.images.remove(first)
+    write_video(images, job["video"], fps=job["fps"], size=size)
+    progress(f"video {job['video']} ({len(images)} frames)")
+
+
 def run_render(job: dict) -> None:
-    """Carry out a render job (see :func:`sph2vdb.blender.render.render_job`)."""
+    """Carry out a render job (see :func:`sph2vdb.blender.render.render_job`), or a video
+    job of frames rendered elsewhere."""
+    if job.get("task") == "video":
+        run_video(job)
+        return
     check_vdb_files(job["frames"])
     prepared = job_scene.prepare(job)
     if prepared.scene.camera is None:

@@ -37,7 +37,8 @@ class ChildError(Sph2VdbError):
         self.status = status
 
 
-def _stderr_progress(text: str) -> None:
+def stderr_progress(text: str) -> None:
+    """The default ``progress`` of a job: each line to stderr as it comes."""
     print(text, file=sys.stderr, flush=True)
 
 
@@ -99,7 +100,7 @@ def run_job(
     module: str,
     job: dict,
     *,
-    progress: Callable[[str], None] | None = _stderr_progress,
+    progress: Callable[[str], None] | None = stderr_progress,
     verbose: bool = False,
     output_dirs: tuple[str, ...] = (),
 ) -> None:

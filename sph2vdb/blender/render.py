@@ -25,7 +25,7 @@ from ..output_layout import (
     numbered_files,
     read_manifest,
 )
-from .job import require_bpy, run_job
+from .job import require_bpy, run_job, stderr_progress
 
 CHILD_MODULE = "blender_addon.render_setup"
 PRESETS = ("clear", "ocean", "murky")
@@ -241,15 +241,17 @@ def render_job(
     }
 
 
-def _output_dirs(job: dict) -> tuple[str, ...]:
-    """Folders a render job writes into (frames, and the video's when elsewhere)."""
-    folders = {job["output"]["dir"]}
-    if job["output"].get("video"):
-        folders.add(os.path.dirname(job["output"]["video"]))
-    return tuple(sorted(folders))
-
-
-def render(vdb_dir, out_dir, *, progress=None, verbose=False, **options) -> list[Path]:
+def render(
+    vdb_dir,
+    out_dir,
+    *,
+    progress=None,
+    verbose=False,
+    scheduler=None,
+    chunk=None,
+    jobs=1,
+    **options,
+) -> list[Path]:
     """Render a converted VDB folder with Cycles in a Blender child process.
 
     Parameters
@@ -312,7 +314,15 @@ def render(vdb_dir, out_dir, *, progress=None, verbose=False, **options) -> list
     progress : callable, optional
         Receives progress lines; default prints them to stderr.
     verbose : bool
-        Also pass Blender's own output to ``progress``.
+        Also pass Blender's own output to ``progress`` (not on a cluster).
+    scheduler : str or Cluster, optional
+        Render on Dask: ``"local"`` or a scheduler address whose workers have Blender's
+        ``bpy`` and see the same paths (see :mod:`sph2vdb.blender.farm`).  Frames already
+        rendered in ``out_dir`` are kept, so a rerun renders only the missing ones.
+    chunk : int, optional
+        Frames per Blender child on a cluster (default: about two chunks per worker).
+    jobs : int
+        Workers of a local cluster (``scheduler="local"``).
 
     Returns
     -------
@@ -328,13 +338,30 @@ def render(vdb_dir, out_dir, *, progress=None, verbose=False, **options) -> list
     --------
     >>> render("out", "frames", frames="0:30:10", resolution="320x180")  # doctest: +SKIP
     """
+    from . import farm
+
     require_bpy()  # before any checks of the input: without bpy none of it can be used
     job = render_job(vdb_dir, out_dir, **options)
-    kwargs = {} if progress is None else {"progress": progress}
-    run_job(CHILD_MODULE, job, verbose=verbose, output_dirs=_output_dirs(job), **kwargs)
-    ext = ".exr" if job["output"]["exr"] else ".png"
-    out = Path(job["output"]["dir"])
-    return [out / (FRAME_NAME.format(number=f["number"]) + ext) for f in job["frames"]]
+    if scheduler is not None:
+        _render_on_cluster(job, scheduler, chunk, jobs, progress or stderr_progress)
+    else:
+        kwargs = {} if progress is None else {"progress": progress}
+        run_job(CHILD_MODULE, job, verbose=verbose, output_dirs=farm.output_dirs(job), **kwargs)
+    return [Path(farm.frame_path(job, f["number"])) for f in job["frames"]]
+
+
+def _render_on_cluster(job: dict, scheduler, chunk, jobs, progress) -> None:
+    from ..pipeline.cluster import connect
+    from . import farm
+
+    if job.get("save_blend"):
+        raise Sph2VdbError("--save-blend: not with --scheduler (save the scene from a local run)")
+    cluster = connect(scheduler, jobs) if isinstance(scheduler, str) else scheduler
+    try:
+        farm.render_on_cluster(job, cluster, chunk=chunk, progress=progress)
+    finally:
+        if cluster is not scheduler:
+            cluster.close()
 
 
 def render_preview(vdb_dir, png_path, frame=None, resolution=(320, 180), samples=16) -> Path:
@@ -367,7 +394,9 @@ def render_preview(vdb_dir, png_path, frame=None, resolution=(320, 180), samples
     target.parent.mkdir(parents=True, exist_ok=True)
     require_bpy()  # before any checks of the input: without bpy none of it can be used
     job = preview_job(vdb_dir, target, frame, resolution, samples)
-    run_job(CHILD_MODULE, job, progress=None, output_dirs=_output_dirs(job))
+    from .farm import output_dirs
+
+    run_job(CHILD_MODULE, job, progress=None, output_dirs=output_dirs(job))
     return target
 
 

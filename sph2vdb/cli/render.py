@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from ..blender.render import PRESETS, render
-from .argtypes import frame_range
+from .argtypes import frame_range, positive_int
 from .blender import run_blender
 
 
@@ -103,6 +103,27 @@ def add_arguments(parser) -> None:
     parser.add_argument("--no-denoise", dest="denoise", action="store_false", help="do not denoise")
     parser.add_argument("--save-blend", metavar="FILE.blend", help="also save the prepared scene")
     parser.add_argument("--verbose", action="store_true", help="show Blender's own output")
+    farm = parser.add_argument_group("render farm")
+    farm.add_argument(
+        "--scheduler",
+        metavar="ADDRESS",
+        help="render chunks of frames on Dask workers: 'local' for a local cluster of --jobs "
+        "workers, or a scheduler address such as tcp://host:8786 (workers need bpy and the "
+        "same paths); frames already in FRAMES_DIR are kept, so a rerun renders the missing",
+    )
+    farm.add_argument(
+        "--chunk",
+        type=positive_int,
+        metavar="N",
+        help="frames per Blender process on a worker (default: about two chunks per worker)",
+    )
+    farm.add_argument(
+        "--jobs",
+        "-j",
+        type=positive_int,
+        default=1,
+        help="workers of --scheduler local (default: 1)",
+    )
 
 
 #: The parsed options passed on as keyword arguments of the same names.
@@ -131,6 +152,9 @@ OPTIONS = (
     "denoise",
     "save_blend",
     "verbose",
+    "scheduler",
+    "chunk",
+    "jobs",
 )
 
 

@@ -44,9 +44,14 @@ class Cluster:
         return self.client.scheduler.address
 
     def dashboard(self) -> str | None:
-        """The dashboard's address, or None when the scheduler serves none (no ``bokeh``)."""
+        """The dashboard's address, or None when the scheduler serves none.
+
+        The scheduler's HTTP server runs without ``bokeh``, but its dashboard pages need it.
+        """
         services = self.client.scheduler_info().get("services", {})
-        return self.client.dashboard_link if "dashboard" in services else None
+        if "dashboard" not in services or not self.client.run_on_scheduler(_has_bokeh):
+            return None
+        return self.client.dashboard_link
 
     def announce(self, say: Callable[[str], None] = _say) -> None:
         """Say where the run goes: scheduler, workers, dashboard."""
@@ -151,9 +156,9 @@ def connect(scheduler: str, workers: int, option: str = "--scheduler") -> Cluste
             f"Dask is not installed: pip install 'dask[distributed]' to use {option}"
         ) from None
     if scheduler == "local":
-        dashboard = ":0" if _has_bokeh() else None
+        # ":0": any free port, so two runs on one machine do not fight over 8787
         local = LocalCluster(
-            n_workers=max(workers, 1), threads_per_worker=1, dashboard_address=dashboard
+            n_workers=max(workers, 1), threads_per_worker=1, dashboard_address=":0"
         )
         return Cluster(Client(local), local, option)
     try:

@@ -65,8 +65,9 @@ def two_workers(elsewhere):
         yield client
 
 
-def test_relative_paths_reach_workers_that_run_elsewhere(tmp_path, monkeypatch, two_workers,
-                                                         elsewhere):
+def test_relative_paths_reach_workers_that_run_elsewhere(
+    tmp_path, monkeypatch, two_workers, elsewhere
+):
     """Issue 11.1: a relative input and -o mean this process's folder, not the workers'."""
     write_sequence(tmp_path / "in", (1, 2))
     assert set(two_workers.run(os.getcwd).values()) == {str(elsewhere)}
@@ -158,8 +159,10 @@ def test_a_frame_that_kills_every_worker_is_given_up_by_name(tmp_path, two_worke
     assert summary.written == []
     (failure,) = summary.failures
     assert failure.source == str(crashing)
-    assert failure.error == f"{crashing}: lost 2 Dask workers while working on it " \
+    assert (
+        failure.error == f"{crashing}: lost 2 Dask workers while working on it "
         "(out of memory or a crash), not tried again"
+    )
     two_workers.wait_for_workers(2, timeout=120)
 
 
