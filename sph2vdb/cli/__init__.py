@@ -206,25 +206,37 @@ def run_convert(args) -> int:
 
     settings = settings_from_args(args)
     total = len(find_frames(args.input, args.frames))
-    summary = convert(
-        args.input,
-        args.output,
-        frames=args.frames,
-        settings=settings,
-        jobs=args.jobs,
-        scheduler=args.scheduler,
-        overwrite=args.overwrite,
-        keep_going=args.keep_going,
-        progress=FrameProgress(total),
-    )
-    print_summary(summary)
-    status = 1 if summary.failures else 0
-    if args.foam:
-        status = max(status, run_foam_after_convert(args))
+    # With --foam the cluster serves both passes: connected once, closed at the end.
+    cluster = _connect(args) if args.scheduler and args.foam else args.scheduler
+    try:
+        summary = convert(
+            args.input,
+            args.output,
+            frames=args.frames,
+            settings=settings,
+            jobs=args.jobs,
+            scheduler=cluster,
+            overwrite=args.overwrite,
+            keep_going=args.keep_going,
+            progress=FrameProgress(total),
+        )
+        print_summary(summary)
+        status = 1 if summary.failures else 0
+        if args.foam:
+            status = max(status, run_foam_after_convert(args, cluster))
+    finally:
+        if cluster is not args.scheduler:
+            cluster.close()
     return status
 
 
-def run_foam_after_convert(args) -> int:
+def _connect(args):
+    from ..pipeline.cluster import connect
+
+    return connect(args.scheduler, args.jobs)
+
+
+def run_foam_after_convert(args, cluster=None) -> int:
     """``convert --foam``: the foam generator on the same frames, into the same folder."""
     from ..foam.settings import FoamSettings
     from ..pipeline.foam import generate_foam
@@ -234,7 +246,12 @@ def run_foam_after_convert(args) -> int:
     except ValueError as exc:
         raise Sph2VdbError(f"--foam-preset: {exc}") from None
     summary = generate_foam(
-        args.input, args.output, settings, frames=args.frames, keep_going=args.keep_going
+        args.input,
+        args.output,
+        settings,
+        frames=args.frames,
+        keep_going=args.keep_going,
+        cluster=cluster,
     )
     return 1 if summary.failures else 0
 

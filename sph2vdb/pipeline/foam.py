@@ -11,6 +11,7 @@ same particles.
 
 from __future__ import annotations
 
+import collections
 import hashlib
 import os
 import sys
@@ -101,6 +102,7 @@ def generate_foam(
     fog: bool = True,
     plot: str | os.PathLike | None = None,
     stream=None,
+    cluster=None,
 ) -> FoamSummary:
     """Generate diffuse particles for every frame of a particle sequence into ``output``.
 
@@ -125,6 +127,10 @@ def generate_foam(
         Save a plot of particle counts and potentials over time.
     stream : file, optional
         Where the per-frame lines go (default ``sys.stdout``); notes go to ``sys.stderr``.
+    cluster : sph2vdb.pipeline.cluster.Cluster, optional
+        Write each frame's files (merged spheres, fog grids) on this Dask cluster while the
+        next frame is stepped here: the generator itself is sequential, in time order.
+        A frame's saved state follows its files, so a resumed run finds them whole.
 
     Returns
     -------
@@ -223,29 +229,46 @@ def generate_foam(
 
     options = None
     width = len(str(len(frame_files)))
-    for done, ff in enumerate(frame_files[start:], start=start + 1):
-        began = time.perf_counter()
-        frame = read(ff)
-        if frame is None:
-            continue
-        try:
-            result = gen.step(frame, ff.number)
-        except InputError as exc:
-            skip(ff.number, exc)
-            continue
-        if options is None:
-            options = _output_options(settings, gen.case.dp, outdir, fog, OutputOptions)
-        write_frame(outdir, ff.number, result, options)
-        save_state(state_path(outdir, ff.number), gen.state_dict())
-        rows.append(history_row(result))
+    writes = _FrameWrites(cluster)
+
+    def finish(pending: _PendingFrame) -> None:
+        """The frame's files are whole: save its state and history, and say so."""
+        pending.write.result()  # a failed write raises here, before its state is saved
+        save_state(state_path(outdir, pending.number), pending.state)
+        rows.append(pending.row)
         _save_history(outdir, gen, rows)
-        summary.done.append(ff.number)
-        seconds = time.perf_counter() - began
-        print(
-            f"[{done:>{width}}/{len(frame_files)}] {result.summary()} "
-            f"[{result.substeps} sub-steps, {seconds:.2f} s]",
-            file=out,
-        )
+        summary.done.append(pending.number)
+        seconds = time.perf_counter() - pending.began
+        print(f"{pending.line} [{pending.substeps} sub-steps, {seconds:.2f} s]", file=out)
+
+    try:
+        for done, ff in enumerate(frame_files[start:], start=start + 1):
+            began = time.perf_counter()
+            frame = read(ff)
+            if frame is None:
+                continue
+            try:
+                result = gen.step(frame, ff.number)
+            except InputError as exc:
+                skip(ff.number, exc)
+                continue
+            if options is None:
+                options = _output_options(settings, gen.case.dp, outdir, fog, OutputOptions)
+            writes.add(
+                _PendingFrame(
+                    number=ff.number,
+                    write=writes.submit(write_frame, outdir, ff.number, result, options),
+                    state=_copied(gen.state_dict()),  # the next step changes the generator
+                    row=history_row(result),
+                    line=f"[{done:>{width}}/{len(frame_files)}] {result.summary()}",
+                    substeps=result.substeps,
+                    began=began,
+                ),
+                finish,
+            )
+        writes.drain(finish)
+    finally:
+        writes.cancel()  # an error or Ctrl-C: no write left queued
     if start >= len(frame_files):
         print(
             f"foam: all {len(frame_files)} frames already done (use --restart to redo them)",
@@ -261,6 +284,64 @@ def generate_foam(
             file=err,
         )
     return summary
+
+
+@dataclass
+class _PendingFrame:
+    """A stepped frame whose files are being written; its state is saved once they are."""
+
+    number: int
+    write: object  # a future: ``result()`` returns when the files are whole
+    state: dict
+    row: dict
+    line: str
+    substeps: int
+    began: float
+
+
+class _Done:
+    """The future of a write made here, at once."""
+
+    def __init__(self, value):
+        self.value = value
+
+    def result(self):
+        return self.value
+
+
+class _FrameWrites:
+    """Frame writes here (each done at once) or on a Dask cluster (as many in flight as it
+    has workers), finished strictly in frame order so saved states never run ahead."""
+
+    def __init__(self, cluster=None):
+        self.cluster = cluster
+        self.pending: collections.deque[_PendingFrame] = collections.deque()
+        self.window = 0
+        if cluster is not None:
+            self.window = max(1, len(cluster.client.scheduler_info().get("workers", {})))
+
+    def submit(self, function, outdir, *args):
+        if self.cluster is None:
+            return _Done(function(outdir, *args))
+        return self.cluster.client.submit(function, os.path.abspath(outdir), *args, pure=False)
+
+    def add(self, pending: _PendingFrame, finish) -> None:
+        self.pending.append(pending)
+        while len(self.pending) > self.window:
+            finish(self.pending.popleft())
+
+    def drain(self, finish) -> None:
+        while self.pending:
+            finish(self.pending.popleft())
+
+    def cancel(self) -> None:
+        if self.cluster is not None and self.pending:
+            self.cluster.client.cancel([p.write for p in self.pending])
+
+
+def _copied(state: dict) -> dict:
+    """A generator state whose arrays no later step can change."""
+    return {"meta": state["meta"], "arrays": {k: np.array(v) for k, v in state["arrays"].items()}}
 
 
 def _output_options(settings: FoamSettings, dp: float, outdir: str, fog: bool, OutputOptions):

@@ -200,3 +200,32 @@ def test_a_client_stopped_mid_run_leaves_a_folder_a_rerun_completes(tmp_path, tw
     assert "frames written" in err and "skipped" in err
     assert file_bytes(out) == file_bytes(tmp_path / "serial")
     assert leftovers(out) == []
+
+
+def test_convert_with_foam_on_the_cluster_gives_the_local_files(shared_data, tmp_path,
+                                                                two_workers):
+    """The foam generator steps here in time order; each frame's files are written on the
+    workers, and everything equals a run without Dask, byte for byte."""
+    import shutil
+
+    from helpers.foam_scenes import DAMBREAK
+
+    case = shared_data / "dualsphysics" / "dambreak_v54"
+    shutil.copy(case / "CaseDambreak.xml", tmp_path)
+    (tmp_path / "particles").mkdir()
+    for k in range(4):
+        shutil.copy(shared_data / DAMBREAK.format(k), tmp_path / "particles")
+    argv = ["convert", str(tmp_path / "particles"), "--foam", "--voxel-size", "0.02"]
+    local = run_cli(*argv, "-o", str(tmp_path / "local"))
+    address = two_workers.scheduler.address
+    dask = run_cli(*argv, "-o", str(tmp_path / "dask"), "--scheduler", address)
+    (_, local_err), (_, err) = local.communicate(timeout=600), dask.communicate(timeout=600)
+    assert local.returncode == 0 and dask.returncode == 0, local_err + err
+    assert f"Dask scheduler {address}, 2 worker(s), dashboard: " in err
+    for suffix in (".vdb", ".ply"):
+        local = file_bytes(tmp_path / "local", suffix)
+        assert len(local) == 4 * (1 if suffix == ".vdb" else 2)
+        assert file_bytes(tmp_path / "dask", suffix) == local
+    assert file_bytes(tmp_path / "dask" / "foam_state", ".npz") == file_bytes(
+        tmp_path / "local" / "foam_state", ".npz"
+    )
