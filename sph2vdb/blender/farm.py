@@ -97,7 +97,9 @@ def render_chunk(job: dict) -> ChunkResult:
     started = time.perf_counter()
     result = ChunkResult(numbers, worker)
     try:
-        run_job(CHILD_MODULE, job, progress=None, output_dirs=output_dirs(job))
+        # No tidying here: other chunks write into the same folder at the same time, and
+        # their .partial- files are not this chunk's to remove; the client tidies at the end.
+        run_job(CHILD_MODULE, job, progress=None)
     except Sph2VdbError as exc:
         result.error = str(exc)
     result.seconds = time.perf_counter() - started

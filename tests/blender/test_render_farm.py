@@ -28,6 +28,20 @@ def images(folder):
     return {p.name: p.read_bytes() for p in sorted(folder.iterdir()) if p.suffix == ".png"}
 
 
+def assert_same_images(folder, reference):
+    """The same PNG files; when bytes differ, say by how much the pixels do."""
+    from matplotlib.image import imread
+
+    got, want = images(folder), images(reference)
+    assert got.keys() == want.keys()
+    differ = {}
+    for name in want:
+        if got[name] != want[name]:
+            a, b = imread(folder / name), imread(reference / name)
+            differ[name] = (float(abs(a - b).max() * 255), int((a != b).any(-1).sum()))
+    assert not differ, f"(max difference in 1/255, pixels that differ): {differ}"
+
+
 def test_farm_render_equals_local_and_a_rerun_renders_only_the_missing(sphere_seq, tmp_path):
     local, farm = tmp_path / "local", tmp_path / "farm"
     rn.render(sphere_seq.folder, local, progress=lambda line: None, **OPTIONS)
@@ -35,7 +49,8 @@ def test_farm_render_equals_local_and_a_rerun_renders_only_the_missing(sphere_se
     written = rn.render(sphere_seq.folder, farm, scheduler="local", jobs=2, chunk=1,
                         video=True, progress=lines.append, **OPTIONS)
     assert [p.name for p in written] == ["frame_0001.png", "frame_0002.png", "frame_0003.png"]
-    assert images(farm) == images(local) and len(images(local)) == 3
+    assert len(images(local)) == 3
+    assert_same_images(farm, local)
     assert sorted(p.name for p in farm.iterdir()) == [
         "animation.mp4", "frame_0001.png", "frame_0002.png", "frame_0003.png"]
     assert lines[0].startswith("Dask scheduler tcp://") and "2 worker(s), dashboard: " in lines[0]
@@ -51,7 +66,7 @@ def test_farm_render_equals_local_and_a_rerun_renders_only_the_missing(sphere_se
     assert "2 frame(s) already rendered, 1 to render in 1 chunk(s)" in lines
     assert [line for line in lines if " rendered on " in line][0].startswith("[1/1] frames 2 ")
     assert {name: (farm / name).stat().st_mtime_ns for name in kept} == kept
-    assert images(farm) == images(local)
+    assert_same_images(farm, local)
     assert sorted(p.name for p in farm.iterdir()) == [
         "animation.mp4", "frame_0001.png", "frame_0002.png", "frame_0003.png"]
     import bpy
