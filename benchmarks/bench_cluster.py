@@ -94,7 +94,9 @@ def first_frame(scratch: Path, cache: str | None) -> tuple[float, float, str]:
         times = []
         for k in (0, 1):
             out = scratch / f"first_{bool(cache)}_{k}_{time.time_ns()}"
-            summary = sph2vdb.convert(SAMPLE, out, frames=f"{k}:{k + 1}", scheduler=Cluster(client))
+            summary = sph2vdb.convert(
+                SAMPLE, out, frames=f"{14 + k}:{15 + k}", scheduler=Cluster(client)
+            )
             times.append(summary.frames[0].seconds)
     finally:
         client.close()

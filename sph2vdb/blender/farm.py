@@ -19,7 +19,9 @@ from dataclasses import dataclass
 from ..errors import Sph2VdbError
 from ..output_layout import PARTIAL_PREFIX
 from .job import run_job
-from .render import CHILD_MODULE
+
+#: The child entry point of render jobs (the local render's too, see :mod:`.render`).
+CHILD_MODULE = "blender_addon.render_setup"
 
 
 @dataclass

@@ -25,9 +25,9 @@ from ..output_layout import (
     numbered_files,
     read_manifest,
 )
+from .farm import CHILD_MODULE, frame_path, output_dirs, render_on_cluster
 from .job import require_bpy, run_job, stderr_progress
 
-CHILD_MODULE = "blender_addon.render_setup"
 PRESETS = ("clear", "ocean", "murky")
 FRAME_NAME = "frame_{number:04d}"
 _DEFAULT_FPS = 24.0
@@ -338,27 +338,24 @@ def render(
     --------
     >>> render("out", "frames", frames="0:30:10", resolution="320x180")  # doctest: +SKIP
     """
-    from . import farm
-
     require_bpy()  # before any checks of the input: without bpy none of it can be used
     job = render_job(vdb_dir, out_dir, **options)
     if scheduler is not None:
         _render_on_cluster(job, scheduler, chunk, jobs, progress or stderr_progress)
     else:
         kwargs = {} if progress is None else {"progress": progress}
-        run_job(CHILD_MODULE, job, verbose=verbose, output_dirs=farm.output_dirs(job), **kwargs)
-    return [Path(farm.frame_path(job, f["number"])) for f in job["frames"]]
+        run_job(CHILD_MODULE, job, verbose=verbose, output_dirs=output_dirs(job), **kwargs)
+    return [Path(frame_path(job, f["number"])) for f in job["frames"]]
 
 
 def _render_on_cluster(job: dict, scheduler, chunk, jobs, progress) -> None:
     from ..pipeline.cluster import connect
-    from . import farm
 
     if job.get("save_blend"):
         raise Sph2VdbError("--save-blend: not with --scheduler (save the scene from a local run)")
     cluster = connect(scheduler, jobs) if isinstance(scheduler, str) else scheduler
     try:
-        farm.render_on_cluster(job, cluster, chunk=chunk, progress=progress)
+        render_on_cluster(job, cluster, chunk=chunk, progress=progress)
     finally:
         if cluster is not scheduler:
             cluster.close()
@@ -394,8 +391,6 @@ def render_preview(vdb_dir, png_path, frame=None, resolution=(320, 180), samples
     target.parent.mkdir(parents=True, exist_ok=True)
     require_bpy()  # before any checks of the input: without bpy none of it can be used
     job = preview_job(vdb_dir, target, frame, resolution, samples)
-    from .farm import output_dirs
-
     run_job(CHILD_MODULE, job, progress=None, output_dirs=output_dirs(job))
     return target
 

@@ -6,6 +6,7 @@ Blender child, which takes seconds to start.
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from helpers.blender_fixtures import make_sequence
 
@@ -29,17 +30,14 @@ def images(folder):
 
 
 def assert_same_images(folder, reference):
-    """The same PNG files; when bytes differ, say by how much the pixels do."""
+    """The same PNG frames, pixel for pixel (the files' bytes differ: Blender stamps each
+    with its render time and date)."""
     from matplotlib.image import imread
 
-    got, want = images(folder), images(reference)
-    assert got.keys() == want.keys()
-    differ = {}
-    for name in want:
-        if got[name] != want[name]:
-            a, b = imread(folder / name), imread(reference / name)
-            differ[name] = (float(abs(a - b).max() * 255), int((a != b).any(-1).sum()))
-    assert not differ, f"(max difference in 1/255, pixels that differ): {differ}"
+    names = sorted(images(reference))
+    assert sorted(images(folder)) == names
+    for name in names:
+        np.testing.assert_array_equal(imread(folder / name), imread(reference / name), name)
 
 
 def test_farm_render_equals_local_and_a_rerun_renders_only_the_missing(sphere_seq, tmp_path):
