@@ -197,6 +197,7 @@ def test_a_client_stopped_mid_run_leaves_a_folder_a_rerun_completes(tmp_path, tw
     rerun = run_cli(*argv)
     _, err = rerun.communicate(timeout=300)
     assert rerun.returncode == 0, err
+    assert f"Dask scheduler {address}, 2 worker(s), dashboard: " in err
     assert "frames written" in err and "skipped" in err
     assert file_bytes(out) == file_bytes(tmp_path / "serial")
     assert leftovers(out) == []
