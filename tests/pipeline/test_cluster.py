@@ -50,18 +50,30 @@ def elsewhere(tmp_path_factory):
     return tmp_path_factory.mktemp("elsewhere")
 
 
-@pytest.fixture(scope="module")
-def two_workers(elsewhere):
-    """A LocalCluster of two single-threaded worker processes (each restarted by its nanny)."""
+def start_two_workers(folder):
+    """A LocalCluster of two single-threaded worker processes (each restarted by its nanny),
+    started in ``folder``."""
     here = os.getcwd()
-    os.chdir(elsewhere)  # the workers start in this folder
+    os.chdir(folder)
     try:
-        cluster = distributed.LocalCluster(
-            n_workers=2, threads_per_worker=1, dashboard_address=None
-        )
+        return distributed.LocalCluster(n_workers=2, threads_per_worker=1, dashboard_address=None)
     finally:
         os.chdir(here)
-    with cluster, distributed.Client(cluster) as client:
+
+
+@pytest.fixture(scope="module")
+def two_workers(elsewhere):
+    """Two workers shared by the tests that kill none."""
+    with start_two_workers(elsewhere) as cluster, distributed.Client(cluster) as client:
+        yield client
+
+
+@pytest.fixture()
+def workers_to_kill(tmp_path):
+    """Two workers of a test's own: the workers it kills cannot slow the other tests down."""
+    folder = tmp_path / "workers"
+    folder.mkdir()
+    with start_two_workers(folder) as cluster, distributed.Client(cluster) as client:
         yield client
 
 
@@ -92,11 +104,11 @@ def test_each_worker_is_asked_whether_it_sees_the_inputs_and_can_write_the_outpu
         cluster.check_paths(writable=[str(seen)])  # a file, not a folder: nothing can go in it
 
 
-def test_a_worker_killed_mid_run_leaves_the_files_of_a_serial_run(tmp_path, two_workers):
+def test_a_worker_killed_mid_run_leaves_the_files_of_a_serial_run(tmp_path, workers_to_kill):
     """Issue 12.2: SIGKILL of a busy worker; its frame is redone elsewhere, nothing partial."""
     source = write_sequence(tmp_path / "in", range(1, 7), n=(24, 20, 16))
     serial = sph2vdb.convert(source, tmp_path / "serial", dp=DP)
-    client = two_workers
+    client = workers_to_kill
     pids = client.run(os.getpid)
     killed = []
 
@@ -116,7 +128,6 @@ def test_a_worker_killed_mid_run_leaves_the_files_of_a_serial_run(tmp_path, two_
     assert file_bytes(tmp_path / "dask") == file_bytes(tmp_path / "serial")
     assert len(file_bytes(tmp_path / "serial")) == len(serial.written) == 6
     assert leftovers(tmp_path / "dask") == []
-    client.wait_for_workers(2, timeout=120)  # the nanny started a new one
 
 
 def test_a_bad_frame_on_the_cluster_is_reported_once_by_name(tmp_path, two_workers):
@@ -132,7 +143,9 @@ def test_a_bad_frame_on_the_cluster_is_reported_once_by_name(tmp_path, two_worke
         sph2vdb.convert(source, tmp_path / "stop", dp=DP, scheduler=Cluster(two_workers))
 
 
-def test_a_frame_that_kills_every_worker_is_given_up_by_name(tmp_path, two_workers, monkeypatch):
+def test_a_frame_that_kills_every_worker_is_given_up_by_name(
+    tmp_path, workers_to_kill, monkeypatch
+):
     """A frame whose conversion kills the process (a crash, the OOM killer) is not retried
     forever: after Dask's allowed failures it is one failure naming the file."""
     import dask
@@ -149,13 +162,10 @@ def test_a_frame_that_kills_every_worker_is_given_up_by_name(tmp_path, two_worke
 
     monkeypatch.setattr("sph2vdb.pipeline.convert.convert_frame", convert_or_crash)
     with dask.config.set({"distributed.scheduler.allowed-failures": 1}):
-        two_workers.run_on_scheduler(_set_allowed_failures, 1)
-        try:
-            summary = sph2vdb.convert(
-                source, tmp_path / "out", dp=DP, scheduler=Cluster(two_workers), keep_going=True
-            )
-        finally:
-            two_workers.run_on_scheduler(_set_allowed_failures, 3)
+        workers_to_kill.run_on_scheduler(_set_allowed_failures, 1)
+        summary = sph2vdb.convert(
+            source, tmp_path / "out", dp=DP, scheduler=Cluster(workers_to_kill), keep_going=True
+        )
     assert summary.written == []
     (failure,) = summary.failures
     assert failure.source == str(crashing)
@@ -163,7 +173,6 @@ def test_a_frame_that_kills_every_worker_is_given_up_by_name(tmp_path, two_worke
         failure.error == f"{crashing}: lost 2 Dask workers while working on it "
         "(out of memory or a crash), not tried again"
     )
-    two_workers.wait_for_workers(2, timeout=120)
 
 
 def _set_allowed_failures(count, dask_scheduler=None):
