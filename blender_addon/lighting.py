@@ -95,7 +95,8 @@ SKY_STRENGTH = 0.3
 #: Colour management of the default look: AgX keeps bright foam and sun glints from clipping
 #: to flat white, and its medium-high contrast look gives the water depth.  AgX bleaches
 #: bright colours towards white, so the exposure is lowered until the sunlit sand keeps its
-#: colour (at 0 it rendered as pale grey next to pale water).
+#: colour (at 0 it rendered as pale grey next to pale water; at -1.25 the water read as dark
+#: glass and foam in shade as grey gravel).
 VIEW_TRANSFORM = "AgX"
 VIEW_LOOK = "AgX - Medium High Contrast"
 EXPOSURE = -0.6

@@ -25,7 +25,7 @@ BUBBLE_IOR = 1.0 / WATER_IOR
 #: absorption (white: none), ``density`` scales both, per metre.
 WATER_PRESETS: dict[str, dict] = {
     # The default.  Stronger absorption than real water (whose red fades over metres), so a
-    # tank-sized pool tints with depth: 0.3 m keeps about two thirds of the red, most of the
+    # tank-sized pool tints with depth: 0.3 m keeps about three quarters of the red, most of the
     # green and blue (absorption per metre: density x (1 - absorption colour)).
     "clear": {
         "label": "Clear water",
