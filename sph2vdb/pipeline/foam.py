@@ -156,11 +156,14 @@ def generate_foam(
 
     with writing_into(outdir):  # one writer at a time in the folder
         return _foam_sequence(
-            input, outdir, frame_files, settings, keep_going, restart, fog, plot, out, err
+            input, outdir, frame_files, settings, keep_going, restart, fog, plot, out, err,
+            cluster,
         )
 
 
-def _foam_sequence(input, outdir, frame_files, settings, keep_going, restart, fog, plot, out, err):
+def _foam_sequence(
+    input, outdir, frame_files, settings, keep_going, restart, fog, plot, out, err, cluster
+):
     """The body of :func:`generate_foam`, the output folder ready and locked."""
     from ..foam.runtime.generator import FoamGenerator
     from ..foam.runtime.output import OutputOptions, write_frame

@@ -215,9 +215,6 @@ def test_a_client_stopped_mid_run_leaves_a_folder_a_rerun_completes(tmp_path, tw
 def test_foam_on_the_cluster_gives_the_local_files(shared_data, tmp_path, two_workers):
     """The foam generator steps here in time order; each frame's files are written on the
     workers, and the files equal a run without Dask, byte for byte.
-
-    Without fog grids: on this machine OpenVDB 13 (bpy 5.3) cannot be loaded once Numba's
-    TBB is, so adding fog grids to the converter's frames fails with or without Dask.
     """
     import shutil
 
@@ -233,7 +230,7 @@ def test_foam_on_the_cluster_gives_the_local_files(shared_data, tmp_path, two_wo
         shutil.copy(shared_data / DAMBREAK.format(k), tmp_path / "particles")
     for out, cluster in (("local", None), ("dask", Cluster(two_workers))):
         summary = generate_foam(tmp_path / "particles", tmp_path / out, FoamSettings(),
-                                fog=False, cluster=cluster)  # fmt: skip
+                                cluster=cluster)
         assert summary.done == [0, 1, 2, 3]
     local = file_bytes(tmp_path / "local", ".ply")
     assert len(local) == 8 and file_bytes(tmp_path / "dask", ".ply") == local
