@@ -129,13 +129,21 @@ def test_usd_foam_points(stage, growing):
 
     points = prims_of(stage, UsdGeom.Points)
     assert len(points) == 3, "foam, spray and bubbles each as a Points prim"
-    # The fixture writes 30 diffuse particles a frame, type = index % 3: 10 of each.
+    from blender_addon.foam_points import points_per_particle
+
+    # The fixture writes 30 diffuse particles a frame, type = index % 3: 10 of each, and
+    # each is exported as the cloud of points Blender renders for its type.
+    kinds = set()
     for prim in points:
         geom = UsdGeom.Points(prim)
+        kind = next(k for k in ("foam", "spray", "bubbles") if k in str(prim.GetPath()).lower())
+        kinds.add(kind)
+        expected = 10 * points_per_particle(kind)
         for t in EXPORTED:
-            assert len(geom.GetPointsAttr().Get(t)) == 10
-            assert len(geom.GetWidthsAttr().Get(t)) == 10
-            assert len(geom.GetVelocitiesAttr().Get(t)) == 10
+            assert len(geom.GetPointsAttr().Get(t)) == expected
+            assert len(geom.GetWidthsAttr().Get(t)) == expected
+            assert len(geom.GetVelocitiesAttr().Get(t)) == expected
+    assert kinds == {"foam", "spray", "bubbles"}
 
 
 def test_usd_floating_body_moves(stage):
