@@ -448,7 +448,8 @@ def test_foam_holds_the_previous_file_across_a_gap(addon, tmp_path):
 def test_a_sparse_folder_is_not_held_link_by_link_and_shows_its_own_files(addon, tmp_path):
     info = make_sequence(tmp_path / "sparse", frames=[4, 100_000], step=(1e-5, 0.0, 0.0))
     with pytest.warns(importer.SequenceWarning, match="not held"):
-        made = importer.import_simulation(info.folder, camera=False, backdrop=False)
+        made = one_point_per_particle(
+            importer.import_simulation(info.folder, camera=False, backdrop=False))
     assert "99,995 missing frame(s) (5, 6, 7, 8, 9 ...): more than 20,000 frames from the first " \
         "file to the last, so they are not held and show no water" in made["warnings"]
     assert not (info.folder / ".sph2vdb_hold").exists()  # not 99,997 links
