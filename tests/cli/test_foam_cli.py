@@ -69,4 +69,4 @@ def test_the_commands_call_the_driver(monkeypatch, tmp_path):
     assert run_foam_after_convert(args) == 0
     _, out, settings, options = calls[-1]
     assert settings == FoamSettings.from_preset("violent")
-    assert out == "o" and options == {"frames": "1:3", "keep_going": True}
+    assert out == "o" and options == {"frames": "1:3", "keep_going": True, "cluster": None}
