@@ -56,15 +56,6 @@ def seq(tmp_path_factory):
     return make_sequence(tmp_path_factory.mktemp("seq"), frames=range(1, 6))
 
 
-@pytest.fixture()
-def addon():
-    """An empty scene with the add-on registered (unregistered afterwards)."""
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    blender_addon.register()
-    yield blender_addon
-    blender_addon.unregister()
-
-
 def one_point_per_particle(made):
     """Draw each diffuse particle as one point at its own position (no cloud), so a test can
     compare the points with the particles of the file; the clouds have their own tests in

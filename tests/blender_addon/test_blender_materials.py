@@ -15,7 +15,6 @@ bpy = pytest.importorskip("bpy")
 
 from helpers.blender_fixtures import make_sequence, projected_mask, render  # noqa: E402
 
-import blender_addon  # noqa: E402
 from blender_addon import importer, lighting, materials  # noqa: E402
 
 pytestmark = pytest.mark.blender
@@ -25,15 +24,6 @@ pytestmark = pytest.mark.blender
 def seq(tmp_path_factory):
     """Files 1..5: a 0.5 m sphere moving +0.1 m a frame."""
     return make_sequence(tmp_path_factory.mktemp("seq"), frames=range(1, 6), diffuse=False)
-
-
-@pytest.fixture()
-def addon():
-    """An empty scene with the add-on registered (unregistered afterwards)."""
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    blender_addon.register()
-    yield blender_addon
-    blender_addon.unregister()
 
 
 def _emissive(name, colour):

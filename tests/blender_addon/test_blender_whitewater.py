@@ -156,14 +156,6 @@ def test_default_look_sets_water_apart_from_the_ground(pool_renders):
 # the clouds of points
 
 
-@pytest.fixture()
-def addon():
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    blender_addon.register()
-    yield blender_addon
-    blender_addon.unregister()
-
-
 def test_each_particle_becomes_a_stable_cloud_of_small_points(addon, tmp_path):
     """N points per particle, inside its flattened ball, the same cloud whatever the frame."""
     particles = diffuse_patch(FOAM, (0.0, 0.0), 0.2, DEPTH, count=5, radius=0.01)
