@@ -8,6 +8,8 @@ metadata and the transform; Blender must load the file as it loads OpenVDB's.
 
 from __future__ import annotations
 
+import hashlib
+import io
 import os
 import subprocess
 import sys
@@ -18,7 +20,7 @@ import pytest
 
 from sph2vdb.errors import OutputError
 from sph2vdb.splat.grids import FOG_VOLUME, LEVEL_SET, TILE, SparseGrid
-from sph2vdb.vdb import load_openvdb, vdbfile, write_vdb
+from sph2vdb.vdb import leaves, load_openvdb, vdbfile, write_vdb
 
 VOXEL = 0.1
 HALF_WIDTH = 3
@@ -92,6 +94,36 @@ def velocity():
     values[rng.random((4, 8, 8, 8)) < 0.3] = 0
     values[3] = (1.0, -2.0, 0.5)
     return SparseGrid("velocity", 2 * VOXEL, origins, values)
+
+
+def odd_tiles():
+    """Level-set tiles with what the flood fill and mask compression must get right: a leaf of
+    one active voxel, an all-inside constant tile, a subnormal, NaN rows (inactive) and a
+    tolerance, across two 4096^3 nodes."""
+    rng = np.random.default_rng(7)
+    origins = rng.integers(-3, 3, (60, 3)) * 8 + rng.integers(-2, 2, (60, 3)) * 4096
+    origins = np.unique(origins, axis=0)
+    values = rng.normal(0, BG, (len(origins), 8, 8, 8)).astype(np.float32)
+    values[(np.abs(values) > 0.25) | (rng.random(values.shape) < 0.2)] = BG
+    values[0] = BG
+    values[0, 3, 4, 5] = -0.1
+    values[1] = -0.05
+    values[2] = BG
+    values[2, 0, 0, 0], values[2, 7, 7, 7] = 1e-40, -0.2
+    values[3, 1] = np.nan
+    return SparseGrid("surface", VOXEL, origins, values, BG, LEVEL_SET, 0.01)
+
+
+def odd_vectors():
+    """Vector tiles: constant ones, empty ones and a NaN component beside active ones."""
+    grid = odd_tiles()
+    rng = np.random.default_rng(8)
+    values = rng.normal(size=grid.values.shape + (3,)).astype(np.float32)
+    values[rng.random(grid.values.shape) < 0.5] = 0
+    values[5] = (1.0, 2.0, -3.0)
+    values[6] = 0
+    values[7, 2, 2, 2, 1] = np.nan
+    return SparseGrid("velocity", 2 * VOXEL, grid.origins, values)
 
 
 def write_both(tmp_path, grids_fn, half=False):
@@ -307,15 +339,37 @@ def test_release_and_duplicate_names(tmp_path):
 
 
 def test_half_conversion_rounds_as_openvdb():
-    values = np.array([0.0, -0.0, 1e-8, 6e-8, 1e-5, 0.1, 0.3, 1.0 / 3, 65504.0, 65520.0, 1e9,
-                       -2.5e-5, np.inf, -np.inf], np.float32)  # fmt: skip
-    bits = values.view(np.uint32)
-    with np.errstate(over="ignore"):
-        as_half = values.astype(np.float16)
-    ours = np.array([vdbfile._half_bits(b) for b in bits], np.uint16)
-    np.testing.assert_array_equal(ours, as_half.view(np.uint16))
-    back = np.array([vdbfile._half_to_float_bits(h) for h in ours], np.uint32)
-    np.testing.assert_array_equal(back.view(np.float32), as_half.astype(np.float32))
+    values = np.array([0.0, -0.0, 1e-8, 6e-8, 65504.0, 65520.0, 1e9, -np.inf], np.float32)
+    # zero, -zero, below half the smallest subnormal, the smallest subnormal, the largest
+    # half, rounding up to infinity, overflow, -infinity
+    expected = [0x0000, 0x8000, 0x0000, 0x0001, 0x7BFF, 0x7C00, 0x7C00, 0xFC00]
+    np.testing.assert_array_equal(leaves.half_bits(values), np.array(expected, np.uint16))
+    # NaNs keep their top ten payload bits and stay NaN, as OpenVDB's conversion makes them
+    nans = np.array([0x7F800001, 0x7FC00000, 0xFF802000, 0x7F812345], np.uint32).view(np.float32)
+    np.testing.assert_array_equal(leaves.half_bits(nans), [0x7C01, 0x7E00, 0xFC01, 0x7C09])
+    assert np.isnan(leaves.through_half(nans)).all()
+
+
+#: SHA-256 of the fixtures written by the Numba-compiled writer this NumPy one replaced (its
+#: files are read back as OpenVDB's by the tests above): the bytes must not change.
+NUMBA_WRITER_SHA256 = {
+    False: "32ff1440c54a4395eb95d2ea27134bac6cabf5c468eb04396da8e9a05ce82768",
+    True: "cae74ed995473b8f3f41e2263cb2d6322eb92daa67d2b50051b91d31f0d2f43b",
+}
+
+
+@pytest.mark.parametrize("half", [False, True])
+def test_bytes_as_the_compiled_writer_wrote_them(half):
+    grids = [sphere(), block(), root_gap(), fog(), velocity(), odd_tiles(), odd_vectors()]
+    out = io.BytesIO()
+    vdbfile.write_grids(out, grids, META, half=half)
+    assert hashlib.sha256(out.getvalue()).hexdigest() == NUMBA_WRITER_SHA256[half]
+
+
+@pytest.mark.parametrize("half", [False, True])
+def test_odd_tiles_read_back_as_openvdb_writes_them(tmp_path, half):
+    ours, theirs = write_both(tmp_path, lambda: [odd_tiles(), odd_vectors()], half)
+    assert_same_grids(ours, theirs, regions=tile_regions(odd_tiles()), samples=FAR)
 
 
 def test_compress_option_reaches_the_writer_and_allows_mixing(tmp_path):
@@ -356,11 +410,11 @@ def test_failure_in_a_worker_leaves_no_file(tmp_path, monkeypatch, where):
 
     original_pack = vdbfile.EncodedGrid.pack
 
-    def pack(self, i, out):
+    def pack(self, i):
         if where == "pack" and in_helper():
             failed.append(i)
             raise MemoryError("no memory for the chunk")
-        return original_pack(self, i, out)
+        return original_pack(self, i)
 
     real_open = open
 
