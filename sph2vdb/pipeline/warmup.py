@@ -3,14 +3,15 @@
 Numba compiles a kernel on its first call and one kernel at a time (its
 compiler holds a process-wide lock), so on an empty cache the first frame
 waited for every kernel in turn on one core.  :func:`prepare` splits that work
-between this process and two helper processes: they compile the level-set
-and the VDB-writer kernels on made-up tiles of the same types while this
-process splats a few hundred particles of the real first frame (binning, the
-gather, and the level set once the first helper has cached it).  Three
-processes rather than two on two cores: the three parts take unequal times,
-and the system shares the cores among them as they go.  Both save to Numba's
-on-disk cache, which every later process, pool worker or Dask worker that
-sees the same cache folder loads instead of compiling.
+between this process and two helper processes: they compile the level set's
+solver and its denoising filter on made-up tiles of the same types while this
+process splats a few hundred particles of the real first frame (binning and
+the gather, then the level set from what the helpers cached).  Three
+processes on two cores: the parts take unequal times, and the system shares
+the cores among them as they go.  The VDB writer has one small kernel left,
+compiled by the first write.  Every process saves to Numba's on-disk cache,
+which every later process, pool worker or Dask worker that sees the same
+cache folder loads instead of compiling.
 
 A marker file in that cache folder records that a set of kernels is there;
 :func:`kernels_ready` only looks for it, so it costs microseconds and tells a
@@ -27,7 +28,6 @@ import json
 import os
 import subprocess
 import sys
-import tempfile
 
 import numpy as np
 
@@ -35,10 +35,15 @@ from .settings import ConvertSettings
 
 _SAMPLE = 512  # particles of the first frame splatted to compile the splatter's kernels
 _MODULES = (
-    "splat/binning", "splat/calibration", "splat/gather", "splat/levelset", "splat/bandfilter",
-    "splat/__init__", "splat/kernels", "io/spacing", "vdb/vdbfile",
+    "splat/binning",
+    "splat/calibration",
+    "splat/gather",
+    "splat/levelset",
+    "splat/bandfilter",
+    "splat/__init__",
+    "splat/kernels",
+    "io/spacing",
 )
-_PARTS = ("levelset", "writer")  # what the helper processes compile
 _done: set[str] = set()  # kernel sets this process has made ready
 
 
@@ -128,9 +133,10 @@ def prepare(settings: ConvertSettings, splat, frame=None) -> bool:
             if os.path.exists(_marker(settings)):
                 _done.add(_key(settings))
                 return False
-            helpers = [_start_helper(settings, part) for part in _PARTS]
+            helpers = [_start_helper(settings, part) for part in _parts(settings)]
             try:
-                _compile_splat(settings, splat, frame)
+                with _level_set_after(helpers):
+                    _compile_splat(settings, splat, frame)
             finally:
                 ok = all([h is not None and h.wait() == 0 for h in helpers])
             if ok:
@@ -142,8 +148,39 @@ def prepare(settings: ConvertSettings, splat, frame=None) -> bool:
     return True
 
 
+def _parts(settings: ConvertSettings) -> list[str]:
+    """What the helper processes compile: the level set's solver and its denoising filter."""
+    return ["levelset", "bandfilter"] if settings.surface_denoise else ["levelset"]
+
+
+@contextlib.contextmanager
+def _level_set_after(helpers):
+    """While splatting the sample, its level set waits for the helpers to finish.
+
+    Numba looks in its on-disk cache when a kernel is first called: a level set
+    started before the helpers have saved theirs would compile the same kernels a
+    second time, on the core the helpers need.  The wait goes in front of the level
+    set's first step (its neighbour table), the one place the splatter enters it.
+    """
+    from ..splat import levelset
+
+    first_step = levelset.neighbour_table
+
+    def after_helpers(*args, **kwargs):
+        for helper in helpers:
+            if helper is not None:
+                helper.wait()
+        return first_step(*args, **kwargs)
+
+    levelset.neighbour_table = after_helpers
+    try:
+        yield
+    finally:
+        levelset.neighbour_table = first_step
+
+
 def _start_helper(settings: ConvertSettings, part: str):
-    """A helper process compiling one part of the kernels (see :data:`_PARTS`), or None."""
+    """A helper process compiling one part of the kernels (see :func:`_parts`), or None."""
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
@@ -177,11 +214,9 @@ def _compile_splat(settings: ConvertSettings, splat, frame) -> None:
     splat(sample, settings)
 
 
-def _compile_part(part: str, settings: ConvertSettings) -> None:
-    """Redistance (``"levelset"``) or write (``"writer"``) made-up tiles of a sphere."""
-    from ..splat import _surface, levelset
-    from ..splat.grids import FOG_VOLUME, LEVEL_SET, TILE, SparseGrid
-    from ..vdb import write_vdb
+def _sphere_tiles():
+    """Made-up level-set tiles: a sphere's distance (voxels) over 4^3 tiles and their coords."""
+    from ..splat.grids import TILE
 
     n = 4  # tiles a side
     idx = np.arange(n * TILE, dtype=np.float32)
@@ -192,30 +227,36 @@ def _compile_part(part: str, settings: ConvertSettings) -> None:
     tiles = dense.reshape(n, TILE, n, TILE, n, TILE).transpose(0, 2, 4, 1, 3, 5)
     phi0 = np.ascontiguousarray(tiles.reshape(-1, TILE, TILE, TILE), np.float32)
     coords = np.stack(np.meshgrid(*(np.arange(n),) * 3, indexing="ij"), -1).reshape(-1, 3)
-    coords = coords.astype(np.int64)
+    return phi0, coords.astype(np.int64)
+
+
+def _block_neighbours(coords: np.ndarray) -> np.ndarray:
+    """The neighbour table of a full block of tiles (as levelset.neighbour_table makes it)."""
+    n = coords.max() + 1
+    steps = np.stack(np.meshgrid(*(np.arange(-1, 2),) * 3, indexing="ij"), -1).reshape(-1, 3)
+    around = coords[:, None, :] + steps[None]
+    inside = ((around >= 0) & (around < n)).all(axis=2)
+    flat = (around[..., 0] * n + around[..., 1]) * n + around[..., 2]
+    return np.where(inside, flat, -1).astype(np.int64)
+
+
+def _compile_part(part: str, settings: ConvertSettings) -> None:
+    """Redistance (``"levelset"``) or denoise (``"bandfilter"``) made-up tiles of a sphere."""
+    from ..splat import _surface, bandfilter, levelset
+    from ..splat.grids import TILE
+
+    phi0, coords = _sphere_tiles()
     cap = float(settings.half_width)
-    voxel = settings.voxel_size
-    origins = coords * TILE
-    if part == "levelset":
-        table = levelset.neighbour_table(coords)
-        keep, phi, table = levelset.band_domain(phi0, table, cap)
-        _surface(
-            phi, table, origins[keep], voxel, settings.half_width, cap, 0.5, settings.smoothing,
-            settings.surface_denoise,
-        )
+    if part == "bandfilter":  # its own table: the level set's lookup is the other helper's
+        phi = np.clip(phi0, -cap, cap)
+        bandfilter.denoise(phi, _block_neighbours(coords), cap, settings.surface_denoise)
         return
-    phi = np.ascontiguousarray(np.clip(phi0, -cap, cap) * np.float32(voxel), np.float32)
-    surface = SparseGrid("surface", voxel, origins, phi, cap * voxel, LEVEL_SET)
-    fog = np.ascontiguousarray(np.clip(-phi0, 0, 1), np.float32)
-    vector = np.ascontiguousarray(np.repeat(fog[..., None], 3, axis=-1))
-    grids = [
-        surface,
-        SparseGrid("density", voxel, origins, fog, 0.0, FOG_VOLUME),
-        SparseGrid("velocity", voxel, origins, vector),
-    ]
-    with tempfile.TemporaryDirectory() as folder:
-        target = os.path.join(folder, "warm.vdb")
-        write_vdb(target, grids, {"frame": 0}, half=settings.half, compress=settings.compress)
+    table = levelset.neighbour_table(coords)
+    keep, phi, table = levelset.band_domain(phi0, table, cap)
+    _surface(
+        phi, table, (coords * TILE)[keep], settings.voxel_size, settings.half_width, cap, 0.5,
+        settings.smoothing,
+    )  # fmt: skip
 
 
 def main(argv: list[str]) -> None:
