@@ -20,8 +20,9 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
+from ..search.threads import in_parts
 from .rng import stream_key, uniform_at
 
 # Random components of one new particle.
@@ -54,12 +55,14 @@ def emission_rates(phi_ta, phi_wc, phi_k, k_ta: float, k_wc: float):
     return rate, intensity
 
 
-@njit(cache=True, parallel=True)
-def _counts(rate, dt, carry, use_carry, seed, stream, keys):
-    n = rate.shape[0]
-    counts = np.zeros(n, np.int64)
-    left = np.zeros(n, np.float64)
-    for i in prange(n):
+# The kernels below are serial and release the GIL; in_parts runs ranges of them on threads.
+# As parallel=True (prange) kernels they cost several times more to compile on a first run,
+# for the same values: every item is computed on its own.
+
+
+@njit(cache=True, nogil=True)
+def _counts(start, stop, rate, dt, carry, use_carry, seed, stream, keys, counts, left):
+    for i in range(start, stop):
         x = rate[i] * dt + (carry[i] if use_carry else 0.0)
         whole = math.floor(x)
         frac = x - whole
@@ -68,7 +71,6 @@ def _counts(rate, dt, carry, use_carry, seed, stream, keys):
         elif frac > 0.0 and uniform_at(stream_key(seed, stream, keys[i]), _ROUNDING, 0) < frac:
             whole += 1.0
         counts[i] = np.int64(whole)
-    return counts, left
 
 
 def emission_counts(
@@ -114,15 +116,11 @@ def emission_counts(
         raise ValueError("carry and rate differ in length")
     if not use_carry:
         carry_in = np.zeros(len(rate))
-    counts, left = _counts(
-        rate,
-        float(dt),
-        carry_in,
-        use_carry,
-        np.int64(seed),
-        np.int64(stream),
-        np.ascontiguousarray(keys, np.int64),
-    )
+    counts = np.zeros(len(rate), np.int64)
+    left = np.zeros(len(rate), np.float64)
+    keys = np.ascontiguousarray(keys, np.int64)
+    args = (rate, float(dt), carry_in, use_carry, np.int64(seed), np.int64(stream), keys)
+    in_parts(_counts, len(rate), *args, counts, left)
     return counts, (left if use_carry else None)
 
 
@@ -159,8 +157,10 @@ def _basis(ax, ay, az):
     return bx, by, bz, ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, nogil=True)
 def _place(
+    start,
+    stop,
     pos,
     vel,
     r_v,
@@ -177,14 +177,13 @@ def _place(
     life_jitter,
     radius,
     radius_jitter,
+    out_pos,
+    out_vel,
+    out_life,
+    out_radius,
+    out_source,
 ):
-    total = offsets[-1]
-    out_pos = np.empty((total, 3), np.float64)
-    out_vel = np.empty((total, 3), np.float64)
-    out_life = np.empty(total, np.float64)
-    out_radius = np.empty(total, np.float32)
-    out_source = np.empty(total, np.int64)
-    for i in prange(counts.shape[0]):
+    for i in range(start, stop):
         if counts[i] == 0:
             continue
         vx, vy, vz = np.float64(vel[i, 0]), np.float64(vel[i, 1]), np.float64(vel[i, 2])
@@ -219,7 +218,6 @@ def _place(
                 1.0 + radius_jitter * (2.0 * uniform_at(key, k, _SIZE) - 1.0)
             )
             out_source[slot] = i
-    return out_pos, out_vel, out_life, out_radius, out_source
 
 
 def emit(
@@ -275,23 +273,33 @@ def emit(
     offsets = np.zeros(n + 1, np.int64)
     np.cumsum(counts, out=offsets[1:])
     r_v = np.ascontiguousarray(np.broadcast_to(np.asarray(volume_radius, np.float32), (n,)))
-    return Emitted(
-        *_place(
-            np.ascontiguousarray(positions, np.float32),
-            np.ascontiguousarray(velocities, np.float32),
-            r_v,
-            counts,
-            offsets,
-            np.ascontiguousarray(intensity, np.float64),
-            float(dt),
-            np.int64(seed),
-            np.int64(stream),
-            np.ascontiguousarray(keys, np.int64),
-            float(spread),
-            float(lifetime[0]),
-            float(lifetime[1]),
-            float(lifetime_jitter),
-            float(radius),
-            float(radius_jitter),
-        )
+    total = int(offsets[-1])
+    out = (
+        np.empty((total, 3), np.float64),
+        np.empty((total, 3), np.float64),
+        np.empty(total, np.float64),
+        np.empty(total, np.float32),
+        np.empty(total, np.int64),
     )
+    in_parts(
+        _place,
+        n,
+        np.ascontiguousarray(positions, np.float32),
+        np.ascontiguousarray(velocities, np.float32),
+        r_v,
+        counts,
+        offsets,
+        np.ascontiguousarray(intensity, np.float64),
+        float(dt),
+        np.int64(seed),
+        np.int64(stream),
+        np.ascontiguousarray(keys, np.int64),
+        float(spread),
+        float(lifetime[0]),
+        float(lifetime[1]),
+        float(lifetime_jitter),
+        float(radius),
+        float(radius_jitter),
+        *out,
+    )
+    return Emitted(*out)

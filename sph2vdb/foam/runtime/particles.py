@@ -11,29 +11,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit, prange
 
 from ..physics.classify import DEAD, TYPE_NAMES
 from ..search.scratch import fresh
-
-
-@njit(cache=True, parallel=True)
-def _take(pos, vel, types, life, radius, ids, index):
-    m = index.shape[0]
-    out = (
-        np.empty((m, 3), pos.dtype), np.empty((m, 3), vel.dtype), np.empty(m, types.dtype),
-        np.empty(m, life.dtype), np.empty(m, radius.dtype), np.empty(m, ids.dtype),
-    )  # fmt: skip
-    for t in prange(m):
-        p = index[t]
-        for k in range(3):
-            out[0][t, k] = pos[p, k]
-            out[1][t, k] = vel[p, k]
-        out[2][t] = types[p]
-        out[3][t] = life[p]
-        out[4][t] = radius[p]
-        out[5][t] = ids[p]
-    return out
+from ..search.threads import take_all
 
 
 @dataclass
@@ -85,8 +66,7 @@ class DiffuseParticles:
         """The particles where ``mask`` is true, or at the indices ``mask`` holds, in that order."""
         mask = np.asarray(mask)
         index = np.flatnonzero(mask) if mask.dtype == bool else mask.astype(np.int64)
-        # One parallel gather of all arrays: numpy's fancy indexing is serial, per array.
-        return DiffuseParticles(*_take(*self._arrays(), np.ascontiguousarray(index)))
+        return DiffuseParticles(*take_all(self._arrays(), index))
 
     def extend(self, other: DiffuseParticles) -> DiffuseParticles:
         """These particles followed by ``other``'s."""
@@ -196,4 +176,4 @@ class ParticlePool:
 
     def take(self, index: np.ndarray) -> DiffuseParticles:
         """The particles at ``index`` (slot numbers), as new arrays."""
-        return DiffuseParticles(*_take(*self.views(), np.ascontiguousarray(index, np.int64)))
+        return DiffuseParticles(*take_all(self.views(), np.asarray(index, np.int64)))

@@ -12,9 +12,9 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
 
 from ...neighbours import CellList, build_cell_list
+from .threads import take_all
 
 
 class SortedCells(NamedTuple):
@@ -41,7 +41,6 @@ class SortedCells(NamedTuple):
     neighbours: np.ndarray
 
 
-@njit(cache=True, parallel=True)
 def column_runs(neighbours, counts_start):
     """Collapse each cell's 27-neighbour table into 9 contiguous ranges.
 
@@ -55,22 +54,17 @@ def column_runs(neighbours, counts_start):
     Returns
     -------
     ndarray of int64, shape (C, 9, 2)
+        From the start of the first existing cell of each column (dk = -1, 0, 1) to the
+        end of its last; zeros for a column without cells.
     """
-    c = neighbours.shape[0]
-    runs = np.zeros((c, 9, 2), np.int64)
-    for n in prange(c):
-        for col in range(9):
-            lo = -1
-            hi = -1
-            for dk in range(3):
-                cell = neighbours[n, 3 * col + dk]
-                if cell >= 0:
-                    if lo < 0:
-                        lo = cell
-                    hi = cell
-            if lo >= 0:
-                runs[n, col, 0] = counts_start[lo]
-                runs[n, col, 1] = counts_start[hi + 1]
+    columns = np.asarray(neighbours, np.int64).reshape(-1, 9, 3)
+    there = columns >= 0
+    first = np.take_along_axis(columns, there.argmax(axis=2)[..., None], axis=2)[..., 0]
+    last = np.take_along_axis(columns, 2 - there[..., ::-1].argmax(axis=2)[..., None], axis=2)
+    some = there.any(axis=2)
+    runs = np.zeros(columns.shape[:2] + (2,), np.int64)
+    runs[some, 0] = counts_start[first[some]]
+    runs[some, 1] = counts_start[last[..., 0][some] + 1]
     return runs
 
 
@@ -92,16 +86,8 @@ def sort_into_cells(positions: np.ndarray, cell_size: float) -> SortedCells:
     return SortedCells(cells.order, runs, cells.particle_cell, cells.cell_size, cells.neighbours)
 
 
-@njit(cache=True, parallel=True)
-def _gather_columns(a, order, out):
-    for t in prange(order.shape[0]):
-        p = order[t]
-        for k in range(a.shape[1]):
-            out[k, t] = a[p, k]
-
-
 def gather_columns(a: np.ndarray, order: np.ndarray, dtype=np.float32):
-    """``a[order]`` split into contiguous columns, in one parallel pass.
+    """``a[order]`` split into contiguous columns, gathered side by side on threads.
 
     Parameters
     ----------
@@ -120,7 +106,7 @@ def gather_columns(a: np.ndarray, order: np.ndarray, dtype=np.float32):
     >>> x.tolist(), y.tolist()
     ([3.0, 1.0], [4.0, 2.0])
     """
-    a = np.ascontiguousarray(a)
-    out = np.empty((a.shape[1], len(order)), dtype)
-    _gather_columns(a, np.ascontiguousarray(order, np.int64), out)
-    return tuple(out)
+    a = np.asarray(a)
+    order = np.asarray(order, np.int64)
+    columns = take_all([a[:, k] for k in range(a.shape[1])], order)
+    return tuple(np.asarray(column, dtype) for column in columns)

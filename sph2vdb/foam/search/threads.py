@@ -17,6 +17,7 @@ import contextlib
 from concurrent.futures import ThreadPoolExecutor
 
 import numba
+import numpy as np
 
 SERIAL_BELOW = 50_000  # particles; below this, one core finishes before threads would help
 
@@ -63,9 +64,26 @@ def in_parts(kernel, n: int, *args) -> list:
     parts = min(threads * _PARTS_PER_THREAD, n // MIN_PART)
     if threads <= 1 or parts <= 1:
         return [kernel(0, n, *args)]
-    pool = _pools.get(threads)
-    if pool is None:
-        pool = _pools[threads] = ThreadPoolExecutor(threads, thread_name_prefix="sph2vdb-foam")
+    pool = _pool(threads)
     bounds = [n * k // parts for k in range(parts + 1)]
     futures = [pool.submit(kernel, bounds[k], bounds[k + 1], *args) for k in range(parts)]
     return [f.result() for f in futures]
+
+
+def _pool(threads: int) -> ThreadPoolExecutor:
+    pool = _pools.get(threads)
+    if pool is None:
+        pool = _pools[threads] = ThreadPoolExecutor(threads, thread_name_prefix="sph2vdb-foam")
+    return pool
+
+
+def take_all(arrays, index: np.ndarray) -> list:
+    """``[a[index] for a in arrays]``, the arrays side by side on Numba's thread count.
+
+    NumPy's fancy indexing releases the GIL, so Python threads gather separate
+    arrays at once: a parallel gather with nothing to compile.
+    """
+    threads = numba.get_num_threads()
+    if threads <= 1 or len(index) < SERIAL_BELOW:
+        return [a[index] for a in arrays]
+    return list(_pool(threads).map(lambda a: a[index], arrays))
