@@ -59,27 +59,14 @@ def cell_index(f, n):
     return int(f)  # f >= 0: truncation is floor
 
 
-@njit(cache=True, parallel=True)
 def _extent(pos, vel, back):
-    """Box around ``pos - b vel`` for every ``b`` in ``[0, back]`` (the ends suffice)."""
-    n = pos.shape[0]
-    chunks = 64
-    lo = np.full((chunks, 3), np.inf)
-    hi = np.full((chunks, 3), -np.inf)
-    size = (n + chunks - 1) // chunks
-    for c in prange(chunks):
-        for t in range(c * size, min(n, (c + 1) * size)):
-            for a in range(3):
-                x = np.float64(pos[t, a])
-                y = x - back * np.float64(vel[t, a])
-                lo[c, a] = min(lo[c, a], x, y)
-                hi[c, a] = max(hi[c, a], x, y)
-    out_lo = np.empty(3)
-    out_hi = np.empty(3)
-    for a in range(3):
-        out_lo[a] = lo[:, a].min()
-        out_hi[a] = hi[:, a].max()
-    return out_lo, out_hi
+    """Box around ``pos - b vel`` for every ``b`` in ``[0, back]`` (the ends suffice).
+
+    NumPy, in float64: run once a frame, it is not worth a compiled kernel's compile.
+    """
+    x = pos.astype(np.float64)
+    y = x - back * vel.astype(np.float64)
+    return np.minimum(x.min(axis=0), y.min(axis=0)), np.maximum(x.max(axis=0), y.max(axis=0))
 
 
 @njit(cache=True, parallel=True)
