@@ -49,9 +49,6 @@ COMPRESS_ACTIVE_MASK = 0x2
 HALF_FLOAT_SUFFIX = "_HalfFloat"
 _SUFFIX_SEP = "\x1e"  # OpenVDB's separator of a duplicate grid name and its number
 
-# Node sizes of the 5-4-3 tree: entries of a node.
-_N5, _N4 = N5, N4
-
 # OpenVDB's Tree::memUsage() of a 5-4-3 tree (file_mem_bytes), in bytes: a fixed part plus
 # each node's table (a union of child pointer and value: 8 bytes for float, 16 for Vec3s),
 # its masks and origin, and each leaf's node plus values; checked against OpenVDB 12 output.
@@ -246,8 +243,8 @@ def encode_grid(grid: SparseGrid, *, half: bool = False, workers=None) -> Encode
         bbox_min, bbox_max = (2**31 - 1,) * 3, (-(2**31),) * 3
     union = _MEM_UNION[nc]
     mem = _MEM_BASE[nc]
-    mem += len(n5_origin) * (_N5 * union + 2 * _N5 // 8 + 12)
-    mem += len(n4_origin) * (_N4 * union + 2 * _N4 // 8 + 12)
+    mem += len(n5_origin) * (N5 * union + 2 * N5 // 8 + 12)
+    mem += len(n4_origin) * (N4 * union + 2 * N4 // 8 + 12)
     mem += len(leaf.kind) * (96 + LEAF * 4 * nc)
     return EncodedGrid(topology, leaves, bbox_min, bbox_max, int(scan.n_on.sum()), mem)
 
