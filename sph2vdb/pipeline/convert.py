@@ -98,8 +98,12 @@ class ConvertSummary:
         )
 
 
-def grids_for_frame(frame: ParticleFrame, settings: ConvertSettings):
-    """Splat one frame into its grids (the settings must be resolved)."""
+def grids_for_frame(frame: ParticleFrame, settings: ConvertSettings, scratch: str | None = None):
+    """Splat one frame into its grids (the settings must be resolved).
+
+    ``scratch`` is where a frame converted in blocks keeps its finished tiles until they
+    are written (unnamed temporary files): the output folder, on the disk that gets the file.
+    """
     frame.check_finite()
     notes = []
     velocity = frame.velocity
@@ -121,9 +125,14 @@ def grids_for_frame(frame: ParticleFrame, settings: ConvertSettings):
             raise InputError(frame.source, f"array {name!r} is not a scalar per particle")
         attributes[name] = values.astype(np.float32)
     try:
-        grids = _splat(frame, settings, velocity, attributes)
+        grids = _splat(frame, settings, velocity, attributes, scratch)
     except ValueError as exc:  # over the memory bound, or a stray particle beyond the lattice
         raise InputError(frame.source, _explained(exc)) from None
+    except OSError as exc:  # the blocks' temporary files (a full disk)
+        where = scratch or tempfile.gettempdir()
+        raise OutputError(
+            where, f"cannot hold the frame's blocks ({exc.strerror or exc})"
+        ) from None
     return list(grids.values()), notes
 
 
@@ -158,10 +167,11 @@ def _splat_options(frame: ParticleFrame, settings: ConvertSettings, velocity, at
     }
 
 
-def _splat(frame: ParticleFrame, settings: ConvertSettings, velocity, attributes):
+def _splat(frame: ParticleFrame, settings: ConvertSettings, velocity, attributes, scratch):
     from ..splat import splat_frame
 
-    return splat_frame(frame.positions, **_splat_options(frame, settings, velocity, attributes))
+    options = _splat_options(frame, settings, velocity, attributes)
+    return splat_frame(frame.positions, scratch=scratch, **options)
 
 
 def check_memory(frame: ParticleFrame, settings: ConvertSettings) -> None:
@@ -226,7 +236,7 @@ def convert_frame(
         warmup.prepare(settings, grids_for_frame, frame)
         result.particles = len(frame)
         result.time = frame_time(frame.time, frame_file.number, frame.meta.get("time_out"))
-        grids, notes = grids_for_frame(frame, settings)
+        grids, notes = grids_for_frame(frame, settings, output)
         result.warnings += notes
         del frame  # the particles are done with: free them before the grids are copied
         metadata = {

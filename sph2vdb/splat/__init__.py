@@ -205,6 +205,7 @@ def splat_frame(
     denoise: float = DENOISE,
     max_memory: int | None = None,
     block_tiles: int | tuple[int, int, int] | None = None,
+    scratch: str | None = None,
 ) -> dict[str, SparseGrid]:
     """Splat one particle frame into surface, density, velocity and attribute grids.
 
@@ -264,6 +265,11 @@ def splat_frame(
     block_tiles : int or (int, int, int), optional
         Splat in blocks of this many tiles a side (or per axis), whatever the
         estimate (multiples of the velocity lattice's stride).
+    scratch : str, optional
+        Folder of the temporary files that hold a blocked frame's finished tiles
+        (unnamed, gone with the grids; default the system's temporary folder).  In
+        blocks, the grids returned map those files instead of holding their values:
+        put it on a disk, not a memory-backed ``/tmp``.
 
     Returns
     -------
@@ -297,6 +303,7 @@ def splat_frame(
         denoise=denoise,
         max_memory=max_memory,
         block_tiles=block_tiles,
+        scratch=scratch,
     )
 
 
@@ -333,6 +340,7 @@ def _splat(
     mean_volume=None,
     max_memory=None,
     block_tiles=None,
+    scratch=None,
     plan_only=False,
 ):
     _check_common(voxel_size, h)
@@ -384,7 +392,7 @@ def _splat(
                 voxel_size=voxel_size, h=h, kernel=kernel, surface=surface,
                 half_width=half_width, smoothing=smoothing, particle_radius=particle_radius,
                 density=density, velocity_voxel_size=velocity_voxel_size, denoise=denoise,
-                mean_volume=mean_volume,
+                mean_volume=mean_volume, scratch=scratch,
             )  # fmt: skip
     if n == 0:
         with_velocity = velocity is not None
@@ -500,9 +508,9 @@ def band_reach(kernel, method, h_vox, spacing, half_width, particle_radius, voxe
 
 
 def _in_blocks(positions, vol, velocity, attributes, block_tiles, margin, pad, *, density,
-               **common):  # fmt: skip
+               scratch, **common):  # fmt: skip
     """The grids of :func:`_splat` computed block by block (see :mod:`sph2vdb.splat.blocks`)."""
-    pieces = []
+    spill = blocks.Spill(scratch)
     for block, rows in blocks.split(positions, common["voxel_size"], block_tiles, margin, pad):
         grids = _splat(
             positions[rows],
@@ -512,12 +520,11 @@ def _in_blocks(positions, vol, velocity, attributes, block_tiles, margin, pad, *
             density=True,  # its tiles tell which surface tiles come first
             **common,
         )  # fmt: skip
-        pieces.append(blocks.owned(grids, block, common["voxel_size"], block_tiles))
+        pieces = blocks.owned(grids, block, common["voxel_size"], block_tiles)
         del grids
-    grids = blocks.merge(pieces)
-    if not density:
-        del grids["density"]
-    return grids
+        spill.add(pieces, [name for name in pieces if density or name != "density"])
+        del pieces
+    return spill.grids()
 
 
 def _rows_of(values, rows):

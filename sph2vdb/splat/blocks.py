@@ -21,11 +21,18 @@ that nothing an owned tile's values follow from is missing:
 
 Within a block, particles keep their order in the frame, so every voxel sums
 the same particles in the same order as in the whole frame.
+
+The finished tiles do not accumulate in memory: each block's are written to
+unnamed temporary files (:class:`Spill`), and the grids handed on map an ordered
+copy, so what stays in memory while the blocks run is the particles and the
+tiles' origins, not their values.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 from collections.abc import Iterator
 from dataclasses import replace
 
@@ -103,7 +110,7 @@ def owned(
     """The tiles of each grid that ``block`` owns; for the surface, also which are fog tiles.
 
     The unblocked splatter lists a surface's tiles within the kernel's reach
-    (the fog's tiles) first: :func:`merge` puts them back in that order.
+    (the fog's tiles) first: :class:`Spill` puts them back in that order.
     """
     out = {}
     fog_keys = levelset.tile_keys(grids["density"].origins // TILE)
@@ -116,32 +123,81 @@ def owned(
     return out
 
 
-def merge(pieces: list[dict[str, tuple[SparseGrid, np.ndarray | None]]]) -> dict[str, SparseGrid]:
-    """One grid per name from the blocks' pieces, tiles in the unblocked splatter's order.
+class Spill:
+    """The blocks' owned tiles, written to unnamed files as they come, read back in order.
 
-    That order is by tile key, the surface's fog tiles first; the pieces are
-    freed grid by grid as the grids are assembled.
+    Only each tile's origin (and, for the surface, whether it is a fog tile) stays in
+    memory; the values go to one temporary file a grid in ``folder`` (unnamed: removed by
+    the system when the last reference goes, even if the process is killed).  :meth:`grids`
+    puts every grid's tiles into the unblocked splatter's order in a second file and
+    maps it, so the grids handed on hold the frame's values without holding its memory.
     """
-    grids = {}
-    for name in list(pieces[0]):
-        parts = [piece.pop(name) for piece in pieces]
-        first = parts[0][0]
-        origins = np.concatenate([grid.origins for grid, _ in parts])
-        keys = levelset.tile_keys(origins // TILE)
-        if first.grid_class == LEVEL_SET:
-            near = np.concatenate([near for _, near in parts])
-            order = np.lexsort((keys, ~near))
-        else:
-            order = np.argsort(keys, kind="stable")
-        place = np.empty_like(order)  # where each source tile goes
-        place[order] = np.arange(len(order))
-        values = np.empty((len(order),) + first.values.shape[1:], first.values.dtype)
-        at = 0
-        for grid, _ in parts:  # placed piece by piece, each freed once placed
-            count = len(grid.origins)
-            values[place[at : at + count]] = grid.values
-            at += count
-            grid.values = np.empty((0,) + grid.values.shape[1:], grid.values.dtype)
-        del parts
-        grids[name] = replace(first, origins=origins[order], values=values)
-    return grids
+
+    def __init__(self, folder: str | None):
+        self.folder = folder
+        self.files: dict[str, object] = {}
+        self.heads: dict[str, SparseGrid] = {}  # each grid's first piece, emptied: its settings
+        self.origins: dict[str, list[np.ndarray]] = {}
+        self.near: dict[str, list[np.ndarray]] = {}
+
+    def add(self, pieces: dict[str, tuple[SparseGrid, np.ndarray | None]], names) -> None:
+        """Write the tiles of the grids ``names`` from one block's :func:`owned` pieces."""
+        for name in names:
+            grid, near = pieces[name]
+            if name not in self.files:
+                self.files[name] = tempfile.TemporaryFile(dir=self.folder)
+                self.heads[name] = replace(
+                    grid, origins=grid.origins[:0].copy(), values=grid.values[:0].copy()
+                )
+                self.origins[name], self.near[name] = [], []
+            self.files[name].write(np.ascontiguousarray(grid.values, np.float32).data)
+            self.origins[name].append(grid.origins)
+            if near is not None:
+                self.near[name].append(near)
+
+    def grids(self) -> dict[str, SparseGrid]:
+        """One grid per name, tiles by key (the surface's fog tiles first), values mapped."""
+        out = {}
+        for name in list(self.files):
+            head, source = self.heads.pop(name), self.files.pop(name)
+            origins = np.concatenate(self.origins.pop(name))
+            keys = levelset.tile_keys(origins // TILE)
+            near = self.near.pop(name)
+            if head.grid_class == LEVEL_SET:
+                order = np.lexsort((keys, ~np.concatenate(near)))
+            else:
+                order = np.argsort(keys, kind="stable")
+            del keys
+            with source:
+                values = _reordered(source, order, head.values.shape[1:], self.folder)
+            out[name] = replace(head, origins=origins[order], values=values)
+        return out
+
+
+_COPY_BYTES = 8 << 20  # bytes of tiles moved at a time from the spill to the ordered file
+
+
+def _reordered(source, order: np.ndarray, shape: tuple, folder: str | None) -> np.ndarray:
+    """Tiles ``order`` of the spill ``source`` in an ordered file, mapped read-only."""
+    if len(order) == 0:
+        return np.empty((0,) + shape, np.float32)
+    tile = int(np.prod(shape)) * 4
+    step = max(1, _COPY_BYTES // tile)
+    buffer = np.empty((min(step, len(order)),) + shape, np.float32)
+    fd = source.fileno()
+    target = tempfile.TemporaryFile(dir=folder)
+    with target:
+        for at in range(0, len(order), step):
+            wanted = order[at : at + step]
+            # runs of consecutive source tiles: one read each (a block's row of tiles)
+            cuts = np.flatnonzero(np.diff(wanted) != 1) + 1
+            starts, ends = np.r_[0, cuts], np.r_[cuts, len(wanted)]
+            chunk = buffer[: len(wanted)]
+            view = memoryview(chunk.reshape(-1)).cast("B")
+            for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
+                want = (b - a) * tile
+                if os.preadv(fd, [view[a * tile : b * tile]], int(wanted[a]) * tile) != want:
+                    raise OSError("the blocks' temporary file was cut short")
+            target.write(view)
+        target.flush()
+        return np.memmap(target, np.float32, "r", shape=(len(order),) + shape)

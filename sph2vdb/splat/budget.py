@@ -35,6 +35,10 @@ PER_ATTRIBUTE_PARTICLE = 2 * _FLOAT
 #: Level-set bytes per tile: the raw values, the band's copy, the distance, the denoised
 #: field and its distance, the bit masks of the sweeps and the band test.
 _LEVEL_SET_TILE = 5 * _VOXELS * _FLOAT + 5 * TILE * 8 + _VOXELS
+#: Bytes per tile that stay in memory while a frame runs in blocks and until its file is
+#: written, its values being on disk (:class:`sph2vdb.splat.blocks.Spill`): each grid's
+#: origins and order, and the writer's per-tile tables of the grid it encodes (an upper bound).
+TOPOLOGY_TILE = 1024
 #: The share of the machine's memory one frame may take by default.
 DEFAULT_SHARE = 0.5
 
@@ -62,7 +66,7 @@ class Estimate:
 
 
 def tile_bytes(*, surface: bool, velocity_stride: int, attributes: int, ring: int) -> tuple:
-    """``(working, output, largest)`` bytes per computed tile (``largest``: the largest grid's).
+    """``(working, output)`` bytes per computed tile.
 
     ``velocity_stride`` is 0 without velocity, else the coarse lattice's stride
     (a velocity on a lattice of its own counts as stride 1); ``ring`` is the
@@ -73,7 +77,7 @@ def tile_bytes(*, surface: bool, velocity_stride: int, attributes: int, ring: in
     output = fog + velocity + attributes * fog + (fog if surface else 0)
     table = (2 * ring + 1) ** 3 * 8 + 27 * 8  # the gather's table and the level set's
     working = output + table + (_LEVEL_SET_TILE if surface else 0) + 3 * 8  # + coordinates
-    return working, output, max(fog, velocity)
+    return working, output
 
 
 @dataclass(frozen=True)
@@ -280,7 +284,7 @@ def plan(
     *,
     pad: float,
     halo: float,
-    per_tile: tuple[int, int, int],
+    per_tile: tuple[int, int],
     attributes: int,
     bound: int,
     unit: int = 1,
@@ -296,7 +300,7 @@ def plan(
     halo : float
         The blocks' halo, in voxels (:func:`sph2vdb.splat.blocks.halo`).
     per_tile : (int, int, int)
-        Working, output and largest grid's bytes per tile (:func:`tile_bytes`).
+        Working and output bytes per tile (:func:`tile_bytes`).
     attributes : int
         Attribute grids.
     bound : int
@@ -307,19 +311,19 @@ def plan(
     Raises
     ------
     OverBudget
-        When even blocks of ``unit`` tiles do not fit: the frame's grids alone,
-        or a block with its halo, exceed the bound.
+        When even blocks of ``unit`` tiles do not fit: the frame's particles and
+        tile topology alone, or a block with its halo, exceed the bound.
     """
     n = len(positions)
     per_particle = PER_PARTICLE + attributes * PER_ATTRIBUTE_PARTICLE
     where = footprint(positions, voxel_size, pad)
-    working, output, largest_grid = per_tile
+    working, output = per_tile
     whole = Estimate(n, where.tiles, n * per_particle + where.tiles * working, where.tiles * output)
     if whole.working <= bound:
         return Plan(whole, None)
-    # in blocks, the frame's particles and the finished grids stay (one grid twice while the
-    # blocks' pieces are put together); each block adds its own arrays for its window's tiles
-    kept = n * (PER_PARTICLE // 2) + whole.output + where.tiles * largest_grid
+    # in blocks, the frame's particles and its tiles' topology stay (the values go to disk);
+    # each block adds its own arrays for its window's tiles
+    kept = n * (PER_PARTICLE // 2) + where.tiles * TOPOLOGY_TILE
     halo_tiles = math.ceil(halo / TILE) + 1
     if where.near is not None:
         weights = working + per_particle * where.held.astype(np.float64)

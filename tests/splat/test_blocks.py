@@ -95,3 +95,24 @@ def test_every_particle_lies_in_its_own_block_and_halo_only():
         seen[rows[home]] += 1
         assert np.all(np.diff(rows) > 0)  # the frame's order, which the sums follow
     assert (seen == 1).all()
+
+
+def test_blocks_keep_their_finished_tiles_on_disk_not_in_memory(tmp_path):
+    import tracemalloc
+
+    pos, vel = long_channel()
+    kw = {**SETTINGS, "velocity": vel, "velocity_voxel_size": DP}
+    whole = splat_frame(pos, **kw)
+    values = sum(grid.values.nbytes for grid in whole.values())
+    tracemalloc.start()
+    try:
+        blocked = splat_frame(pos, block_tiles=8, scratch=str(tmp_path), **kw)
+        held, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert_same(whole, blocked)
+    # the values are mapped from unnamed files in the scratch folder: nothing named is left
+    assert all(isinstance(grid.values, np.memmap) for grid in blocked.values())
+    assert list(tmp_path.iterdir()) == []
+    # what the blocks hold is their own work and the tiles' origins, not the frame's values
+    assert held < 0.1 * values and peak < values, (held, peak, values)
