@@ -6,7 +6,11 @@ Each size is a dam-break-like block (the jittered 2:1:1 lattice of
 with :func:`sph2vdb.convert` at the converter's defaults (zhu-bridson surface
 denoised, density and velocity at voxel = dp/2 and dp, h = dp) after a small
 warm-up frame (the kernels come from Numba's cache, not compiled in the timing),
-so its peak RSS (``ru_maxrss``) is that frame's.  A row gives the plan (the
+so its peak RSS (``ru_maxrss``) is that frame's.  Beside it, the peak of the
+process's anonymous memory (``RssAnon``, sampled every 20 ms): RSS also counts
+the pages of mapped files that are resident (a blocked frame's grids are read
+from such a mapping when written), which the kernel drops when memory is short;
+the anonymous memory is what the process cannot give back.  A row gives the plan (the
 frame at once, or blocks of B tiles a side, see :mod:`sph2vdb.splat.blocks`),
 the estimate, the wall and CPU time of the conversion (read, splat, write) and
 the peak RSS; a bound too small for the frame is refused in the time of the
@@ -31,6 +35,7 @@ import resource
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 
 import numpy as np
@@ -42,6 +47,36 @@ from bench_convert import DP, dam_break_block  # noqa: E402
 def _size(text: str) -> int:
     scale = {"k": 1_000, "m": 1_000_000}.get(text[-1].lower(), 1)
     return int(float(text[:-1] if scale > 1 else text) * scale)
+
+
+class AnonymousPeak:
+    """The largest ``RssAnon`` of this process seen while it runs, sampled on a thread."""
+
+    def __init__(self, every: float = 0.02):
+        self.every, self.peak, self._stop = every, 0, threading.Event()
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+
+    @staticmethod
+    def now() -> int:
+        with open("/proc/self/status", encoding="ascii") as status:
+            for line in status:
+                if line.startswith("RssAnon:"):
+                    return int(line.split()[1]) * 1024
+        return 0
+
+    def _sample(self):
+        while not self._stop.is_set():
+            self.peak = max(self.peak, self.now())
+            self._stop.wait(self.every)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._stop.set()
+        self._thread.join()
+        self.peak = max(self.peak, self.now())
 
 
 def child(path: str, out: str, bound: str) -> dict:
@@ -70,7 +105,8 @@ def child(path: str, out: str, bound: str) -> dict:
     del data, kw
     cpu0, t0 = time.process_time(), time.perf_counter()
     try:
-        summary = sph2vdb.convert(path, os.path.join(out, "vdb"), dp=DP, max_memory=max_memory)
+        with AnonymousPeak() as anonymous:
+            summary = sph2vdb.convert(path, os.path.join(out, "vdb"), dp=DP, max_memory=max_memory)
     except Sph2VdbError as exc:
         return {"refused": True, "error": str(exc), "bound": max_memory}
     seconds, cpu = time.perf_counter() - t0, time.process_time() - cpu0
@@ -85,6 +121,7 @@ def child(path: str, out: str, bound: str) -> dict:
         "seconds": seconds,
         "cpu": cpu,
         "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
+        "anonymous": anonymous.peak,
         "file": os.path.getsize(written),
     }
 
@@ -103,7 +140,7 @@ def main() -> None:
 
     print(f"default bound: {format_size(default_max_memory())} (half of this machine's memory)")
     print(f"{'particles':>10} {'bound':>8} {'plan':>14} {'estimate':>10} {'peak RSS':>10} "
-          f"{'wall s':>8} {'CPU s':>8} {'file':>9}  load (1 min)")  # fmt: skip
+          f"{'anonymous':>10} {'wall s':>8} {'CPU s':>8} {'file':>9}  load (1 min)")  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="bench_large_") as tmp:
         if args.runs:
             pairs = [pair.split(":") for pair in args.runs.split(",")]
@@ -137,7 +174,8 @@ def main() -> None:
                     continue
                 plan = "at once" if r["block_tiles"] is None else f"blocks of {r['block_tiles']}"
                 print(f"{n:>10} {shown:>8} {plan:>14} {format_size(r['estimate']):>10} "
-                      f"{format_size(r['rss']):>10} {r['seconds']:8.1f} {r['cpu']:8.1f} "
+                      f"{format_size(r['rss']):>10} {format_size(r['anonymous']):>10} "
+                      f"{r['seconds']:8.1f} {r['cpu']:8.1f} "
                       f"{format_size(r['file']):>9}  {load:.1f}", flush=True)  # fmt: skip
             os.remove(path)
 
