@@ -45,7 +45,20 @@ def dam_break(seed=0, shape=(30, 12, 10)):
     return pos.astype(np.float32), vel.astype(np.float32)
 
 
-def test_a_frame_over_the_bound_is_converted_in_blocks_into_the_same_file(tmp_path):
+def test_a_frame_over_the_bound_is_converted_in_blocks_into_the_same_file(tmp_path, monkeypatch):
+    import tempfile
+    from types import SimpleNamespace
+
+    from sph2vdb.splat import blocks
+
+    scratch = []  # where the blocks put their finished tiles
+    unnamed = tempfile.TemporaryFile
+
+    def temporary_file(dir=None):
+        scratch.append(dir)
+        return unnamed(dir=dir)
+
+    monkeypatch.setattr(blocks, "tempfile", SimpleNamespace(TemporaryFile=temporary_file))
     folder = tmp_path / "in"
     folder.mkdir()
     pos, vel = dam_break(shape=(400, 4, 4))  # 100 tiles long: blocks smaller than the frame
@@ -66,6 +79,10 @@ def test_a_frame_over_the_bound_is_converted_in_blocks_into_the_same_file(tmp_pa
     a = (tmp_path / "whole" / "fluid_0003.vdb").read_bytes()
     b = (tmp_path / "blocked" / "fluid_0003.vdb").read_bytes()
     assert len(blocked.written) == 1 and a == b  # byte for byte, the UUID too
+    # the tiles waited on the output's disk, in unnamed files: nothing is left there
+    assert scratch and set(scratch) == {str(tmp_path / "blocked")}
+    assert sorted(p.name for p in (tmp_path / "blocked").iterdir()) == [
+        "fluid_0003.vdb", "manifest.json"]  # fmt: skip
 
 
 def test_the_bound_is_how_a_frame_is_computed_not_a_setting_a_rerun_must_match(tmp_path):
