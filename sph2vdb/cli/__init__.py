@@ -148,7 +148,7 @@ def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="SIZE",
         type=memory_size,
         help="memory one frame's conversion may take, e.g. 4G: a frame estimated above it "
-        "is converted in spatial blocks (same grids), one whose grids alone exceed it is "
+        "is converted in spatial blocks (same grids), one whose particles alone exceed it is "
         "refused before anything is written (default: half of the machine's memory)",
     )
     run.add_argument(

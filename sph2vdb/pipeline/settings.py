@@ -70,7 +70,8 @@ class ConvertSettings:
         Bytes one frame's splatting may take, estimated before it starts
         (:mod:`sph2vdb.splat.budget`); None: half of the memory of the machine
         converting the frame.  A frame over it is converted in spatial blocks
-        with the same grids; one whose grids alone would exceed it is refused.
+        with the same grids; one whose particles and tile topology alone would
+        exceed it is refused.
         How a frame is computed, not what it holds: not compared with earlier runs.
     """
 

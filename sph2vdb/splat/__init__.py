@@ -260,7 +260,7 @@ def splat_frame(
         Bytes the splatting may take (estimated up front, see
         :mod:`sph2vdb.splat.budget`).  A frame whose estimate exceeds it is
         splatted in spatial blocks (:mod:`sph2vdb.splat.blocks`), with the same
-        grids; one whose grids alone exceed it raises
+        grids; one whose particles and tile topology alone exceed it raises
         :class:`~sph2vdb.splat.budget.OverBudget`.  None: no bound.
     block_tiles : int or (int, int, int), optional
         Splat in blocks of this many tiles a side (or per axis), whatever the
