@@ -401,6 +401,16 @@ def _vector_math(tree, operation, a, b=None, x=0, y=0):
     return node.outputs[out]
 
 
+#: The tank's two tile colours: near white, as real tanks are, a shade apart so the tiles show.
+TANK_TILE_COLORS = ((0.80, 0.80, 0.78, 1.0), (0.66, 0.67, 0.66, 1.0))
+
+
+def tank_tile(lo, hi) -> float:
+    """Edge of the tank's tiles (m): a tenth of its shorter horizontal side."""
+    size = Vector(hi) - Vector(lo)
+    return max(0.1 * min(size.x, size.y), 1e-4)
+
+
 def cutaway_material(lo, hi, *, name: str = "SPH2VDB Tank", wall: float | None = None):
     """Tank walls that the camera sees through where they stand between it and the water.
 
@@ -428,14 +438,25 @@ def cutaway_material(lo, hi, *, name: str = "SPH2VDB Tank", wall: float | None =
     nodes, links = tree.nodes, tree.links
     principled = nodes.get("Principled BSDF")
     principled.name = principled.label = "Tank BSDF"
-    # Light warm concrete: the blue-green water stands out on it, as on the sand backdrop.
-    principled.inputs["Base Color"].default_value = (0.52, 0.47, 0.40, 1.0)
-    principled.inputs["Roughness"].default_value = 0.75
+    principled.inputs["Roughness"].default_value = 0.6
     output = nodes.get("Material Output")
     output.location = (900, 0)
 
     geometry = nodes.new("ShaderNodeNewGeometry")
     geometry.location = (-1200, 0)
+    # Pale tiles, as in a lab tank or a pool: the water tints them blue-green with depth and
+    # bends their edges, which is how the eye tells clear water from glass or nothing.
+    tiles = nodes.new("ShaderNodeTexChecker")
+    tiles.name = tiles.label = "Tank Tiles"
+    tiles.location = (-200, -200)
+    tiles.inputs["Color1"].default_value = TANK_TILE_COLORS[0]
+    tiles.inputs["Color2"].default_value = TANK_TILE_COLORS[1]
+    tiles.inputs["Scale"].default_value = 1.0 / tank_tile(lo, hi)
+    # A quarter tile off the grid, so a floor or wall lying on a tile edge is not speckled.
+    shifted = _vector_math(tree, "ADD", geometry.outputs["Position"],
+                           (0.25 * tank_tile(lo, hi),) * 3, -400, -200)
+    links.new(shifted, tiles.inputs["Vector"])
+    links.new(tiles.outputs["Color"], principled.inputs["Base Color"])
     path = nodes.new("ShaderNodeLightPath")
     path.location = (-200, 400)
     position, normal = geometry.outputs["Position"], geometry.outputs["True Normal"]

@@ -510,10 +510,15 @@ def _add_surroundings(made, name, inp, collection, root, folder_str, scene, o: I
         _tag(obj, "CAMERA", root, folder_str)
         made["camera"] = obj
     if o.sun or o.caustics:
-        sun = lighting_module.add_sun(collection, f"{name} Sun")
+        rotation = lighting_module.sun_rotation_for(framed)
+        sun = lighting_module.add_sun(collection, f"{name} Sun", rotation=rotation)
+        if o.lighting == "sky":
+            lighting_module.aim_sky_sun(made["world"], rotation=rotation)
         _tag(sun, "LIGHT", root, folder_str)
         made["sun"] = sun
     if o.caustics:
+        # Cycles traces the refracted light itself: the surface must block shadow rays.
+        materials.set_clear_shadows(made["materials"]["water"], False)
         receivers = [made["backdrop"]] if made["backdrop"] else []
         materials.set_caustics(casters=[made["surface"]], receivers=receivers,
                                lights=[made["sun"]],

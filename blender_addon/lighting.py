@@ -85,21 +85,62 @@ def _nishita_ground(tree, sky):
     return next(s for s in mix.outputs if s.identifier == "Result_Color")
 
 
-#: The default light: a sun low enough to cast long, visible shadows across the tank and to
-#: rake the water's surface, from the camera's side so the highlights face it.  The sky fills
-#: the shadows in blue; its own sun disc is off when the lamp stands for the sun.
-SUN_ELEVATION = 35.0
-SUN_ROTATION = 30.0
+#: The default light: a sun high enough that the tank's walls cast short shadows, not ones
+#: that cover the water (at 35 degrees from the far side the far wall shaded the whole tank,
+#: so the water was lit by the sky alone and read as black), coming along the tank's long
+#: axis from the camera's end, turned a little towards the camera so the far wall behind the
+#: water is sunlit (see :func:`sun_rotation_for`).  The sky fills the shadows in blue; its own
+#: sun disc is off when the lamp stands for the sun.
+SUN_ELEVATION = 50.0
+#: Azimuth of the sun when nothing is known of the scene (degrees from +X around +Z).
+SUN_ROTATION = -15.0
+#: How far the sun is turned from the tank's long axis towards the camera (degrees).
+SUN_TOWARDS_CAMERA = 15.0
 SUN_STRENGTH = 4.0
-SKY_STRENGTH = 0.3
+#: Bright enough that the water mirrors a pale blue sky (a dark sky turns it to black glass)
+#: and that the shadows stay open.
+SKY_STRENGTH = 0.15
 #: Colour management of the default look: AgX keeps bright foam and sun glints from clipping
 #: to flat white, and its medium-high contrast look gives the water depth.  AgX bleaches
 #: bright colours towards white, so the exposure is lowered until the sunlit sand keeps its
-#: colour (at 0 it rendered as pale grey next to pale water; at -1.25 the water read as dark
-#: glass and foam in shade as grey gravel).
+#: colour.
 VIEW_TRANSFORM = "AgX"
 VIEW_LOOK = "AgX - Medium High Contrast"
-EXPOSURE = -0.6
+EXPOSURE = -0.2
+#: The default camera's direction from the scene's centre (degrees; see :func:`add_camera`).
+CAMERA_ELEVATION = 22.0
+CAMERA_AZIMUTH = -55.0
+
+
+def sun_rotation_for(bounds, camera_azimuth: float = CAMERA_AZIMUTH) -> float:
+    """The sun's azimuth (degrees) for a scene in the box ``bounds`` (min, max corners).
+
+    Along the box's longer horizontal side, from the end nearer the camera, turned by
+    :data:`SUN_TOWARDS_CAMERA` towards it: walls along the long side then throw only thin
+    shadows into the tank, and the walls the camera looks at are sunlit.
+    """
+    lo, hi = Vector(bounds[0]), Vector(bounds[1])
+    size = hi - lo
+    ends = (0.0, 180.0) if size.x >= size.y else (90.0, -90.0)
+
+    def apart(a, b):
+        return (a - b + 180.0) % 360.0 - 180.0
+
+    axis = min(ends, key=lambda end: abs(apart(end, camera_azimuth)))
+    turn = math.copysign(SUN_TOWARDS_CAMERA, apart(camera_azimuth, axis))
+    return axis + turn
+
+
+def aim_sky_sun(world: bpy.types.World | None, *, elevation: float = SUN_ELEVATION,
+                rotation: float = SUN_ROTATION) -> None:
+    """Point the sun of the add-on's sky world (and of its Nishita ground) at a direction."""
+    if world is None or world.node_tree is None:
+        return
+    for name in ("Sky", "Zenith Sky"):
+        sky = world.node_tree.nodes.get(name)
+        if sky is not None and hasattr(sky, "sun_elevation"):
+            sky.sun_elevation = math.radians(elevation)
+            sky.sun_rotation = math.radians(rotation)
 
 
 def sky_world(scene: bpy.types.Scene, *, strength: float = SKY_STRENGTH,
@@ -236,7 +277,8 @@ def _fits(corners, position, rotation, tan_x, tan_y) -> bool:
 
 
 def add_camera(collection: bpy.types.Collection, name: str, bounds, scene: bpy.types.Scene,
-               *, elevation: float = 22.0, azimuth: float = -55.0, margin: float = 1.03,
+               *, elevation: float = CAMERA_ELEVATION, azimuth: float = CAMERA_AZIMUTH,
+               margin: float = 1.03,
                lens: float = 40.0) -> bpy.types.Object:
     """A camera looking at the centre of ``bounds`` from just far enough to see all of it.
 

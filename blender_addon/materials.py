@@ -24,14 +24,15 @@ BUBBLE_IOR = 1.0 / WATER_IOR
 #: scattering albedo (black: no scattering), ``absorption_color`` the colour that survives
 #: absorption (white: none), ``density`` scales both, per metre.
 WATER_PRESETS: dict[str, dict] = {
-    # The default.  Stronger absorption than real water (whose red fades over metres), so a
-    # tank-sized pool tints with depth: 0.3 m keeps about three quarters of the red, most of the
-    # green and blue (absorption per metre: density x (1 - absorption colour)).
+    # The default.  Far stronger absorption than real water (whose red fades over metres), so
+    # a tank-sized pool tints blue-green with depth as a pool does: light that crosses 0.4 m of
+    # it keeps less than half of its red, four fifths of its green and nine tenths of its blue
+    # (absorption per metre: density x (1 - absorption colour)).  Shallow water stays clear.
     "clear": {
         "label": "Clear water",
         "scatter_color": (0.0, 0.0, 0.0, 1.0),
-        "absorption_color": (0.25, 0.70, 0.80, 1.0),
-        "density": 1.2,
+        "absorption_color": (0.40, 0.85, 0.92, 1.0),
+        "density": 3.5,
         "anisotropy": 0.0,
         "roughness": 0.0,
     },
@@ -126,7 +127,23 @@ def water_material(name: str = "SPH2VDB Water", preset: str = "clear",
     links.new(switch.outputs[0], mix.inputs[0])
     links.new(flat.outputs[0], mix.inputs[1])
     links.new(glass.outputs[0], mix.inputs[2])
-    links.new(mix.outputs[0], out.inputs["Surface"])
+
+    # Shadow rays pass the surface as if it were not there (the volume below still absorbs
+    # them): a refracting surface is opaque to Cycles' shadow rays, so without this the sun
+    # never reaches what lies under the water, and the floor seen through it reads as black.
+    path = _node(tree, "ShaderNodeLightPath", 250, 450, "Water Light Path")
+    shadows = _node(tree, "ShaderNodeValue", 250, 300, "Clear Shadows")
+    shadows.outputs[0].default_value = 1.0
+    gate = _node(tree, "ShaderNodeMath", 400, 400, "Clear Shadow Rays")
+    gate.operation = "MULTIPLY"
+    links.new(path.outputs["Is Shadow Ray"], gate.inputs[0])
+    links.new(shadows.outputs[0], gate.inputs[1])
+    passing = _node(tree, "ShaderNodeBsdfTransparent", 250, -150, "Shadow Through")
+    lit = _node(tree, "ShaderNodeMixShader", 450, 100, "Shadow Switch")
+    links.new(gate.outputs[0], lit.inputs[0])
+    links.new(mix.outputs[0], lit.inputs[1])
+    links.new(passing.outputs[0], lit.inputs[2])
+    links.new(lit.outputs[0], out.inputs["Surface"])
 
     # One Principled Volume for absorption and scattering: an Add Shader of Volume Absorption
     # and Volume Scatter overflows Cycles' closure limit in 5.0.
@@ -155,6 +172,17 @@ def apply_water_preset(material: bpy.types.Material, preset: str) -> None:
         body["Density"].default_value = values["density"]
         body["Anisotropy"].default_value = values["anisotropy"]
     material["sph2vdb_preset"] = preset
+
+
+def set_clear_shadows(material: bpy.types.Material, enabled: bool) -> None:
+    """Let shadow rays through a water material's surface (on), or let it block them (off).
+
+    Off is for shadow caustics, where Cycles traces the light refracted by the surface itself.
+    """
+    node = material.node_tree.nodes.get("Clear Shadows")
+    if node is None:
+        raise ValueError(f"material {material.name!r} has no 'Clear Shadows' switch node")
+    node.outputs[0].default_value = 1.0 if enabled else 0.0
 
 
 def set_refraction(material: bpy.types.Material, enabled: bool) -> None:

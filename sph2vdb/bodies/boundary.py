@@ -174,6 +174,73 @@ def outline_meshes(case_xml: str | os.PathLike, exclude_mk: Iterable[int] = ()) 
     return meshes
 
 
+#: How far a face lying on another mesh's face is moved off it, as a share of the larger
+#: mesh's diagonal: far above float32 rounding (1e-7), far below a pixel.
+COINCIDENT_GAP = 1e-4
+
+
+def _planes(mesh: Mesh) -> list[tuple[np.ndarray, float, np.ndarray]]:
+    """(unit normal, offset, corner points) of each face; normals by Newell's method."""
+    planes = []
+    for face in mesh.faces:
+        points = mesh.vertices[face]
+        normal = np.cross(points, np.roll(points, -1, axis=0)).sum(axis=0)
+        length = np.linalg.norm(normal)
+        if length == 0.0:
+            planes.append((normal, 0.0, points))
+            continue
+        normal = normal / length
+        # One orientation per plane, so opposite-facing faces of one plane compare equal.
+        if normal[np.argmax(np.abs(normal))] < 0:
+            normal = -normal
+        planes.append((normal, float(normal @ points.mean(axis=0)), points))
+    return planes
+
+
+def _overlap(a: np.ndarray, b: np.ndarray, normal: np.ndarray, tolerance: float) -> bool:
+    """Whether two polygons of one plane share an area (their boxes in the plane do)."""
+    axes = [i for i in range(3) if i != int(np.argmax(np.abs(normal)))]
+    for i in axes:
+        if min(a[:, i].max(), b[:, i].max()) - max(a[:, i].min(), b[:, i].min()) <= tolerance:
+            return False
+    return True
+
+
+def separate_coincident_faces(meshes: Sequence[Mesh]) -> list[Mesh]:
+    """Move faces that lie on another mesh's face just off it, away from that mesh.
+
+    GenCase outlines of touching solids share planes: a beach's side faces lie in the
+    flume's walls, its bottom on the flume's floor.  Drawn as they are, the two faces fight
+    for every pixel (a black or flickering patch where the tank's wall is cut away).  The
+    face of the smaller mesh moves by :data:`COINCIDENT_GAP` of the larger one's diagonal,
+    to the far side from the larger mesh's centre: outside the tank's wall, so the solid is
+    closed where the cut-away tank shows its section, and lit from outside as any wall is.
+    """
+    boxes = [(m.vertices.min(axis=0), m.vertices.max(axis=0)) if len(m.vertices) else None
+             for m in meshes]
+    sizes = [0.0 if b is None else float(np.linalg.norm(b[1] - b[0])) for b in boxes]
+    planes = [_planes(m) for m in meshes]
+    shifts = [np.zeros_like(m.vertices) for m in meshes]
+    for a, mesh in enumerate(meshes):
+        for b in range(len(meshes)):
+            if a == b or not sizes[b] or (sizes[a], a) > (sizes[b], b):
+                continue  # only the smaller of two meshes moves
+            tolerance = 1e-6 * sizes[b]
+            gap = COINCIDENT_GAP * sizes[b]
+            centre = 0.5 * (boxes[b][0] + boxes[b][1])
+            for face, (normal, offset, points) in zip(mesh.faces, planes[a], strict=True):
+                for other_normal, other_offset, other_points in planes[b]:
+                    if (abs(offset - other_offset) > tolerance
+                            or np.abs(normal - other_normal).max() > 1e-6
+                            or not _overlap(points, other_points, normal, tolerance)):
+                        continue
+                    away = 1.0 if normal @ (points.mean(axis=0) - centre) >= 0 else -1.0
+                    shifts[a][face] += away * gap * normal
+                    break
+    return [Mesh(m.name, m.vertices + shift, m.faces, m.mk)
+            for m, shift in zip(meshes, shifts, strict=True)]
+
+
 def boundary_meshes(
     frame: ParticleFrame | None = None,
     *,
@@ -188,6 +255,8 @@ def boundary_meshes(
     2. Otherwise a voxel surface of the frame's fixed particles
        (:func:`voxel_surface`, cell = ``spacing`` or the case's dp), one mesh per Mk.
 
+    Faces two meshes share are moved apart (:func:`separate_coincident_faces`).
+
     Returns
     -------
     meshes : list of Mesh
@@ -200,7 +269,7 @@ def boundary_meshes(
     if case_xml is not None and Path(case_xml).is_file():
         meshes = outline_meshes(case_xml, exclude)
         if meshes:
-            return meshes, "outlines"
+            return separate_coincident_faces(meshes), "outlines"
     if frame is None:
         return [], "none"
     spacing = spacing or frame.meta.get("dp")
@@ -217,7 +286,7 @@ def boundary_meshes(
             mesh = voxel_surface(points, float(spacing), name)
             mesh.mk = None if mk is None else int(mk)
             meshes.append(mesh)
-    return meshes, "particles" if meshes else "none"
+    return separate_coincident_faces(meshes), "particles" if meshes else "none"
 
 
 def write_obj(path: str | os.PathLike, meshes: Sequence[Mesh]) -> str:
