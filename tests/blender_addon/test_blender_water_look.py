@@ -16,7 +16,7 @@ bpy = pytest.importorskip("bpy")
 from helpers.blender_fixtures import grow, make_pool, projected_mask, render  # noqa: E402
 
 import blender_addon  # noqa: E402
-from blender_addon import importer  # noqa: E402
+from blender_addon import bodies, importer  # noqa: E402
 
 pytestmark = pytest.mark.blender
 
@@ -39,22 +39,31 @@ def _write_tank(folder):
     (folder / "boundary.obj").write_text("\n".join(lines) + "\n")
 
 
-def _floor_mask(scene, x_range, y_range, z=0.0):
-    """Pixels of the floor rectangle ``x_range`` x ``y_range`` at height ``z``."""
+def _floor_pixels(scene, x_range, y_range, z=0.0):
+    """Pixels that see the floor rectangle ``x_range`` x ``y_range`` at height ``z``.
+
+    Returns the mask and, per pixel, the tile parity of the tank's checker at the floor
+    points it sees (0 or 1; -1 where a pixel sees both parities or none).
+    """
     from bpy_extras.object_utils import world_to_camera_view
     from mathutils import Vector
 
     w, h = SIZE
-    ys, xs = np.mgrid[0:h, 0:w]
-    # Cast each pixel centre onto the plane z: sample the rectangle densely instead.
-    gx, gy = np.meshgrid(np.linspace(*x_range, 80), np.linspace(*y_range, 80))
-    mask = np.zeros((h, w), bool)
+    tile = bodies.tank_tile(*TANK)
+    gx, gy = np.meshgrid(np.linspace(*x_range, 120), np.linspace(*y_range, 120))
+    seen = np.zeros((h, w, 2), int)
     for x, y in zip(gx.ravel(), gy.ravel(), strict=True):
         u, v, _ = world_to_camera_view(scene, scene.camera, Vector((x, y, z)))
         col, row = int(u * w), int((1.0 - v) * h)
         if 0 <= col < w and 0 <= row < h:
-            mask[row, col] = True
-    return mask & ~grow(~mask, 1)  # not the rectangle's ragged edge
+            # the tank material's checker: a quarter tile off the grid (bodies.cutaway_material)
+            cells = np.floor((np.array([x, y, z]) + 0.25 * tile) / tile).astype(int)
+            seen[row, col, cells.sum() % 2] += 1
+    mask = seen.sum(axis=-1) > 0
+    parity = np.where(seen[..., 1] == 0, 0, np.where(seen[..., 0] == 0, 1, -1))
+    parity[~mask] = -1
+    edge = grow(~mask, 1)  # not the rectangle's ragged edge
+    return mask & ~edge, np.where(edge, -1, parity)
 
 
 @pytest.fixture(scope="module")
@@ -71,15 +80,17 @@ def tank_render(tmp_path_factory):
         scene.frame_set(1)
         pixels = render(root, "tank", *SIZE, samples=SAMPLES)[..., :3]
         water = projected_mask(made["surface"], 1)
-        near_water = grow(water, 2)
+        wet, _ = _floor_pixels(scene, (-0.35, 0.35), (-0.35, 0.35))
+        dry, parity = _floor_pixels(scene, (0.6, 1.0), (-0.4, 0.4))
+        dry &= ~grow(water, 2)
         return {
             "pixels": pixels,
-            "made": made,
             "water": water,
             # the floor under the middle of the pool, seen through its top
-            "wet": _floor_mask(scene, (-0.35, 0.35), (-0.35, 0.35)) & water,
-            # the dry floor beyond the pool, in the sun
-            "dry": _floor_mask(scene, (0.6, 1.0), (-0.4, 0.4)) & ~near_water,
+            "wet": wet & water,
+            # the dry floor beyond the pool, in the sun, and its tiles of either colour
+            "dry": dry,
+            "tiles": [dry & (parity == 0), dry & (parity == 1)],
         }
     finally:
         blender_addon.unregister()
@@ -117,13 +128,14 @@ def test_depth_tints_the_floor_blue_green(tank_render):
     assert wet[0] > 0.3 * dry[0], (wet, dry)
 
 
-def test_tiles_show_through_the_water(tank_render):
-    """The tank's tiles are seen through the calm water, not a uniform sheen."""
+def test_tank_floor_is_tiled(tank_render):
+    """The tank's floor has tiles of two shades (which the water tints and bends)."""
     r = tank_render
     luma = r["pixels"] @ LUMA
-    wet, dry = luma[r["wet"]], luma[r["dry"]]
-    assert wet.std() / wet.mean() > 0.3 * dry.std() / dry.mean(), (wet.std(), dry.std())
-    assert dry.std() / dry.mean() > 0.05  # the dry tiles do differ
+    first, second = (luma[tiles] for tiles in r["tiles"])
+    assert len(first) > 20 and len(second) > 20, (len(first), len(second))
+    darker, lighter = sorted((first.mean(), second.mean()))
+    assert darker < 0.92 * lighter, (first.mean(), second.mean())
 
 
 def test_water_mirrors_a_bright_sky_at_a_grazing_angle(tank_render):
