@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import bpy
 
-from . import materials, nodes, sequence
+from . import nodes, sequence, whitewater_materials
 
 MODIFIER = "SPH2VDB Diffuse"
 
@@ -28,9 +28,9 @@ KINDS = (("foam", 1), ("spray", 0), ("bubbles", 2))
 #: of the cloud relative to its width.  Foam is the densest and lies flat on the water;
 #: spray keeps its droplets close so motion blur streaks each one; bubbles are a loose cloud.
 DIFFUSE_LOOKS = {
-    "foam": {"points": 8, "spread": 4.0, "flatten": 0.3},
-    "spray": {"points": 3, "spread": 1.5, "flatten": 1.0},
-    "bubbles": {"points": 4, "spread": 3.0, "flatten": 1.0},
+    "foam": {"points": 48, "size": 0.4, "spread": 4.0, "flatten": 0.3},
+    "spray": {"points": 6, "size": 0.5, "spread": 1.5, "flatten": 1.0},
+    "bubbles": {"points": 4, "size": 1.0, "spread": 3.0, "flatten": 1.0},
 }
 
 
@@ -97,14 +97,14 @@ def add_diffuse_objects(collection: bpy.types.Collection, name: str, folder: str
         obj = bpy.data.objects.new(obj_name, mesh)
         collection.objects.link(obj)
         obj.parent = volume_obj
-        mat = materials.diffuse_material(kind, f"{name} {kind.capitalize()}")
+        mat = whitewater_materials.diffuse_material(kind, f"{name} {kind.capitalize()}")
         mesh.materials.append(mat)
         mod = obj.modifiers.new(MODIFIER, "NODES")
         mod.node_group = group
         look = DIFFUSE_LOOKS[kind]
         nodes.set_modifier_inputs(mod, Path_Format=fmt, Type=type_value, Material=mat,
                                   Velocity_Scale=float(velocity_scale),
-                                  Radius_Scale=float(radius_scale),
+                                  Radius_Scale=float(radius_scale * look["size"]),
                                   Points_per_Particle=points_per_particle(kind, density),
                                   Spread=float(look["spread"]), Flatten=float(look["flatten"]))
         if kind == "bubbles":

@@ -1,4 +1,4 @@
-"""Cycles materials: water presets, diffuse particles, volumes, backdrop, textures, caustics.
+"""Cycles materials: water presets, foam fog volume, volumes, backdrop, textures, caustics.
 
 Every material is an ordinary node tree.  Nodes that presets and switches change have fixed
 names ("Water BSDF", "Refraction", "Water Volume", ...), so :func:`apply_water_preset`
@@ -52,14 +52,6 @@ WATER_PRESETS: dict[str, dict] = {
         "roughness": 0.05,
     },
 }
-
-#: Diffuse particle types as written in ``diffuse_NNNN.ply`` (``type`` property).
-DIFFUSE_TYPES = {"spray": 0, "foam": 1, "bubbles": 2}
-#: Share of foam's light that passes through it (a thin layer of foam glows when back-lit).
-FOAM_TRANSLUCENCY = 0.35
-#: How much of a bubble shows, where it shows at all (through the water): a faint white.
-BUBBLE_OPACITY = 0.35
-
 
 def _fresh_tree(material: bpy.types.Material) -> bpy.types.NodeTree:
     """Give ``material`` an empty node tree (Blender 4.x needs ``use_nodes`` switched on)."""
@@ -166,80 +158,7 @@ def set_refraction(material: bpy.types.Material, enabled: bool) -> None:
 
 
 # --------------------------------------------------------------------------------------------
-# foam, spray, bubbles
-
-
-def diffuse_material(kind: str, name: str | None = None) -> bpy.types.Material:
-    """Material for one diffuse type: ``"foam"``, ``"spray"`` or ``"bubbles"``.
-
-    The points are drawn at about their physical size, many to a particle, so each look is
-    that of the stuff itself rather than of a ball: foam a bright, slightly translucent white;
-    spray bright, partly clear droplets; bubbles faint and seen only through the water.
-    """
-    if kind not in DIFFUSE_TYPES:
-        raise ValueError(f"unknown diffuse type {kind!r}; choose from {sorted(DIFFUSE_TYPES)}")
-    mat = _new_material(name or f"SPH2VDB {kind.capitalize()}")
-    tree = mat.node_tree
-    out = _node(tree, "ShaderNodeOutputMaterial", 600, 0, "Output")
-    bsdf = _node(tree, "ShaderNodeBsdfPrincipled", 0, 0, "Diffuse BSDF")
-    bsdf.inputs["Base Color"].default_value = (0.95, 0.97, 1.0, 1.0)
-    surface = {"foam": _foam_shader, "spray": _spray_shader, "bubbles": _bubble_shader}[kind]
-    tree.links.new(surface(tree, bsdf), out.inputs["Surface"])
-    return mat
-
-
-def _foam_shader(tree, bsdf):
-    """Foam: a rough white whose many small bubbles also let some light through."""
-    bsdf.inputs["Base Color"].default_value = (0.97, 0.98, 1.0, 1.0)
-    bsdf.inputs["Roughness"].default_value = 0.7
-    bsdf.inputs["Specular IOR Level"].default_value = 0.3
-    glow = _node(tree, "ShaderNodeBsdfTranslucent", 0, -300, "Foam Translucency",
-                 Color=(0.9, 0.95, 1.0, 1.0))
-    mix = _node(tree, "ShaderNodeMixShader", 300, 0, "Foam Mix", Fac=FOAM_TRANSLUCENCY)
-    tree.links.new(bsdf.outputs[0], mix.inputs[1])
-    tree.links.new(glow.outputs[0], mix.inputs[2])
-    return mix.outputs[0]
-
-
-def _spray_shader(tree, bsdf):
-    """Spray: droplets, clear in part, bright in the many small highlights of their faces."""
-    bsdf.inputs["Base Color"].default_value = (1.0, 1.0, 1.0, 1.0)
-    bsdf.inputs["Roughness"].default_value = 0.15
-    bsdf.inputs["IOR"].default_value = WATER_IOR
-    bsdf.inputs["Transmission Weight"].default_value = 0.3
-    return bsdf.outputs[0]
-
-
-def _bubble_shader(tree, bsdf):
-    """Bubbles: invisible to camera and shadow rays, faint to rays that came through water.
-
-    A camera ray meets a bubble directly only where no water covers it (a bubble the foam
-    model left outside the water, or one between the camera and the surface); there it is
-    drawn as nothing.  Behind the water surface the ray has been refracted, so it is a
-    transmission ray and sees the faint white of the air pocket.
-    """
-    bsdf.inputs["Base Color"].default_value = (1.0, 1.0, 1.0, 1.0)
-    bsdf.inputs["Roughness"].default_value = 0.2
-    bsdf.inputs["IOR"].default_value = BUBBLE_IOR
-    bsdf.inputs["Transmission Weight"].default_value = 0.5
-    links = tree.links
-    path = _node(tree, "ShaderNodeLightPath", -300, 300, "Bubble Rays")
-    hidden = _node(tree, "ShaderNodeMath", 0, 300, "Hidden From Camera And Shadows")
-    hidden.operation = "MAXIMUM"
-    links.new(path.outputs["Is Camera Ray"], hidden.inputs[0])
-    links.new(path.outputs["Is Shadow Ray"], hidden.inputs[1])
-    # Weight of the bubble: BUBBLE_OPACITY where seen, 0 where hidden.
-    weight = _node(tree, "ShaderNodeMath", 200, 300, "Bubble Weight")
-    weight.operation = "MULTIPLY_ADD"
-    links.new(hidden.outputs[0], weight.inputs[0])
-    weight.inputs[1].default_value = -BUBBLE_OPACITY
-    weight.inputs[2].default_value = BUBBLE_OPACITY
-    clear = _node(tree, "ShaderNodeBsdfTransparent", 0, -300, "Bubble Clear")
-    mix = _node(tree, "ShaderNodeMixShader", 450, 0, "Bubble Mix")
-    links.new(weight.outputs[0], mix.inputs[0])
-    links.new(clear.outputs[0], mix.inputs[1])
-    links.new(bsdf.outputs[0], mix.inputs[2])
-    return mix.outputs[0]
+# foam fog volume (the points' materials are in whitewater_materials)
 
 
 def foam_volume_material(name: str = "SPH2VDB Foam Volume", density: float = 20.0,

@@ -26,7 +26,7 @@ SURFACE_GROUP = "SPH2VDB Surface"
 DIFFUSE_GROUP = "SPH2VDB Diffuse Points"
 _VERSION_KEY = "sph2vdb_layout"
 _SURFACE_VERSION = 1
-_DIFFUSE_VERSION = 2
+_DIFFUSE_VERSION = 3
 
 #: Volume sequence modes in the order of their enum values (used by drivers and Index Switch).
 SEQUENCE_MODES = ("CLIP", "EXTEND", "REPEAT", "PING_PONG")
@@ -301,7 +301,7 @@ def diffuse_group() -> bpy.types.NodeTree:
             description="Particle type kept: 0 spray, 1 foam, 2 bubble, -1 all")
     _socket(tree, "Radius Scale", "Float", default=1.0, lo=0.0,
             description="Render radius of each point relative to the radius in the file")
-    _socket(tree, "Points per Particle", "Int", default=1, lo=1, hi=64,
+    _socket(tree, "Points per Particle", "Int", default=1, lo=1, hi=256,
             description="Jittered points drawn for each diffuse particle")
     _socket(tree, "Spread", "Float", default=0.0, lo=0.0,
             description="Radius of each particle's cloud of points, in file radii")
@@ -382,7 +382,8 @@ def _random(tree, data_type, lo, hi, ident, seed, x, y):
 
 
 def _jittered_cloud(tree, gin, geometry, radius, x, y):
-    """``Points per Particle`` copies of each vertex, spread uniformly in a (flattened) ball.
+    """``Points per Particle`` copies of each vertex, spread in a (flattened) ball, densest at
+    its centre.
 
     The random numbers are keyed by the particle's ``id`` and the copy's index, so the same
     particle gets the same cloud in every frame: the cloud moves with it and does not flicker.
@@ -402,10 +403,11 @@ def _jittered_cloud(tree, gin, geometry, radius, x, y):
                         ident.outputs["Attribute"], seed_dir, x + 400, y - 100)
     unit = _node(tree, "ShaderNodeVectorMath", x + 600, y - 100, operation="NORMALIZE")
     links.new(direction, unit.inputs[0])
-    # Uniform in the ball: the distance is the cube root of a uniform number.
+    # The square root of a uniform number as the distance: denser at the centre than a
+    # uniform ball (whose cube root gives hard-edged discs), so clouds fray into each other.
     fraction = _random(tree, "FLOAT", 0.0, 1.0, ident.outputs["Attribute"], seed_len,
                        x + 600, y - 300)
-    distance = _math(tree, "MULTIPLY", _math(tree, "POWER", fraction, 1.0 / 3.0, x + 800, y - 300),
+    distance = _math(tree, "MULTIPLY", _math(tree, "POWER", fraction, 0.5, x + 800, y - 300),
                      _math(tree, "MULTIPLY", radius, gin.outputs["Spread"], x + 800, y - 450),
                      x + 1000, y - 300)
     squash = _node(tree, "ShaderNodeCombineXYZ", x + 800, y - 600)

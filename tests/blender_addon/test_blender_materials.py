@@ -15,7 +15,7 @@ bpy = pytest.importorskip("bpy")
 
 from helpers.blender_fixtures import make_sequence, projected_mask, render  # noqa: E402
 
-from blender_addon import importer, lighting, materials  # noqa: E402
+from blender_addon import importer, lighting, materials, whitewater_materials  # noqa: E402
 
 pytestmark = pytest.mark.blender
 
@@ -62,13 +62,13 @@ def test_presets_and_refraction_switch_through_properties(addon, seq):
 
 
 def test_diffuse_materials_differ_per_type():
-    foam = materials.diffuse_material("foam", "t foam")
-    bubbles = materials.diffuse_material("bubbles", "t bubbles")
-    ior = bubbles.node_tree.nodes["Diffuse BSDF"].inputs["IOR"].default_value
+    foam = whitewater_materials.diffuse_material("foam", "t foam")
+    bubbles = whitewater_materials.diffuse_material("bubbles", "t bubbles")
+    ior = bubbles.node_tree.nodes["Bubble BSDF"].inputs["IOR"].default_value
     assert ior == pytest.approx(1 / 1.333, rel=1e-3)
-    assert foam.node_tree.nodes["Diffuse BSDF"].inputs["Transmission Weight"].default_value == 0.0
+    assert "Foam Layer Normal" in foam.node_tree.nodes
     with pytest.raises(ValueError):
-        materials.diffuse_material("steam")
+        whitewater_materials.diffuse_material("steam")
 
 
 def test_caustics_flags(addon, seq):
