@@ -32,7 +32,7 @@ FOAM_GRAIN = 0.35
 #: Share of shadow rays that pass a foam point: foam under foam is not in its full shadow.
 FOAM_SHADOW_PASS = 0.6
 #: Radiance of the white glow of foam (W/m^2/sr; the default sun gives white foam about 1.0).
-FOAM_GLOW = 0.12
+FOAM_GLOW = 0.25
 #: Glow of spray droplets, which also scatter light among themselves.
 SPRAY_GLOW = 0.08
 #: How much of a bubble shows, where it shows at all (through the water): a faint white.

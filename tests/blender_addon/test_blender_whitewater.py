@@ -153,6 +153,148 @@ def test_default_look_sets_water_apart_from_the_ground(pool_renders):
 
 
 # --------------------------------------------------------------------------------------------
+# foam in the sun and in the shade of a column, as the user sees it (after the view transform)
+
+COLUMN_SIZE = (128, 72)
+COVER = {"centre": (0.0, 0.0), "size": 0.8, "count": 3000}
+
+
+def _render_display(root, name):
+    """The scene rendered to an 8-bit PNG through its view transform: (h, w, 3) in 0..1."""
+    scene = bpy.context.scene
+    scene.render.resolution_x, scene.render.resolution_y = COLUMN_SIZE
+    scene.render.resolution_percentage = 100
+    scene.cycles.samples = SAMPLES
+    scene.cycles.use_denoising = False
+    scene.cycles.device = "CPU"
+    scene.render.image_settings.file_format = "PNG"
+    scene.render.image_settings.color_mode = "RGB"
+    scene.render.filepath = str(root / f"{name}.png")
+    bpy.ops.render.render(write_still=True)
+    image = bpy.data.images.load(scene.render.filepath)
+    w, h = COLUMN_SIZE
+    pixels = np.array(image.pixels[:]).reshape(h, w, image.channels)[::-1, :, :3]
+    bpy.data.images.remove(image)
+    return pixels
+
+
+def _add_column(scene):
+    """A 0.1 x 0.1 x 0.6 m column in the pool, on the sun's side of its centre.
+
+    Returns the direction the sunlight travels.
+    """
+    from mathutils import Vector
+
+    bpy.context.view_layer.update()
+    sun = next(o for o in scene.objects if o.type == "LIGHT")
+    travel = (sun.matrix_world.to_3x3() @ Vector((0.0, 0.0, -1.0))).normalized()
+    ground = Vector((travel.x, travel.y, 0.0)).normalized()
+    mesh = bpy.data.meshes.new("Column")
+    half = (0.05, 0.05, 0.3)
+    corners = [(sx * half[0], sy * half[1], sz * half[2])
+               for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+    faces = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
+    mesh.from_pydata(corners, [], faces)
+    column = bpy.data.objects.new("Column", mesh)
+    column.location = (-0.15 * ground.x, -0.15 * ground.y, 0.3)
+    scene.collection.objects.link(column)
+    bpy.context.view_layer.update()
+    return travel
+
+
+def _sun_and_shade(scene, travel, z):
+    """Masks of the pixels that see the plane ``z`` inside the cover, in sun and in shade."""
+    from bpy_extras.object_utils import world_to_camera_view
+    from mathutils import Vector
+
+    deps = bpy.context.evaluated_depsgraph_get()
+    eye = scene.camera.matrix_world.translation
+    w, h = COLUMN_SIZE
+    masks = {"sun": np.zeros((h, w), bool), "shade": np.zeros((h, w), bool)}
+    half = 0.5 * COVER["size"] - 0.02
+    for x in np.linspace(-half, half, 120):
+        for y in np.linspace(-half, half, 120):
+            point = Vector((x, y, z))
+            u, v, _ = world_to_camera_view(scene, scene.camera, point)
+            col, row = int(u * w), int((1.0 - v) * h)
+            if not (0 <= col < w and 0 <= row < h):
+                continue
+            ray = point - eye
+            hit, where, *_ = scene.ray_cast(deps, eye, ray.normalized())
+            if hit and (where - eye).length < ray.length - 0.05:
+                continue  # the column hides this point from the camera
+            shaded, *_ = scene.ray_cast(deps, point + Vector((0.0, 0.0, 0.01)), -travel)
+            masks["shade" if shaded else "sun"][row, col] = True
+    # pixels on the boundary between sun and shade (or the cover's edge) are left out
+    return {k: m & ~grow(~m, 1) for k, m in masks.items()}
+
+
+@pytest.fixture(scope="module")
+def column_renders(tmp_path_factory):
+    """Display-space renders of the pool, bare and covered with foam, with a column in it."""
+    root = tmp_path_factory.mktemp("column")
+    cover = diffuse_patch(FOAM, COVER["centre"], COVER["size"], DEPTH + 0.003,
+                          count=COVER["count"])
+    out = {}
+    for name, points in (("bare", None), ("foam", cover)):
+        made = _import(make_pool(root / name, points, depth=DEPTH))
+        scene = bpy.context.scene
+        travel = _add_column(scene)
+        scene.frame_set(1)
+        out[name] = _render_display(root, name)
+        if name == "bare":
+            out.update(_sun_and_shade(scene, travel, DEPTH + 0.003))
+            out["water"] = projected_mask(made["surface"], 1)
+    return out
+
+
+def _whiteness(pixels, mask):
+    """Mean of the smallest over the largest channel: 1 for grey and white, less for colour."""
+    values = pixels[mask]
+    return float((values.min(axis=1) / np.maximum(values.max(axis=1), 1e-3)).mean())
+
+
+def test_foam_is_bright_white_in_the_sun_and_grey_white_in_the_shade(column_renders):
+    r = column_renders
+    sun, shade = r["sun"], r["shade"]
+    assert sun.sum() > 100 and shade.sum() > 15, (sun.sum(), shade.sum())
+    foam, bare = r["foam"], r["bare"]
+    lit = _luma(foam, sun)
+    assert lit > 0.65, lit
+    assert _whiteness(foam, sun) > 0.87, _whiteness(foam, sun)
+    # in shade foam stays a light, nearly neutral grey-white, not a dark blue-grey blob
+    dim = _luma(foam, shade)
+    assert dim > 0.75 * lit, (dim, lit)
+    assert _whiteness(foam, shade) > 0.85, _whiteness(foam, shade)
+    # while the bare water in the same shade is blue (it mirrors the sky)
+    assert _whiteness(bare, shade) < _whiteness(foam, shade) - 0.1, _whiteness(bare, shade)
+
+
+def test_calm_pool_through_the_foam_generator_draws_no_whitewater(addon, tmp_path):
+    """A still pool of SPH particles, run through the foam generator, imports with no points."""
+    from helpers.foam_scenes import frame, lattice
+
+    from sph2vdb.foam.runtime.generator import FoamGenerator
+    from sph2vdb.foam.runtime.output import write_particles
+    from sph2vdb.foam.settings import FoamSettings
+
+    # a 1 x 1 x 0.2 m pool of particles 0.02 m apart, at rest but for a solver's noise
+    still = lattice(50, 50, 10, origin=(-0.49, -0.49, 0.01))
+    rng = np.random.default_rng(0)
+    frames = [frame(still + rng.normal(scale=1e-4, size=still.shape),
+                    rng.normal(scale=1e-3, size=still.shape), 0.04 * k) for k in range(3)]
+    generator = FoamGenerator(FoamSettings())
+    generator.calibrate(frames)
+    result = [generator.step(f, k) for k, f in enumerate(frames)][-1]
+    folder = make_pool(tmp_path / "calm", None, depth=DEPTH)
+    write_particles(str(folder / "diffuse_0001.ply"), result.particles)
+    made = importer.import_simulation(folder, camera=False, backdrop=False)
+    for kind in ("foam", "spray", "bubbles"):
+        pos, _ = points_of(made[kind], 1)
+        assert len(pos) == 0, kind
+
+
+# --------------------------------------------------------------------------------------------
 # the clouds of points
 
 
@@ -178,7 +320,7 @@ def test_each_particle_becomes_a_stable_cloud_of_small_points(addon, tmp_path):
     assert len(pos1) == count * len(particles)
     centres = np.stack([particles["x"], particles["y"], particles["z"]], axis=1)
     # every point is the physical size and lies in the cloud of one particle
-    assert np.allclose(attrs["radius"], 0.01 * importer.FOAM_SCALE, rtol=1e-5)
+    assert np.allclose(attrs["radius"], 0.01 * importer.FOAM_SCALE * look["size"], rtol=1e-5)
     reach = look["spread"] * 0.01
     scaled = (pos1[:, None, :] - centres[None]) / [1.0, 1.0, look["flatten"]]
     nearest = np.linalg.norm(scaled, axis=-1).min(axis=1)
