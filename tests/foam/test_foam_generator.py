@@ -238,3 +238,20 @@ def test_emission_stops_at_max_particles(dambreak):
     assert any(r.capped for r in results)
     _, free = run(dambreak)
     assert len(free[-1].particles) > 150
+
+
+def test_a_chosen_domain_limits_where_foam_is_born(dambreak):
+    """Fluid outside ``domain`` emits nothing: no particle is written outside it, even in the
+    frame it was born (before its first move could remove it)."""
+    frames = [bare(f) for f in dambreak]
+    for f, src in zip(frames, dambreak, strict=True):
+        f.time = src.time
+    _, free = run(frames, substeps=1)
+    x = free[-1].particles.positions[:, 0]
+    split = float(np.median(x))  # half the foam is born beyond this plane, half before it
+    domain = ((split, -1.0, -1.0), (3.0, 2.0, 2.0))
+    _, kept = run(frames, substeps=1, domain=domain)
+    inside = kept[-1].particles.positions
+    assert len(inside) > 50  # fewer than half: much of the foam beyond was born before it
+    # born within the emission cylinder of a fluid particle inside: a few cm at most
+    assert inside[:, 0].min() > split - 0.05, (inside[:, 0].min(), split)

@@ -423,6 +423,10 @@ class FoamGenerator:
                 counts, carry = emission_counts(
                     rate, h_sub, carry, seed=s.seed, stream=stream, keys=keys
                 )
+                if case.domain is not None:
+                    # A domain the user chose limits where foam is born too, not only where
+                    # it lives (such a particle would be written before its first move).
+                    counts = np.where(_inside(fluid_at, lo, hi), counts, 0)
                 counts, hit_cap = _cap(counts, s.max_particles - pool.alive)
                 capped |= hit_cap
                 born = emit(
@@ -561,6 +565,11 @@ class FoamGenerator:
             maxima=list(meta["maxima"]),
             bounds=None if bounds is None else (np.asarray(bounds[0]), np.asarray(bounds[1])),
         )
+
+
+def _inside(positions: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Which ``positions`` lie in the box ``[lo, hi]``."""
+    return np.all((positions >= lo) & (positions <= hi), axis=1)
 
 
 def _lookup(keys: np.ndarray, values: np.ndarray, wanted: np.ndarray, seed: int) -> np.ndarray:
