@@ -15,9 +15,9 @@ add-on's default scene, in this process (``bpy``), and the table gives
 Options: ``balls`` (the add-on's size before: one sphere per particle at 2.5x its radius,
 with today's materials),
 ``points`` (one point per particle at its physical size), ``clouds`` (the default: a cloud of
-points of physical size per particle, ``foam_points.DIFFUSE_LOOKS``), ``clouds-preview`` (the
-preview quality's third of them) and ``fog-volume`` (the foam fog grids as a scattering
-volume, no points).
+small points per particle, ``foam_points.DIFFUSE_LOOKS``), ``clouds-preview`` (the preview
+quality's share of them) and ``fog-volume`` (the foam fog grids as a scattering volume, no
+points).
 """
 
 from __future__ import annotations
@@ -31,14 +31,15 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-#: option -> keyword arguments of ``import_simulation`` (None: the add-on's default)
-# (a density of 1e-6 rounds to the floor of one point per particle)
+from sph2vdb.blender.render import QUALITIES  # noqa: E402
+
+#: option -> (keyword arguments of ``import_simulation``, inputs set on each diffuse modifier)
 OPTIONS = {
-    "balls": {"foam_scale": 2.5, "foam_density": 1e-6},
-    "points": {"foam_scale": 1.0, "foam_density": 1e-6},
-    "clouds": {},
-    "clouds-preview": {"foam_density": 0.34},
-    "fog-volume": {"foam": False, "foam_volume": True},
+    "balls": ({}, {"Points_per_Particle": 1, "Spread": 0.0, "Radius_Scale": 2.5}),
+    "points": ({}, {"Points_per_Particle": 1, "Spread": 0.0, "Radius_Scale": 1.0}),
+    "clouds": ({}, {}),
+    "clouds-preview": ({"foam_density": QUALITIES["preview"]["foam_density"]}, {}),
+    "fog-volume": ({"foam": False, "foam_volume": True}, {}),
 }
 
 
@@ -60,11 +61,11 @@ def run(vdb: Path, frame: int, size: tuple[int, int], samples: int, out: Path) -
     import bpy
 
     import blender_addon
-    from blender_addon import importer, nodes
+    from blender_addon import foam_points, importer, nodes
 
     out.mkdir(parents=True, exist_ok=True)
     rows = []
-    for name, options in OPTIONS.items():
+    for name, (options, inputs) in OPTIONS.items():
         bpy.ops.wm.read_factory_settings(use_empty=True)
         blender_addon.register()
         made = importer.import_simulation(str(vdb), **options)
@@ -74,12 +75,9 @@ def run(vdb: Path, frame: int, size: tuple[int, int], samples: int, out: Path) -
         scene.cycles.samples = samples
         scene.cycles.device = "CPU"
         scene.frame_set(importer.frame_of_file(made["volume"], frame))
-        if name == "balls":
-            # the look before: one ball per particle (the clouds' spread collapsed)
-            for kind in ("foam", "spray", "bubbles"):
-                if made.get(kind) is not None:
-                    mod = made[kind].modifiers["SPH2VDB Diffuse"]
-                    nodes.set_modifier_inputs(mod, Spread=0.0)
+        for kind in ("foam", "spray", "bubbles") if inputs else ():
+            if made.get(kind) is not None:
+                nodes.set_modifier_inputs(made[kind].modifiers[foam_points.MODIFIER], **inputs)
         points = _count_points(made, frame)
         scene.render.filepath = str(out / f"{name}.png")
         cpu, wall = time.process_time(), time.perf_counter()
