@@ -10,7 +10,8 @@ each material gives the look of the stuff itself rather than of a ball:
   is not in their full shadow) and glow faintly white (the light scattered in from the rest of
   the layer, which a path tracer at a few bounces does not find by itself);
 * **spray** droplets are bright and partly clear;
-* **bubbles** are hidden from camera and shadow rays, so they are only seen through the water.
+* **bubbles** are seen only by rays refracted into the water (transmission rays), so they
+  show only through the water and cast no shadow.
 """
 
 from __future__ import annotations
@@ -127,12 +128,13 @@ def _spray_shader(tree):
 
 
 def _bubble_shader(tree):
-    """Bubbles: invisible to camera and shadow rays, faint to rays that came through water.
+    """Bubbles: seen only by rays that came through the water, faintly; invisible to all others.
 
     A camera ray meets a bubble directly only where no water covers it (a bubble the foam
     model left outside the water, or one between the camera and the surface); there it is
-    drawn as nothing.  Behind the water surface the ray has been refracted, so it is a
-    transmission ray and sees the faint white of the air pocket.
+    drawn as nothing, and so are its mirror image in the water's top and its shadow.  Behind
+    the water surface the ray has been refracted, so it is a transmission ray and sees the
+    faint white of the air pocket.
     """
     links = tree.links
     bsdf = _node(tree, "ShaderNodeBsdfPrincipled", -100, 0, "Bubble BSDF")
@@ -141,13 +143,9 @@ def _bubble_shader(tree):
     bsdf.inputs["IOR"].default_value = BUBBLE_IOR
     bsdf.inputs["Transmission Weight"].default_value = 0.5
     path = _node(tree, "ShaderNodeLightPath", -300, 300, "Bubble Rays")
-    hidden = _op(tree, "ShaderNodeMath", "MAXIMUM", 0, 300, "Hidden From Camera And Shadows")
-    links.new(path.outputs["Is Camera Ray"], hidden.inputs[0])
-    links.new(path.outputs["Is Shadow Ray"], hidden.inputs[1])
-    # Weight of the bubble: BUBBLE_OPACITY where seen, 0 where hidden.
-    weight = _op(tree, "ShaderNodeMath", "MULTIPLY_ADD", 200, 300, "Bubble Weight")
-    links.new(hidden.outputs[0], weight.inputs[0])
-    weight.inputs[1].default_value = -BUBBLE_OPACITY
-    weight.inputs[2].default_value = BUBBLE_OPACITY
+    # BUBBLE_OPACITY for rays that came through the water's surface, 0 for all others
+    weight = _op(tree, "ShaderNodeMath", "MULTIPLY", 200, 300, "Bubble Weight")
+    links.new(path.outputs["Is Transmission Ray"], weight.inputs[0])
+    weight.inputs[1].default_value = BUBBLE_OPACITY
     clear = _node(tree, "ShaderNodeBsdfTransparent", 0, -300, "Bubble Clear")
     return _mix(tree, weight.outputs[0], clear.outputs[0], bsdf.outputs[0], 450, 0, "Bubble Mix")
