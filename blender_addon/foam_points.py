@@ -24,13 +24,15 @@ MODIFIER = "SPH2VDB Diffuse"
 #: (object suffix, ``type`` value in the PLY) for the three objects.
 KINDS = (("foam", 1), ("spray", 0), ("bubbles", 2))
 
-#: Cloud of each type: points per particle, cloud radius in particle radii, vertical extent
-#: of the cloud relative to its width.  Foam is the densest and lies flat on the water;
-#: spray keeps its droplets close so motion blur streaks each one; bubbles are a loose cloud.
+#: Cloud of each type: points per particle, point radius and cloud radius (spread) in particle
+#: radii, the exponent of a point's distance from the particle (core: 1/3 fills the ball
+#: evenly, 1/2 crowds the centre) and the cloud's height relative to its width.  Foam is many
+#: fine points lying flat on the water, whose clouds fray into patches and lacing; spray
+#: keeps its droplets close so motion blur streaks each one; bubbles are a loose cloud.
 DIFFUSE_LOOKS = {
-    "foam": {"points": 48, "size": 0.4, "spread": 4.0, "flatten": 0.3},
-    "spray": {"points": 6, "size": 0.5, "spread": 1.5, "flatten": 1.0},
-    "bubbles": {"points": 4, "size": 1.0, "spread": 3.0, "flatten": 1.0},
+    "foam": {"points": 48, "size": 0.4, "spread": 4.0, "core": 0.5, "flatten": 0.3},
+    "spray": {"points": 6, "size": 0.5, "spread": 1.5, "core": 1.0 / 3.0, "flatten": 1.0},
+    "bubbles": {"points": 4, "size": 1.0, "spread": 3.0, "core": 1.0 / 3.0, "flatten": 1.0},
 }
 
 
@@ -106,7 +108,8 @@ def add_diffuse_objects(collection: bpy.types.Collection, name: str, folder: str
                                   Velocity_Scale=float(velocity_scale),
                                   Radius_Scale=float(radius_scale * look["size"]),
                                   Points_per_Particle=points_per_particle(kind, density),
-                                  Spread=float(look["spread"]), Flatten=float(look["flatten"]))
+                                  Spread=float(look["spread"]), Core=float(look["core"]),
+                                  Flatten=float(look["flatten"]))
         if kind == "bubbles":
             # Air pockets in water cast no shadow (the material hides them from shadow rays
             # too; this spares Cycles the shader calls).

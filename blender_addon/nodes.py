@@ -26,7 +26,7 @@ SURFACE_GROUP = "SPH2VDB Surface"
 DIFFUSE_GROUP = "SPH2VDB Diffuse Points"
 _VERSION_KEY = "sph2vdb_layout"
 _SURFACE_VERSION = 1
-_DIFFUSE_VERSION = 3
+_DIFFUSE_VERSION = 4
 
 #: Volume sequence modes in the order of their enum values (used by drivers and Index Switch).
 SEQUENCE_MODES = ("CLIP", "EXTEND", "REPEAT", "PING_PONG")
@@ -305,6 +305,9 @@ def diffuse_group() -> bpy.types.NodeTree:
             description="Jittered points drawn for each diffuse particle")
     _socket(tree, "Spread", "Float", default=0.0, lo=0.0,
             description="Radius of each particle's cloud of points, in file radii")
+    _socket(tree, "Core", "Float", default=1.0 / 3.0, lo=0.05, hi=1.0,
+            description="Exponent of the points' distance from the particle: 1/3 fills the "
+                        "ball evenly, larger values crowd the centre")
     _socket(tree, "Flatten", "Float", default=1.0, lo=0.0, hi=1.0,
             description="Vertical extent of the cloud relative to its width (foam lies flat)")
     _socket(tree, "Velocity Scale", "Float", default=1.0)
@@ -403,11 +406,12 @@ def _jittered_cloud(tree, gin, geometry, radius, x, y):
                         ident.outputs["Attribute"], seed_dir, x + 400, y - 100)
     unit = _node(tree, "ShaderNodeVectorMath", x + 600, y - 100, operation="NORMALIZE")
     links.new(direction, unit.inputs[0])
-    # The square root of a uniform number as the distance: denser at the centre than a
-    # uniform ball (whose cube root gives hard-edged discs), so clouds fray into each other.
+    # The distance is a uniform number to the power "Core": 1/3 fills the ball evenly, 1/2
+    # is denser at the centre, so the clouds fray into each other instead of making discs.
     fraction = _random(tree, "FLOAT", 0.0, 1.0, ident.outputs["Attribute"], seed_len,
                        x + 600, y - 300)
-    distance = _math(tree, "MULTIPLY", _math(tree, "POWER", fraction, 0.5, x + 800, y - 300),
+    distance = _math(tree, "MULTIPLY", _math(tree, "POWER", fraction, gin.outputs["Core"],
+                                             x + 800, y - 300),
                      _math(tree, "MULTIPLY", radius, gin.outputs["Spread"], x + 800, y - 450),
                      x + 1000, y - 300)
     squash = _node(tree, "ShaderNodeCombineXYZ", x + 800, y - 600)

@@ -1,11 +1,13 @@
 """Render the bundled sample at each rung of the seed paper's Fig. 2 ladder.
 
-    python docs/make_gallery.py [--vdb DIR] [--frame N] [--size 400x225] [--samples 24]
+    python docs/make_gallery.py [--vdb DIR] [--frame N] [--size 960x540] [--samples 24]
 
 writes ``docs/gallery/a_particles.png`` ... ``h_compositing.png``: (a) the SPH
 particles, (b) the bare surface, (c) basic material and light, (d) a texture on
 the floating body, (e) the water material, (f) foam, (g) motion blur and
-(h) compositing. Each rung adds one feature to the one before.
+(h) compositing. Each rung adds one feature to the one before. ``README.md`` there gets
+the command, the wall and CPU seconds of each picture and the load; what follows its first
+``## `` heading (notes on other cases) is kept.
 
 Without ``--vdb`` the sample is converted first (with ``sph2vdb convert``, into
 ``--work`` or a temporary folder), the floating box and the tank are fitted into
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -41,7 +44,7 @@ RUNGS = (
     ("g_motion_blur", "motion blur from the velocity grid"),
     ("h_compositing", "compositing: grade, contrast, vignette"),
 )
-MAX_BYTES = 200_000
+MAX_BYTES = 700_000  # a 960x540 PNG of a rung is 150-500 KB
 WATER = "ocean"  # the water preset of rungs (e) on
 #: Shutter (frames) of the motion-blur rungs: longer than the render default (0.5) so the
 #: blur of the front running along the tank reads at gallery size.
@@ -128,22 +131,38 @@ def gallery_job(vdb_dir: Path, out: Path, number: int, size, samples: int, parti
     return job
 
 
-def write_index(out: Path, number: int, size, samples: int) -> Path:
-    """``README.md`` beside the pictures: one line and one image a rung."""
+def write_index(out: Path, number: int, size, samples: int, times: dict) -> Path:
+    """``README.md`` beside the pictures: the command, one line, image and time a rung.
+
+    ``times`` maps a rung to (wall s, CPU s of its Blender child, load average at its end).
+    Whatever follows the first ``## `` heading of an existing README is kept.
+    """
+    command = f"python docs/make_gallery.py --size {size[0]}x{size[1]} --samples {samples}"
     lines = [
         "# Gallery: the seed paper's Fig. 2 ladder on the bundled sample",
         "",
         f"Frame {number} of `samples/dambreak_box` (DualSPHysics dam break with a floating box),",
-        f"{size[0]}x{size[1]}, {samples} Cycles samples, made by `python docs/make_gallery.py`.",
+        f"{size[0]}x{size[1]}, {samples} Cycles samples, made by `{command}`",
+        "(one Blender child a rung; the times below are its wall and CPU seconds, start-up",
+        "included, and the load average of the shared 2-core machine when it ended).",
         "Each picture adds one feature to the one before. The tank and the building come",
         "from `boundary.obj`; the tank walls between the camera and the water are cut away",
         f"for camera rays. Rungs (g) and (h) use a {SHUTTER:g}-frame shutter.",
         "",
     ]
     for stem, what in RUNGS:
-        lines += [f"**({stem[0]})** {what}", "", f"![{stem}]({stem}.png)", ""]
+        took = ""
+        if stem in times:
+            wall, cpu, load = times[stem]
+            took = f" ({wall:.0f} s wall, {cpu:.0f} CPU s, load {load:.1f})"
+        lines += [f"**({stem[0]})** {what}{took}", "", f"![{stem}]({stem}.png)", ""]
     path = out / "README.md"
-    path.write_text("\n".join(lines), encoding="utf-8")
+    kept = ""
+    if path.is_file():
+        old = path.read_text(encoding="utf-8")
+        at = old.find("\n## ")
+        kept = old[at + 1:] if at >= 0 else ""
+    path.write_text("\n".join(lines) + ("\n" + kept if kept else ""), encoding="utf-8")
     return path
 
 
@@ -154,7 +173,7 @@ def main(argv=None) -> int:
                         help="where the sample is converted (default: a temporary folder)")
     parser.add_argument("--out", type=Path, default=GALLERY, help="where the PNGs go")
     parser.add_argument("--frame", type=int, help="source frame (default: the box in the flow)")
-    parser.add_argument("--size", default="400x225", help="image size WxH")
+    parser.add_argument("--size", default="960x540", help="image size WxH")
     parser.add_argument("--samples", type=int, default=24, help="Cycles samples")
     args = parser.parse_args(argv)
 
@@ -176,11 +195,15 @@ def main(argv=None) -> int:
         job = gallery_job(vdb_dir, args.out, number, size, args.samples,
                           particles_file(vdb_dir, number, Path(tmp)))
         # One child a rung: every picture starts from a fresh Blender, as a user's render would.
+        times = {}
         for stem, _ in RUNGS:
             job["gallery"]["rungs"] = [stem]
+            wall = time.perf_counter()
+            cpu = _children_cpu()
             run_job(__file__, job, progress=lambda line: print(line, flush=True),
                     output_dirs=(str(args.out),))
-    write_index(args.out, number, size, args.samples)
+            times[stem] = (time.perf_counter() - wall, _children_cpu() - cpu, os.getloadavg()[0])
+    write_index(args.out, number, size, args.samples, times)
     for stem, what in RUNGS:
         path = args.out / f"{stem}.png"
         kb = path.stat().st_size / 1000
@@ -192,6 +215,12 @@ def main(argv=None) -> int:
     for note in notes:
         print(f"note: {note}")
     return 0
+
+
+def _children_cpu() -> float:
+    """CPU seconds (user + system) of the finished child processes so far."""
+    used = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return used.ru_utime + used.ru_stime
 
 
 # --------------------------------------------------------------------------- child side
