@@ -134,7 +134,8 @@ def _bubble_shader(tree):
     model left outside the water, or one between the camera and the surface); there it is
     drawn as nothing, and so are its mirror image in the water's top and its shadow.  Behind
     the water surface the ray has been refracted, so it is a transmission ray and sees the
-    faint white of the air pocket.
+    faint white of the air pocket; light that left the water again (an even number of
+    passes through the surface) does not, so a bubble above the water lights nothing.
     """
     links = tree.links
     bsdf = _node(tree, "ShaderNodeBsdfPrincipled", -100, 0, "Bubble BSDF")
@@ -143,9 +144,16 @@ def _bubble_shader(tree):
     bsdf.inputs["IOR"].default_value = BUBBLE_IOR
     bsdf.inputs["Transmission Weight"].default_value = 0.5
     path = _node(tree, "ShaderNodeLightPath", -300, 300, "Bubble Rays")
-    # BUBBLE_OPACITY for rays that came through the water's surface, 0 for all others
+    # A ray from the camera (outside) is in the water after an odd number of passes through
+    # its surface: there, and only there, a bubble shows, at BUBBLE_OPACITY.
+    inside = _op(tree, "ShaderNodeMath", "FLOORED_MODULO", -100, 450, "Inside Water")
+    links.new(path.outputs["Transmission Depth"], inside.inputs[0])
+    inside.inputs[1].default_value = 2.0
+    seen = _op(tree, "ShaderNodeMath", "MULTIPLY", 50, 350)
+    links.new(path.outputs["Is Transmission Ray"], seen.inputs[0])
+    links.new(inside.outputs[0], seen.inputs[1])
     weight = _op(tree, "ShaderNodeMath", "MULTIPLY", 200, 300, "Bubble Weight")
-    links.new(path.outputs["Is Transmission Ray"], weight.inputs[0])
+    links.new(seen.outputs[0], weight.inputs[0])
     weight.inputs[1].default_value = BUBBLE_OPACITY
     clear = _node(tree, "ShaderNodeBsdfTransparent", 0, -300, "Bubble Clear")
     return _mix(tree, weight.outputs[0], clear.outputs[0], bsdf.outputs[0], 450, 0, "Bubble Mix")
