@@ -52,8 +52,10 @@ def _count_points(made, frame) -> int:
         obj = made.get(kind)
         if obj is None:
             continue
-        data = obj.evaluated_get(deps).data
-        total += len(data.points) if hasattr(data, "points") else len(data.vertices)
+        # the modifier makes a point cloud; the object's own mesh stays empty
+        geometry = obj.evaluated_get(deps).evaluated_geometry()  # keeps the cloud alive
+        cloud = geometry.pointcloud
+        total += 0 if cloud is None else len(cloud.points)
     return total
 
 

@@ -150,18 +150,19 @@ def write_index(out: Path, number: int, size, samples: int, times: dict) -> Path
         f"for camera rays. Rungs (g) and (h) use a {SHUTTER:g}-frame shutter.",
         "",
     ]
+    path = out / "README.md"
+    old = path.read_text(encoding="utf-8") if path.is_file() else ""
     for stem, what in RUNGS:
-        took = ""
+        head = f"**({stem[0]})** {what}"
+        line = head
         if stem in times:
             wall, cpu, load = times[stem]
-            took = f" ({wall:.0f} s wall, {cpu:.0f} CPU s, load {load:.1f})"
-        lines += [f"**({stem[0]})** {what}{took}", "", f"![{stem}]({stem}.png)", ""]
-    path = out / "README.md"
-    kept = ""
-    if path.is_file():
-        old = path.read_text(encoding="utf-8")
-        at = old.find("\n## ")
-        kept = old[at + 1:] if at >= 0 else ""
+            line += f" ({wall:.0f} s wall, {cpu:.0f} CPU s, load {load:.1f})"
+        else:  # a rung not rendered this time keeps its line (and time)
+            line = next((t for t in old.splitlines() if t.startswith(head)), head)
+        lines += [line, "", f"![{stem}]({stem}.png)", ""]
+    at = old.find("\n## ")
+    kept = old[at + 1:] if at >= 0 else ""
     path.write_text("\n".join(lines) + ("\n" + kept if kept else ""), encoding="utf-8")
     return path
 
@@ -175,6 +176,8 @@ def main(argv=None) -> int:
     parser.add_argument("--frame", type=int, help="source frame (default: the box in the flow)")
     parser.add_argument("--size", default="960x540", help="image size WxH")
     parser.add_argument("--samples", type=int, default=24, help="Cycles samples")
+    parser.add_argument("--rungs", default="abcdefgh",
+                        help="letters of the rungs to render (default all: abcdefgh)")
     args = parser.parse_args(argv)
 
     from sph2vdb.blender.job import run_job
@@ -197,6 +200,8 @@ def main(argv=None) -> int:
         # One child a rung: every picture starts from a fresh Blender, as a user's render would.
         times = {}
         for stem, _ in RUNGS:
+            if stem[0] not in args.rungs:
+                continue
             job["gallery"]["rungs"] = [stem]
             wall = time.perf_counter()
             cpu = _children_cpu()
@@ -206,6 +211,8 @@ def main(argv=None) -> int:
     write_index(args.out, number, size, args.samples, times)
     for stem, what in RUNGS:
         path = args.out / f"{stem}.png"
+        if stem not in times:
+            continue
         kb = path.stat().st_size / 1000
         flag = "" if path.stat().st_size <= MAX_BYTES else "  (over 200 KB!)"
         print(f"{path.relative_to(REPO) if path.is_relative_to(REPO) else path}: {what}, "
