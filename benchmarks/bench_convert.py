@@ -11,21 +11,31 @@ VTK file.  Then, each in its own subprocess so that peak memory is per tool:
   the converter does);
 - ``sph2vdb-fullvel``: the same with ``velocity`` at voxel = dp/2 too
   (``--velocity-voxel`` equal to the voxel size);
-- ``blender-sdf``: Blender 5.0 Geometry Nodes "Points to SDF Grid" (radius dp,
+- ``sph2vdb-convert``: the whole process, start-up included: ``sph2vdb convert``
+  of ``--frames`` copies of the file at the converter's defaults, timed from
+  launch to exit and divided by the frames (the read/splat/write columns stay
+  empty);
+- ``blender-sdf``: Blender's Geometry Nodes "Points to SDF Grid" (radius dp,
   voxel dp/2) alone, stored as a grid of a volume, run headless through ``bpy``
   (the issue's yardstick);
 - ``blender-sdf-mesh``: the same followed by "Grid to Mesh" (what a user who
   wants to see the surface evaluates);
-- Blender 5.0 Geometry Nodes "Points to Volume" (radius dp, voxel dp/2);
+- Blender's Geometry Nodes "Points to Volume" (radius dp, voxel dp/2);
 - pysplashsurf ``reconstruct_surface`` (particle radius dp/2, smoothing length
   2 and cube size 1 in particle radii: h = dp, cubes of dp/2).
 
 For the peers only the evaluation is timed (not building the mesh or loading
-Blender).  Not a test: it prints a table.
+Blender).  With ``--repeat N`` the tools run N times, interleaved; each cell is
+the median and, below it in brackets, the min-max of the runs, and each run's
+total and load average (1 min, sampled as the run starts) are listed after the
+table.  The ratios to Blender's Points to SDF Grid are taken per round (the
+runs of one round are minutes apart, so a load spell hits both) and given as
+median (min-max) over the rounds.  Not a test: it prints tables.
 
 Usage::
 
     python benchmarks/bench_convert.py [--sizes 100k,1M,4M] [--quick] [--no-peers] [--repeat N]
+        [--tools sph2vdb,sph2vdb-convert,blender-sdf] [--frames 3]
 """
 
 from __future__ import annotations
@@ -34,6 +44,7 @@ import argparse
 import json
 import os
 import resource
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -44,7 +55,8 @@ import numpy as np
 DP = 0.01
 VOXEL = DP / 2
 PEERS = ("blender-sdf", "blender-sdf-mesh", "blender-volume", "splashsurf")
-OURS = ("sph2vdb", "sph2vdb-fullvel")
+OURS = ("sph2vdb", "sph2vdb-fullvel", "sph2vdb-convert")
+YARDSTICK = "blender-sdf"
 
 
 # --------------------------------------------------------------------------- data
@@ -261,7 +273,31 @@ def parse_size(text: str) -> int:
     return int(float(text[:-1] if text[-1] in "km" else text) * scale)
 
 
-def run_child(tool: str, path: str, out: str) -> dict:
+def run_convert(path: str, out: str, frames: int) -> dict:
+    """``sph2vdb convert`` of ``frames`` links to ``path`` in a fresh process, per frame."""
+    folder = out + ".in"
+    os.makedirs(folder, exist_ok=True)
+    for f in range(frames):
+        link = os.path.join(folder, f"PartFluid_{f:04d}.vtk")
+        if not os.path.exists(link):
+            os.link(path, link)
+    cmd = [sys.executable, "-m", "sph2vdb.cli", "convert", folder, "-o", out, "--dp", str(DP),
+           "--overwrite"]  # fmt: skip
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(proc.pid, 0)  # this child's own rusage, not all children's
+    elapsed = time.perf_counter() - t0
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    err = proc.stderr.read().decode(errors="replace")
+    proc.stderr.close()
+    if proc.returncode:
+        return {"error": " / ".join(err.strip().splitlines()[-3:]) or f"exit {proc.returncode}"}
+    return {"whole": elapsed / frames, "rss_mb": usage.ru_maxrss / 1024.0}
+
+
+def run_child(tool: str, path: str, out: str, frames: int = 3) -> dict:
+    if tool == "sph2vdb-convert":
+        return run_convert(path, out, frames)
     cmd = [sys.executable, os.path.abspath(__file__), "--child", tool, path, out]
     done = subprocess.run(cmd, capture_output=True, text=True, check=False)
     for line in done.stdout.splitlines():
@@ -274,28 +310,60 @@ def run_child(tool: str, path: str, out: str) -> dict:
 def _total(r: dict) -> float:
     if "error" in r:
         return float("inf")
+    if "whole" in r:
+        return r["whole"]
     return sum(r.get(k, 0.0) for k in ("read", "splat", "write"))
 
 
-def row(tool: str, n: int, r: dict) -> str:
-    if "error" in r:
-        return f"| {tool} | {n:,} | failed: {r['error'][:80]} |||||||"
+def _spread(values: list[float], fmt: str = "{:.2f}") -> str:
+    """``median (min–max)``, or the one value."""
+    if not values:
+        return "—"
+    text = fmt.format(statistics.median(values))
+    if len(values) > 1:
+        text += f" ({fmt.format(min(values))}–{fmt.format(max(values))})"
+    return text
+
+
+def row(tool: str, n: int, runs: list[dict]) -> str:
+    """One table row: every cell the median (min–max) of the successful runs."""
+    good = [r for r in runs if "error" not in r]
+    if not good:
+        return f"| {tool} | {n:,} | failed: {runs[-1]['error'][:80]} |||||||"
 
     def cell(key, fmt="{:.2f}"):
-        return fmt.format(r[key]) if r.get(key) is not None else "—"
+        return _spread([r[key] for r in good if r.get(key) is not None], fmt)
 
-    total = _total(r)
-    rate = r["particles"] / total if total else 0.0
+    totals = [_total(r) for r in good]
+    rates = [n / t / 1e6 for t in totals if t]
+    last = good[-1]
     active = (
-        f"{r['active']:,}"
-        if "active" in r
-        else (f"({r['mesh_vertices']:,} mesh verts)" if r.get("mesh_vertices") else "—")
+        f"{last['active']:,}"
+        if "active" in last
+        else (f"({last['mesh_vertices']:,} mesh verts)" if last.get("mesh_vertices") else "—")
     )
     return (
-        f"| {tool} | {r['particles']:,} | {cell('read')} | {cell('splat')} | {cell('write')} | "
-        f"{total:.2f} | {rate / 1e6:.2f} M | {r['rss_mb']:.0f} | {active} | "
+        f"| {tool} | {n:,} | {cell('read')} | {cell('splat')} | {cell('write')} | "
+        f"{_spread(totals)} | {_spread(rates)} M | {cell('rss_mb', '{:.0f}')} | {active} | "
         f"{cell('file_mb', '{:.0f}')} |"
     )
+
+
+def ratios(runs: dict[str, list[dict]], tools) -> list[str]:
+    """Each tool's time over Blender's Points to SDF Grid in the same round, median (min–max)."""
+    lines = []
+    stick = runs.get(YARDSTICK, [])
+    for tool in tools:
+        if tool == YARDSTICK or tool not in runs:
+            continue
+        pairs = zip(runs[tool], stick, strict=False)
+        per_round = [
+            _total(a) / _total(b) for a, b in pairs if "error" not in a and "error" not in b
+        ]
+        if per_round:
+            rounds = ", ".join(f"{x:.2f}" for x in per_round)
+            lines.append(f"{tool} / {YARDSTICK}: {_spread(per_round)} (rounds: {rounds})")
+    return lines
 
 
 def main(argv=None) -> int:
@@ -303,9 +371,9 @@ def main(argv=None) -> int:
     parser.add_argument("--sizes", default="100k,1M,4M", help="comma-separated particle counts")
     parser.add_argument("--quick", action="store_true", help="only 100k particles")
     parser.add_argument("--no-peers", action="store_true", help="only sph2vdb")
-    parser.add_argument(
-        "--repeat", type=int, default=1, help="runs per tool, interleaved; the fastest is shown"
-    )
+    parser.add_argument("--tools", help=f"comma-separated, of {', '.join(OURS + PEERS)}")
+    parser.add_argument("--frames", type=int, default=3, help="frames of sph2vdb-convert's run")
+    parser.add_argument("--repeat", type=int, default=1, help="runs per tool, interleaved")
     parser.add_argument("--child", nargs=3, metavar=("TOOL", "FILE", "OUT"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child:
@@ -313,29 +381,49 @@ def main(argv=None) -> int:
         return 0
     sizes = [100_000] if args.quick else [parse_size(s) for s in args.sizes.split(",")]
     tools = OURS if args.no_peers else OURS + PEERS
+    if args.tools:
+        tools = tuple(t for t in args.tools.split(",") if t)
+        unknown = sorted(set(tools) - set(OURS + PEERS))
+        if unknown:
+            parser.error(f"unknown tools {unknown}; choose from {list(OURS + PEERS)}")
+    repeat = max(args.repeat, 1)
     print(
         f"dp = {DP} m, voxel = {VOXEL} m, h = dp; {os.cpu_count()} cores; seconds per frame; "
-        f"load average {os.getloadavg()[0]:.2f}; fastest of {max(args.repeat, 1)}"
+        f"load average {os.getloadavg()[0]:.2f}; median (min–max) of {repeat}"
     )
-    print(
-        "| tool | particles | read s | splat s | write s | total s | particles/s | peak RSS MB "
-        "| active voxels | file MB |"
-    )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    log = []
     with tempfile.TemporaryDirectory(prefix="bench_convert_") as tmp:
         for n in sizes:
             path = os.path.join(tmp, f"block_{n}.vtk")
-            write_partvtk(path, *dam_break_block(n))
-            best = {}
-            for _ in range(max(args.repeat, 1)):  # interleaved, so load spikes hit every tool
+            pos, vel = dam_break_block(n)
+            write_partvtk(path, pos, vel)
+            particles = len(pos)
+            del pos, vel
+            runs = {tool: [] for tool in tools}
+            for round_ in range(repeat):  # interleaved, so load spells hit every tool
                 for tool in tools:
-                    out = os.path.join(tmp, f"{tool}_{n}.vdb")
-                    result = run_child(tool, path, out)
-                    if tool not in best or _total(result) < _total(best[tool]):
-                        best[tool] = result
+                    out = os.path.join(
+                        tmp, f"{tool}_{n}" + ("" if tool == "sph2vdb-convert" else ".vdb")
+                    )
+                    load = os.getloadavg()[0]
+                    result = run_child(tool, path, out, args.frames)
+                    runs[tool].append(result)
+                    log.append(f"{particles:,} {tool} round {round_ + 1}: "
+                               f"{_total(result):.2f} s, load {load:.1f}")  # fmt: skip
+            print(
+                "| tool | particles | read s | splat s | write s | total s | particles/s "
+                "| peak RSS MB | active voxels | file MB |"
+            )
+            print("|---|---|---|---|---|---|---|---|---|---|")
             for tool in tools:
-                print(row(tool, n, best[tool]), flush=True)
+                print(row(tool, particles, runs[tool]), flush=True)
+            for line in ratios(runs, tools):
+                print(line)
+            print()
             os.remove(path)
+    print("runs:")
+    for line in log:
+        print("  " + line)
     print(f"load average after the run: {os.getloadavg()[0]:.2f}")
     return 0
 
