@@ -43,7 +43,7 @@ LABELS = {
 
 
 def measure(sizes: list[int], tools: list[str], repeat: int) -> dict:
-    """``{tool: {n: {"particles", "seconds": [...], "rss_mb": [...]}}}``; failures are skipped."""
+    """``{tool: {n: {"particles", "seconds", "rss_mb", "load": [...]}}}``; failures are skipped."""
     results = {tool: {} for tool in tools}
     with tempfile.TemporaryDirectory(prefix="bench_scaling_") as tmp:
         for n in sizes:
@@ -52,26 +52,19 @@ def measure(sizes: list[int], tools: list[str], repeat: int) -> dict:
             for _ in range(repeat):
                 for tool in tools:
                     out = os.path.join(tmp, f"{tool}_{n}.vdb")
+                    load = os.getloadavg()[0]
                     r = bench_convert.run_child(tool, path, out)
                     if "error" in r:
                         print(f"{tool} at {n:,}: {r['error'][:120]}", file=sys.stderr)
                         continue
                     entry = results[tool].setdefault(
-                        n, {"particles": r["particles"], "seconds": [], "rss_mb": []}
+                        n, {"particles": r["particles"], "seconds": [], "rss_mb": [], "load": []}
                     )
                     entry["seconds"].append(bench_convert._total(r))
                     entry["rss_mb"].append(r["rss_mb"])
+                    entry["load"].append(load)  # the 1-minute load average as the run started
             os.remove(path)
     return results
-
-
-def _spread(values: list[float], fmt: str) -> str:
-    if not values:
-        return "—"
-    text = fmt.format(statistics.median(values))
-    if len(values) > 1:
-        text += f" ({fmt.format(min(values))}–{fmt.format(max(values))})"
-    return text
 
 
 def table(results: dict, sizes: list[int]) -> str:
@@ -83,8 +76,12 @@ def table(results: dict, sizes: list[int]) -> str:
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for n in sizes:
         cells = [f"{n:,}"]
-        cells += [_spread(results[t].get(n, {}).get("seconds", []), "{:.2f}") for t in tools]
-        cells += [_spread(results[t].get(n, {}).get("rss_mb", []), "{:.0f}") for t in tools]
+        cells += [
+            bench_convert._spread(results[t].get(n, {}).get("seconds", []), "{:.2f}") for t in tools
+        ]
+        cells += [
+            bench_convert._spread(results[t].get(n, {}).get("rss_mb", []), "{:.0f}") for t in tools
+        ]
         if "sph2vdb" in results and "blender-sdf" in results:
             ours = results["sph2vdb"].get(n, {}).get("seconds")
             theirs = results["blender-sdf"].get(n, {}).get("seconds")
@@ -151,6 +148,14 @@ def main(argv=None) -> int:
     )
     print(note)
     print(table(results, sizes))
+    print("runs (seconds, load average as each started):")
+    for tool, by_size in results.items():
+        for n, entry in sorted(by_size.items()):
+            runs = ", ".join(
+                f"{t:.2f} s at {x:.1f}"
+                for t, x in zip(entry["seconds"], entry["load"], strict=True)
+            )
+            print(f"  {tool} {n:,}: {runs}")
     if args.png:
         plot(results, args.png, note)
     if args.json:
