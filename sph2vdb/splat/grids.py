@@ -8,6 +8,7 @@ nodes: a tile's origin is a multiple of :data:`TILE` on every axis.
 
 from __future__ import annotations
 
+import itertools
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
@@ -44,8 +45,22 @@ def in_parts(kernel, n: int, parts: int, *args) -> None:
     pool = _pools.get(threads)
     if pool is None:
         pool = _pools[threads] = ThreadPoolExecutor(threads, thread_name_prefix="sph2vdb")
-    for part in [pool.submit(kernel, bounds[c], bounds[c + 1], *args) for c in range(parts)]:
-        part.result()
+    # one task per thread, each taking the next part as it comes free: a future per part cost
+    # a wake-up of this thread per part, which on a loaded machine held the workers up for
+    # about 1 ms a part (2 s of a 20 k-particle frame's 2.7 s at load 20)
+    claim = itertools.count()
+    workers = [pool.submit(_take_parts, kernel, claim, bounds, args) for _ in range(threads)]
+    for worker in workers:
+        worker.result()
+
+
+def _take_parts(kernel, claim, bounds, args) -> None:
+    """Run the parts ``next(claim)`` of :func:`in_parts` until none is left."""
+    parts = len(bounds) - 1
+    for c in iter(claim.__next__, None):  # next() of a count is atomic under the GIL
+        if c >= parts:
+            return
+        kernel(bounds[c], bounds[c + 1], *args)
 
 
 @dataclass
