@@ -402,7 +402,7 @@ def _vector_math(tree, operation, a, b=None, x=0, y=0):
 
 
 #: The tank's two tile colours: near white, as real tanks are, a shade apart so the tiles show.
-TANK_TILE_COLORS = ((0.80, 0.80, 0.78, 1.0), (0.66, 0.67, 0.66, 1.0))
+TANK_TILE_COLORS = ((0.62, 0.68, 0.70, 1.0), (0.30, 0.38, 0.42, 1.0))
 
 
 def tank_tile(lo, hi) -> float:

@@ -106,7 +106,7 @@ SKY_STRENGTH = 0.15
 #: colour.
 VIEW_TRANSFORM = "AgX"
 VIEW_LOOK = "AgX - Medium High Contrast"
-EXPOSURE = -0.2
+EXPOSURE = -0.6
 #: The default camera's direction from the scene's centre (degrees; see :func:`add_camera`).
 CAMERA_ELEVATION = 22.0
 CAMERA_AZIMUTH = -55.0

@@ -13,7 +13,13 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from helpers.blender_fixtures import grow, make_pool, projected_mask, render  # noqa: E402
+from helpers.blender_fixtures import (  # noqa: E402
+    grow,
+    make_pool,
+    projected_mask,
+    render,
+    write_tank,
+)
 
 import blender_addon  # noqa: E402
 from blender_addon import bodies, importer  # noqa: E402
@@ -27,16 +33,6 @@ DEPTH = 0.2
 #: (the dry floor compared lies outside the near end wall's shadow).
 TANK = ((-0.5, -0.5, 0.0), (1.5, 0.5, 0.45))
 LUMA = np.array([0.2126, 0.7152, 0.0722])
-
-
-def _write_tank(folder):
-    """An open-topped box as ``boundary.obj``: floor, two side walls, two end walls."""
-    (x0, y0, z0), (x1, y1, z1) = TANK
-    corners = [(x, y, z) for x in (x0, x1) for y in (y0, y1) for z in (z0, z1)]
-    faces = [(1, 3, 7, 5), (1, 5, 6, 2), (3, 4, 8, 7), (1, 2, 4, 3), (5, 7, 8, 6)]
-    lines = ["o boundary_mk10"] + [f"v {x} {y} {z}" for x, y, z in corners]
-    lines += ["f " + " ".join(map(str, face)) for face in faces]
-    (folder / "boundary.obj").write_text("\n".join(lines) + "\n")
 
 
 def _floor_pixels(scene, x_range, y_range, z=0.0):
@@ -71,7 +67,7 @@ def tank_render(tmp_path_factory):
     """The linear pixels and the regions they are compared in."""
     root = tmp_path_factory.mktemp("tank")
     folder = make_pool(root / "pool", depth=DEPTH)
-    _write_tank(folder)
+    write_tank(folder, TANK)
     bpy.ops.wm.read_factory_settings(use_empty=True)
     blender_addon.register()
     try:

@@ -24,6 +24,7 @@ from helpers.blender_fixtures import (  # noqa: E402
     projected_mask,
     render,
     write_ply,
+    write_tank,
 )
 
 import blender_addon  # noqa: E402
@@ -35,6 +36,8 @@ SIZE = (96, 54)
 SAMPLES = 8
 DEPTH = 0.2
 PATCH = {"centre": (0.0, 0.0), "size": 0.4}
+#: The pool stands in a tank as in every real case (the default look's floor is the tank's).
+TANK = ((-0.5, -0.5, 0.0), (0.5, 0.5, 0.3))
 FOAM, BUBBLE = 1, 2
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 
@@ -79,7 +82,9 @@ def pool_renders(tmp_path_factory):
     }
     out = {}
     for name, points in cases.items():
-        made = _import(make_pool(root / name, points, depth=DEPTH))
+        folder = make_pool(root / name, points, depth=DEPTH)
+        write_tank(folder, TANK)
+        made = _import(folder)
         scene = bpy.context.scene
         scene.frame_set(1)
         pixels = render(root, name, *SIZE, samples=SAMPLES)[..., :3]
@@ -239,7 +244,9 @@ def column_renders(tmp_path_factory):
                           count=COVER["count"])
     out = {}
     for name, points in (("bare", None), ("foam", cover)):
-        made = _import(make_pool(root / name, points, depth=DEPTH))
+        folder = make_pool(root / name, points, depth=DEPTH)
+        write_tank(folder, TANK)
+        made = _import(folder)
         scene = bpy.context.scene
         travel = _add_column(scene)
         scene.frame_set(1)

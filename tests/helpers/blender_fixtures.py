@@ -401,6 +401,16 @@ def grow(mask, steps):
     return out
 
 
+def write_tank(folder, box) -> None:
+    """An open-topped box ``((x0, y0, z0), (x1, y1, z1))`` as ``boundary.obj``: floor and four walls."""
+    (x0, y0, z0), (x1, y1, z1) = box
+    corners = [(x, y, z) for x in (x0, x1) for y in (y0, y1) for z in (z0, z1)]
+    faces = [(1, 3, 7, 5), (1, 5, 6, 2), (3, 4, 8, 7), (1, 2, 4, 3), (5, 7, 8, 6)]
+    lines = ["o boundary_mk10"] + [f"v {x} {y} {z}" for x, y, z in corners]
+    lines += ["f " + " ".join(map(str, face)) for face in faces]
+    (Path(folder) / "boundary.obj").write_text("\n".join(lines) + "\n")
+
+
 def make_pool(folder, diffuse=None, *, half=(0.5, 0.5), depth=0.2, voxel=0.02) -> Path:
     """A still pool: one file holding the level set of a box of water on z = 0.
 
