@@ -402,7 +402,7 @@ def grow(mask, steps):
 
 
 def write_tank(folder, box) -> None:
-    """An open-topped box ``((x0, y0, z0), (x1, y1, z1))`` as ``boundary.obj``: floor and four walls."""
+    """An open-topped box ``((x0, y0, z0), (x1, y1, z1))`` as ``boundary.obj``: floor, 4 walls."""
     (x0, y0, z0), (x1, y1, z1) = box
     corners = [(x, y, z) for x in (x0, x1) for y in (y0, y1) for z in (z0, z1)]
     faces = [(1, 3, 7, 5), (1, 5, 6, 2), (3, 4, 8, 7), (1, 2, 4, 3), (5, 7, 8, 6)]
