@@ -57,13 +57,15 @@ def seq(tmp_path_factory):
 
 
 def one_point_per_particle(made):
-    """Draw each diffuse particle as one point at its own position (no cloud), so a test can
-    compare the points with the particles of the file; the clouds have their own tests in
-    ``test_blender_whitewater.py``."""
+    """Draw each diffuse particle as one point at its own position and size (no cloud), so a
+    test can compare the points with the particles of the file; the clouds and their point
+    sizes have their own tests in ``test_blender_whitewater.py``."""
     for kind in ("foam", "spray", "bubbles"):
         if made.get(kind) is not None:
             mod = made[kind].modifiers[foam_points.MODIFIER]
-            nodes.set_modifier_inputs(mod, Points_per_Particle=1, Spread=0.0)
+            scale = nodes.get_modifier_input(mod, "Radius Scale")
+            nodes.set_modifier_inputs(mod, Points_per_Particle=1, Spread=0.0,
+                                      Radius_Scale=scale / foam_points.DIFFUSE_LOOKS[kind]["size"])
     return made
 
 
