@@ -160,11 +160,13 @@ def _level_set_after(helpers):
     Numba looks in its on-disk cache when a kernel is first called: a level set
     started before the helpers have saved theirs would compile the same kernels a
     second time, on the core the helpers need.  The wait goes in front of the level
-    set's first step (its neighbour table), the one place the splatter enters it.
+    set's band (``levelset.band_domain``), which the splatter calls after the gather:
+    the neighbour table comes earlier, the binning uses it too, and a wait there held
+    the gather's compile back until the helpers were done.
     """
     from ..splat import levelset
 
-    first_step = levelset.neighbour_table
+    first_step = levelset.band_domain
 
     def after_helpers(*args, **kwargs):
         for helper in helpers:
@@ -172,11 +174,11 @@ def _level_set_after(helpers):
                 helper.wait()
         return first_step(*args, **kwargs)
 
-    levelset.neighbour_table = after_helpers
+    levelset.band_domain = after_helpers
     try:
         yield
     finally:
-        levelset.neighbour_table = first_step
+        levelset.band_domain = first_step
 
 
 def _start_helper(settings: ConvertSettings, part: str):

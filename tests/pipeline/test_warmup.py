@@ -21,7 +21,14 @@ def test_helpers_by_settings():
     assert warmup._parts(ConvertSettings(surface_denoise=0.0)) == ["levelset"]
 
 
-def test_the_level_set_starts_once_the_helpers_are_done():
+def test_the_gather_compiles_while_the_helpers_do_and_the_level_set_waits(monkeypatch):
+    """A real splat under the warm-up: its gather runs before the wait, its level set after.
+
+    The binning looks tiles up with the level set's neighbour table too, so a wait put in
+    front of the table held the gather (the largest compile) back until the helpers were done.
+    """
+    import sph2vdb.splat as splat
+
     events = []
 
     class Helper:
@@ -32,15 +39,19 @@ def test_the_level_set_starts_once_the_helpers_are_done():
             events.append(f"{self.name} done")
             return 0
 
-    def splat():
-        events.append("binning and gather")
-        table = levelset.neighbour_table(np.zeros((1, 3), np.int64))
-        events.append("level set")
-        return table
+    real_gather = splat.gather
 
-    original = levelset.neighbour_table
+    def gather(*args):
+        events.append("gather")
+        return real_gather(*args)
+
+    monkeypatch.setattr(splat, "gather", gather)
+    g = (np.arange(6, dtype=np.float32) + 0.5) * np.float32(0.02)
+    pos = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    original = levelset.band_domain
     with warmup._level_set_after([Helper("levelset"), None, Helper("bandfilter")]):
-        table = splat()
-    assert events == ["binning and gather", "levelset done", "bandfilter done", "level set"]
-    assert table.shape == (1, 27) and (table[0] == -1).sum() == 26  # the real lookup ran
-    assert levelset.neighbour_table is original  # put back afterwards
+        grids = splat.splat_frame(pos, voxel_size=0.01, h=0.02, volumes=0.02**3)
+    assert events[:3] == ["gather", "levelset done", "bandfilter done"], events
+    assert (grids["surface"].values < 0).any()  # the real level set ran after the wait
+    assert levelset.band_domain is original  # put back afterwards
+
