@@ -14,6 +14,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from helpers.blender_fixtures import (  # noqa: E402
+    LUMA,
     grow,
     make_pool,
     projected_mask,
@@ -32,7 +33,6 @@ DEPTH = 0.2
 #: The tank: x from the pool's far end to 1 m beyond its near end, y as wide as the pool
 #: (the dry floor compared lies outside the near end wall's shadow).
 TANK = ((-0.5, -0.5, 0.0), (1.5, 0.5, 0.45))
-LUMA = np.array([0.2126, 0.7152, 0.0722])
 
 
 def _floor_pixels(scene, x_range, y_range, z=0.0):

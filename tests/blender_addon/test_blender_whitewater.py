@@ -17,6 +17,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from helpers.blender_fixtures import (  # noqa: E402
+    LUMA,
     diffuse_patch,
     grow,
     make_pool,
@@ -39,7 +40,6 @@ PATCH = {"centre": (0.0, 0.0), "size": 0.4}
 #: The pool stands in a tank as in every real case (the default look's floor is the tank's).
 TANK = ((-0.5, -0.5, 0.0), (0.5, 0.5, 0.3))
 FOAM, BUBBLE = 1, 2
-LUMA = np.array([0.2126, 0.7152, 0.0722])
 
 
 def _import(folder):

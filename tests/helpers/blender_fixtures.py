@@ -401,6 +401,10 @@ def grow(mask, steps):
     return out
 
 
+#: Rec. 709 luminance weights of linear RGB, for comparing rendered pixels.
+LUMA = np.array([0.2126, 0.7152, 0.0722])
+
+
 def write_tank(folder, box) -> None:
     """An open-topped box ``((x0, y0, z0), (x1, y1, z1))`` as ``boundary.obj``: floor, 4 walls."""
     (x0, y0, z0), (x1, y1, z1) = box
