@@ -363,7 +363,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Print a particle file's count, arrays, bounds and spacing, or a VDB file's "
         "grids.",
     )
-    info.add_argument("paths", nargs="+", help="files to describe")
+    info.add_argument(
+        "paths", nargs="+", help="files to describe, or folders/patterns of a sequence"
+    )
     info.set_defaults(run=run_info)
 
     demo = commands.add_parser(

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import glob
 import os
 
 import numpy as np
 
 from ..io import read_particles
+from ..io.sequence import FrameFile, find_frames, name_number
 from ..io.spacing import nearest_neighbour_spacing
 
 
@@ -15,7 +17,13 @@ def _is_diffuse_ply(path: str) -> bool:
 
 
 def describe(path: str) -> str:
-    """Describe a ``.vdb`` file's grids, a diffuse file's counts or a particle file's arrays."""
+    """Describe a ``.vdb`` file's grids, a diffuse file's counts or a particle file's arrays.
+
+    A folder, glob or pattern is described as a sequence: its frame count and
+    numbers, then its first file.
+    """
+    if not os.path.isfile(path):
+        return describe_sequence(path)
     if path.lower().endswith(".vdb"):
         return describe_vdb_file(path)
     if _is_diffuse_ply(path):
@@ -23,6 +31,18 @@ def describe(path: str) -> str:
 
         return describe_diffuse_file(path)
     return describe_particle_file(path)
+
+
+def describe_sequence(source: str) -> str:
+    """The frames of a folder (particle files, or converted ``.vdb`` files), and its first."""
+    vdb_files = sorted(glob.glob(os.path.join(source, "*.vdb"))) if os.path.isdir(source) else []
+    if vdb_files:
+        paths = [FrameFile(name_number(path, default=0), path) for path in vdb_files]
+    else:
+        paths = find_frames(source)
+    numbers = f"numbers {paths[0].number} to {paths[-1].number}" if len(paths) > 1 else ""
+    head = f"{source}: {len(paths)} frame{'s' if len(paths) != 1 else ''}"
+    return f"{head}{', ' + numbers if numbers else ''}; the first:\n" + describe(paths[0].path)
 
 
 def describe_vdb_file(path: str) -> str:

@@ -247,6 +247,18 @@ def test_info_describes_vdb_and_particle_files(sample_dir, tmp_path, capsys):
     assert "17,698 particles" in text  # bi4 with every particle kind: 9,600 + 7,846 + 252
 
 
+def test_info_describes_a_folder_as_its_sequence(sample_dir, tmp_path, capsys):
+    from sph2vdb.cli import main
+
+    sph2vdb.convert(sample_dir / "data", tmp_path / "o", frames="14:16")
+    assert main(["info", str(sample_dir / "data"), str(tmp_path / "o")]) == 0
+    particles, grids = capsys.readouterr().out.split(f"{tmp_path / 'o'}: ")
+    assert "8 frames, numbers 14 to 21" in particles
+    assert "Part_0014.bi4: 17,698 particles" in particles
+    assert grids.startswith("2 frames, numbers 14 to 15") and "fluid_0014.vdb" in grids
+    assert "surface" in grids and "level set" in grids
+
+
 def test_info_says_a_grid_is_empty(tmp_path, capsys):
     from sph2vdb.cli import main
     from sph2vdb.splat.grids import FOG_VOLUME, SparseGrid
