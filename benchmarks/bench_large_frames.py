@@ -29,6 +29,7 @@ size is run under every bound.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import resource
@@ -123,7 +124,16 @@ def child(path: str, out: str, bound: str) -> dict:
         "rss": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024,
         "anonymous": anonymous.peak,
         "file": os.path.getsize(written),
+        "sha256": _sha256(written),
     }
+
+
+def _sha256(path: str) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as stream:
+        for chunk in iter(lambda: stream.read(1 << 24), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
 
 
 def main() -> None:
@@ -140,7 +150,8 @@ def main() -> None:
 
     print(f"default bound: {format_size(default_max_memory())} (half of this machine's memory)")
     print(f"{'particles':>10} {'bound':>8} {'plan':>14} {'estimate':>10} {'peak RSS':>10} "
-          f"{'anonymous':>10} {'wall s':>8} {'CPU s':>8} {'file':>9}  load (1 min)")  # fmt: skip
+          f"{'anonymous':>10} {'wall s':>8} {'CPU s':>8} {'file':>9} {'bytes':>10}"
+          "  load (1 min)")  # fmt: skip
     with tempfile.TemporaryDirectory(prefix="bench_large_") as tmp:
         if args.runs:
             pairs = [pair.split(":") for pair in args.runs.split(",")]
@@ -153,6 +164,7 @@ def main() -> None:
             pos, vel = dam_break_block(n)
             np.savez(path, positions=pos, velocity=vel)
             del pos, vel
+            first_hash = None
             for bound in [b for size, b in pairs if size == text]:
                 out = tempfile.mkdtemp(dir=tmp)
                 env = {**os.environ, "PYTHONPATH": os.getcwd()}
@@ -173,10 +185,16 @@ def main() -> None:
                           f"{'':>12} {load:.1f}")  # fmt: skip
                     continue
                 plan = "at once" if r["block_tiles"] is None else f"blocks of {r['block_tiles']}"
+                # Every bound must give the same file, byte for byte, as the size's first run.
+                if first_hash is None:
+                    first_hash, same = r["sha256"], "first"
+                else:
+                    same = "identical" if r["sha256"] == first_hash else "DIFFERENT"
                 print(f"{n:>10} {shown:>8} {plan:>14} {format_size(r['estimate']):>10} "
                       f"{format_size(r['rss']):>10} {format_size(r['anonymous']):>10} "
                       f"{r['seconds']:8.1f} {r['cpu']:8.1f} "
-                      f"{format_size(r['file']):>9}  {load:.1f}", flush=True)  # fmt: skip
+                      f"{format_size(r['file']):>9} {same:>10}  {load:.1f}",
+                      flush=True)  # fmt: skip
             os.remove(path)
 
 
