@@ -25,6 +25,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
+import dask  # noqa: E402
 from dask.distributed import Client, LocalCluster  # noqa: E402
 
 import sph2vdb  # noqa: E402
@@ -45,9 +46,11 @@ def timed(function) -> float:
 
 
 def cluster_of(workers: int, env: dict | None = None):
-    cluster = LocalCluster(
-        n_workers=workers, threads_per_worker=1, dashboard_address=None, env=env or {}
-    )
+    # Before the spawn: a spawned worker re-imports this script, and with it sph2vdb and Numba,
+    # whose cache folder is read once, at import (Dask's `env` is applied only after that).
+    spawn_env = {**dask.config.get("distributed.nanny.pre-spawn-environ"), **(env or {})}
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": spawn_env}):
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, dashboard_address=None)
     return cluster, Client(cluster)
 
 
@@ -94,10 +97,9 @@ def first_frame(scratch: Path, cache: str | None) -> tuple[float, float, str]:
         times = []
         for k in (0, 1):
             out = scratch / f"first_{bool(cache)}_{k}_{time.time_ns()}"
-            summary = sph2vdb.convert(
-                SAMPLE, out, frames=f"{14 + k}:{15 + k}", scheduler=Cluster(client)
-            )
-            times.append(summary.frames[0].seconds)
+            # the whole call: a frame's own seconds leave out the worker's compile (its warm-up)
+            times.append(timed(lambda out=out, k=k: sph2vdb.convert(
+                SAMPLE, out, frames=f"{14 + k}:{15 + k}", scheduler=Cluster(client))))  # fmt: skip
     finally:
         client.close()
         cluster.close()
