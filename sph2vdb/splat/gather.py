@@ -323,11 +323,11 @@ def _tile_candidates(
 ):  # fmt: skip
     """Tile ``t``'s candidates, counting-sorted by z slab, in ``scratch`` (grown if too small).
 
-    ``scratch`` is ``(slab, which, sx, sy, sz, sb, ss, sv)``: the slab and particle of every
-    particle looked at, then the positions (relative to the tile), slabs, scaled volumes
+    ``scratch`` is ``(slab, which, sx, sy, sz, ss, sv)``: the slab and particle of every
+    particle looked at, then the positions (relative to the tile), scaled volumes
     and values of the candidates in slab order.  Returns ``(n, scratch)``.
     """
-    slab, which, sx, sy, sz, sb, ss, sv = scratch
+    slab, which, sx, sy, sz, ss, sv = scratch
     ox = np.float32(tile_coords[t, 0] * TILE)
     oy = np.float32(tile_coords[t, 1] * TILE)
     oz = np.float32(tile_coords[t, 2] * TILE)
@@ -373,7 +373,6 @@ def _tile_candidates(
         sx = np.empty(n, np.float32)
         sy = np.empty(n, np.float32)
         sz = np.empty(n, np.float32)
-        sb = np.empty(n, np.int64)
         ss = np.empty(n, np.float32)
         sv = np.empty((n_val, n), np.float32)  # the tile's copy, read by every group
     for q in range(seen):
@@ -385,26 +384,25 @@ def _tile_candidates(
             sx[at] = u[p, 0] - ox
             sy[at] = u[p, 1] - oy
             sz[at] = u[p, 2] - oz
-            sb[at] = b
             ss[at] = (volume[0] if uniform else volume[p]) * norm
             for a in range(n_vel):
                 sv[a, at] = velocity[p, a]
             for a in range(n_vel, n_val):
                 sv[a, at] = attrs[p, a - n_vel]
-    return n, (slab, which, sx, sy, sz, sb, ss, sv)
+    return n, (slab, which, sx, sy, sz, ss, sv)
 
 
 @njit(cache=True, nogil=True)
 def _group_candidates(gi, gj, n, tile, group, support):
     """The tile's candidates within ``support`` of the columns of group ``(gi, gj)``.
 
-    ``tile`` is ``(sx, sy, sz, sb, ss, sv)`` from :func:`_tile_candidates`; they are copied,
-    still in slab order, into ``group`` ``(gx, gy, gz, gb, gq, gs, gv)`` (room for ``n`` +
+    ``tile`` is ``(sx, sy, sz, ss, sv)`` from :func:`_tile_candidates`; they are copied,
+    still in slab order, into ``group`` ``(gx, gy, gz, gq, gs, gv)`` (room for ``n`` +
     ``_LANES``), followed by ``_LANES`` weightless candidates out of every support.
     Returns their number.
     """
-    sx, sy, sz, sb, ss, sv = tile
-    gx, gy, gz, gb, gq, gs, gv = group
+    sx, sy, sz, ss, sv = tile
+    gx, gy, gz, gq, gs, gv = group
     support2 = support * support
     far = np.float32(TILE) + 2 * support
     g = 0
@@ -423,7 +421,6 @@ def _group_candidates(gi, gj, n, tile, group, support):
         gx[r] = sx[q]
         gy[r] = sy[q]
         gz[r] = sz[q]
-        gb[r] = sb[q]
         gs[r] = ss[q]
         for a in range(sv.shape[0]):
             gv[a, r] = sv[a, q]
@@ -463,7 +460,7 @@ def _column_sums(KIND, METHOD):  # noqa: N803 (constants of the closure)
         ``group`` holds the ``g`` candidates of :func:`_group_candidates` and ``wt`` room for
         their weights; ``out`` is ``(weight, centre, values, nearest2)`` of :func:`_finish_group`.
         """
-        gx, gy, gz, gb, _, gs, gv = group
+        gx, gy, gz, _, gs, gv = group
         weight, centre, values, nearest2 = out
         n_val = gv.shape[0]
         lo = 0
@@ -472,9 +469,11 @@ def _column_sums(KIND, METHOD):  # noqa: N803 (constants of the closure)
         fj = np.float32(gj)
         for k in range(TILE):
             fk = np.float32(k)
-            while lo < g and gb[lo] < k:  # slab k - reach and below: z <= k - support
+            # the slabs k - reach to k + reach - 1 (floor(z) < m is z < m for a whole m):
+            # the rest lie at least a support away in z
+            while lo < g and gz[lo] < np.float32(k - reach):
                 lo += 1
-            while hi < g and gb[hi] < k + 2 * reach:
+            while hi < g and gz[hi] < np.float32(k + reach):
                 hi += 1
             # candidates beyond the window are at least a support away in z and
             # weigh exactly 0, so rounding the window up to whole vectors leaves
@@ -588,8 +587,8 @@ def _tiles_kernel(column_sums, METHOD):  # noqa: N803 (a constant of the closure
         # scratch reused by the chunk's tiles (grown when a tile needs more)
         i64 = np.empty(0, np.int64)
         f32 = np.empty(0, np.float32)
-        scratch = (i64, i64, f32, f32, f32, i64, f32, np.empty((n_val, 0), np.float32))
-        group = (f32, f32, f32, i64, i64, f32, np.empty((n_val, 0), np.float32))
+        scratch = (i64, i64, f32, f32, f32, f32, np.empty((n_val, 0), np.float32))
+        group = (f32, f32, f32, i64, f32, np.empty((n_val, 0), np.float32))
         wt = np.empty((4, 0), np.float32)
         sums = np.empty((4, n_val), np.float32)
         mean = np.zeros((4, 3), np.float32)
@@ -611,7 +610,7 @@ def _tiles_kernel(column_sums, METHOD):  # noqa: N803 (a constant of the closure
                 f = np.empty(room, np.float32)
                 group = (
                     f, np.empty_like(f), np.empty_like(f), np.empty(room, np.int64),
-                    np.empty(room, np.int64), np.empty_like(f), np.empty((n_val, room), np.float32),
+                    np.empty_like(f), np.empty((n_val, room), np.float32),
                 )  # fmt: skip
                 wt = np.empty((4, room), np.float32)
             tile = scratch[2:]
