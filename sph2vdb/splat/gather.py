@@ -397,12 +397,12 @@ def _group_candidates(gi, gj, n, tile, group, support):
     """The tile's candidates within ``support`` of the columns of group ``(gi, gj)``.
 
     ``tile`` is ``(sx, sy, sz, ss, sv)`` from :func:`_tile_candidates`; they are copied,
-    still in slab order, into ``group`` ``(gx, gy, gz, gq, gs, gv)`` (room for ``n`` +
+    still in slab order, into ``group`` ``(gx, gy, gz, gq, keep, gs, gv)`` (room for ``n`` +
     ``_LANES``), followed by ``_LANES`` weightless candidates out of every support.
     Returns their number.
     """
     sx, sy, sz, ss, sv = tile
-    gx, gy, gz, gq, gs, gv = group
+    gx, gy, gz, gq, keep, gs, gv = group
     support2 = support * support
     far = np.float32(TILE) + 2 * support
     g = 0
@@ -410,12 +410,15 @@ def _group_candidates(gi, gj, n, tile, group, support):
     fi1 = np.float32(gi + _GROUP - 1)
     fj0 = np.float32(gj)
     fj1 = np.float32(gj + _GROUP - 1)
-    # branch-free compaction of the indices only; the values follow in one pass
+    # which are within reach, in a loop that vectorises; then a branch-free compaction of
+    # their indices, and the values follow in one pass
     for q in range(n):
         dx = max(fi0 - sx[q], _F0, sx[q] - fi1)
         dy = max(fj0 - sy[q], _F0, sy[q] - fj1)
+        keep[q] = dx * dx + dy * dy < support2
+    for q in range(n):
         gq[g] = q
-        g += 1 if dx * dx + dy * dy < support2 else 0
+        g += keep[q]
     for r in range(g):
         q = gq[r]
         gx[r] = sx[q]
@@ -460,7 +463,7 @@ def _column_sums(KIND, METHOD):  # noqa: N803 (constants of the closure)
         ``group`` holds the ``g`` candidates of :func:`_group_candidates` and ``wt`` room for
         their weights; ``out`` is ``(weight, centre, values, nearest2)`` of :func:`_finish_group`.
         """
-        gx, gy, gz, _, gs, gv = group
+        gx, gy, gz, _, _, gs, gv = group
         weight, centre, values, nearest2 = out
         n_val = gv.shape[0]
         lo = 0
@@ -588,7 +591,7 @@ def _tiles_kernel(column_sums, METHOD):  # noqa: N803 (a constant of the closure
         i64 = np.empty(0, np.int64)
         f32 = np.empty(0, np.float32)
         scratch = (i64, i64, f32, f32, f32, f32, np.empty((n_val, 0), np.float32))
-        group = (f32, f32, f32, i64, f32, np.empty((n_val, 0), np.float32))
+        group = (f32, f32, f32, i64, np.empty(0, np.uint8), f32, np.empty((n_val, 0), np.float32))
         wt = np.empty((4, 0), np.float32)
         sums = np.empty((4, n_val), np.float32)
         mean = np.zeros((4, 3), np.float32)
@@ -610,7 +613,7 @@ def _tiles_kernel(column_sums, METHOD):  # noqa: N803 (a constant of the closure
                 f = np.empty(room, np.float32)
                 group = (
                     f, np.empty_like(f), np.empty_like(f), np.empty(room, np.int64),
-                    np.empty_like(f), np.empty((n_val, room), np.float32),
+                    np.empty(room, np.uint8), np.empty_like(f), np.empty((n_val, room), np.float32),
                 )  # fmt: skip
                 wt = np.empty((4, room), np.float32)
             tile = scratch[2:]
