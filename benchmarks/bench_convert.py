@@ -36,6 +36,7 @@ Usage::
 
     python benchmarks/bench_convert.py [--sizes 100k,1M,4M] [--quick] [--no-peers] [--repeat N]
         [--tools sph2vdb,sph2vdb-convert,blender-sdf] [--frames 3]
+        [--baseline DIR]   # also the sph2vdb row with checkout DIR's package, as a before/after
 """
 
 from __future__ import annotations
@@ -295,11 +296,17 @@ def run_convert(path: str, out: str, frames: int) -> dict:
     return {"whole": elapsed / frames, "rss_mb": usage.ru_maxrss / 1024.0}
 
 
-def run_child(tool: str, path: str, out: str, frames: int = 3) -> dict:
+BASELINE = "sph2vdb@baseline"
+
+
+def run_child(tool: str, path: str, out: str, frames: int = 3, baseline: str | None = None) -> dict:
     if tool == "sph2vdb-convert":
         return run_convert(path, out, frames)
+    env = None
+    if tool == BASELINE:  # the sph2vdb row with another checkout's package, for a before/after
+        tool, env = "sph2vdb", dict(os.environ, PYTHONPATH=os.path.abspath(baseline))
     cmd = [sys.executable, os.path.abspath(__file__), "--child", tool, path, out]
-    done = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    done = subprocess.run(cmd, capture_output=True, text=True, check=False, env=env)
     for line in done.stdout.splitlines():
         if line.startswith("RESULT "):
             return json.loads(line[7:])
@@ -374,6 +381,11 @@ def main(argv=None) -> int:
     parser.add_argument("--tools", help=f"comma-separated, of {', '.join(OURS + PEERS)}")
     parser.add_argument("--frames", type=int, default=3, help="frames of sph2vdb-convert's run")
     parser.add_argument("--repeat", type=int, default=1, help="runs per tool, interleaved")
+    parser.add_argument(
+        "--baseline",
+        metavar="DIR",
+        help=f"also run the sph2vdb row as {BASELINE!r} with the package of checkout DIR",
+    )
     parser.add_argument("--child", nargs=3, metavar=("TOOL", "FILE", "OUT"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child:
@@ -383,9 +395,11 @@ def main(argv=None) -> int:
     tools = OURS if args.no_peers else OURS + PEERS
     if args.tools:
         tools = tuple(t for t in args.tools.split(",") if t)
-        unknown = sorted(set(tools) - set(OURS + PEERS))
+        unknown = sorted(set(tools) - set(OURS + PEERS + (BASELINE,)))
         if unknown:
             parser.error(f"unknown tools {unknown}; choose from {list(OURS + PEERS)}")
+    if args.baseline and BASELINE not in tools:
+        tools = (BASELINE,) + tools
     repeat = max(args.repeat, 1)
     print(
         f"dp = {DP} m, voxel = {VOXEL} m, h = dp; {os.cpu_count()} cores; seconds per frame; "
@@ -406,7 +420,7 @@ def main(argv=None) -> int:
                         tmp, f"{tool}_{n}" + ("" if tool == "sph2vdb-convert" else ".vdb")
                     )
                     load = os.getloadavg()[0]
-                    result = run_child(tool, path, out, args.frames)
+                    result = run_child(tool, path, out, args.frames, args.baseline)
                     runs[tool].append(result)
                     log.append(f"{particles:,} {tool} round {round_ + 1}: "
                                f"{_total(result):.2f} s, load {load:.1f}")  # fmt: skip
