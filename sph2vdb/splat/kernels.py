@@ -19,6 +19,7 @@ KERNELS = {"wendland": WENDLAND, "cubic": CUBIC_SPLINE}
 SUPPORT = 2.0  # support radius in units of h, for every kernel here
 
 # float32 constants of kernel_shape: a float64 literal would promote vector loops to float64
+_F0 = np.float32(0.0)
 _F1 = np.float32(1.0)
 _F2 = np.float32(2.0)
 _HALF = np.float32(0.5)
@@ -102,15 +103,13 @@ def kernel_shape(kind, q):
 
     Wendland C2 is ``(1 - q/2)^4 (2 q + 1)``; the cubic spline is
     ``(2 - q)^3 / 4 - (1 - q)^3`` with each cube clamped at 0, which equals its
-    two-piece form.  ``max(x, 0)`` is written ``(x + |x|) / 2``.  Both are 1 at 0.
+    two-piece form.  The clamps are ``np.maximum`` (one vector instruction; it
+    also takes the NumPy arrays of :mod:`.calibration`).  Both are 1 at 0.
     """
     if kind == CUBIC_SPLINE:
-        a = _F2 - q
-        a = _HALF * (a + abs(a))
-        b = _F1 - q
-        b = _HALF * (b + abs(b))
+        a = np.maximum(_F2 - q, _F0)
+        b = np.maximum(_F1 - q, _F0)
         return _QUARTER * a * a * a - b * b * b
-    t = _F1 - _HALF * q
-    t = _HALF * (t + abs(t))
+    t = np.maximum(_F1 - _HALF * q, _F0)
     t2 = t * t
     return t2 * t2 * (q + q + _F1)
