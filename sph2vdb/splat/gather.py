@@ -244,7 +244,7 @@ def _nearest4(fi, fj, fk, gx, gy, gz):
     return a, b, c, d
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, inline="always")
 def _finish_group(
     t,
     gi,
@@ -316,247 +316,27 @@ def _finish_group(
                 phi[t, i, j, k] = math.sqrt(nearest2[v, k]) - radius
 
 
-@njit(cache=True, nogil=True)
-def _tile_candidates(
-    t, tile_coords, table, ranges, ring, first, last, u, volume, norm, velocity, attrs,
-    support, reach, scratch,
-):  # fmt: skip
-    """Tile ``t``'s candidates, counting-sorted by z slab, in ``scratch`` (grown if too small).
-
-    ``scratch`` is ``(slab, which, sx, sy, sz, ss, sv)``: the slab and particle of every
-    particle looked at, then the positions (relative to the tile), scaled volumes
-    and values of the candidates in slab order.  Returns ``(n, scratch)``.
-    """
-    slab, which, sx, sy, sz, ss, sv = scratch
-    ox = np.float32(tile_coords[t, 0] * TILE)
-    oy = np.float32(tile_coords[t, 1] * TILE)
-    oz = np.float32(tile_coords[t, 2] * TILE)
-    top = np.float32(TILE - 1) + support
-    buckets = TILE + 2 * reach  # floor(z) of a candidate lies in [-reach, TILE + reach)
-    n_vel = 3 if velocity.shape[0] > 0 else 0
-    n_val = sv.shape[0]
-    uniform = volume.shape[0] == 1
-    total = 0
-    for slot in range(table.shape[1]):
-        o = table[t, slot]
-        if o >= 0:
-            for sub in range(8):
-                if sub_in_reach(slot, sub, ring, first, last):
-                    total += ranges[o, sub, 1] - ranges[o, sub, 0]
-    if total > slab.shape[0]:
-        slab = np.empty(total, np.int64)
-        which = np.empty(total, np.int64)
-    counts = np.zeros(buckets + 1, np.int64)
-    seen = 0
-    for slot in range(table.shape[1]):
-        o = table[t, slot]
-        if o < 0:
-            continue
-        for sub in range(8):
-            if not sub_in_reach(slot, sub, ring, first, last):
-                continue
-            for p in range(ranges[o, sub, 0], ranges[o, sub, 1]):
-                x = u[p, 0] - ox
-                y = u[p, 1] - oy
-                z = u[p, 2] - oz
-                near = -support < x < top and -support < y < top and -support < z < top
-                b = int(math.floor(z)) + reach if near else buckets
-                slab[seen] = b
-                which[seen] = p
-                counts[b] += 1
-                seen += 1
-    n = seen - counts[buckets]
-    fill = np.zeros(buckets, np.int64)
-    for b in range(1, buckets):
-        fill[b] = fill[b - 1] + counts[b - 1]
-    if n > sx.shape[0]:
-        sx = np.empty(n, np.float32)
-        sy = np.empty(n, np.float32)
-        sz = np.empty(n, np.float32)
-        ss = np.empty(n, np.float32)
-        sv = np.empty((n_val, n), np.float32)  # the tile's copy, read by every group
-    for q in range(seen):
-        b = slab[q]
-        if b < buckets:
-            p = which[q]
-            at = fill[b]
-            fill[b] += 1
-            sx[at] = u[p, 0] - ox
-            sy[at] = u[p, 1] - oy
-            sz[at] = u[p, 2] - oz
-            ss[at] = (volume[0] if uniform else volume[p]) * norm
-            for a in range(n_vel):
-                sv[a, at] = velocity[p, a]
-            for a in range(n_vel, n_val):
-                sv[a, at] = attrs[p, a - n_vel]
-    return n, (slab, which, sx, sy, sz, ss, sv)
-
-
-@njit(cache=True, nogil=True)
-def _group_candidates(gi, gj, n, tile, group, support):
-    """The tile's candidates within ``support`` of the columns of group ``(gi, gj)``.
-
-    ``tile`` is ``(sx, sy, sz, ss, sv)`` from :func:`_tile_candidates`; they are copied,
-    still in slab order, into ``group`` ``(gx, gy, gz, gq, keep, gs, gv)`` (room for ``n`` +
-    ``_LANES``), followed by ``_LANES`` weightless candidates out of every support.
-    Returns their number.
-    """
-    sx, sy, sz, ss, sv = tile
-    gx, gy, gz, gq, keep, gs, gv = group
-    support2 = support * support
-    far = np.float32(TILE) + 2 * support
-    g = 0
-    fi0 = np.float32(gi)
-    fi1 = np.float32(gi + _GROUP - 1)
-    fj0 = np.float32(gj)
-    fj1 = np.float32(gj + _GROUP - 1)
-    # which are within reach, in a loop that vectorises; then a branch-free compaction of
-    # their indices, and the values follow in one pass
-    for q in range(n):
-        dx = max(fi0 - sx[q], _F0, sx[q] - fi1)
-        dy = max(fj0 - sy[q], _F0, sy[q] - fj1)
-        keep[q] = dx * dx + dy * dy < support2
-    for q in range(n):
-        gq[g] = q
-        g += keep[q]
-    for r in range(g):
-        q = gq[r]
-        gx[r] = sx[q]
-        gy[r] = sy[q]
-        gz[r] = sz[q]
-        gs[r] = ss[q]
-        for a in range(sv.shape[0]):
-            gv[a, r] = sv[a, q]
-    for r in range(g, g + _LANES):  # weightless padding beyond the support
-        gx[r] = gy[r] = gz[r] = far
-        gs[r] = _F0
-        for a in range(sv.shape[0]):
-            gv[a, r] = _F0
-    return g
-
-
 _variants: dict[tuple[int, int], object] = {}
 
 
 def tiles_kernel(kind: int, method: int):
     """The gather's serial kernel for one kernel shape and level-set method.
 
-    Only the voxel sums (:func:`_column_sums`) depend on the pair, as constants: only
-    the loops that pair runs are compiled, and they carry no branch on either.  The
-    per-tile and per-group steps around them are separate functions, compiled once for
-    every pair: one function holding all steps took several times longer to type and
-    optimise than its parts.  Serial and free of the GIL, so that :func:`gather` runs
-    its parts on Python threads: a ``prange`` over this body made Numba's parallel
-    passes and LLVM work through it several times.
+    Each pair is its own compiled function, with both as constants: only the
+    loops that pair runs are compiled (a fraction of the whole), and those
+    loops carry no branch on either.  Serial and free of the GIL, so that
+    :func:`gather` runs its parts on Python threads: a ``prange`` over this
+    body made Numba's parallel passes and LLVM work through it several times
+    (a minute and a half of the first run's compile).
     """
     kernel = _variants.get((kind, method))
     if kernel is None:
-        kernel = _variants[kind, method] = _tiles_kernel(_column_sums(kind, method), method)
+        kernel = _variants[kind, method] = _tiles_kernel(kind, method)
     return kernel
 
 
-def _column_sums(KIND, METHOD):  # noqa: N803 (constants of the closure)
+def _tiles_kernel(KIND, METHOD):  # noqa: N803 (constants of the closure)
     @njit(cache=True, fastmath=True, nogil=True)
-    def column_sums(gi, gj, g, group, wt, n_vel, stride, reach, inv_h, sums, mean, out):
-        """Each voxel of group ``(gi, gj)``'s 2 x 2 columns summed over the slabs its support spans.
-
-        ``group`` holds the ``g`` candidates of :func:`_group_candidates` and ``wt`` room for
-        their weights; ``out`` is ``(weight, centre, values, nearest2)`` of :func:`_finish_group`.
-        """
-        gx, gy, gz, _, _, gs, gv = group
-        weight, centre, values, nearest2 = out
-        n_val = gv.shape[0]
-        lo = 0
-        hi = 0
-        fi = np.float32(gi)
-        fj = np.float32(gj)
-        for k in range(TILE):
-            fk = np.float32(k)
-            # the slabs k - reach to k + reach - 1 (floor(z) < m is z < m for a whole m):
-            # the rest lie at least a support away in z
-            while lo < g and gz[lo] < np.float32(k - reach):
-                lo += 1
-            while hi < g and gz[hi] < np.float32(k + reach):
-                hi += 1
-            # candidates beyond the window are at least a support away in z and
-            # weigh exactly 0, so rounding the window up to whole vectors leaves
-            # the sums as they are and spares the scalar remainder loop
-            end = lo + (hi - lo + _LANES - 1) // _LANES * _LANES
-            x = gx[lo:end]
-            y = gy[lo:end]
-            z = gz[lo:end]
-            w00 = wt[0, lo:end]
-            w01 = wt[1, lo:end]
-            w10 = wt[2, lo:end]
-            w11 = wt[3, lo:end]
-            m = gs[lo:end]
-            # KIND and METHOD are constants: only one branch is compiled
-            if METHOD == ZHU_BRIDSON and KIND == CUBIC_SPLINE:
-                s00, s01, s10, s11 = _weights4_offsets(
-                    CUBIC_SPLINE,
-                    fi,
-                    fj,
-                    fk,
-                    x,
-                    y,
-                    z,
-                    m,
-                    inv_h,
-                    w00,
-                    w01,
-                    w10,
-                    w11,
-                    mean,
-                )
-            elif METHOD == ZHU_BRIDSON:
-                s00, s01, s10, s11 = _weights4_offsets(
-                    WENDLAND, fi, fj, fk, x, y, z, m, inv_h, w00, w01, w10, w11, mean
-                )
-            elif KIND == CUBIC_SPLINE:
-                s00, s01, s10, s11 = _weights4(
-                    CUBIC_SPLINE, fi, fj, fk, x, y, z, m, inv_h, w00, w01, w10, w11
-                )
-            else:
-                s00, s01, s10, s11 = _weights4(
-                    WENDLAND, fi, fj, fk, x, y, z, m, inv_h, w00, w01, w10, w11
-                )
-            start = 0
-            on_lattice = True  # voxel (gi, gj, k) lies on the velocity lattice
-            if n_vel == 3:
-                vx, vy, vz = gv[0, lo:end], gv[1, lo:end], gv[2, lo:end]
-                if stride == 1:
-                    _dot4x3(w00, w01, w10, w11, vx, vy, vz, sums, 0)
-                else:  # only (gi, gj, k) can be on it: stride is even
-                    on_lattice = (gi % stride == 0) and (gj % stride == 0)
-                    on_lattice = on_lattice and k % stride == 0
-                    if on_lattice:
-                        _dot1x3(w00, vx, vy, vz, sums)
-                start = 3
-            for a in range(start, n_val):
-                sums[0, a], sums[1, a], sums[2, a], sums[3, a] = _dot4(
-                    w00, w01, w10, w11, gv[a, lo:end]
-                )
-            if METHOD == SPHERES:
-                n00, n01, n10, n11 = _nearest4(fi, fj, fk, gx[lo:hi], gy[lo:hi], gz[lo:hi])
-            else:
-                n00 = n01 = n10 = n11 = _F0
-            weight[0, k], weight[1, k], weight[2, k], weight[3, k] = s00, s01, s10, s11
-            nearest2[0, k], nearest2[1, k] = n00, n01
-            nearest2[2, k], nearest2[3, k] = n10, n11
-            for v in range(4):
-                for c in range(3):
-                    centre[v, c, k] = mean[v, c]
-                for c in range(start if stride > 1 else 0, n_val):
-                    values[v, c, k] = sums[v, c]
-            if on_lattice and stride > 1:
-                for c in range(n_vel):
-                    values[0, c, k] = sums[0, c]
-
-    return column_sums
-
-
-def _tiles_kernel(column_sums, METHOD):  # noqa: N803 (a constant of the closure)
-    @njit(cache=True, nogil=True)
     def gather_tiles(
         t0,
         t1,
@@ -583,48 +363,253 @@ def _tiles_kernel(column_sums, METHOD):  # noqa: N803 (a constant of the closure
     ):
         """Tiles ``t0`` to ``t1`` (excluded) of :func:`gather`, with one set of scratch arrays."""
         support = np.float32(SUPPORT * h)
+        support2 = support * support
         inv_h = np.float32(1.0 / h)
+        top = np.float32(TILE - 1) + support
+        far = (
+            np.float32(TILE) + 2 * support
+        )  # padding candidates' coordinates: out of every support
         reach = int(math.ceil(SUPPORT * h))
+        buckets = TILE + 2 * reach  # floor(z) of a candidate lies in [-reach, TILE + reach)
         n_vel = 3 if velocity.shape[0] > 0 else 0
         n_val = n_vel + attrs.shape[1]
+        uniform = volume.shape[0] == 1
         # scratch reused by the chunk's tiles (grown when a tile needs more)
-        i64 = np.empty(0, np.int64)
-        f32 = np.empty(0, np.float32)
-        scratch = (i64, i64, f32, f32, f32, f32, np.empty((n_val, 0), np.float32))
-        group = (f32, f32, f32, i64, np.empty(0, np.uint8), f32, np.empty((n_val, 0), np.float32))
+        cap_total = 0
+        cap_n = -1
+        slab = np.empty(0, np.int64)
+        which = np.empty(0, np.int64)
+        sx = np.empty(0, np.float32)
+        sy = np.empty(0, np.float32)
+        sz = np.empty(0, np.float32)
+        ss = np.empty(0, np.float32)
+        sv = np.empty((n_val, 0), np.float32)
+        gx = np.empty(0, np.float32)
+        gy = np.empty(0, np.float32)
+        gz = np.empty(0, np.float32)
+        keep = np.empty(0, np.uint8)
+        gq = np.empty(0, np.int64)
+        gs = np.empty(0, np.float32)
+        gv = np.empty((n_val, 0), np.float32)
         wt = np.empty((4, 0), np.float32)
+        counts = np.zeros(buckets + 1, np.int64)
+        fill = np.zeros(buckets, np.int64)
         sums = np.empty((4, n_val), np.float32)
         mean = np.zeros((4, 3), np.float32)
-        # one column group's sums for all its 4 x 8 voxels, finished together after the k loop
         weight = np.empty((4, TILE), np.float32)
         centre = np.empty((4, 3, TILE), np.float32)
         values = np.zeros((4, n_val, TILE), np.float32)
         nearest2 = np.empty((4, TILE), np.float32)
-        out = (weight, centre, values, nearest2)
         for t in range(t0, t1):
-            n, scratch = _tile_candidates(
-                t, tile_coords, table, ranges, ring, first, last, u, volume, norm, velocity,
-                attrs, support, reach, scratch,
-            )  # fmt: skip
-            if n + _LANES > wt.shape[1]:
+            ox = np.float32(tile_coords[t, 0] * TILE)
+            oy = np.float32(tile_coords[t, 1] * TILE)
+            oz = np.float32(tile_coords[t, 2] * TILE)
+            # 1. the tile's candidates, counting-sorted by z slab
+            total = 0
+            for slot in range(table.shape[1]):
+                o = table[t, slot]
+                if o >= 0:
+                    for sub in range(8):
+                        if sub_in_reach(slot, sub, ring, first, last):
+                            total += ranges[o, sub, 1] - ranges[o, sub, 0]
+            if total > cap_total:
+                cap_total = total
+                slab = np.empty(total, np.int64)
+                which = np.empty(total, np.int64)
+            counts[:] = 0
+            seen = 0
+            for slot in range(table.shape[1]):
+                o = table[t, slot]
+                if o < 0:
+                    continue
+                for sub in range(8):
+                    if not sub_in_reach(slot, sub, ring, first, last):
+                        continue
+                    for p in range(ranges[o, sub, 0], ranges[o, sub, 1]):
+                        x = u[p, 0] - ox
+                        y = u[p, 1] - oy
+                        z = u[p, 2] - oz
+                        near = -support < x < top and -support < y < top and -support < z < top
+                        b = int(math.floor(z)) + reach if near else buckets
+                        slab[seen] = b
+                        which[seen] = p
+                        counts[b] += 1
+                        seen += 1
+            n = seen - counts[buckets]
+            fill[0] = 0
+            for b in range(1, buckets):
+                fill[b] = fill[b - 1] + counts[b - 1]
+            if n > cap_n:
+                cap_n = n
+                sx = np.empty(n, np.float32)
+                sy = np.empty(n, np.float32)
+                sz = np.empty(n, np.float32)
+                ss = np.empty(n, np.float32)
+                sv = np.empty((n_val, n), np.float32)  # the tile's copy, read by every group
                 # a column group's scratch: one spare slot for the branch-free compaction and
                 # _LANES - 1 more so that every window can be rounded up to whole vectors
                 room = n + _LANES
-                f = np.empty(room, np.float32)
-                group = (
-                    f, np.empty_like(f), np.empty_like(f), np.empty(room, np.int64),
-                    np.empty(room, np.uint8), np.empty_like(f), np.empty((n_val, room), np.float32),
-                )  # fmt: skip
+                gx = np.empty(room, np.float32)
+                gy = np.empty(room, np.float32)
+                gz = np.empty(room, np.float32)
+                keep = np.empty(room, np.uint8)
+                gq = np.empty(room, np.int64)
+                gs = np.empty(room, np.float32)
+                gv = np.empty((n_val, room), np.float32)
                 wt = np.empty((4, room), np.float32)
-            tile = scratch[2:]
+            for q in range(seen):
+                b = slab[q]
+                if b < buckets:
+                    p = which[q]
+                    at = fill[b]
+                    fill[b] += 1
+                    sx[at] = u[p, 0] - ox
+                    sy[at] = u[p, 1] - oy
+                    sz[at] = u[p, 2] - oz
+                    ss[at] = (volume[0] if uniform else volume[p]) * norm
+                    for a in range(n_vel):
+                        sv[a, at] = velocity[p, a]
+                    for a in range(n_vel, n_val):
+                        sv[a, at] = attrs[p, a - n_vel]
+            # scratch for one column group: one spare slot for the branch-free compaction and
+            # _LANES - 1 more so that every window can be rounded up to whole vectors
+            # one column group's sums for all its 4 x 8 voxels, finished together after the k loop
             for gi in range(0, TILE, _GROUP):
                 for gj in range(0, TILE, _GROUP):
-                    g = _group_candidates(gi, gj, n, tile, group, support)
-                    column_sums(gi, gj, g, group, wt, n_vel, stride, reach, inv_h, sums, mean, out)
+                    # 2. candidates within the support of these columns, still in slab order
+                    g = 0
+                    fi0 = np.float32(gi)
+                    fi1 = np.float32(gi + _GROUP - 1)
+                    fj0 = np.float32(gj)
+                    fj1 = np.float32(gj + _GROUP - 1)
+                    # which are within reach, in a loop that vectorises; then a branch-free
+                    # compaction of their indices, and the values follow in one pass
+                    for q in range(n):
+                        dx = max(fi0 - sx[q], _F0, sx[q] - fi1)
+                        dy = max(fj0 - sy[q], _F0, sy[q] - fj1)
+                        keep[q] = dx * dx + dy * dy < support2
+                    for q in range(n):
+                        gq[g] = q
+                        g += keep[q]
+                    for r in range(g):
+                        q = gq[r]
+                        gx[r] = sx[q]
+                        gy[r] = sy[q]
+                        gz[r] = sz[q]
+                        gs[r] = ss[q]
+                        for a in range(n_val):
+                            gv[a, r] = sv[a, q]
+                    for r in range(g, g + _LANES):  # weightless padding beyond the support
+                        gx[r] = gy[r] = gz[r] = far
+                        gs[r] = _F0
+                        gv[:, r] = _F0
+                    # 3. each 2 x 2 block of voxels sums over the slabs its support spans
+                    lo = 0
+                    hi = 0
+                    fi = np.float32(gi)
+                    fj = np.float32(gj)
+                    for k in range(TILE):
+                        fk = np.float32(k)
+                        # the slabs k - reach to k + reach - 1 (floor(z) < m is z < m for a
+                        # whole m): the rest lie at least a support away in z
+                        while lo < g and gz[lo] < np.float32(k - reach):
+                            lo += 1
+                        while hi < g and gz[hi] < np.float32(k + reach):
+                            hi += 1
+                        # candidates beyond the window are at least a support away in z and
+                        # weigh exactly 0, so rounding the window up to whole vectors leaves
+                        # the sums as they are and spares the scalar remainder loop
+                        end = lo + (hi - lo + _LANES - 1) // _LANES * _LANES
+                        x = gx[lo:end]
+                        y = gy[lo:end]
+                        z = gz[lo:end]
+                        w00 = wt[0, lo:end]
+                        w01 = wt[1, lo:end]
+                        w10 = wt[2, lo:end]
+                        w11 = wt[3, lo:end]
+                        m = gs[lo:end]
+                        # KIND and METHOD are constants: only one branch is compiled
+                        if METHOD == ZHU_BRIDSON and KIND == CUBIC_SPLINE:
+                            s00, s01, s10, s11 = _weights4_offsets(
+                                CUBIC_SPLINE,
+                                fi,
+                                fj,
+                                fk,
+                                x,
+                                y,
+                                z,
+                                m,
+                                inv_h,
+                                w00,
+                                w01,
+                                w10,
+                                w11,
+                                mean,
+                            )
+                        elif METHOD == ZHU_BRIDSON:
+                            s00, s01, s10, s11 = _weights4_offsets(
+                                WENDLAND, fi, fj, fk, x, y, z, m, inv_h, w00, w01, w10, w11, mean
+                            )
+                        elif KIND == CUBIC_SPLINE:
+                            s00, s01, s10, s11 = _weights4(
+                                CUBIC_SPLINE, fi, fj, fk, x, y, z, m, inv_h, w00, w01, w10, w11
+                            )
+                        else:
+                            s00, s01, s10, s11 = _weights4(
+                                WENDLAND, fi, fj, fk, x, y, z, m, inv_h, w00, w01, w10, w11
+                            )
+                        start = 0
+                        on_lattice = True  # voxel (gi, gj, k) lies on the velocity lattice
+                        if n_vel == 3:
+                            vx, vy, vz = gv[0, lo:end], gv[1, lo:end], gv[2, lo:end]
+                            if stride == 1:
+                                _dot4x3(w00, w01, w10, w11, vx, vy, vz, sums, 0)
+                            else:  # only (gi, gj, k) can be on it: stride is even
+                                on_lattice = (gi % stride == 0) and (gj % stride == 0)
+                                on_lattice = on_lattice and k % stride == 0
+                                if on_lattice:
+                                    _dot1x3(w00, vx, vy, vz, sums)
+                            start = 3
+                        for a in range(start, n_val):
+                            sums[0, a], sums[1, a], sums[2, a], sums[3, a] = _dot4(
+                                w00, w01, w10, w11, gv[a, lo:end]
+                            )
+                        if METHOD == SPHERES:
+                            n00, n01, n10, n11 = _nearest4(
+                                fi, fj, fk, gx[lo:hi], gy[lo:hi], gz[lo:hi]
+                            )
+                        else:
+                            n00 = n01 = n10 = n11 = _F0
+                        weight[0, k], weight[1, k], weight[2, k], weight[3, k] = s00, s01, s10, s11
+                        nearest2[0, k], nearest2[1, k] = n00, n01
+                        nearest2[2, k], nearest2[3, k] = n10, n11
+                        for v in range(4):
+                            for c in range(3):
+                                centre[v, c, k] = mean[v, c]
+                            for c in range(start if stride > 1 else 0, n_val):
+                                values[v, c, k] = sums[v, c]
+                        if on_lattice and stride > 1:
+                            for c in range(n_vel):
+                                values[0, c, k] = sums[0, c]
                     _finish_group(
-                        t, gi, gj, weight, centre, values, nearest2, n_vel, stride, METHOD,
-                        radius, slope, cap, density, phi, vel_out, attr_out,
-                    )  # fmt: skip
+                        t,
+                        gi,
+                        gj,
+                        weight,
+                        centre,
+                        values,
+                        nearest2,
+                        n_vel,
+                        stride,
+                        METHOD,
+                        radius,
+                        slope,
+                        cap,
+                        density,
+                        phi,
+                        vel_out,
+                        attr_out,
+                    )
 
     return gather_tiles
 
