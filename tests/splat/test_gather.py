@@ -1,9 +1,9 @@
 """The gather's output bit for bit: a restructured or faster gather must give the same grids.
 
 The digests were recorded with the gather of main at 0f0d498, before this round's
-speed-ups.  They hold for the vector width this
-machine's Numba targets (256-bit float32 lanes): the sums' order follows the vector loops,
-so another instruction set may give other low bits, never other values beyond rounding.
+speed-ups.  They hold for the vector width this machine's Numba targets (256-bit float32
+lanes): the sums' order follows the vector loops, so another instruction set may give other
+low bits, never other values beyond rounding.
 """
 
 from __future__ import annotations
