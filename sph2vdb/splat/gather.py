@@ -382,13 +382,12 @@ def _tiles_kernel(KIND, METHOD):  # noqa: N803 (constants of the closure)
         sx = np.empty(0, np.float32)
         sy = np.empty(0, np.float32)
         sz = np.empty(0, np.float32)
-        sb = np.empty(0, np.int64)
         ss = np.empty(0, np.float32)
         sv = np.empty((n_val, 0), np.float32)
         gx = np.empty(0, np.float32)
         gy = np.empty(0, np.float32)
         gz = np.empty(0, np.float32)
-        gb = np.empty(0, np.int64)
+        keep = np.empty(0, np.uint8)
         gq = np.empty(0, np.int64)
         gs = np.empty(0, np.float32)
         gv = np.empty((n_val, 0), np.float32)
@@ -445,7 +444,6 @@ def _tiles_kernel(KIND, METHOD):  # noqa: N803 (constants of the closure)
                 sx = np.empty(n, np.float32)
                 sy = np.empty(n, np.float32)
                 sz = np.empty(n, np.float32)
-                sb = np.empty(n, np.int64)
                 ss = np.empty(n, np.float32)
                 sv = np.empty((n_val, n), np.float32)  # the tile's copy, read by every group
                 # a column group's scratch: one spare slot for the branch-free compaction and
@@ -454,7 +452,7 @@ def _tiles_kernel(KIND, METHOD):  # noqa: N803 (constants of the closure)
                 gx = np.empty(room, np.float32)
                 gy = np.empty(room, np.float32)
                 gz = np.empty(room, np.float32)
-                gb = np.empty(room, np.int64)
+                keep = np.empty(room, np.uint8)
                 gq = np.empty(room, np.int64)
                 gs = np.empty(room, np.float32)
                 gv = np.empty((n_val, room), np.float32)
@@ -468,7 +466,6 @@ def _tiles_kernel(KIND, METHOD):  # noqa: N803 (constants of the closure)
                     sx[at] = u[p, 0] - ox
                     sy[at] = u[p, 1] - oy
                     sz[at] = u[p, 2] - oz
-                    sb[at] = b
                     ss[at] = (volume[0] if uniform else volume[p]) * norm
                     for a in range(n_vel):
                         sv[a, at] = velocity[p, a]
@@ -485,18 +482,20 @@ def _tiles_kernel(KIND, METHOD):  # noqa: N803 (constants of the closure)
                     fi1 = np.float32(gi + _GROUP - 1)
                     fj0 = np.float32(gj)
                     fj1 = np.float32(gj + _GROUP - 1)
-                    # branch-free compaction of the indices only; the values follow in one pass
+                    # which are within reach, in a loop that vectorises; then a branch-free
+                    # compaction of their indices, and the values follow in one pass
                     for q in range(n):
                         dx = max(fi0 - sx[q], _F0, sx[q] - fi1)
                         dy = max(fj0 - sy[q], _F0, sy[q] - fj1)
+                        keep[q] = dx * dx + dy * dy < support2
+                    for q in range(n):
                         gq[g] = q
-                        g += 1 if dx * dx + dy * dy < support2 else 0
+                        g += keep[q]
                     for r in range(g):
                         q = gq[r]
                         gx[r] = sx[q]
                         gy[r] = sy[q]
                         gz[r] = sz[q]
-                        gb[r] = sb[q]
                         gs[r] = ss[q]
                         for a in range(n_val):
                             gv[a, r] = sv[a, q]
@@ -511,9 +510,11 @@ def _tiles_kernel(KIND, METHOD):  # noqa: N803 (constants of the closure)
                     fj = np.float32(gj)
                     for k in range(TILE):
                         fk = np.float32(k)
-                        while lo < g and gb[lo] < k:  # slab k - reach and below: z <= k - support
+                        # the slabs k - reach to k + reach - 1 (floor(z) < m is z < m for a
+                        # whole m): the rest lie at least a support away in z
+                        while lo < g and gz[lo] < np.float32(k - reach):
                             lo += 1
-                        while hi < g and gb[hi] < k + 2 * reach:
+                        while hi < g and gz[hi] < np.float32(k + reach):
                             hi += 1
                         # candidates beyond the window are at least a support away in z and
                         # weigh exactly 0, so rounding the window up to whole vectors leaves
