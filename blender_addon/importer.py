@@ -531,6 +531,10 @@ def _render_settings(scene, seq, o: ImportOptions):
     render.engine = "CYCLES"
     render.use_motion_blur = bool(o.motion_blur)
     render.motion_blur_shutter = float(o.shutter)
+    # Light inside wavy water is totally reflected at its surface again and again, a glossy
+    # bounce each time: at Blender's 4 such paths end black (dark streaks over the water).
+    scene.cycles.glossy_bounces = max(scene.cycles.glossy_bounces,
+                                      scene.cycles.transmission_bounces)
     if o.color_management:
         lighting_module.apply_view(scene)
     if o.set_frame_range:

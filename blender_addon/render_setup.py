@@ -44,6 +44,9 @@ def configure_render(scene: bpy.types.Scene, render: dict, look: dict) -> tuple[
     if "bounces" in render:
         scene.cycles.max_bounces = int(render["bounces"])
         scene.cycles.transmission_bounces = int(render["transmission_bounces"])
+        # Total internal reflection inside the water is a glossy bounce (see the qualities).
+        scene.cycles.glossy_bounces = int(render.get("glossy_bounces",
+                                                     render["transmission_bounces"]))
     denoise = bool(render.get("denoise", True)) and denoiser_available()
     scene.cycles.use_denoising = denoise
     if denoise:

@@ -31,13 +31,18 @@ from .job import require_bpy, run_job, stderr_progress
 PRESETS = ("clear", "ocean", "murky")
 FRAME_NAME = "frame_{number:04d}"
 _DEFAULT_FPS = 24.0
-#: Render qualities: Cycles samples, light bounces (total and through glass: refracted water
-#: needs several to show the floor through two surfaces) and the share of the whitewater
-#: points (``foam_points.DIFFUSE_LOOKS``) that are drawn.  ``final`` is the default look;
-#: ``preview`` is a fast check of framing and timing with the same scene.
+#: Render qualities: Cycles samples, light bounces (total, through glass and off glossy
+#: surfaces) and the share of the whitewater points (``foam_points.DIFFUSE_LOOKS``) that are
+#: drawn.  Water needs as many glossy as transmission bounces: light inside a wavy body of
+#: water is totally reflected at its surface again and again, each time a glossy bounce, and
+#: at Blender's default of 4 those paths ended black, as dark wavy streaks over the water.
+#: ``final`` is the default look; ``preview`` is a fast check of framing and timing with the
+#: same scene.
 QUALITIES: dict[str, dict] = {
-    "preview": {"samples": 8, "bounces": 6, "transmission_bounces": 6, "foam_density": 0.34},
-    "final": {"samples": 32, "bounces": 12, "transmission_bounces": 12, "foam_density": 1.0},
+    "preview": {"samples": 8, "bounces": 10, "transmission_bounces": 10, "glossy_bounces": 10,
+                "foam_density": 0.34},
+    "final": {"samples": 32, "bounces": 12, "transmission_bounces": 12, "glossy_bounces": 12,
+              "foam_density": 1.0},
 }
 DEFAULT_QUALITY = "final"
 
@@ -257,6 +262,7 @@ def render_job(
             "samples": int(samples),
             "bounces": int(settings["bounces"]),
             "transmission_bounces": int(settings["transmission_bounces"]),
+            "glossy_bounces": int(settings["glossy_bounces"]),
             "resolution": resolution,
             "denoise": bool(denoise),
         },

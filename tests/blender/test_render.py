@@ -176,6 +176,8 @@ def test_quality_sets_samples_bounces_and_whitewater_points(sphere_seq, tmp_path
         want = rn.QUALITIES[name]
         assert job["render"]["samples"] == want["samples"]
         assert job["render"]["bounces"] == want["bounces"]
+        # total internal reflection in the water is a glossy bounce: as many as through glass
+        assert job["render"]["glossy_bounces"] == job["render"]["transmission_bounces"]
         assert job["scene"]["foam_density"] == want["foam_density"]
     # the preview is the cheaper one on every count
     assert preview["render"]["samples"] < final["render"]["samples"]

@@ -176,6 +176,8 @@ def test_import_creates_volume_surface_foam_nodes_and_materials(addon, seq):
     assert scene.render.use_motion_blur
     assert scene.render.motion_blur_shutter == pytest.approx(importer.SHUTTER)
     assert scene.render.engine == "CYCLES"
+    # light totally reflected inside the water is a glossy bounce: as many as through glass
+    assert scene.cycles.glossy_bounces >= scene.cycles.transmission_bounces
     # Grids of the shown file.
     bpy.context.scene.frame_set(2)
     data = vol_obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
