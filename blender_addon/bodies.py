@@ -419,7 +419,10 @@ def cutaway_material(lo, hi, *, name: str = "SPH2VDB Tank", wall: float | None =
     camera on one side and the tank's centre on the other.  So the walls nearest the camera
     vanish while the far walls and the floor stay, from any camera position, whichever way
     the faces' normals point and whether the walls are thin outlines or thick voxel slabs.
-    Other rays (shadows, reflections, refraction) still see every wall.
+    The side is the camera's, not the ray's: rays refracted or reflected by the water, and
+    light bouncing in the tank, do not see the cut walls either (seen from inside, their
+    unlit inner face darkened the water along them).  Shadow rays still see every wall, so
+    the cut walls keep their shadows.
 
     Parameters
     ----------
@@ -460,11 +463,22 @@ def cutaway_material(lo, hi, *, name: str = "SPH2VDB Tank", wall: float | None =
     path = nodes.new("ShaderNodeLightPath")
     path.location = (-200, 400)
     position, normal = geometry.outputs["Position"], geometry.outputs["True Normal"]
-    # Which side of the face's plane the viewer and the tank's centre are on.
-    viewer = _vector_math(tree, "DOT_PRODUCT", normal, geometry.outputs["Incoming"], -900, 200)
+    # Which side of the face's plane the camera and the tank's centre are on.  Camera Data's
+    # view vector is the direction from the camera to the shading point, for any ray.
+    camera = nodes.new("ShaderNodeCameraData")
+    camera.location = (-1400, 300)
+    to_point = nodes.new("ShaderNodeVectorTransform")
+    to_point.name = to_point.label = "Camera To World"
+    to_point.location = (-1200, 300)
+    to_point.vector_type = "VECTOR"
+    to_point.convert_from, to_point.convert_to = "CAMERA", "WORLD"
+    links.new(camera.outputs["View Vector"], to_point.inputs["Vector"])
+    viewer = _vector_math(tree, "DOT_PRODUCT", normal, to_point.outputs["Vector"], -900, 200)
     to_centre = _vector_math(tree, "SUBTRACT", tuple(0.5 * (lo + hi)), position, -1000, 0)
     centre = _vector_math(tree, "DOT_PRODUCT", normal, to_centre, -800, 0)
-    opposite = _math(tree, "LESS_THAN", _math(tree, "MULTIPLY", viewer, centre, -600, 100),
+    # ``viewer`` points from the camera to the point: the camera is across the plane from the
+    # centre when both dot products have the same sign.
+    opposite = _math(tree, "GREATER_THAN", _math(tree, "MULTIPLY", viewer, centre, -600, 100),
                      0.0, -400, 100)
     # Near a vertical side: distance to the box's x or y sides below ``wall``.
     separate = nodes.new("ShaderNodeSeparateXYZ")
@@ -478,8 +492,9 @@ def cutaway_material(lo, hi, *, name: str = "SPH2VDB Tank", wall: float | None =
         gap = _math(tree, "MINIMUM", to_lo, to_hi, -600, -300 - 200 * i)
         side = _math(tree, "LESS_THAN", gap, float(wall), -400, -300 - 200 * i)
         near = side if near is None else _math(tree, "MAXIMUM", near, side, -200, -400)
-    cut = _math(tree, "MULTIPLY", _math(tree, "MULTIPLY", opposite, near, 0, 0),
-                path.outputs["Is Camera Ray"], 200, 200)
+    unshadowing = _math(tree, "SUBTRACT", 1.0, path.outputs["Is Shadow Ray"], 0, 300)
+    cut = _math(tree, "MULTIPLY", _math(tree, "MULTIPLY", opposite, near, 0, 0), unshadowing,
+                200, 200)
     cut.node.name = cut.node.label = "Cutaway"
     clear = nodes.new("ShaderNodeBsdfTransparent")
     clear.location = (300, -200)
