@@ -898,6 +898,76 @@ def test_boundary_is_imported_with_the_near_walls_cut_away(addon, tmp_path):
     assert water_seen() < 0.2  # the whole tank hides the water
 
 
+def _glossy_only_world(scene, seen_in_mirrors, lighting):
+    """A world that glossy rays see as ``seen_in_mirrors`` and every other ray as ``lighting``."""
+    world = bpy.data.worlds.new("Mirror Test World")
+    if world.node_tree is None:  # Blender 4.x
+        world.use_nodes = True
+    tree = world.node_tree
+    tree.nodes.clear()
+    path = tree.nodes.new("ShaderNodeLightPath")
+    mix = tree.nodes.new("ShaderNodeMix")
+    mix.data_type = "RGBA"
+    sockets = {s.identifier: s for s in mix.inputs}
+    sockets["A_Color"].default_value = (*lighting, 1.0)
+    sockets["B_Color"].default_value = (*seen_in_mirrors, 1.0)
+    tree.links.new(path.outputs["Is Glossy Ray"], sockets["Factor_Float"])
+    background = tree.nodes.new("ShaderNodeBackground")
+    tree.links.new(next(o for o in mix.outputs if o.identifier == "Result_Color"),
+                   background.inputs["Color"])
+    out = tree.nodes.new("ShaderNodeOutputWorld")
+    tree.links.new(background.outputs[0], out.inputs["Surface"])
+    scene.world = world
+
+
+def test_reflections_see_through_the_cut_away_walls_too(addon, tmp_path):
+    """A mirror in the tank, facing the camera, shows what lies beyond the cut-away near
+    walls, not their inner face: rays reflected (or refracted) inside the tank must not meet
+    a wall the camera does not see (its unlit inside darkened the water along it)."""
+    from mathutils import Vector
+
+    info = make_sequence(tmp_path / "mirror", frames=range(1, 3), diffuse=False)
+    _write_tank(info.folder, (-0.8, -0.7, 0.0), (1.3, 0.7, 2.4), (-0.7, 0.4, 0.0),
+                (-0.5, 0.6, 0.4))
+    scene = bpy.context.scene
+    scene.render.resolution_x, scene.render.resolution_y = 64, 48
+    scene.render.resolution_percentage = 100
+    made = importer.import_simulation(info.folder, backdrop=False, foam=False)
+    scene.render.use_motion_blur = False
+    scene.frame_set(1)
+    made["surface"].hide_render = True
+    for obj in scene.objects:
+        if obj.type == "LIGHT":
+            obj.hide_render = True
+    # Green only in mirrors, dim grey light otherwise: a wall lit by it is never green.
+    _glossy_only_world(scene, (0.0, 1.0, 0.0), (0.2, 0.2, 0.2))
+    # A mirror square at the fluid's centre, square to the camera's line of sight, so it
+    # sends the camera's rays straight back through the cut-away near wall.
+    mesh = bpy.data.meshes.new("Mirror")
+    mesh.from_pydata([(-0.3, -0.3, 0), (0.3, -0.3, 0), (0.3, 0.3, 0), (-0.3, 0.3, 0)], [],
+                     [(0, 1, 2, 3)])
+    mirror = bpy.data.objects.new("Mirror", mesh)
+    scene.collection.objects.link(mirror)
+    camera = scene.camera.matrix_world.translation
+    centre = Vector(info.center(1))
+    mirror.location = centre
+    mirror.rotation_euler = (camera - centre).to_track_quat("Z", "Y").to_euler()
+    glossy = bpy.data.materials.new("Mirror")
+    if glossy.node_tree is None:  # Blender 4.x
+        glossy.use_nodes = True
+    tree = glossy.node_tree
+    tree.nodes.clear()
+    shader = tree.nodes.new("ShaderNodeBsdfGlossy")
+    shader.inputs["Roughness"].default_value = 0.0
+    tree.links.new(shader.outputs[0], tree.nodes.new("ShaderNodeOutputMaterial").inputs[0])
+    mesh.materials.append(glossy)
+    mask = projected_mask(mirror, 1)
+    inner = mask & ~grow(~mask, 1)
+    assert inner.sum() > 30, inner.sum()
+    seen = render(tmp_path, "mirror")[..., :3][inner].mean(axis=0)
+    assert seen[1] > 0.5 and seen[1] > 3 * max(seen[0], seen[2]), seen
+
+
 def test_boundary_can_be_left_out(addon, tmp_path):
     info = make_sequence(tmp_path / "tank", frames=range(1, 2), diffuse=False)
     _write_tank(info.folder, (-0.8, -0.7, 0.0), (1.3, 0.7, 2.4), (-0.7, 0.4, 0.0),
