@@ -147,7 +147,8 @@ def write_index(out: Path, number: int, size, samples: int, times: dict) -> Path
         "included, and the load average of the shared 2-core machine when it ended).",
         "Each picture adds one feature to the one before. The tank and the building come",
         "from `boundary.obj`; the tank walls between the camera and the water are cut away",
-        f"for camera rays. Rungs (g) and (h) use a {SHUTTER:g}-frame shutter.",
+        "for every ray but shadow rays (they keep their shadows). Rungs (g) and (h) use a",
+        f"{SHUTTER:g}-frame shutter.",
         "",
     ]
     path = out / "README.md"
