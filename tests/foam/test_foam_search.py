@@ -145,3 +145,30 @@ def test_parts_and_thread_counts_give_the_same_bits(monkeypatch):
             numba.set_num_threads(before)
     for a, b in zip(out[0], out[-1], strict=True):
         assert np.array_equal(a, b)
+
+
+def reference_cells(points, grid):
+    """Each point's grid cell (clamped into the grid), in NumPy."""
+    f = np.floor((points.astype(np.float64) - grid.lo) * grid.inv)
+    ijk = np.clip(f, 0, grid.dims - 1).astype(np.int64)
+    return (ijk[:, 0] * grid.dims[1] + ijk[:, 1]) * grid.dims[2] + ijk[:, 2]
+
+
+@pytest.mark.parametrize("parts", [1, 3])
+def test_counting_sorts_are_the_stable_cell_order_for_any_parts(parts):
+    pos, vel = moving_fluid(3)
+    back = 0.009
+    grid = FluidGrid(pos, vel, R, back_max=0.02)
+    ncell = int(np.prod(grid.dims))
+    grid._counts = np.empty((parts, ncell), np.int32)  # the parts the threads would take
+    moved = grid.bin(back)
+    cells = reference_cells(moved, grid)
+    order = np.argsort(cells, kind="stable")
+    assert np.array_equal(grid.soa[:3, : len(pos)], moved[order].T)
+    assert np.array_equal(grid.soa[3:, : len(pos)], vel[order].T)
+    assert np.array_equal(grid.start, np.searchsorted(cells[order], np.arange(ncell + 1)))
+    queries = queries_around(pos, 2000, 4)
+    keep = np.random.default_rng(5).random(len(queries)) < 0.6
+    kept = np.flatnonzero(keep)
+    expected = kept[np.argsort(reference_cells(queries[kept], grid), kind="stable")]
+    assert np.array_equal(grid.order(queries, keep), expected)

@@ -37,9 +37,10 @@ import math
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from .scratch import fresh
+from .threads import each_part
 
 BLOCK = 16  # candidates per pass of the search's vector loop as compiled here: 8 lanes, 2 deep
 _XY, _Z = 2.0, 0.25  # cell edges in search radii
@@ -49,7 +50,7 @@ _MAX_CHUNKS = 4  # parallel parts of the counting sort (each has one count per c
 _SENTINEL = np.float32(1e15)  # pads the sorted fluid: far from anything, finite when squared
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def cell_index(f, n):
     """Cell index of the scaled coordinate ``f``, clamped to ``[0, n)`` (no overflow for any f)."""
     if f < 0.0:
@@ -69,25 +70,20 @@ def _extent(pos, vel, back):
     return np.minimum(x.min(axis=0), y.min(axis=0)), np.maximum(x.max(axis=0), y.max(axis=0))
 
 
-@njit(cache=True, parallel=True)
-def _bin(pos, vel, back, lo, inv, dims, cell, counts, start, soa, moved):
-    """Stable counting sort of the fluid at ``pos - back vel`` into the grid's cells.
+# The counting sorts run as serial GIL-free kernels, one call per part on the threads
+# (threads.each_part): as parallel=True (prange) kernels they cost about 9 CPU s to compile
+# on a first run, these about a fifth of that.
 
-    Writes ``moved`` (the moved positions, input order), ``start`` (first
-    sorted particle of each cell, plus the end) and ``soa`` (x, y, z, u, v, w
-    in cell order).  The input is cut into ``len(counts)`` parts, each counted
-    separately, so the parts can be scattered in parallel; the result is the
-    stable order, whatever the number of parts.
-    """
+
+@njit(cache=True, nogil=True)
+def _bin_count(c0, c1, pos, vel, b, lo, inv, dims, cell, counts, moved):
+    """Parts ``c0`` to ``c1`` of :func:`_bin`'s first pass: move, find the cell, count."""
     n = pos.shape[0]
     ni, nj, nk = dims[0], dims[1], dims[2]
-    ncell = ni * nj * nk
-    parts = counts.shape[0]
-    size = (n + parts - 1) // parts
-    b = np.float32(back)
-    for c in prange(parts):
-        hist = counts[c]
-        hist[:] = 0
+    size = (n + counts.shape[0] - 1) // counts.shape[0]
+    for c in range(c0, c1):
+        for key in range(counts.shape[1]):
+            counts[c, key] = 0
         for t in range(c * size, min(n, (c + 1) * size)):
             # The generator's fluid at the sub-step, in float32 as the emission sees it.
             x = pos[t, 0] - b * vel[t, 0]
@@ -101,38 +97,68 @@ def _bin(pos, vel, back, lo, inv, dims, cell, counts, start, soa, moved):
             k = cell_index((np.float64(z) - lo[2]) * inv[2], nk)
             key = (i * nj + j) * nk + k
             cell[t] = key
-            hist[key] += 1
+            counts[c, key] += 1
+
+
+@njit(cache=True)
+def _slots(counts, start):
+    """Counts to each part's first slot in each cell (stable: part c after parts < c).
+
+    ``start`` (cells + 1, or empty) gets the first slot of each cell and the total.
+    """
     total = 0
+    ncell = counts.shape[1]
     for key in range(ncell):
-        start[key] = total
-        for c in range(parts):
+        if start.shape[0]:
+            start[key] = total
+        for c in range(counts.shape[0]):
             here = counts[c, key]
             counts[c, key] = total  # becomes part c's next slot in this cell
             total += here
-    start[ncell] = total
-    for c in prange(parts):
-        hist = counts[c]
+    if start.shape[0]:
+        start[ncell] = total
+    return total
+
+
+@njit(cache=True, nogil=True)
+def _bin_scatter(c0, c1, vel, cell, counts, soa, moved):
+    """Parts ``c0`` to ``c1`` of :func:`_bin`'s second pass: each particle to its slot."""
+    n = vel.shape[0]
+    size = (n + counts.shape[0] - 1) // counts.shape[0]
+    for c in range(c0, c1):
         for t in range(c * size, min(n, (c + 1) * size)):
             key = cell[t]
-            d = hist[key]
-            hist[key] = d + 1
+            d = counts[c, key]
+            counts[c, key] = d + 1
             for a in range(3):
                 soa[a, d] = moved[t, a]
                 soa[3 + a, d] = vel[t, a]
 
 
-@njit(cache=True, parallel=True)
-def _cell_order(q, lo, inv, dims, keep, counts):
-    """Indices of the kept points, stably sorted by grid cell (clamped)."""
+def _bin(pos, vel, back, lo, inv, dims, cell, counts, start, soa, moved):
+    """Stable counting sort of the fluid at ``pos - back vel`` into the grid's cells.
+
+    Writes ``moved`` (the moved positions, input order), ``start`` (first
+    sorted particle of each cell, plus the end) and ``soa`` (x, y, z, u, v, w
+    in cell order).  The input is cut into ``len(counts)`` parts, each counted
+    separately, so the parts can be scattered in parallel; the result is the
+    stable order, whatever the number of parts.
+    """
+    parts = counts.shape[0]
+    each_part(_bin_count, parts, pos, vel, np.float32(back), lo, inv, dims, cell, counts, moved)
+    _slots(counts, start)
+    each_part(_bin_scatter, parts, vel, cell, counts, soa, moved)
+
+
+@njit(cache=True, nogil=True)
+def _order_count(c0, c1, q, lo, inv, dims, keep, cell, counts):
+    """Parts ``c0`` to ``c1`` of :func:`_cell_order`'s first pass: cell of each kept point."""
     m = q.shape[0]
     ni, nj, nk = dims[0], dims[1], dims[2]
-    ncell = ni * nj * nk
-    parts = counts.shape[0]
-    size = (m + parts - 1) // parts
-    cell = np.empty(m, np.int64)
-    for c in prange(parts):
-        hist = counts[c]
-        hist[:] = 0
+    size = (m + counts.shape[0] - 1) // counts.shape[0]
+    for c in range(c0, c1):
+        for key in range(counts.shape[1]):
+            counts[c, key] = 0
         for t in range(c * size, min(m, (c + 1) * size)):
             if not keep[t]:
                 cell[t] = -1
@@ -144,22 +170,33 @@ def _cell_order(q, lo, inv, dims, keep, counts):
                 k = cell_index((q[t, 2] - lo[2]) * inv[2], nk)
                 key = (i * nj + j) * nk + k
             cell[t] = key
-            hist[key] += 1
-    total = 0
-    for key in range(ncell):
-        for c in range(parts):
-            here = counts[c, key]
-            counts[c, key] = total
-            total += here
-    order = np.empty(total, np.int64)
-    for c in prange(parts):
-        hist = counts[c]
+            counts[c, key] += 1
+
+
+@njit(cache=True, nogil=True)
+def _order_scatter(c0, c1, cell, counts, order):
+    """Parts ``c0`` to ``c1`` of :func:`_cell_order`'s second pass."""
+    m = cell.shape[0]
+    size = (m + counts.shape[0] - 1) // counts.shape[0]
+    for c in range(c0, c1):
         for t in range(c * size, min(m, (c + 1) * size)):
             key = cell[t]
             if key >= 0:
-                order[hist[key]] = t
-                hist[key] += 1
+                order[counts[c, key]] = t
+                counts[c, key] += 1
+
+
+def _cell_order(q, lo, inv, dims, keep, counts):
+    """Indices of the kept points, stably sorted by grid cell (clamped)."""
+    parts = counts.shape[0]
+    cell = np.empty(len(q), np.int64)
+    each_part(_order_count, parts, q, lo, inv, dims, keep, cell, counts)
+    order = np.empty(_slots(counts, _NO_START), np.int64)
+    each_part(_order_scatter, parts, cell, counts, order)
     return order
+
+
+_NO_START = np.zeros(0, np.int32)
 
 
 class FluidGrid:

@@ -70,6 +70,21 @@ def in_parts(kernel, n: int, *args) -> list:
     return [f.result() for f in futures]
 
 
+def each_part(kernel, parts: int, *args) -> None:
+    """Run ``kernel(c, c + 1, *args)`` for every part ``c`` of ``[0, parts)``, on the threads.
+
+    For kernels whose parts are fixed chunks (a counting sort's count per part);
+    on one thread (see :func:`threads_for`) one call does them all.
+    """
+    threads = numba.get_num_threads()
+    if threads <= 1 or parts <= 1:
+        kernel(0, parts, *args)
+        return
+    pool = _pool(threads)
+    for future in [pool.submit(kernel, c, c + 1, *args) for c in range(parts)]:
+        future.result()
+
+
 def _pool(threads: int) -> ThreadPoolExecutor:
     pool = _pools.get(threads)
     if pool is None:
