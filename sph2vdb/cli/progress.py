@@ -85,8 +85,12 @@ class FrameProgress:
             if getattr(result, "error", None)
             else ("skipped" if getattr(result, "skipped", False) else "ok")
         )
-        eta = "--:--" if self._compiling and done < 2 else tqdm.format_interval(left)
-        text = f"{rate_text(rate)}  ETA {eta}  frame {result.number} {status}"
+        if self._compiling and done < 2:
+            # a rate over the compile (70 particles/s for the sample) says nothing of the frames
+            text = f"compiled and converted in {elapsed:.0f} s  ETA --:--"
+        else:
+            text = f"{rate_text(rate)}  ETA {tqdm.format_interval(left)}"
+        text += f"  frame {result.number} {status}"
         if self._bar is not None:
             self._bar.set_description_str(text, refresh=False)
             self._bar.update(done - self._bar.n)

@@ -28,7 +28,7 @@ def test_a_log_gets_one_plain_line_per_frame():
     assert all(line.isascii() and "\r" not in line for line in lines)
     # the add-on's parser reads the count; the rate carries its unit prefix (k, M, G)
     assert re.search(r"\[\s*3\s*/\s*12\s*\]", lines[3])
-    # the compiling first frame tells no time left; the frames after it do
-    assert re.search(r"\d[kMG]? particles/s  ETA --:--", lines[1])
+    # the compiling first frame tells no rate and no time left; the frames after it do
+    assert re.search(r"\| compiled and converted in \d+ s  ETA --:--  frame 14", lines[1])
     assert re.search(r"particles/s  ETA \d\d:\d\d", lines[2])
     assert " 25%|#####" in lines[3]
