@@ -249,11 +249,13 @@ def _compile_part(part: str, settings: ConvertSettings) -> None:
 
     phi0, coords = _sphere_tiles()
     cap = float(settings.half_width)
-    if part == "bandfilter":  # its own table: the level set's lookup is the other helper's
+    # the table in NumPy: levelset.neighbour_table's lookup kernel is the binning's, which the
+    # converter compiles at the same time (here it was compiled a second time)
+    table = _block_neighbours(coords)
+    if part == "bandfilter":
         phi = np.clip(phi0, -cap, cap)
-        bandfilter.denoise(phi, _block_neighbours(coords), cap, settings.surface_denoise)
+        bandfilter.denoise(phi, table, cap, settings.surface_denoise)
         return
-    table = levelset.neighbour_table(coords)
     keep, phi, table = levelset.band_domain(phi0, table, cap)
     _surface(
         phi, table, (coords * TILE)[keep], settings.voxel_size, settings.half_width, cap, 0.5,
