@@ -115,7 +115,7 @@ def neighbour_table(coords: np.ndarray, among: np.ndarray | None = None, reach: 
     return table
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _at(phi, table, t, i, j, k):
     """Value at voxel (i, j, k) of tile t where one index may step one voxel outside the tile.
 
@@ -144,7 +144,7 @@ def _at(phi, table, t, i, j, k):
     return phi[other, i - di * TILE, j - dj * TILE, k - dk * TILE]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _face_value(phi, other, axis, side, a, b):
     """Voxel ``(a, b)`` of the layer of tile ``other`` that touches a tile on its ``side``."""
     src = TILE - 1 if side == 0 else 0
@@ -183,7 +183,7 @@ def _interface_tiles(t0, t1, phi, table, found):
                             found[t] = True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _padded(phi, table, t, rim, out):
     """Tile t with a one-voxel rim from its face neighbours (``rim`` where there is none).
 
@@ -211,7 +211,7 @@ def _padded(phi, table, t, rim, out):
                         out[a + 1, b + 1, dst] = v
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _opposite(n, inside):
     """True when ``n`` has the other sign (NaN, a missing tile, never has)."""
     return n >= 0.0 if inside else n < 0.0
@@ -222,7 +222,7 @@ _K_LAST = np.uint64(0x8080808080808080)  # the k = 7 bit
 _ROW = np.uint64(0xFF)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _neighbours_of(src, faces, t, i):
     """Layer ``i`` of tile ``t``: the 6 neighbours of the voxels set in ``src`` (bit masks)."""
     w = src[t, i]
@@ -371,7 +371,7 @@ def _within_reach(fixed: np.ndarray, faces: np.ndarray, cap: float) -> np.ndarra
     return grown & ~fixed
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _eikonal(a, b, c):
     """Godunov update with unit spacing from the three smallest axis neighbours a, b, c.
 
@@ -407,13 +407,13 @@ _LOWEST = np.array([(b & -b).bit_length() - 1 for b in range(256)], np.int64)
 _HIGHEST = np.array([b.bit_length() - 1 for b in range(256)], np.int64)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _mag(phi, other, i, j, k, cap):
     """|phi| at voxel (i, j, k) of tile ``other``, ``cap`` when there is no such tile."""
     return cap if other < 0 else abs(phi[other, i, j, k])
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _to_rows(byte, shift):
     """The 8 bits of ``byte`` placed at bit ``8 j + shift`` for j = 0..7."""
     out = np.uint64(0)
@@ -423,7 +423,7 @@ def _to_rows(byte, shift):
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _incoming(sent, faces, t, i):
     """Layer ``i`` of the marks the face neighbours of tile ``t`` left for it (and clear them)."""
     m = np.uint64(0)
