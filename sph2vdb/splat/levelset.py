@@ -66,6 +66,21 @@ def decode_keys(keys: np.ndarray) -> np.ndarray:
     return out - _OFFSET
 
 
+@njit(cache=True, inline="always")
+def _first_not_below(sorted_keys, key):
+    """``np.searchsorted(sorted_keys, key)``: NumPy's in a kernel compiled comparisons for
+    every number type (1 CPU s of a first run)."""
+    n = sorted_keys.shape[0]
+    if n == 0:
+        return 0
+    lo = 0
+    while n > 1:  # the answer lies in lo .. lo + n; halving without a branch to mispredict
+        half = n >> 1
+        lo += half * (sorted_keys[lo + half - 1] < key)
+        n -= half
+    return lo + (sorted_keys[lo] < key)
+
+
 @njit(cache=True, nogil=True)
 def _lookup_neighbours(t0, t1, keys, sorted_keys, sorted_index, reach, table):
     # keys are packed (i, j, k); +-1 in a field is +-1 << shift since no field wraps, so
@@ -77,7 +92,7 @@ def _lookup_neighbours(t0, t1, keys, sorted_keys, sorted_index, reach, table):
         for di in range(-reach, reach + 1):
             for dj in range(-reach, reach + 1):
                 key = keys[t] + (di << (2 * _BITS)) + (dj << _BITS) - reach
-                at = np.searchsorted(sorted_keys, key)
+                at = _first_not_below(sorted_keys, key)
                 for _ in range(side):
                     while at < m and sorted_keys[at] < key:
                         at += 1
