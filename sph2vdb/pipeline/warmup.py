@@ -160,25 +160,19 @@ def _level_set_after(helpers):
     Numba looks in its on-disk cache when a kernel is first called: a level set
     started before the helpers have saved theirs would compile the same kernels a
     second time, on the core the helpers need.  The wait goes in front of the level
-    set's band (``levelset.band_domain``), which the splatter calls after the gather:
+    set's band (``levelset.before_band``), which the splatter reaches after the gather:
     the neighbour table comes earlier, the binning uses it too, and a wait there held
     the gather's compile back until the helpers were done.
     """
     from ..splat import levelset
 
-    first_step = levelset.band_domain
-
-    def after_helpers(*args, **kwargs):
+    def wait_for_helpers():
         for helper in helpers:
             if helper is not None:
                 helper.wait()
-        return first_step(*args, **kwargs)
 
-    levelset.band_domain = after_helpers
-    try:
+    with levelset.before_band(wait_for_helpers):
         yield
-    finally:
-        levelset.band_domain = first_step
 
 
 def _start_helper(settings: ConvertSettings, part: str):

@@ -48,10 +48,10 @@ def test_the_gather_compiles_while_the_helpers_do_and_the_level_set_waits(monkey
     monkeypatch.setattr(splat, "gather", gather)
     g = (np.arange(6, dtype=np.float32) + 0.5) * np.float32(0.02)
     pos = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
-    original = levelset.band_domain
     with warmup._level_set_after([Helper("levelset"), None, Helper("bandfilter")]):
         grids = splat.splat_frame(pos, voxel_size=0.01, h=0.02, volumes=0.02**3)
     assert events[:3] == ["gather", "levelset done", "bandfilter done"], events
     assert (grids["surface"].values < 0).any()  # the real level set ran after the wait
-    assert levelset.band_domain is original  # put back afterwards
-
+    events.clear()
+    splat.splat_frame(pos, voxel_size=0.01, h=0.02, volumes=0.02**3)
+    assert events == ["gather"]  # after the block the level set waits for nothing
