@@ -7,7 +7,9 @@ empty temporary folder:
   process with the warm-up's helper processes switched off, so that Numba's
   compile events (``numba.core.event``) of every dispatcher are seen; prints
   the CPU seconds of each (exclusive of the kernels it calls, and inclusive),
-  the total and the process's CPU time.  CPU seconds, not wall: the machine
+  the total and the process's CPU time.  Numba's own implementations of NumPy
+  calls inside a kernel (``arrayobj.impl`` for ``np.empty``, ...) are listed
+  with the sph2vdb kernel that compiled them.  CPU seconds, not wall: the machine
   may be shared, and CPU time barely depends on the load.
 - ``--cli``: ``sph2vdb convert`` of that frame as a user runs it (warm-up
   helpers included): wall time and the CPU time of the process and its
@@ -43,6 +45,10 @@ def _name(dispatcher) -> str:
     return f"{func.__module__.rsplit('.', 1)[-1]}.{func.__name__}"
 
 
+def _ours(dispatcher) -> bool:
+    return dispatcher.py_func.__module__.startswith("sph2vdb")
+
+
 def compile_times(run) -> tuple[dict, dict, dict]:
     """Run ``run()``; per dispatcher name: exclusive and inclusive CPU seconds, and compiles."""
     from numba.core import event
@@ -66,7 +72,11 @@ def compile_times(run) -> tuple[dict, dict, dict]:
     stack = []  # [name, start, seconds of nested compiles]
     for clock, e in marks:
         if e.is_start:
-            stack.append([_name(e.data["dispatcher"]), clock, 0.0])
+            name = _name(e.data["dispatcher"])
+            if not _ours(e.data["dispatcher"]):  # NumPy's np.empty, searchsorted...: whose?
+                caller = next((s[0] for s in reversed(stack) if " in " not in s[0]), "?")
+                name = f"{name} in {caller}"
+            stack.append([name, clock, 0.0])
             continue
         name, start, nested = stack.pop()
         spent = clock - start
