@@ -139,18 +139,28 @@ def _take_rows(p0, p1, u, order, out):
             out[p, a] = u[order[p], a]
 
 
-@njit(cache=True)
 def _sub_cells(sorted_keys):
     """Occupied tiles (coordinates) and the particle range of each of their 8 sub-cells."""
-    n = sorted_keys.shape[0]
+    tiles = _count_tiles(sorted_keys)
+    coords = np.empty((tiles, 3), np.int64)  # allocated here: np.empty in a kernel compiles
+    ranges = np.zeros((tiles, 8, 2), np.int64)  # NumPy's implementation for each shape (1 s)
+    _fill_sub_cells(sorted_keys, coords, ranges)
+    return coords, ranges
+
+
+@njit(cache=True)
+def _count_tiles(sorted_keys):
     tiles = 0
-    for p in range(n):
+    for p in range(sorted_keys.shape[0]):
         if p == 0 or (sorted_keys[p] >> 3) != (sorted_keys[p - 1] >> 3):
             tiles += 1
-    coords = np.empty((tiles, 3), np.int64)
-    ranges = np.zeros((tiles, 8, 2), np.int64)
+    return tiles
+
+
+@njit(cache=True)
+def _fill_sub_cells(sorted_keys, coords, ranges):
     o = -1
-    for p in range(n):
+    for p in range(sorted_keys.shape[0]):
         key = sorted_keys[p]
         if p == 0 or (key >> 3) != (sorted_keys[p - 1] >> 3):
             o += 1
@@ -162,7 +172,6 @@ def _sub_cells(sorted_keys):
         if p == 0 or key != sorted_keys[p - 1]:
             ranges[o, sub, 0] = p
         ranges[o, sub, 1] = p + 1
-    return coords, ranges
 
 
 def _sub_boxes(ranges, u):
