@@ -34,6 +34,7 @@ a missing tile are never at the interface.
 
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
@@ -66,6 +67,21 @@ def decode_keys(keys: np.ndarray) -> np.ndarray:
     return out - _OFFSET
 
 
+@njit(cache=True, inline="always")
+def _first_not_below(sorted_keys, key):
+    """``np.searchsorted(sorted_keys, key)``: NumPy's in a kernel compiled comparisons for
+    every number type (1 CPU s of a first run)."""
+    n = sorted_keys.shape[0]
+    if n == 0:
+        return 0
+    lo = 0
+    while n > 1:  # the answer lies in lo .. lo + n; halving without a branch to mispredict
+        half = n >> 1
+        lo += half * (sorted_keys[lo + half - 1] < key)
+        n -= half
+    return lo + (sorted_keys[lo] < key)
+
+
 @njit(cache=True, nogil=True)
 def _lookup_neighbours(t0, t1, keys, sorted_keys, sorted_index, reach, table):
     # keys are packed (i, j, k); +-1 in a field is +-1 << shift since no field wraps, so
@@ -77,7 +93,7 @@ def _lookup_neighbours(t0, t1, keys, sorted_keys, sorted_index, reach, table):
         for di in range(-reach, reach + 1):
             for dj in range(-reach, reach + 1):
                 key = keys[t] + (di << (2 * _BITS)) + (dj << _BITS) - reach
-                at = np.searchsorted(sorted_keys, key)
+                at = _first_not_below(sorted_keys, key)
                 for _ in range(side):
                     while at < m and sorted_keys[at] < key:
                         at += 1
@@ -698,6 +714,24 @@ def redistance(phi0: np.ndarray, table: np.ndarray, cap: float, max_sweeps: int 
     return tiles, solve(sub, sub_table, cap, max_sweeps), sub_table
 
 
+_before_band: list = []  # what band_domain calls first (see before_band)
+
+
+@contextlib.contextmanager
+def before_band(hook):
+    """Inside the block, every :func:`band_domain` calls ``hook()`` before its work.
+
+    The first run's warm-up (:mod:`sph2vdb.pipeline.warmup`) waits there for the helper
+    processes that compile the solver, so that this process loads their kernels instead of
+    compiling them again; earlier steps (the binning, the gather) go on meanwhile.
+    """
+    _before_band.append(hook)
+    try:
+        yield
+    finally:
+        _before_band.remove(hook)
+
+
 def band_domain(phi0: np.ndarray, table: np.ndarray, cap: float):
     """The tiles that may hold voxels within ``cap`` voxels of the zero crossing of ``phi0``.
 
@@ -712,6 +746,8 @@ def band_domain(phi0: np.ndarray, table: np.ndarray, cap: float):
     table : ndarray of int64, shape (D, 27)
         The neighbour table restricted to them.
     """
+    for hook in tuple(_before_band):
+        hook()
     if len(phi0) == 0:
         return np.zeros(0, np.int64), np.zeros((0,) + (TILE,) * 3, np.float32), table[:0]
     seeds = np.zeros(len(phi0), np.bool_)
