@@ -3,6 +3,10 @@
 # on Blender 4.5 LTS (Python 3.11).  With arguments: only pytest on 5.3, with those arguments.
 source "$(dirname "$0")/scripts/ensure-venv.sh"
 status=0
+if [ $# -eq 0 ]; then
+  echo "--- ruff: lint and formatting ---"
+  python -m ruff check . && python -m ruff format --check . || status=$?
+fi
 python -m pytest "$@" || status=$?
 if [ $# -eq 0 ]; then
   ensure_venv .venv-lts 3.11

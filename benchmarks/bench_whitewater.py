@@ -84,8 +84,15 @@ def run(vdb: Path, frame: int, size: tuple[int, int], samples: int, out: Path) -
         scene.render.filepath = str(out / f"{name}.png")
         cpu, wall = time.process_time(), time.perf_counter()
         bpy.ops.render.render(write_still=True)
-        rows.append((name, points, time.process_time() - cpu, time.perf_counter() - wall,
-                     scene.render.filepath))
+        rows.append(
+            (
+                name,
+                points,
+                time.process_time() - cpu,
+                time.perf_counter() - wall,
+                scene.render.filepath,
+            )
+        )
         blender_addon.unregister()
     return rows
 
@@ -100,8 +107,10 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     width, height = (int(v) for v in args.size.lower().split("x"))
     rows = run(args.vdb, args.frame, (width, height), args.samples, args.out)
-    print(f"frame {args.frame}, {width}x{height}, {args.samples} samples, "
-          f"load {os.getloadavg()[0]:.1f}")
+    print(
+        f"frame {args.frame}, {width}x{height}, {args.samples} samples, "
+        f"load {os.getloadavg()[0]:.1f}"
+    )
     print("| option | points | cpu s | wall s | image |\n|---|---:|---:|---:|---|")
     for name, points, cpu, wall, image in rows:
         print(f"| {name} | {points} | {cpu:.1f} | {wall:.1f} | {image} |")

@@ -456,8 +456,9 @@ def cutaway_material(lo, hi, *, name: str = "SPH2VDB Tank", wall: float | None =
     tiles.inputs["Color2"].default_value = TANK_TILE_COLORS[1]
     tiles.inputs["Scale"].default_value = 1.0 / tank_tile(lo, hi)
     # A quarter tile off the grid, so a floor or wall lying on a tile edge is not speckled.
-    shifted = _vector_math(tree, "ADD", geometry.outputs["Position"],
-                           (0.25 * tank_tile(lo, hi),) * 3, -400, -200)
+    shifted = _vector_math(
+        tree, "ADD", geometry.outputs["Position"], (0.25 * tank_tile(lo, hi),) * 3, -400, -200
+    )
     links.new(shifted, tiles.inputs["Vector"])
     links.new(tiles.outputs["Color"], principled.inputs["Base Color"])
     path = nodes.new("ShaderNodeLightPath")
@@ -478,8 +479,9 @@ def cutaway_material(lo, hi, *, name: str = "SPH2VDB Tank", wall: float | None =
     centre = _vector_math(tree, "DOT_PRODUCT", normal, to_centre, -800, 0)
     # ``viewer`` points from the camera to the point: the camera is across the plane from the
     # centre when both dot products have the same sign.
-    opposite = _math(tree, "GREATER_THAN", _math(tree, "MULTIPLY", viewer, centre, -600, 100),
-                     0.0, -400, 100)
+    opposite = _math(
+        tree, "GREATER_THAN", _math(tree, "MULTIPLY", viewer, centre, -600, 100), 0.0, -400, 100
+    )
     # Near a vertical side: distance to the box's x or y sides below ``wall``.
     separate = nodes.new("ShaderNodeSeparateXYZ")
     separate.location = (-1000, -300)
@@ -493,8 +495,9 @@ def cutaway_material(lo, hi, *, name: str = "SPH2VDB Tank", wall: float | None =
         side = _math(tree, "LESS_THAN", gap, float(wall), -400, -300 - 200 * i)
         near = side if near is None else _math(tree, "MAXIMUM", near, side, -200, -400)
     unshadowing = _math(tree, "SUBTRACT", 1.0, path.outputs["Is Shadow Ray"], 0, 300)
-    cut = _math(tree, "MULTIPLY", _math(tree, "MULTIPLY", opposite, near, 0, 0), unshadowing,
-                200, 200)
+    cut = _math(
+        tree, "MULTIPLY", _math(tree, "MULTIPLY", opposite, near, 0, 0), unshadowing, 200, 200
+    )
     cut.node.name = cut.node.label = "Cutaway"
     clear = nodes.new("ShaderNodeBsdfTransparent")
     clear.location = (300, -200)
@@ -535,8 +538,15 @@ def is_container(lo, hi, fluid_bounds, band: float = 0.0) -> bool:
     return True
 
 
-def import_boundary(path: str, *, collection=None, material=None, fluid_bounds=None,
-                    band: float = 0.0, cutaway: bool = True) -> list:
+def import_boundary(
+    path: str,
+    *,
+    collection=None,
+    material=None,
+    fluid_bounds=None,
+    band: float = 0.0,
+    cutaway: bool = True,
+) -> list:
     """Import ``boundary.obj`` (the static tank and obstacles) as one mesh object per Mk.
 
     Parameters

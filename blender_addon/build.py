@@ -20,8 +20,17 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 CONTRACT = HERE.parent / "sph2vdb" / "output_layout.py"  # packed as _output_layout.py
-REQUIRED = ("schema_version", "id", "version", "name", "tagline", "maintainer", "type",
-            "blender_version_min", "license")
+REQUIRED = (
+    "schema_version",
+    "id",
+    "version",
+    "name",
+    "tagline",
+    "maintainer",
+    "type",
+    "blender_version_min",
+    "license",
+)
 # Never packed: build helpers, caches and compiled files.
 EXCLUDED_NAMES = {"build.py", "_output_layout.py"}
 EXCLUDED_SUFFIXES = {".pyc", ".pyo", ".so", ".pyd", ".dll", ".dylib"}

@@ -40,6 +40,7 @@ def points_per_particle(kind: str, density: float = 1.0) -> int:
     """Points drawn per particle of ``kind`` with ``density`` times the default count (>= 1)."""
     return max(1, round(DIFFUSE_LOOKS[kind]["points"] * density))
 
+
 # Volume property feeding each modifier input through a driver.
 _DRIVEN = (
     ("Frame Start", "frame_start"),
@@ -77,10 +78,18 @@ def _drive(obj: bpy.types.Object, modifier, volume: bpy.types.Volume) -> None:
         var.targets[0].data_path = prop
 
 
-def add_diffuse_objects(collection: bpy.types.Collection, name: str, folder: str,
-                        volume_obj: bpy.types.Object, *, velocity_scale: float = 1.0,
-                        radius_scale: float = 1.0, density: float = 1.0, merged: bool = False,
-                        kinds=("foam", "spray", "bubbles")) -> dict[str, bpy.types.Object]:
+def add_diffuse_objects(
+    collection: bpy.types.Collection,
+    name: str,
+    folder: str,
+    volume_obj: bpy.types.Object,
+    *,
+    velocity_scale: float = 1.0,
+    radius_scale: float = 1.0,
+    density: float = 1.0,
+    merged: bool = False,
+    kinds=("foam", "spray", "bubbles"),
+) -> dict[str, bpy.types.Object]:
     """Create one point object per diffuse type; returns ``{kind: object}``.
 
     ``volume_obj`` is the fluid's Volume object: the objects follow its sequence settings and
@@ -104,12 +113,18 @@ def add_diffuse_objects(collection: bpy.types.Collection, name: str, folder: str
         mod = obj.modifiers.new(MODIFIER, "NODES")
         mod.node_group = group
         look = DIFFUSE_LOOKS[kind]
-        nodes.set_modifier_inputs(mod, Path_Format=fmt, Type=type_value, Material=mat,
-                                  Velocity_Scale=float(velocity_scale),
-                                  Radius_Scale=float(radius_scale * look["size"]),
-                                  Points_per_Particle=points_per_particle(kind, density),
-                                  Spread=float(look["spread"]), Core=float(look["core"]),
-                                  Flatten=float(look["flatten"]))
+        nodes.set_modifier_inputs(
+            mod,
+            Path_Format=fmt,
+            Type=type_value,
+            Material=mat,
+            Velocity_Scale=float(velocity_scale),
+            Radius_Scale=float(radius_scale * look["size"]),
+            Points_per_Particle=points_per_particle(kind, density),
+            Spread=float(look["spread"]),
+            Core=float(look["core"]),
+            Flatten=float(look["flatten"]),
+        )
         if kind == "bubbles":
             # Air pockets in water cast no shadow (the material hides them from shadow rays
             # too; this spares Cycles the shader calls).

@@ -47,8 +47,10 @@ def _world_box(grid) -> tuple | None:
         return None
     lo = grid.transform.indexToWorld(tuple(meta["file_bbox_min"]))
     hi = grid.transform.indexToWorld(tuple(meta["file_bbox_max"]))
-    return (tuple(min(a, b) for a, b in zip(lo, hi, strict=True)),
-            tuple(max(a, b) for a, b in zip(lo, hi, strict=True)))
+    return (
+        tuple(min(a, b) for a, b in zip(lo, hi, strict=True)),
+        tuple(max(a, b) for a, b in zip(lo, hi, strict=True)),
+    )
 
 
 def read_grids(path: str) -> dict[str, GridInfo]:
@@ -61,8 +63,9 @@ def read_grids(path: str) -> dict[str, GridInfo]:
             raise ValueError(f"cannot read {path}: {exc}") from None
         out = {}
         for grid in grids:
-            out[grid.name] = GridInfo(grid.name, grid.valueTypeName, str(grid.gridClass),
-                                      _world_box(grid))
+            out[grid.name] = GridInfo(
+                grid.name, grid.valueTypeName, str(grid.gridClass), _world_box(grid)
+            )
         del grids
         return out
     return _read_with_blender(path)

@@ -41,8 +41,12 @@ from .sequence import (
 )
 
 __all__ = [
-    "ImportOptions", "import_simulation", "build_scene", "SimulationImportError",
-    "MissingFileError", "RESULT_KEYS",
+    "ImportOptions",
+    "import_simulation",
+    "build_scene",
+    "SimulationImportError",
+    "MissingFileError",
+    "RESULT_KEYS",
 ]
 
 SURFACE_MODIFIER = "SPH2VDB Surface"
@@ -70,10 +74,25 @@ def default_smoothing(motion_blur: bool) -> int:
         return 0
     return SMOOTHING
 
+
 #: Keys of the dict :func:`import_simulation` returns (objects are None when not created).
 RESULT_KEYS = (
-    "collection", "volume", "surface", "foam", "spray", "bubbles", "foam_volume", "science",
-    "camera", "backdrop", "sun", "world", "materials", "frames", "warnings", "boundary",
+    "collection",
+    "volume",
+    "surface",
+    "foam",
+    "spray",
+    "bubbles",
+    "foam_volume",
+    "science",
+    "camera",
+    "backdrop",
+    "sun",
+    "world",
+    "materials",
+    "frames",
+    "warnings",
+    "boundary",
 )
 
 
@@ -156,8 +175,10 @@ def _box(objects):
     corners = [obj.matrix_world @ Vector(corner) for obj in objects for corner in obj.bound_box]
     if not corners:
         return None
-    return (tuple(min(c[i] for c in corners) for i in range(3)),
-            tuple(max(c[i] for c in corners) for i in range(3)))
+    return (
+        tuple(min(c[i] for c in corners) for i in range(3)),
+        tuple(max(c[i] for c in corners) for i in range(3)),
+    )
 
 
 def _floor_box(tanks, fluid_bounds):
@@ -177,8 +198,7 @@ def _new_object(name, data, collection, parent=None):
     return obj
 
 
-def _surface_object(name, collection, root, water, velocity_scale, smoothing, adaptivity,
-                    legacy):
+def _surface_object(name, collection, root, water, velocity_scale, smoothing, adaptivity, legacy):
     mesh = bpy.data.meshes.new(f"{name} Surface")
     obj = _new_object(f"{name} Surface", mesh, collection, root)
     mesh.materials.append(water)
@@ -193,9 +213,14 @@ def _surface_object(name, collection, root, water, velocity_scale, smoothing, ad
         return obj
     mod = obj.modifiers.new(SURFACE_MODIFIER, "NODES")
     mod.node_group = nodes.surface_group()
-    nodes.set_modifier_inputs(mod, Volume=root, Material=water, Adaptivity=float(adaptivity),
-                              Mean_Iterations=int(smoothing),
-                              Velocity_Scale=float(velocity_scale))
+    nodes.set_modifier_inputs(
+        mod,
+        Volume=root,
+        Material=water,
+        Adaptivity=float(adaptivity),
+        Mean_Iterations=int(smoothing),
+        Velocity_Scale=float(velocity_scale),
+    )
     return obj
 
 
@@ -249,8 +274,8 @@ class ImportOptions:
             raise SimulationImportError("foam_density must be positive")
         if o.material not in materials.WATER_PRESETS:
             raise SimulationImportError(
-                f"unknown material {o.material!r}; choose from "
-                f"{', '.join(materials.WATER_PRESETS)}")
+                f"unknown material {o.material!r}; choose from {', '.join(materials.WATER_PRESETS)}"
+            )
         if o.hdri:
             o.lighting = "hdri"
         if o.lighting not in LIGHTING_CHOICES:
@@ -373,13 +398,17 @@ def _read_input(folder, o: ImportOptions) -> _Input:
         found.append(f"{first_path.name} has no 'velocity' grid: no motion blur from velocity")
     if o.science_grid and o.science_grid not in first_grids:
         have = ", ".join(sorted(first_grids))
-        raise SimulationImportError(f"{first_path.name} has no grid {o.science_grid!r} "
-                                    f"(grids: {have})")
+        raise SimulationImportError(
+            f"{first_path.name} has no grid {o.science_grid!r} (grids: {have})"
+        )
     if seq.gap_count:
         shown = ", ".join(map(str, seq.gaps(5))) + (" ..." if seq.gap_count > 5 else "")
-        shows = ("each holds the previous file" if seq.holds_gaps else
-                 f"more than {HOLD_LIMIT:,} frames from the first file to the last, so they "
-                 "are not held and show no water")
+        shows = (
+            "each holds the previous file"
+            if seq.holds_gaps
+            else f"more than {HOLD_LIMIT:,} frames from the first file to the last, so they "
+            "are not held and show no water"
+        )
         found.append(f"{seq.gap_count:,} missing frame(s) ({shown}): {shows}")
     last_grids = gridinfo.read_grids(str(seq.files[seq.last])) if seq.last != seq.first else {}
     return _Input(seq, first_path, first_grids, last_grids, found)
@@ -440,10 +469,16 @@ def _add_foam(made, name, seq, collection, root, folder_str, vscale, o: ImportOp
     """Foam, spray and bubble points from the diffuse PLY files, when there are any."""
     plys = seq.diffuse_files(merged=o.foam_merged)
     if plys and nodes.has_import_ply_node():
-        parts = foam_points.add_diffuse_objects(collection, name, folder_str, root,
-                                                velocity_scale=vscale, merged=o.foam_merged,
-                                                radius_scale=float(o.foam_scale),
-                                                density=float(o.foam_density))
+        parts = foam_points.add_diffuse_objects(
+            collection,
+            name,
+            folder_str,
+            root,
+            velocity_scale=vscale,
+            merged=o.foam_merged,
+            radius_scale=float(o.foam_scale),
+            density=float(o.foam_density),
+        )
         for kind, obj in parts.items():
             _tag(obj, kind.upper(), root, folder_str)
             made[kind] = obj
@@ -457,8 +492,7 @@ def _add_foam_volume(made, name, inp, collection, root, folder_str):
     vol = root.data
     fog = [g for g in ("foam", "spray", "bubble") if g in inp.first_grids]
     if not fog:
-        made["warnings"].append(
-            "no foam/spray/bubble grids in the files: run 'sph2vdb foam' first")
+        made["warnings"].append("no foam/spray/bubble grids in the files: run 'sph2vdb foam' first")
         return
     obj = _new_object(f"{name} Foam Volume", vol, collection, root)
     mat = materials.foam_volume_material(f"{name} Foam Volume", grids=fog)
@@ -488,8 +522,12 @@ def _add_surroundings(made, name, inp, collection, root, folder_str, scene, o: I
     if o.boundary and obj_file.is_file():
         try:
             made["boundary"] = bodies_module.import_boundary(
-                str(obj_file), collection=collection, fluid_bounds=bounds,
-                band=_band_width(inp.seq), cutaway=o.cutaway)
+                str(obj_file),
+                collection=collection,
+                fluid_bounds=bounds,
+                band=_band_width(inp.seq),
+                cutaway=o.cutaway,
+            )
         except (OSError, ValueError, IndexError) as exc:
             made["warnings"].append(f"{obj_file.name} not imported: {exc}")
     obstacles = [b for b in made["boundary"] if b.get("sph2vdb_role") != "TANK"]
@@ -497,8 +535,10 @@ def _add_surroundings(made, name, inp, collection, root, folder_str, scene, o: I
     # The camera frames the fluid, the obstacles in it and the tank's floor up to the water's
     # height (a tall tank's empty upper walls would push the water into a corner of the image);
     # the backdrop goes under everything.
-    framed = gridinfo.union([b for b in (bounds, _box(obstacles), _floor_box(tanks, bounds))
-                             if b]) or bounds
+    framed = (
+        gridinfo.union([b for b in (bounds, _box(obstacles), _floor_box(tanks, bounds)) if b])
+        or bounds
+    )
     ground = gridinfo.union([b for b in (bounds, _box(made["boundary"])) if b]) or bounds
     if o.backdrop:
         obj = lighting_module.add_backdrop(collection, f"{name} Backdrop", ground)
@@ -520,9 +560,12 @@ def _add_surroundings(made, name, inp, collection, root, folder_str, scene, o: I
         # Cycles traces the refracted light itself: the surface must block shadow rays.
         materials.set_clear_shadows(made["materials"]["water"], False)
         receivers = [made["backdrop"]] if made["backdrop"] else []
-        materials.set_caustics(casters=[made["surface"]], receivers=receivers,
-                               lights=[made["sun"]],
-                               world=made["world"])
+        materials.set_caustics(
+            casters=[made["surface"]],
+            receivers=receivers,
+            lights=[made["sun"]],
+            world=made["world"],
+        )
 
 
 def _render_settings(scene, seq, o: ImportOptions):
@@ -533,8 +576,9 @@ def _render_settings(scene, seq, o: ImportOptions):
     render.motion_blur_shutter = float(o.shutter)
     # Light inside wavy water is totally reflected at its surface again and again, a glossy
     # bounce each time: at Blender's 4 such paths end black (dark streaks over the water).
-    scene.cycles.glossy_bounces = max(scene.cycles.glossy_bounces,
-                                      scene.cycles.transmission_bounces)
+    scene.cycles.glossy_bounces = max(
+        scene.cycles.glossy_bounces, scene.cycles.transmission_bounces
+    )
     if o.color_management:
         lighting_module.apply_view(scene)
     if o.set_frame_range:
@@ -562,21 +606,29 @@ def build_scene(folder, options: ImportOptions, scene: bpy.types.Scene) -> dict:
     scene.collection.children.link(collection)
     root = _volume_root(name, seq, collection, folder_str, vscale, o)
     made = dict.fromkeys(RESULT_KEYS)
-    made.update(collection=collection, volume=root, world=world, materials={},
-                frames=seq.numbers, warnings=inp.warnings)
+    made.update(
+        collection=collection,
+        volume=root,
+        world=world,
+        materials={},
+        frames=seq.numbers,
+        warnings=inp.warnings,
+    )
 
     water = materials.water_material(f"{name} Water", o.material, o.refraction)
     made["materials"]["water"] = water
-    surface = _surface_object(name, collection, root, water, vscale, o.smoothing, o.adaptivity,
-                              legacy)
+    surface = _surface_object(
+        name, collection, root, water, vscale, o.smoothing, o.adaptivity, legacy
+    )
     _tag(surface, "SURFACE", root, folder_str)
     made["surface"] = surface
     if o.foam:
         _add_foam(made, name, seq, collection, root, folder_str, vscale, o)
         # A camera ray crosses every bubble point it meets (they are transparent to it):
         # allow for a dense cloud, or the ray stops there and draws a black speck.
-        scene.cycles.transparent_max_bounces = max(scene.cycles.transparent_max_bounces,
-                                                   TRANSPARENT_BOUNCES)
+        scene.cycles.transparent_max_bounces = max(
+            scene.cycles.transparent_max_bounces, TRANSPARENT_BOUNCES
+        )
     if o.foam_volume:
         _add_foam_volume(made, name, inp, collection, root, folder_str)
     if o.science_grid:
@@ -622,4 +674,3 @@ def file_of_frame(root: bpy.types.Object, frame: int) -> int | None:
         m = (rel - 1) % period
         rel = (m if m < duration else period - m) + 1
     return rel + vol.frame_offset
-

@@ -132,8 +132,10 @@ def import_sequence(job: dict, **options) -> PreparedScene:
     boundary = list(made.get("boundary") or [])
     if boundary:
         tanks = sum(o.get("sph2vdb_role") == "TANK" for o in boundary)
-        progress(f"static boundary from boundary.obj ({len(boundary)} object(s), "
-                 f"{tanks} tank(s){' cut away' if kwargs['cutaway'] and tanks else ''})")
+        progress(
+            f"static boundary from boundary.obj ({len(boundary)} object(s), "
+            f"{tanks} tank(s){' cut away' if kwargs['cutaway'] and tanks else ''})"
+        )
     return PreparedScene(bpy.context.scene, made["volume"], bodies, boundary)
 
 

@@ -81,8 +81,9 @@ def sph2vdb_command(prefs=None) -> list[str]:
     raise JobError("sph2vdb not found: install it or set its path in the add-on preferences")
 
 
-def convert_args(inputs: str, output: str, *, voxel_size: float | None = None,
-                 jobs: int | None = None, extra=()) -> list[str]:
+def convert_args(
+    inputs: str, output: str, *, voxel_size: float | None = None, jobs: int | None = None, extra=()
+) -> list[str]:
     """Arguments of ``sph2vdb convert`` for an input (file, pattern or folder)."""
     args = ["convert", str(inputs), "-o", str(output)]
     if voxel_size:
@@ -185,7 +186,7 @@ def sequence_glob(path) -> str:
     if not matches:
         return str(path)
     last = matches[-1]
-    return str(path.with_name(stem[: last.start()] + "*" + stem[last.end():] + name[len(stem):]))
+    return str(path.with_name(stem[: last.start()] + "*" + stem[last.end() :] + name[len(stem) :]))
 
 
 class Job:
@@ -214,9 +215,18 @@ class Job:
         flags = getattr(subprocess, "CREATE_NO_WINDOW", 0) if os.name == "nt" else 0
         try:
             self._process = subprocess.Popen(
-                self.args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                stdin=subprocess.DEVNULL, cwd=self.cwd, env=env, text=True,
-                encoding="utf-8", errors="replace", bufsize=1, creationflags=flags)
+                self.args,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.STDOUT,
+                stdin=subprocess.DEVNULL,
+                cwd=self.cwd,
+                env=env,
+                text=True,
+                encoding="utf-8",
+                errors="replace",
+                bufsize=1,
+                creationflags=flags,
+            )
         except OSError as exc:
             raise JobError(f"cannot start {self.args[0]}: {exc.strerror or exc}") from None
         self._reader = threading.Thread(target=self._read, daemon=True)
@@ -247,8 +257,9 @@ class Job:
             fraction = parse_progress(line)
             if fraction is not None:
                 self.fraction = fraction
-        if finished_reading or (self._reader is not None and not self._reader.is_alive()
-                                and self._queue.empty()):
+        if finished_reading or (
+            self._reader is not None and not self._reader.is_alive() and self._queue.empty()
+        ):
             self.returncode = self._process.wait()
             return False
         return True

@@ -50,8 +50,18 @@ def _nishita_ground(tree, sky):
     zenith = nodes.new("ShaderNodeTexSky")
     zenith.name = zenith.label = "Zenith Sky"
     zenith.location = (-300, -300)
-    for prop in ("sky_type", "sun_disc", "sun_size", "sun_intensity", "sun_elevation",
-                 "sun_rotation", "altitude", "air_density", "dust_density", "ozone_density"):
+    for prop in (
+        "sky_type",
+        "sun_disc",
+        "sun_size",
+        "sun_intensity",
+        "sun_elevation",
+        "sun_rotation",
+        "altitude",
+        "air_density",
+        "dust_density",
+        "ozone_density",
+    ):
         setattr(zenith, prop, getattr(sky, prop))
     zenith.sun_disc = False
     up = nodes.new("ShaderNodeCombineXYZ")
@@ -131,8 +141,12 @@ def sun_rotation_for(bounds, camera_azimuth: float = CAMERA_AZIMUTH) -> float:
     return axis + turn
 
 
-def aim_sky_sun(world: bpy.types.World | None, *, elevation: float = SUN_ELEVATION,
-                rotation: float = SUN_ROTATION) -> None:
+def aim_sky_sun(
+    world: bpy.types.World | None,
+    *,
+    elevation: float = SUN_ELEVATION,
+    rotation: float = SUN_ROTATION,
+) -> None:
     """Point the sun of the add-on's sky world (and of its Nishita ground) at a direction."""
     if world is None or world.node_tree is None:
         return
@@ -143,9 +157,14 @@ def aim_sky_sun(world: bpy.types.World | None, *, elevation: float = SUN_ELEVATI
             sky.sun_rotation = math.radians(rotation)
 
 
-def sky_world(scene: bpy.types.Scene, *, strength: float = SKY_STRENGTH,
-              sun_elevation: float = SUN_ELEVATION, sun_rotation: float = SUN_ROTATION,
-              sun_disc: bool = True) -> bpy.types.World:
+def sky_world(
+    scene: bpy.types.Scene,
+    *,
+    strength: float = SKY_STRENGTH,
+    sun_elevation: float = SUN_ELEVATION,
+    sun_rotation: float = SUN_ROTATION,
+    sun_disc: bool = True,
+) -> bpy.types.World:
     """Give ``scene`` a physical sky world (angles in degrees) and return it.
 
     ``sun_disc=False`` leaves the sun out of the sky, for scenes lit by a sun lamp.
@@ -175,8 +194,9 @@ def sky_world(scene: bpy.types.Scene, *, strength: float = SKY_STRENGTH,
     return world
 
 
-def hdri_world(scene: bpy.types.Scene, path: str, *, strength: float = 1.0,
-               rotation: float = 0.0) -> bpy.types.World:
+def hdri_world(
+    scene: bpy.types.Scene, path: str, *, strength: float = 1.0, rotation: float = 0.0
+) -> bpy.types.World:
     """Give ``scene`` an environment-map world from the image at ``path`` (rotation in degrees).
 
     Raises ``FileNotFoundError`` with a one-line message if the file is missing, and
@@ -219,8 +239,14 @@ def hdri_world(scene: bpy.types.Scene, path: str, *, strength: float = 1.0,
     return world
 
 
-def add_sun(collection: bpy.types.Collection, name: str, *, strength: float = SUN_STRENGTH,
-            elevation: float = SUN_ELEVATION, rotation: float = SUN_ROTATION) -> bpy.types.Object:
+def add_sun(
+    collection: bpy.types.Collection,
+    name: str,
+    *,
+    strength: float = SUN_STRENGTH,
+    elevation: float = SUN_ELEVATION,
+    rotation: float = SUN_ROTATION,
+) -> bpy.types.Object:
     """A sun lamp at the sky's sun direction: crisp shadows, highlights, shadow caustics."""
     light = bpy.data.lights.new(name, "SUN")
     light.energy = strength
@@ -245,15 +271,17 @@ def apply_view(scene: bpy.types.Scene, *, exposure: float = EXPOSURE) -> None:
     view.gamma = 1.0
 
 
-def add_backdrop(collection: bpy.types.Collection, name: str, bounds,
-                 *, size_factor: float = 6.0) -> bpy.types.Object:
+def add_backdrop(
+    collection: bpy.types.Collection, name: str, bounds, *, size_factor: float = 6.0
+) -> bpy.types.Object:
     """A square floor plane just under ``bounds`` (min, max corners), several times as wide."""
     lo, hi = Vector(bounds[0]), Vector(bounds[1])
     extent = max((hi - lo).x, (hi - lo).y, (hi - lo).z, 1e-3)
     half = 0.5 * extent * size_factor
     mesh = bpy.data.meshes.new(name)
-    mesh.from_pydata([(-half, -half, 0), (half, -half, 0), (half, half, 0), (-half, half, 0)],
-                     [], [(0, 1, 2, 3)])
+    mesh.from_pydata(
+        [(-half, -half, 0), (half, -half, 0), (half, half, 0), (-half, half, 0)], [], [(0, 1, 2, 3)]
+    )
     mesh.uv_layers.new(name="UVMap")
     obj = bpy.data.objects.new(name, mesh)
     centre = 0.5 * (lo + hi)
@@ -276,10 +304,17 @@ def _fits(corners, position, rotation, tan_x, tan_y) -> bool:
     return True
 
 
-def add_camera(collection: bpy.types.Collection, name: str, bounds, scene: bpy.types.Scene,
-               *, elevation: float = CAMERA_ELEVATION, azimuth: float = CAMERA_AZIMUTH,
-               margin: float = 1.03,
-               lens: float = 40.0) -> bpy.types.Object:
+def add_camera(
+    collection: bpy.types.Collection,
+    name: str,
+    bounds,
+    scene: bpy.types.Scene,
+    *,
+    elevation: float = CAMERA_ELEVATION,
+    azimuth: float = CAMERA_AZIMUTH,
+    margin: float = 1.03,
+    lens: float = 40.0,
+) -> bpy.types.Object:
     """A camera looking at the centre of ``bounds`` from just far enough to see all of it.
 
     ``azimuth`` is measured from +X around +Z (degrees); the default is a three-quarter view
@@ -291,19 +326,25 @@ def add_camera(collection: bpy.types.Collection, name: str, bounds, scene: bpy.t
     centre = 0.5 * (lo + hi)
     half = 0.5 * (hi - lo) * margin
     radius = max(half.length, 1e-3)
-    corners = [centre + Vector((sx * half.x, sy * half.y, sz * half.z))
-               for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+    corners = [
+        centre + Vector((sx * half.x, sy * half.y, sz * half.z))
+        for sx in (-1, 1)
+        for sy in (-1, 1)
+        for sz in (-1, 1)
+    ]
     cam = bpy.data.cameras.new(name)
     cam.lens = lens
     obj = bpy.data.objects.new(name, cam)
     collection.objects.link(obj)
 
     # With the automatic sensor fit ``cam.angle`` spans the longer image side.
-    aspect = scene.render.resolution_x * scene.render.pixel_aspect_x / max(
-        scene.render.resolution_y * scene.render.pixel_aspect_y, 1e-6)
+    aspect = (
+        scene.render.resolution_x
+        * scene.render.pixel_aspect_x
+        / max(scene.render.resolution_y * scene.render.pixel_aspect_y, 1e-6)
+    )
     tan_long = math.tan(0.5 * cam.angle)
-    tan_x, tan_y = (tan_long, tan_long / aspect) if aspect >= 1 else (tan_long * aspect,
-                                                                        tan_long)
+    tan_x, tan_y = (tan_long, tan_long / aspect) if aspect >= 1 else (tan_long * aspect, tan_long)
     el, az = math.radians(elevation), math.radians(azimuth)
     direction = Vector((math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)))
     rotation = (-direction).to_track_quat("-Z", "Y")

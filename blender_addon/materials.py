@@ -54,6 +54,7 @@ WATER_PRESETS: dict[str, dict] = {
     },
 }
 
+
 def _fresh_tree(material: bpy.types.Material) -> bpy.types.NodeTree:
     """Give ``material`` an empty node tree (Blender 4.x needs ``use_nodes`` switched on)."""
     if material.node_tree is None:
@@ -89,9 +90,13 @@ def _new_material(name: str, into: bpy.types.Material | None = None) -> bpy.type
 # water
 
 
-def water_material(name: str = "SPH2VDB Water", preset: str = "clear",
-                   refraction: bool = True, *, into: bpy.types.Material | None = None
-                   ) -> bpy.types.Material:
+def water_material(
+    name: str = "SPH2VDB Water",
+    preset: str = "clear",
+    refraction: bool = True,
+    *,
+    into: bpy.types.Material | None = None,
+) -> bpy.types.Material:
     """A new water material with ``preset`` applied; ``into`` rebuilds an existing one."""
     if preset not in WATER_PRESETS:
         raise ValueError(f"unknown water preset {preset!r}; choose from {sorted(WATER_PRESETS)}")
@@ -189,8 +194,9 @@ def set_refraction(material: bpy.types.Material, enabled: bool) -> None:
 # foam fog volume (the points' materials are in whitewater_materials)
 
 
-def foam_volume_material(name: str = "SPH2VDB Foam Volume", density: float = 20.0,
-                         grids=("foam", "spray", "bubble")) -> bpy.types.Material:
+def foam_volume_material(
+    name: str = "SPH2VDB Foam Volume", density: float = 20.0, grids=("foam", "spray", "bubble")
+) -> bpy.types.Material:
     """White scattering volume from the foam fog grids (summed), for a Volume object."""
     mat = _new_material(name)
     tree = mat.node_tree
@@ -231,8 +237,14 @@ _SCIENCE_RAMP = (
 )
 
 
-def science_material(grid: str, value_range: tuple[float, float], *, name: str | None = None,
-                     density: float = 5.0, mask_grid: str = "density") -> bpy.types.Material:
+def science_material(
+    grid: str,
+    value_range: tuple[float, float],
+    *,
+    name: str | None = None,
+    density: float = 5.0,
+    mask_grid: str = "density",
+) -> bpy.types.Material:
     """Emissive volume coloured by ``grid`` through a colour ramp over ``value_range``.
 
     The volume's opacity follows ``mask_grid`` (the fluid's fog density) so empty space stays
@@ -296,9 +308,16 @@ def backdrop_material(name: str = "SPH2VDB Backdrop", tile: float = 0.25) -> bpy
     out = _node(tree, "ShaderNodeOutputMaterial", 600, 0, "Output")
     bsdf = _node(tree, "ShaderNodeBsdfPrincipled", 300, 0, "Backdrop BSDF", Roughness=0.8)
     coords = _node(tree, "ShaderNodeTexCoord", -400, 0)
-    checker = _node(tree, "ShaderNodeTexChecker", 0, 0, "Checker",
-                    Color1=GROUND_COLORS[0], Color2=GROUND_COLORS[1],
-                    Scale=1.0 / max(tile, 1e-6))
+    checker = _node(
+        tree,
+        "ShaderNodeTexChecker",
+        0,
+        0,
+        "Checker",
+        Color1=GROUND_COLORS[0],
+        Color2=GROUND_COLORS[1],
+        Scale=1.0 / max(tile, 1e-6),
+    )
     links.new(coords.outputs["Object"], checker.inputs["Vector"])
     links.new(checker.outputs["Color"], bsdf.inputs["Base Color"])
     links.new(bsdf.outputs[0], out.inputs["Surface"])
@@ -312,8 +331,9 @@ def _principled(material: bpy.types.Material):
     return None
 
 
-def add_texture(obj: bpy.types.Object, image_path: str, *, bump_strength: float = 0.3,
-                scale: float = 1.0) -> bpy.types.Material:
+def add_texture(
+    obj: bpy.types.Object, image_path: str, *, bump_strength: float = 0.3, scale: float = 1.0
+) -> bpy.types.Material:
     """Put an image texture and a bump map from the same image on ``obj``'s material.
 
     The first material of ``obj`` is used (one is made if it has none).  Meshes with a UV map
@@ -359,8 +379,7 @@ def add_texture(obj: bpy.types.Object, image_path: str, *, bump_strength: float 
         links.new(coords.outputs["Object"], mapping.inputs["Vector"])
     links.new(mapping.outputs["Vector"], image.inputs["Vector"])
     links.new(image.outputs["Color"], bsdf.inputs["Base Color"])
-    bump = _node(tree, "ShaderNodeBump", x - 200, y - 300, "Texture Bump",
-                 Strength=bump_strength)
+    bump = _node(tree, "ShaderNodeBump", x - 200, y - 300, "Texture Bump", Strength=bump_strength)
     links.new(image.outputs["Color"], bump.inputs["Height"])
     links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
     return mat

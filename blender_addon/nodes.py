@@ -123,25 +123,57 @@ def surface_group() -> bpy.types.NodeTree:
     _socket(tree, "Volume", "Object", description="Volume object holding the VDB sequence")
     _socket(tree, "Surface Grid", "String", default="surface")
     _socket(tree, "Velocity Grid", "String", default="velocity")
-    _socket(tree, "Threshold", "Float", default=0.0,
-            description="Level-set value of the surface, in metres (negative shrinks)")
-    _socket(tree, "Adaptivity", "Float", default=0.0, lo=0.0, hi=1.0,
-            description="Merge flat regions into fewer polygons")
-    _socket(tree, "Mean Iterations", "Int", default=0, lo=0, hi=20,
-            description="Mean-filter smoothing passes of the level set (0 = off)")
+    _socket(
+        tree,
+        "Threshold",
+        "Float",
+        default=0.0,
+        description="Level-set value of the surface, in metres (negative shrinks)",
+    )
+    _socket(
+        tree,
+        "Adaptivity",
+        "Float",
+        default=0.0,
+        lo=0.0,
+        hi=1.0,
+        description="Merge flat regions into fewer polygons",
+    )
+    _socket(
+        tree,
+        "Mean Iterations",
+        "Int",
+        default=0,
+        lo=0,
+        hi=20,
+        description="Mean-filter smoothing passes of the level set (0 = off)",
+    )
     _socket(tree, "Mean Width", "Int", default=1, lo=1, hi=5)
-    _socket(tree, "Laplacian Iterations", "Int", default=0, lo=0, hi=20,
-            description="Mean-curvature smoothing passes of the level set (0 = off)")
-    _socket(tree, "Velocity Scale", "Float", default=1.0,
-            description="Multiplies the stored velocity (motion-blur length)")
+    _socket(
+        tree,
+        "Laplacian Iterations",
+        "Int",
+        default=0,
+        lo=0,
+        hi=20,
+        description="Mean-curvature smoothing passes of the level set (0 = off)",
+    )
+    _socket(
+        tree,
+        "Velocity Scale",
+        "Float",
+        default=1.0,
+        description="Multiplies the stored velocity (motion-blur length)",
+    )
     _socket(tree, "Shade Smooth", "Bool", default=True)
     _socket(tree, "Material", "Material")
 
     links = tree.links
     gin = _node(tree, "NodeGroupInput", -1200, 0)
     gout = _node(tree, "NodeGroupOutput", 900, 0)
-    info = _node(tree, "GeometryNodeObjectInfo", -1000, 100, "Volume Info",
-                 transform_space="RELATIVE")
+    info = _node(
+        tree, "GeometryNodeObjectInfo", -1000, 100, "Volume Info", transform_space="RELATIVE"
+    )
     links.new(gin.outputs["Volume"], info.inputs["Object"])
 
     level = _node(tree, "GeometryNodeGetNamedGrid", -800, 200, "Get Surface", data_type="FLOAT")
@@ -165,21 +197,28 @@ def surface_group() -> bpy.types.NodeTree:
     links.new(mesh.outputs["Mesh"], smooth.inputs["Mesh"])
     links.new(gin.outputs["Shade Smooth"], smooth.inputs["Shade Smooth"])
 
-    vgrid = _node(tree, "GeometryNodeGetNamedGrid", -800, -150, "Get Velocity",
-                  data_type="VECTOR")
+    vgrid = _node(tree, "GeometryNodeGetNamedGrid", -800, -150, "Get Velocity", data_type="VECTOR")
     links.new(info.outputs["Geometry"], vgrid.inputs["Volume"])
     links.new(gin.outputs["Velocity Grid"], vgrid.inputs["Name"])
     pos = _node(tree, "GeometryNodeInputPosition", -400, -300)
-    sample = _node(tree, "GeometryNodeSampleGrid", -200, -150, "Sample Velocity",
-                   data_type="VECTOR")
+    sample = _node(
+        tree, "GeometryNodeSampleGrid", -200, -150, "Sample Velocity", data_type="VECTOR"
+    )
     links.new(vgrid.outputs["Grid"], sample.inputs["Grid"])
     links.new(pos.outputs["Position"], sample.inputs["Position"])
     scale = _node(tree, "ShaderNodeVectorMath", 0, -150, "Scale Velocity", operation="SCALE")
     links.new(sample.outputs[0], scale.inputs[0])
     links.new(gin.outputs["Velocity Scale"], scale.inputs["Scale"])
 
-    store = _node(tree, "GeometryNodeStoreNamedAttribute", 250, 100, "Store Velocity",
-                  data_type="FLOAT_VECTOR", domain="POINT")
+    store = _node(
+        tree,
+        "GeometryNodeStoreNamedAttribute",
+        250,
+        100,
+        "Store Velocity",
+        data_type="FLOAT_VECTOR",
+        domain="POINT",
+    )
     store.inputs["Name"].default_value = "velocity"
     links.new(smooth.outputs["Mesh"], store.inputs["Geometry"])
     links.new(scale.outputs["Vector"], store.inputs["Value"])
@@ -203,46 +242,91 @@ def _sequence_frame(tree, gin, x, y):
     links = tree.links
     time = _node(tree, "GeometryNodeInputSceneTime", x, y)
     # Position in the sequence, 1-based: scene frame - start + 1.
-    rel = _math(tree, "ADD", _math(tree, "SUBTRACT", time.outputs["Frame"],
-                                   gin.outputs["Frame Start"], x + 200, y), 1.0, x + 400, y)
+    rel = _math(
+        tree,
+        "ADD",
+        _math(tree, "SUBTRACT", time.outputs["Frame"], gin.outputs["Frame Start"], x + 200, y),
+        1.0,
+        x + 400,
+        y,
+    )
     dur = _math(tree, "MAXIMUM", gin.outputs["Frame Duration"], 1.0, x + 200, y - 200)
     # EXTEND: clamp to [1, duration].
-    extend = _math(tree, "MINIMUM", _math(tree, "MAXIMUM", rel, 1.0, x + 600, y - 100), dur,
-                   x + 800, y - 100)
+    extend = _math(
+        tree, "MINIMUM", _math(tree, "MAXIMUM", rel, 1.0, x + 600, y - 100), dur, x + 800, y - 100
+    )
     # REPEAT: wrap into [1, duration].
     rel0 = _math(tree, "SUBTRACT", rel, 1.0, x + 600, y - 300)
-    repeat = _math(tree, "ADD", _math(tree, "FLOORED_MODULO", rel0, dur, x + 800, y - 300), 1.0,
-                   x + 1000, y - 300)
+    repeat = _math(
+        tree,
+        "ADD",
+        _math(tree, "FLOORED_MODULO", rel0, dur, x + 800, y - 300),
+        1.0,
+        x + 1000,
+        y - 300,
+    )
     # PING_PONG: m = (rel-1) mod 2(d-1); file = m - 2*max(m-(d-1), 0) + 1.
     d1 = _math(tree, "SUBTRACT", dur, 1.0, x + 400, y - 500)
-    period = _math(tree, "MAXIMUM", _math(tree, "MULTIPLY", d1, 2.0, x + 600, y - 500), 1.0,
-                   x + 800, y - 500)
+    period = _math(
+        tree, "MAXIMUM", _math(tree, "MULTIPLY", d1, 2.0, x + 600, y - 500), 1.0, x + 800, y - 500
+    )
     m = _math(tree, "FLOORED_MODULO", rel0, period, x + 1000, y - 500)
-    excess = _math(tree, "MAXIMUM", _math(tree, "SUBTRACT", m, d1, x + 1200, y - 550), 0.0,
-                   x + 1400, y - 550)
-    pingpong = _math(tree, "ADD", _math(tree, "SUBTRACT", m, _math(tree, "MULTIPLY", excess, 2.0,
-                                                                   x + 1600, y - 550),
-                                        x + 1800, y - 500), 1.0, x + 2000, y - 500)
+    excess = _math(
+        tree, "MAXIMUM", _math(tree, "SUBTRACT", m, d1, x + 1200, y - 550), 0.0, x + 1400, y - 550
+    )
+    pingpong = _math(
+        tree,
+        "ADD",
+        _math(
+            tree,
+            "SUBTRACT",
+            m,
+            _math(tree, "MULTIPLY", excess, 2.0, x + 1600, y - 550),
+            x + 1800,
+            y - 500,
+        ),
+        1.0,
+        x + 2000,
+        y - 500,
+    )
 
-    pick = _node(tree, "GeometryNodeIndexSwitch", x + 2200, y, "Sequence Mode",
-                 data_type="FLOAT")
+    pick = _node(tree, "GeometryNodeIndexSwitch", x + 2200, y, "Sequence Mode", data_type="FLOAT")
     while len(pick.index_switch_items) < len(SEQUENCE_MODES):
         pick.index_switch_items.new()
     links.new(gin.outputs["Sequence Mode"], pick.inputs["Index"])
     for i, sock in enumerate((rel, extend, repeat, pingpong)):
         links.new(sock, pick.inputs[i + 1])
-    number = _math(tree, "ADD", pick.outputs[0], gin.outputs["Frame Offset"], x + 2400, y,
-                   "File Number")
+    number = _math(
+        tree, "ADD", pick.outputs[0], gin.outputs["Frame Offset"], x + 2400, y, "File Number"
+    )
 
     # Visible unless CLIP mode and outside [1, duration], or the sequence is empty.
-    inside = _math(tree, "MULTIPLY", _math(tree, "GREATER_THAN", rel, 0.5, x + 600, y + 200),
-                   _math(tree, "LESS_THAN", rel, _math(tree, "ADD", gin.outputs["Frame Duration"],
-                                                       0.5, x + 400, y + 300), x + 600, y + 300),
-                   x + 800, y + 250)
+    inside = _math(
+        tree,
+        "MULTIPLY",
+        _math(tree, "GREATER_THAN", rel, 0.5, x + 600, y + 200),
+        _math(
+            tree,
+            "LESS_THAN",
+            rel,
+            _math(tree, "ADD", gin.outputs["Frame Duration"], 0.5, x + 400, y + 300),
+            x + 600,
+            y + 300,
+        ),
+        x + 800,
+        y + 250,
+    )
     not_clip = _math(tree, "GREATER_THAN", gin.outputs["Sequence Mode"], 0.5, x + 800, y + 400)
     has_frames = _math(tree, "GREATER_THAN", gin.outputs["Frame Duration"], 0.5, x + 800, y + 500)
-    visible = _math(tree, "MULTIPLY", _math(tree, "MAXIMUM", inside, not_clip, x + 1000, y + 300),
-                    has_frames, x + 1200, y + 350, "Visible")
+    visible = _math(
+        tree,
+        "MULTIPLY",
+        _math(tree, "MAXIMUM", inside, not_clip, x + 1000, y + 300),
+        has_frames,
+        x + 1200,
+        y + 350,
+        "Visible",
+    )
     return number, visible
 
 
@@ -266,14 +350,19 @@ def _frame_path(tree, gin, number, x, y):
             step.inputs["False"].default_value = ""
         else:
             links.new(pad.outputs[0], step.inputs["False"])
-        links.new(_math(tree, "LESS_THAN", number, float(limit), x - 400, y + 100),
-                  step.inputs["Switch"])
+        links.new(
+            _math(tree, "LESS_THAN", number, float(limit), x - 400, y + 100), step.inputs["Switch"]
+        )
         pad = step
     join = _node(tree, "GeometryNodeStringJoin", x + 200, y)
     suffix = _node(tree, "FunctionNodeInputString", x, y - 250, string=".ply")
     # A multi-input socket lists its newest link first: link the parts last to first.
-    for part in (suffix.outputs[0], text.outputs["String"], pad.outputs[0],
-                 gin.outputs["Path Format"]):
+    for part in (
+        suffix.outputs[0],
+        text.outputs["String"],
+        pad.outputs[0],
+        gin.outputs["Path Format"],
+    ):
         links.new(part, join.inputs["Strings"])
     return join.outputs["String"]
 
@@ -289,27 +378,79 @@ def diffuse_group() -> bpy.types.NodeTree:
     # The path input means a format ("…{frame:04}.ply") or, before 4.5, a prefix.
     tree["sph2vdb_format_string"] = has_format_string()
     _socket(tree, "Geometry", "Geometry", out=True)
-    _socket(tree, "Path Format", "String", default="//diffuse_{frame:04}.ply",
-            description="File path with {frame:04} where the file number goes (before "
-                        "Blender 4.5: the path up to the number)")
+    _socket(
+        tree,
+        "Path Format",
+        "String",
+        default="//diffuse_{frame:04}.ply",
+        description="File path with {frame:04} where the file number goes (before "
+        "Blender 4.5: the path up to the number)",
+    )
     _socket(tree, "Frame Start", "Int", default=1)
     _socket(tree, "Frame Duration", "Int", default=1, lo=0)
     _socket(tree, "Frame Offset", "Int", default=0)
-    _socket(tree, "Sequence Mode", "Int", default=0, lo=0, hi=3,
-            description="0 clip, 1 extend, 2 repeat, 3 ping-pong (as the Volume sequence)")
-    _socket(tree, "Type", "Int", default=-1, lo=-1, hi=2,
-            description="Particle type kept: 0 spray, 1 foam, 2 bubble, -1 all")
-    _socket(tree, "Radius Scale", "Float", default=1.0, lo=0.0,
-            description="Render radius of each point relative to the radius in the file")
-    _socket(tree, "Points per Particle", "Int", default=1, lo=1, hi=256,
-            description="Jittered points drawn for each diffuse particle")
-    _socket(tree, "Spread", "Float", default=0.0, lo=0.0,
-            description="Radius of each particle's cloud of points, in file radii")
-    _socket(tree, "Core", "Float", default=1.0 / 3.0, lo=0.05, hi=1.0,
-            description="Exponent of the points' distance from the particle: 1/3 fills the "
-                        "ball evenly, larger values crowd the centre")
-    _socket(tree, "Flatten", "Float", default=1.0, lo=0.0, hi=1.0,
-            description="Vertical extent of the cloud relative to its width (foam lies flat)")
+    _socket(
+        tree,
+        "Sequence Mode",
+        "Int",
+        default=0,
+        lo=0,
+        hi=3,
+        description="0 clip, 1 extend, 2 repeat, 3 ping-pong (as the Volume sequence)",
+    )
+    _socket(
+        tree,
+        "Type",
+        "Int",
+        default=-1,
+        lo=-1,
+        hi=2,
+        description="Particle type kept: 0 spray, 1 foam, 2 bubble, -1 all",
+    )
+    _socket(
+        tree,
+        "Radius Scale",
+        "Float",
+        default=1.0,
+        lo=0.0,
+        description="Render radius of each point relative to the radius in the file",
+    )
+    _socket(
+        tree,
+        "Points per Particle",
+        "Int",
+        default=1,
+        lo=1,
+        hi=256,
+        description="Jittered points drawn for each diffuse particle",
+    )
+    _socket(
+        tree,
+        "Spread",
+        "Float",
+        default=0.0,
+        lo=0.0,
+        description="Radius of each particle's cloud of points, in file radii",
+    )
+    _socket(
+        tree,
+        "Core",
+        "Float",
+        default=1.0 / 3.0,
+        lo=0.05,
+        hi=1.0,
+        description="Exponent of the points' distance from the particle: 1/3 fills the "
+        "ball evenly, larger values crowd the centre",
+    )
+    _socket(
+        tree,
+        "Flatten",
+        "Float",
+        default=1.0,
+        lo=0.0,
+        hi=1.0,
+        description="Vertical extent of the cloud relative to its width (foam lies flat)",
+    )
     _socket(tree, "Velocity Scale", "Float", default=1.0)
     _socket(tree, "Material", "Material")
 
@@ -330,8 +471,9 @@ def diffuse_group() -> bpy.types.NodeTree:
     ptype = _node(tree, "GeometryNodeInputNamedAttribute", 1700, -100, data_type="FLOAT")
     ptype.inputs["Name"].default_value = "type"
     # COMPARE is 1 within the epsilon; types are whole numbers, so 0.25 is safe.
-    same = _math(tree, "COMPARE", ptype.outputs["Attribute"], gin.outputs["Type"], 1900, -100,
-                 c=0.25)
+    same = _math(
+        tree, "COMPARE", ptype.outputs["Attribute"], gin.outputs["Type"], 1900, -100, c=0.25
+    )
     differs = _math(tree, "SUBTRACT", 1.0, same, 2100, -100)
     filtering = _math(tree, "GREATER_THAN", gin.outputs["Type"], -0.5, 1900, -250)
     drop = _math(tree, "MULTIPLY", differs, filtering, 2300, -150, "Other Types")
@@ -341,12 +483,13 @@ def diffuse_group() -> bpy.types.NodeTree:
 
     radius = _node(tree, "GeometryNodeInputNamedAttribute", 2300, -300, data_type="FLOAT")
     radius.inputs["Name"].default_value = "radius"
-    scaled = _math(tree, "MULTIPLY", radius.outputs["Attribute"], gin.outputs["Radius Scale"],
-                   2500, -300)
-    cloud = _jittered_cloud(tree, gin, delete.outputs["Geometry"], radius.outputs["Attribute"],
-                            2500, 700)
-    points = _node(tree, "GeometryNodeMeshToPoints", 2700, 300, "Mesh to Points",
-                   mode="VERTICES")
+    scaled = _math(
+        tree, "MULTIPLY", radius.outputs["Attribute"], gin.outputs["Radius Scale"], 2500, -300
+    )
+    cloud = _jittered_cloud(
+        tree, gin, delete.outputs["Geometry"], radius.outputs["Attribute"], 2500, 700
+    )
+    points = _node(tree, "GeometryNodeMeshToPoints", 2700, 300, "Mesh to Points", mode="VERTICES")
     links.new(cloud, points.inputs["Mesh"])
     links.new(scaled, points.inputs["Radius"])
 
@@ -358,8 +501,15 @@ def diffuse_group() -> bpy.types.NodeTree:
     vscale = _node(tree, "ShaderNodeVectorMath", 2900, -100, operation="SCALE")
     links.new(combine.outputs[0], vscale.inputs[0])
     links.new(gin.outputs["Velocity Scale"], vscale.inputs["Scale"])
-    store = _node(tree, "GeometryNodeStoreNamedAttribute", 3100, 300, "Store Velocity",
-                  data_type="FLOAT_VECTOR", domain="POINT")
+    store = _node(
+        tree,
+        "GeometryNodeStoreNamedAttribute",
+        3100,
+        300,
+        "Store Velocity",
+        data_type="FLOAT_VECTOR",
+        domain="POINT",
+    )
     store.inputs["Name"].default_value = "velocity"
     links.new(points.outputs["Points"], store.inputs["Geometry"])
     links.new(vscale.outputs["Vector"], store.inputs["Value"])
@@ -392,8 +542,7 @@ def _jittered_cloud(tree, gin, geometry, radius, x, y):
     particle gets the same cloud in every frame: the cloud moves with it and does not flicker.
     """
     links = tree.links
-    dup = _node(tree, "GeometryNodeDuplicateElements", x, y, "Points per Particle",
-                domain="POINT")
+    dup = _node(tree, "GeometryNodeDuplicateElements", x, y, "Points per Particle", domain="POINT")
     links.new(geometry, dup.inputs["Geometry"])
     links.new(gin.outputs["Points per Particle"], dup.inputs["Amount"])
     ident = _node(tree, "GeometryNodeInputNamedAttribute", x, y - 200, data_type="INT")
@@ -402,18 +551,31 @@ def _jittered_cloud(tree, gin, geometry, radius, x, y):
     # Two seeds per copy: one for the direction, one for the distance.
     seed_dir = _math(tree, "MULTIPLY", copy, 2.0, x + 200, y - 300)
     seed_len = _math(tree, "ADD", seed_dir, 1.0, x + 400, y - 300)
-    direction = _random(tree, "FLOAT_VECTOR", (-1.0, -1.0, -1.0), (1.0, 1.0, 1.0),
-                        ident.outputs["Attribute"], seed_dir, x + 400, y - 100)
+    direction = _random(
+        tree,
+        "FLOAT_VECTOR",
+        (-1.0, -1.0, -1.0),
+        (1.0, 1.0, 1.0),
+        ident.outputs["Attribute"],
+        seed_dir,
+        x + 400,
+        y - 100,
+    )
     unit = _node(tree, "ShaderNodeVectorMath", x + 600, y - 100, operation="NORMALIZE")
     links.new(direction, unit.inputs[0])
     # The distance is a uniform number to the power "Core": 1/3 fills the ball evenly, 1/2
     # is denser at the centre, so the clouds fray into each other instead of making discs.
-    fraction = _random(tree, "FLOAT", 0.0, 1.0, ident.outputs["Attribute"], seed_len,
-                       x + 600, y - 300)
-    distance = _math(tree, "MULTIPLY", _math(tree, "POWER", fraction, gin.outputs["Core"],
-                                             x + 800, y - 300),
-                     _math(tree, "MULTIPLY", radius, gin.outputs["Spread"], x + 800, y - 450),
-                     x + 1000, y - 300)
+    fraction = _random(
+        tree, "FLOAT", 0.0, 1.0, ident.outputs["Attribute"], seed_len, x + 600, y - 300
+    )
+    distance = _math(
+        tree,
+        "MULTIPLY",
+        _math(tree, "POWER", fraction, gin.outputs["Core"], x + 800, y - 300),
+        _math(tree, "MULTIPLY", radius, gin.outputs["Spread"], x + 800, y - 450),
+        x + 1000,
+        y - 300,
+    )
     squash = _node(tree, "ShaderNodeCombineXYZ", x + 800, y - 600)
     squash.inputs["X"].default_value = squash.inputs["Y"].default_value = 1.0
     links.new(gin.outputs["Flatten"], squash.inputs["Z"])

@@ -92,8 +92,7 @@ class _JobRunner:
         status.message = f"{self._job.label}: {self._job.last_line}"[:200]
         context.window_manager.progress_update(int(100 * self._job.fraction))
         if context.workspace is not None:
-            context.workspace.status_text_set(
-                f"{self._job.label} {100 * self._job.fraction:.0f}%")
+            context.workspace.status_text_set(f"{self._job.label} {100 * self._job.fraction:.0f}%")
         for area in context.screen.areas if context.screen else ():
             if area.type == "PROPERTIES":
                 area.tag_redraw()
@@ -161,65 +160,116 @@ class SPH2VDB_OT_import_simulation(bpy.types.Operator, ImportHelper, _JobRunner)
 
     filter_glob: StringProperty(
         default="*.vdb;*.json;*.vtk;*.vtp;*.vtu;*.bi4;*.ply;*.bgeo;*.bgeo.gz;*.csv;*.npz",
-        options={"HIDDEN"})
+        options={"HIDDEN"},
+    )
     directory: StringProperty(subtype="DIR_PATH", options={"HIDDEN", "SKIP_SAVE"})
 
     # Sequence
-    frame_offset: IntProperty(name="Frame Offset", default=0,
-                              description="Scene frame N + offset shows file N")
+    frame_offset: IntProperty(
+        name="Frame Offset", default=0, description="Scene frame N + offset shows file N"
+    )
     sequence_mode: EnumProperty(
-        name="Outside Range", default="CLIP",
-        items=[("CLIP", "Nothing", "Show nothing before the first and after the last file"),
-               ("EXTEND", "Hold", "Hold the first and last file"),
-               ("REPEAT", "Repeat", "Loop the sequence"),
-               ("PING_PONG", "Ping-Pong", "Play forwards and backwards")])
+        name="Outside Range",
+        default="CLIP",
+        items=[
+            ("CLIP", "Nothing", "Show nothing before the first and after the last file"),
+            ("EXTEND", "Hold", "Hold the first and last file"),
+            ("REPEAT", "Repeat", "Loop the sequence"),
+            ("PING_PONG", "Ping-Pong", "Play forwards and backwards"),
+        ],
+    )
     # Water
     material: EnumProperty(name="Water", items=properties.PRESET_ITEMS, default="clear")
-    refraction: BoolProperty(name="Refraction", default=True,
-                             description="Off: see objects inside the water undistorted")
-    smoothing: IntProperty(name="Smoothing", default=0, min=0, max=20,
-                           description="Mean-filter passes on the level set before meshing")
+    refraction: BoolProperty(
+        name="Refraction", default=True, description="Off: see objects inside the water undistorted"
+    )
+    smoothing: IntProperty(
+        name="Smoothing",
+        default=0,
+        min=0,
+        max=20,
+        description="Mean-filter passes on the level set before meshing",
+    )
     adaptivity: FloatProperty(name="Adaptivity", default=0.0, min=0.0, max=1.0)
     # Foam and volumes
-    foam: BoolProperty(name="Foam, Spray, Bubbles", default=True,
-                       description="Points from diffuse_NNNN.ply, if the folder has them")
-    foam_scale: FloatProperty(name="Foam Size", default=importer.FOAM_SCALE, min=0.01, max=20.0,
-                              description="Render radius of foam, spray and bubbles relative "
-                                          "to the radius in the files")
-    foam_volume: BoolProperty(name="Foam Volume", default=False,
-                              description="Render the foam/spray/bubble fog grids as a volume")
-    science_grid: StringProperty(name="Scientific Grid", default="",
-                                 description="Grid to show through a colour ramp, e.g. density")
+    foam: BoolProperty(
+        name="Foam, Spray, Bubbles",
+        default=True,
+        description="Points from diffuse_NNNN.ply, if the folder has them",
+    )
+    foam_scale: FloatProperty(
+        name="Foam Size",
+        default=importer.FOAM_SCALE,
+        min=0.01,
+        max=20.0,
+        description="Render radius of foam, spray and bubbles relative to the radius in the files",
+    )
+    foam_volume: BoolProperty(
+        name="Foam Volume",
+        default=False,
+        description="Render the foam/spray/bubble fog grids as a volume",
+    )
+    science_grid: StringProperty(
+        name="Scientific Grid",
+        default="",
+        description="Grid to show through a colour ramp, e.g. density",
+    )
     # Static boundary
-    boundary: BoolProperty(name="Tank and Obstacles", default=True,
-                           description="Import boundary.obj (static tank and obstacles) if "
-                                       "the folder has one")
-    cutaway: BoolProperty(name="Cut Away Near Walls", default=True,
-                          description="The camera sees through the tank walls between it and "
-                                      "the water (shadows and reflections keep them)")
+    boundary: BoolProperty(
+        name="Tank and Obstacles",
+        default=True,
+        description="Import boundary.obj (static tank and obstacles) if the folder has one",
+    )
+    cutaway: BoolProperty(
+        name="Cut Away Near Walls",
+        default=True,
+        description="The camera sees through the tank walls between it and "
+        "the water (shadows and reflections keep them)",
+    )
     # Lighting and camera
     lighting: EnumProperty(
-        name="Lighting", default="sky",
-        items=[("sky", "Physical Sky", "Sky texture, no file needed"),
-               ("hdri", "HDRI", "Environment map from an image file"),
-               ("none", "Keep World", "Leave the scene's world as it is")])
+        name="Lighting",
+        default="sky",
+        items=[
+            ("sky", "Physical Sky", "Sky texture, no file needed"),
+            ("hdri", "HDRI", "Environment map from an image file"),
+            ("none", "Keep World", "Leave the scene's world as it is"),
+        ],
+    )
     hdri: StringProperty(name="HDRI", subtype="FILE_PATH", default="")
     backdrop: BoolProperty(name="Backdrop", default=True)
     camera: BoolProperty(name="Camera", default=True)
     caustics: BoolProperty(name="Shadow Caustics", default=False)
     # Motion blur
     motion_blur: BoolProperty(name="Motion Blur", default=True)
-    shutter: FloatProperty(name="Shutter", default=importer.SHUTTER, min=0.0, max=2.0,
-                           description="Shutter time in frames")
+    shutter: FloatProperty(
+        name="Shutter",
+        default=importer.SHUTTER,
+        min=0.0,
+        max=2.0,
+        description="Shutter time in frames",
+    )
     # Conversion of raw particles
-    output: StringProperty(name="Output Folder", subtype="DIR_PATH", default="",
-                           description="Where converted .vdb files go (default: next to the "
-                                       "particle files, in 'sph2vdb')")
-    voxel_size: FloatProperty(name="Voxel Size", default=0.0, min=0.0, precision=4,
-                              unit="LENGTH", description="0: the converter's default (dp/2)")
-    generate_foam: BoolProperty(name="Generate Foam", default=False,
-                                description="Also run 'sph2vdb foam' (default settings) "
-                                            "before importing")
+    output: StringProperty(
+        name="Output Folder",
+        subtype="DIR_PATH",
+        default="",
+        description="Where converted .vdb files go (default: next to the "
+        "particle files, in 'sph2vdb')",
+    )
+    voxel_size: FloatProperty(
+        name="Voxel Size",
+        default=0.0,
+        min=0.0,
+        precision=4,
+        unit="LENGTH",
+        description="0: the converter's default (dp/2)",
+    )
+    generate_foam: BoolProperty(
+        name="Generate Foam",
+        default=False,
+        description="Also run 'sph2vdb foam' (default settings) before importing",
+    )
 
     def draw(self, context):
         layout = self.layout
@@ -248,14 +298,25 @@ class SPH2VDB_OT_import_simulation(bpy.types.Operator, ImportHelper, _JobRunner)
 
     def _options(self) -> dict:
         return {
-            "frame_offset": self.frame_offset, "sequence_mode": self.sequence_mode,
-            "material": self.material, "refraction": self.refraction,
-            "smoothing": self.smoothing, "adaptivity": self.adaptivity, "foam": self.foam,
-            "foam_scale": self.foam_scale, "boundary": self.boundary, "cutaway": self.cutaway,
-            "foam_volume": self.foam_volume, "science_grid": self.science_grid or None,
-            "lighting": self.lighting, "hdri": self.hdri if self.lighting == "hdri" else None,
-            "backdrop": self.backdrop, "camera": self.camera, "caustics": self.caustics,
-            "motion_blur": self.motion_blur, "shutter": self.shutter,
+            "frame_offset": self.frame_offset,
+            "sequence_mode": self.sequence_mode,
+            "material": self.material,
+            "refraction": self.refraction,
+            "smoothing": self.smoothing,
+            "adaptivity": self.adaptivity,
+            "foam": self.foam,
+            "foam_scale": self.foam_scale,
+            "boundary": self.boundary,
+            "cutaway": self.cutaway,
+            "foam_volume": self.foam_volume,
+            "science_grid": self.science_grid or None,
+            "lighting": self.lighting,
+            "hdri": self.hdri if self.lighting == "hdri" else None,
+            "backdrop": self.backdrop,
+            "camera": self.camera,
+            "caustics": self.caustics,
+            "motion_blur": self.motion_blur,
+            "shutter": self.shutter,
         }
 
     def _chosen_path(self) -> Path:
@@ -314,8 +375,7 @@ class SPH2VDB_OT_import_simulation(bpy.types.Operator, ImportHelper, _JobRunner)
 
 
 def menu_import(self, context):
-    self.layout.operator(SPH2VDB_OT_import_simulation.bl_idname,
-                         text="SPH simulation (sph2vdb)")
+    self.layout.operator(SPH2VDB_OT_import_simulation.bl_idname, text="SPH simulation (sph2vdb)")
 
 
 # --------------------------------------------------------------------------------------------
@@ -344,8 +404,10 @@ class SPH2VDB_OT_generate_foam(bpy.types.Operator, _JobRunner):
         if particles is None:
             particles = jobs.particle_source(folder, read_manifest(Path(folder)))
         if not particles:
-            self.report({"ERROR"}, "cannot find the fluid's particle files: set Particle Files "
-                                   "in the Foam panel")
+            self.report(
+                {"ERROR"},
+                "cannot find the fluid's particle files: set Particle Files in the Foam panel",
+            )
             return {"CANCELLED"}
         args = jobs.foam_args(particles, folder, settings)
         return self.start_job(context, args, "sph2vdb foam")
@@ -370,9 +432,9 @@ def load_foam(root: bpy.types.Object) -> dict:
     if missing and has_ply and nodes.has_import_ply_node():
         collection = root.users_collection[0]
         name = root.name.removesuffix(" Volume")
-        made = foam_points.add_diffuse_objects(collection, name, folder, root,
-                                               velocity_scale=root.data.velocity_scale,
-                                               kinds=missing)
+        made = foam_points.add_diffuse_objects(
+            collection, name, folder, root, velocity_scale=root.data.velocity_scale, kinds=missing
+        )
         for kind, obj in made.items():
             obj["sph2vdb_role"] = kind.upper()
             obj.sph2vdb.role = kind.upper()
@@ -416,8 +478,9 @@ class SPH2VDB_OT_add_texture(bpy.types.Operator, ImportHelper):
     bl_label = "Add Texture and Bump"
     bl_options = {"REGISTER", "UNDO"}
 
-    filter_glob: StringProperty(default="*.png;*.jpg;*.jpeg;*.tif;*.tiff;*.exr;*.hdr",
-                                options={"HIDDEN"})
+    filter_glob: StringProperty(
+        default="*.png;*.jpg;*.jpeg;*.tif;*.tiff;*.exr;*.hdr", options={"HIDDEN"}
+    )
     bump_strength: FloatProperty(name="Bump Strength", default=0.3, min=0.0, max=1.0)
     scale: FloatProperty(name="Scale", default=1.0, min=1e-4)
 
@@ -428,8 +491,9 @@ class SPH2VDB_OT_add_texture(bpy.types.Operator, ImportHelper):
 
     def execute(self, context):
         try:
-            materials.add_texture(context.object, self.filepath,
-                                  bump_strength=self.bump_strength, scale=self.scale)
+            materials.add_texture(
+                context.object, self.filepath, bump_strength=self.bump_strength, scale=self.scale
+            )
         except (FileNotFoundError, ValueError, RuntimeError) as exc:
             self.report({"ERROR"}, str(exc))
             return {"CANCELLED"}

@@ -55,8 +55,10 @@ class SPH2VDB_PT_fluid_sequence(_FluidPanel, bpy.types.Panel):
         layout.prop(vol, "frame_duration", text="Frames")
         layout.prop(vol, "sequence_mode", text="Mode")
         number = importer.file_of_frame(root, context.scene.frame_current)
-        layout.label(text=f"Frame {context.scene.frame_current} shows file "
-                          f"{number if number is not None else '(none)'}")
+        layout.label(
+            text=f"Frame {context.scene.frame_current} shows file "
+            f"{number if number is not None else '(none)'}"
+        )
 
 
 class SPH2VDB_PT_fluid_water(_FluidPanel, bpy.types.Panel):
@@ -123,12 +125,25 @@ class SPH2VDB_PT_fluid_foam(_FluidPanel, bpy.types.Panel):
         col.prop(foam, "auto_thresholds")
         sub = col.column(align=True)
         sub.active = not foam.auto_thresholds
-        for lo, hi in (("trapped_air_min", "trapped_air_max"), ("wave_crest_min", "wave_crest_max"),
-                       ("kinetic_min", "kinetic_max")):
+        for lo, hi in (
+            ("trapped_air_min", "trapped_air_max"),
+            ("wave_crest_min", "wave_crest_max"),
+            ("kinetic_min", "kinetic_max"),
+        ):
             sub.prop(foam, lo)
             sub.prop(foam, hi, text="Max")
-        for prop in ("k_ta", "k_wc", "lifetime_min", "lifetime_max", "k_b", "k_d", "spray_max",
-                     "bubble_min", "radius", "seed"):
+        for prop in (
+            "k_ta",
+            "k_wc",
+            "lifetime_min",
+            "lifetime_max",
+            "k_b",
+            "k_d",
+            "spray_max",
+            "bubble_min",
+            "radius",
+            "seed",
+        ):
             col.prop(foam, prop)
         row = layout.row()
         if status.running:
@@ -144,8 +159,14 @@ class SPH2VDB_PT_fluid_foam(_FluidPanel, bpy.types.Panel):
             if mod is None or mod.node_group is None:
                 continue
             row = layout.row()
-            row.prop(part, "hide_render", text="", invert_checkbox=True, emboss=False,
-                     icon="RESTRICT_RENDER_OFF")
+            row.prop(
+                part,
+                "hide_render",
+                text="",
+                invert_checkbox=True,
+                emboss=False,
+                icon="RESTRICT_RENDER_OFF",
+            )
             row.label(text=part.name)
             row.prop(*nodes.modifier_input_prop(mod, "Radius Scale"), text="Size")
             row.prop(*nodes.modifier_input_prop(mod, "Points per Particle"), text="Points")

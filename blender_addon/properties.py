@@ -36,8 +36,10 @@ ROLES = [
     ("LIGHT", "Light", "Sun lamp"),
 ]
 
-PRESET_ITEMS = [(key, value["label"], f"{value['label']} water")
-                for key, value in materials.WATER_PRESETS.items()]
+PRESET_ITEMS = [
+    (key, value["label"], f"{value['label']} water")
+    for key, value in materials.WATER_PRESETS.items()
+]
 
 
 def find_root(obj):
@@ -78,45 +80,96 @@ class SPH2VDB_FoamSettings(bpy.types.PropertyGroup):
     """
 
     particles: StringProperty(
-        name="Particle Files", subtype="FILE_PATH", default="",
+        name="Particle Files",
+        subtype="FILE_PATH",
+        default="",
         description="Fluid particle files with velocities (file, folder or glob); empty: "
-                    "the sources listed in the folder's manifest.json")
+        "the sources listed in the folder's manifest.json",
+    )
     preset: EnumProperty(
-        name="Preset", default="NONE",
-        items=[("NONE", "Default", "The generator's defaults (breaking waves)"),
-               ("calm", "Calm", "Little foam, short-lived"),
-               ("breaking", "Breaking Waves", "The defaults"),
-               ("violent", "Violent Impact", "Much foam, long-lived")])
+        name="Preset",
+        default="NONE",
+        items=[
+            ("NONE", "Default", "The generator's defaults (breaking waves)"),
+            ("calm", "Calm", "Little foam, short-lived"),
+            ("breaking", "Breaking Waves", "The defaults"),
+            ("violent", "Violent Impact", "Much foam, long-lived"),
+        ],
+    )
     auto_thresholds: BoolProperty(
-        name="Automatic Thresholds", default=True,
-        description="Scale each potential's range to the sequence's own values (scale-free)")
+        name="Automatic Thresholds",
+        default=True,
+        description="Scale each potential's range to the sequence's own values (scale-free)",
+    )
     trapped_air_min: FloatProperty(name="Trapped Air Min", default=_D["trapped_air"][0], min=0.0)
     trapped_air_max: FloatProperty(name="Trapped Air Max", default=_D["trapped_air"][1], min=0.0)
     wave_crest_min: FloatProperty(name="Wave Crest Min", default=_D["wave_crest"][0], min=0.0)
     wave_crest_max: FloatProperty(name="Wave Crest Max", default=_D["wave_crest"][1], min=0.0)
-    kinetic_min: FloatProperty(name="Kinetic Energy Min", default=_D["kinetic"][0], min=0.0,
-                               description="In J/kg (|v|^2 / 2)")
+    kinetic_min: FloatProperty(
+        name="Kinetic Energy Min",
+        default=_D["kinetic"][0],
+        min=0.0,
+        description="In J/kg (|v|^2 / 2)",
+    )
     kinetic_max: FloatProperty(name="Kinetic Energy Max", default=_D["kinetic"][1], min=0.0)
-    k_ta: FloatProperty(name="Trapped Air Rate", default=_D["k_ta"], min=0.0,
-                        description="Particles per fluid particle per second at full trapped air")
-    k_wc: FloatProperty(name="Wave Crest Rate", default=_D["k_wc"], min=0.0,
-                        description="Particles per fluid particle per second at a full crest")
-    lifetime_min: FloatProperty(name="Lifetime Min", default=_D["lifetime_min"], min=0.0,
-                                unit="TIME_ABSOLUTE",
-                                description="Foam lifetime from the weakest sources, seconds")
-    lifetime_max: FloatProperty(name="Lifetime Max", default=_D["lifetime_max"], min=0.0,
-                                unit="TIME_ABSOLUTE",
-                                description="Foam lifetime from the strongest sources, seconds")
-    k_b: FloatProperty(name="Buoyancy", default=_D["k_b"], min=0.0,
-                       description="Bubble buoyancy as a fraction of gravity")
-    k_d: FloatProperty(name="Drag", default=_D["k_d"], min=0.0,
-                       description="Bubble drag rate toward the fluid velocity, 1/s")
-    spray_max: IntProperty(name="Spray Below", default=_D["spray_max"], min=0,
-                           description="Fewer fluid neighbours than this: spray")
-    bubble_min: IntProperty(name="Bubbles Above", default=_D["bubble_min"], min=0,
-                            description="More fluid neighbours than this: bubbles")
-    radius: FloatProperty(name="Radius", default=0.0, min=0.0, unit="LENGTH", precision=4,
-                          description="Mean diffuse particle radius; 0: a fifth of dp")
+    k_ta: FloatProperty(
+        name="Trapped Air Rate",
+        default=_D["k_ta"],
+        min=0.0,
+        description="Particles per fluid particle per second at full trapped air",
+    )
+    k_wc: FloatProperty(
+        name="Wave Crest Rate",
+        default=_D["k_wc"],
+        min=0.0,
+        description="Particles per fluid particle per second at a full crest",
+    )
+    lifetime_min: FloatProperty(
+        name="Lifetime Min",
+        default=_D["lifetime_min"],
+        min=0.0,
+        unit="TIME_ABSOLUTE",
+        description="Foam lifetime from the weakest sources, seconds",
+    )
+    lifetime_max: FloatProperty(
+        name="Lifetime Max",
+        default=_D["lifetime_max"],
+        min=0.0,
+        unit="TIME_ABSOLUTE",
+        description="Foam lifetime from the strongest sources, seconds",
+    )
+    k_b: FloatProperty(
+        name="Buoyancy",
+        default=_D["k_b"],
+        min=0.0,
+        description="Bubble buoyancy as a fraction of gravity",
+    )
+    k_d: FloatProperty(
+        name="Drag",
+        default=_D["k_d"],
+        min=0.0,
+        description="Bubble drag rate toward the fluid velocity, 1/s",
+    )
+    spray_max: IntProperty(
+        name="Spray Below",
+        default=_D["spray_max"],
+        min=0,
+        description="Fewer fluid neighbours than this: spray",
+    )
+    bubble_min: IntProperty(
+        name="Bubbles Above",
+        default=_D["bubble_min"],
+        min=0,
+        description="More fluid neighbours than this: bubbles",
+    )
+    radius: FloatProperty(
+        name="Radius",
+        default=0.0,
+        min=0.0,
+        unit="LENGTH",
+        precision=4,
+        description="Mean diffuse particle radius; 0: a fifth of dp",
+    )
     seed: IntProperty(name="Seed", default=_D["seed"], min=0)
 
 
@@ -124,14 +177,23 @@ class SPH2VDB_ObjectSettings(bpy.types.PropertyGroup):
     """Per-object settings of an imported simulation (``Object.sph2vdb``)."""
 
     role: EnumProperty(name="Role", items=ROLES, default="NONE")
-    folder: StringProperty(name="Folder", subtype="DIR_PATH",
-                           description="The sph2vdb output folder this object reads")
-    root: PointerProperty(name="Fluid Volume", type=bpy.types.Object,
-                          description="The Volume object of this simulation")
-    water_preset: EnumProperty(name="Water", items=PRESET_ITEMS, default="clear",
-                               update=_preset_changed)
-    refraction: BoolProperty(name="Refraction", default=True, update=_refraction_changed,
-                             description="Off: see objects inside the water undistorted")
+    folder: StringProperty(
+        name="Folder", subtype="DIR_PATH", description="The sph2vdb output folder this object reads"
+    )
+    root: PointerProperty(
+        name="Fluid Volume",
+        type=bpy.types.Object,
+        description="The Volume object of this simulation",
+    )
+    water_preset: EnumProperty(
+        name="Water", items=PRESET_ITEMS, default="clear", update=_preset_changed
+    )
+    refraction: BoolProperty(
+        name="Refraction",
+        default=True,
+        update=_refraction_changed,
+        description="Off: see objects inside the water undistorted",
+    )
     foam: PointerProperty(type=SPH2VDB_FoamSettings)
 
 
@@ -149,11 +211,17 @@ class SPH2VDB_Preferences(bpy.types.AddonPreferences):
     bl_idname = __package__
 
     command: StringProperty(
-        name="sph2vdb Command", subtype="FILE_PATH", default="",
-        description="The sph2vdb executable; empty: found on PATH or next to this Python")
+        name="sph2vdb Command",
+        subtype="FILE_PATH",
+        default="",
+        description="The sph2vdb executable; empty: found on PATH or next to this Python",
+    )
     python: StringProperty(
-        name="Python", subtype="FILE_PATH", default="",
-        description="A Python with sph2vdb installed (used as 'python -m sph2vdb' when set)")
+        name="Python",
+        subtype="FILE_PATH",
+        default="",
+        description="A Python with sph2vdb installed (used as 'python -m sph2vdb' when set)",
+    )
 
     def draw(self, context):
         layout = self.layout

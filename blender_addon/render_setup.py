@@ -45,8 +45,9 @@ def configure_render(scene: bpy.types.Scene, render: dict, look: dict) -> tuple[
         scene.cycles.max_bounces = int(render["bounces"])
         scene.cycles.transmission_bounces = int(render["transmission_bounces"])
         # Total internal reflection inside the water is a glossy bounce (see the qualities).
-        scene.cycles.glossy_bounces = int(render.get("glossy_bounces",
-                                                     render["transmission_bounces"]))
+        scene.cycles.glossy_bounces = int(
+            render.get("glossy_bounces", render["transmission_bounces"])
+        )
     denoise = bool(render.get("denoise", True)) and denoiser_available()
     scene.cycles.use_denoising = denoise
     if denoise:
@@ -203,8 +204,10 @@ def run_render(job: dict) -> None:
     apply_look(prepared.scene, job["scene"])
     if job.get("save_blend"):
         bpy.ops.wm.save_as_mainfile(filepath=job["save_blend"], copy=True)
-    progress(f"rendering {len(job['frames'])} frame(s) at {size[0]}x{size[1]}, "
-             f"{prepared.scene.cycles.samples} samples")
+    progress(
+        f"rendering {len(job['frames'])} frame(s) at {size[0]}x{size[1]}, "
+        f"{prepared.scene.cycles.samples} samples"
+    )
     render_frames(prepared, job, size)
 
 

@@ -79,8 +79,9 @@ def _mix(tree, fac, a, b, x, y, name=""):
 
 
 def _glow(tree, strength, x, y, name):
-    return _node(tree, "ShaderNodeEmission", x, y, name, Color=(1.0, 1.0, 1.0, 1.0),
-                 Strength=strength).outputs[0]
+    return _node(
+        tree, "ShaderNodeEmission", x, y, name, Color=(1.0, 1.0, 1.0, 1.0), Strength=strength
+    ).outputs[0]
 
 
 def _layer_normal(tree, x, y):
@@ -101,12 +102,12 @@ def _foam_shader(tree):
     links = tree.links
     normal = _layer_normal(tree, -900, 300)
     lit = _node(tree, "ShaderNodeBsdfDiffuse", -100, 200, "Foam Diffuse", Color=FOAM_ALBEDO)
-    through = _node(tree, "ShaderNodeBsdfTranslucent", -100, 0, "Foam Translucency",
-                    Color=FOAM_ALBEDO)
+    through = _node(
+        tree, "ShaderNodeBsdfTranslucent", -100, 0, "Foam Translucency", Color=FOAM_ALBEDO
+    )
     links.new(normal, lit.inputs["Normal"])
     links.new(normal, through.inputs["Normal"])
-    body = _mix(tree, FOAM_TRANSLUCENCY, lit.outputs[0], through.outputs[0], 150, 100,
-                "Foam Mix")
+    body = _mix(tree, FOAM_TRANSLUCENCY, lit.outputs[0], through.outputs[0], 150, 100, "Foam Mix")
     shaded = _add(tree, body, _glow(tree, FOAM_GLOW, -100, -200, "Foam Glow"), 350, 0)
     path = _node(tree, "ShaderNodeLightPath", 150, 450, "Foam Rays")
     passing = _op(tree, "ShaderNodeMath", "MULTIPLY", 350, 400, "Foam Shadow Pass")
@@ -123,8 +124,7 @@ def _spray_shader(tree):
     bsdf.inputs["Roughness"].default_value = 0.15
     bsdf.inputs["IOR"].default_value = WATER_IOR
     bsdf.inputs["Transmission Weight"].default_value = 0.3
-    return _add(tree, bsdf.outputs[0], _glow(tree, SPRAY_GLOW, -100, -300, "Spray Glow"),
-                300, 0)
+    return _add(tree, bsdf.outputs[0], _glow(tree, SPRAY_GLOW, -100, -300, "Spray Glow"), 300, 0)
 
 
 def _bubble_shader(tree):

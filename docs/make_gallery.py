@@ -55,8 +55,9 @@ SHUTTER = 1.5
 
 
 def _sph2vdb(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "sph2vdb.cli", *args], text=True,
-                          capture_output=True)
+    return subprocess.run(
+        [sys.executable, "-m", "sph2vdb.cli", *args], text=True, capture_output=True
+    )
 
 
 def _has_command(name: str) -> bool:
@@ -125,8 +126,14 @@ def gallery_job(vdb_dir: Path, out: Path, number: int, size, samples: int, parti
     from sph2vdb.blender.render import render_job
     from sph2vdb.io.sequence import FrameRange
 
-    job = render_job(vdb_dir, out, frames=FrameRange(number, number + 1), samples=samples,
-                     resolution=tuple(size), motion_blur=False)
+    job = render_job(
+        vdb_dir,
+        out,
+        frames=FrameRange(number, number + 1),
+        samples=samples,
+        resolution=tuple(size),
+        motion_blur=False,
+    )
     job["gallery"] = {"rungs": [stem for stem, _ in RUNGS], "particles": particles}
     return job
 
@@ -163,7 +170,7 @@ def write_index(out: Path, number: int, size, samples: int, times: dict) -> Path
             line = next((t for t in old.splitlines() if t.startswith(head)), head)
         lines += [line, "", f"![{stem}]({stem}.png)", ""]
     at = old.find("\n## ")
-    kept = old[at + 1:] if at >= 0 else ""
+    kept = old[at + 1 :] if at >= 0 else ""
     path.write_text("\n".join(lines) + ("\n" + kept if kept else ""), encoding="utf-8")
     return path
 
@@ -171,14 +178,16 @@ def write_index(out: Path, number: int, size, samples: int, times: dict) -> Path
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--vdb", type=Path, help="converted folder (default: convert the sample)")
-    parser.add_argument("--work", type=Path,
-                        help="where the sample is converted (default: a temporary folder)")
+    parser.add_argument(
+        "--work", type=Path, help="where the sample is converted (default: a temporary folder)"
+    )
     parser.add_argument("--out", type=Path, default=GALLERY, help="where the PNGs go")
     parser.add_argument("--frame", type=int, help="source frame (default: the box in the flow)")
     parser.add_argument("--size", default="960x540", help="image size WxH")
     parser.add_argument("--samples", type=int, default=24, help="Cycles samples")
-    parser.add_argument("--rungs", default="abcdefgh",
-                        help="letters of the rungs to render (default all: abcdefgh)")
+    parser.add_argument(
+        "--rungs", default="abcdefgh", help="letters of the rungs to render (default all: abcdefgh)"
+    )
     args = parser.parse_args(argv)
 
     from sph2vdb.blender.job import run_job
@@ -196,8 +205,14 @@ def main(argv=None) -> int:
         size = parse_resolution(args.size)["size"]
         args.out.mkdir(parents=True, exist_ok=True)
         started = time.perf_counter()
-        job = gallery_job(vdb_dir, args.out, number, size, args.samples,
-                          particles_file(vdb_dir, number, Path(tmp)))
+        job = gallery_job(
+            vdb_dir,
+            args.out,
+            number,
+            size,
+            args.samples,
+            particles_file(vdb_dir, number, Path(tmp)),
+        )
         # One child a rung: every picture starts from a fresh Blender, as a user's render would.
         times = {}
         for stem, _ in RUNGS:
@@ -206,8 +221,12 @@ def main(argv=None) -> int:
             job["gallery"]["rungs"] = [stem]
             wall = time.perf_counter()
             cpu = _children_cpu()
-            run_job(__file__, job, progress=lambda line: print(line, flush=True),
-                    output_dirs=(str(args.out),))
+            run_job(
+                __file__,
+                job,
+                progress=lambda line: print(line, flush=True),
+                output_dirs=(str(args.out),),
+            )
             times[stem] = (time.perf_counter() - wall, _children_cpu() - cpu, os.getloadavg()[0])
     write_index(args.out, number, size, args.samples, times)
     for stem, what in RUNGS:
@@ -216,10 +235,14 @@ def main(argv=None) -> int:
             continue
         kb = path.stat().st_size / 1000
         flag = "" if path.stat().st_size <= MAX_BYTES else "  (over 200 KB!)"
-        print(f"{path.relative_to(REPO) if path.is_relative_to(REPO) else path}: {what}, "
-              f"{kb:.0f} KB{flag}")
-    print(f"frame {number}, {size[0]}x{size[1]}, {args.samples} samples, "
-          f"{time.perf_counter() - started:.0f} s")
+        print(
+            f"{path.relative_to(REPO) if path.is_relative_to(REPO) else path}: {what}, "
+            f"{kb:.0f} KB{flag}"
+        )
+    print(
+        f"frame {number}, {size[0]}x{size[1]}, {args.samples} samples, "
+        f"{time.perf_counter() - started:.0f} s"
+    )
     for note in notes:
         print(f"note: {note}")
     return 0
@@ -300,13 +323,21 @@ def _rung_scene(job: dict, stem: str):
     level = order.index(stem)
     at = {s: level >= order.index(s) for s in order}
     # The importer's own camera and cut-away tank, as ``sph2vdb render`` shows them.
-    job["scene"].update(preset=WATER, foam=at["f_foam"], motion_blur=at["g_motion_blur"],
-                        backdrop=at["c_basic"] or stem == "a_particles", bodies=at["c_basic"],
-                        boundary=True, shutter=SHUTTER)
+    job["scene"].update(
+        preset=WATER,
+        foam=at["f_foam"],
+        motion_blur=at["g_motion_blur"],
+        backdrop=at["c_basic"] or stem == "a_particles",
+        bodies=at["c_basic"],
+        boundary=True,
+        shutter=SHUTTER,
+    )
     # Rung (b) brings its own grey world and viewer light instead of the sky and the sun.
     prepared = job_scene.import_sequence(
-        job, lighting="sky" if at["c_basic"] or stem == "a_particles" else "none",
-        sun=stem != "b_surface")
+        job,
+        lighting="sky" if at["c_basic"] or stem == "a_particles" else "none",
+        sun=stem != "b_surface",
+    )
     scene = prepared.scene
     surface = next(o for o in scene.objects if o.get("sph2vdb_role") == "SURFACE")
     if stem == "a_particles":

@@ -39,10 +39,20 @@ _DEFAULT_FPS = 24.0
 #: ``final`` is the default look; ``preview`` is a fast check of framing and timing with the
 #: same scene.
 QUALITIES: dict[str, dict] = {
-    "preview": {"samples": 8, "bounces": 10, "transmission_bounces": 10, "glossy_bounces": 10,
-                "foam_density": 0.34},
-    "final": {"samples": 32, "bounces": 12, "transmission_bounces": 12, "glossy_bounces": 12,
-              "foam_density": 1.0},
+    "preview": {
+        "samples": 8,
+        "bounces": 10,
+        "transmission_bounces": 10,
+        "glossy_bounces": 10,
+        "foam_density": 0.34,
+    },
+    "final": {
+        "samples": 32,
+        "bounces": 12,
+        "transmission_bounces": 12,
+        "glossy_bounces": 12,
+        "foam_density": 1.0,
+    },
 }
 DEFAULT_QUALITY = "final"
 

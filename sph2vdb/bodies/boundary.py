@@ -216,8 +216,10 @@ def separate_coincident_faces(meshes: Sequence[Mesh]) -> list[Mesh]:
     to the far side from the larger mesh's centre: outside the tank's wall, so the solid is
     closed where the cut-away tank shows its section, and lit from outside as any wall is.
     """
-    boxes = [(m.vertices.min(axis=0), m.vertices.max(axis=0)) if len(m.vertices) else None
-             for m in meshes]
+    boxes = [
+        (m.vertices.min(axis=0), m.vertices.max(axis=0)) if len(m.vertices) else None
+        for m in meshes
+    ]
     sizes = [0.0 if b is None else float(np.linalg.norm(b[1] - b[0])) for b in boxes]
     planes = [_planes(m) for m in meshes]
     shifts = [np.zeros_like(m.vertices) for m in meshes]
@@ -230,15 +232,19 @@ def separate_coincident_faces(meshes: Sequence[Mesh]) -> list[Mesh]:
             centre = 0.5 * (boxes[b][0] + boxes[b][1])
             for face, (normal, offset, points) in zip(mesh.faces, planes[a], strict=True):
                 for other_normal, other_offset, other_points in planes[b]:
-                    if (abs(offset - other_offset) > tolerance
-                            or np.abs(normal - other_normal).max() > 1e-6
-                            or not _overlap(points, other_points, normal, tolerance)):
+                    if (
+                        abs(offset - other_offset) > tolerance
+                        or np.abs(normal - other_normal).max() > 1e-6
+                        or not _overlap(points, other_points, normal, tolerance)
+                    ):
                         continue
                     away = 1.0 if normal @ (points.mean(axis=0) - centre) >= 0 else -1.0
                     shifts[a][face] += away * gap * normal
                     break
-    return [Mesh(m.name, m.vertices + shift, m.faces, m.mk)
-            for m, shift in zip(meshes, shifts, strict=True)]
+    return [
+        Mesh(m.name, m.vertices + shift, m.faces, m.mk)
+        for m, shift in zip(meshes, shifts, strict=True)
+    ]
 
 
 def boundary_meshes(

@@ -156,7 +156,16 @@ def generate_foam(
 
     with writing_into(outdir):  # one writer at a time in the folder
         return _foam_sequence(
-            input, outdir, frame_files, settings, keep_going, restart, fog, plot, out, err,
+            input,
+            outdir,
+            frame_files,
+            settings,
+            keep_going,
+            restart,
+            fog,
+            plot,
+            out,
+            err,
             cluster,
         )
 

@@ -35,13 +35,23 @@ def cli(argv: list[str]) -> int:
 def write_bodies(folder: Path, numbers) -> None:
     """A ``bodies.json`` with one box sliding along +x, in the layout of docs/output-layout.md."""
     frames = [
-        {"number": n, "time": n / 24, "rotation": np.eye(3).tolist(),
-         "translation": (np.asarray(BODY_STEP) * n).tolist()}
+        {
+            "number": n,
+            "time": n / 24,
+            "rotation": np.eye(3).tolist(),
+            "translation": (np.asarray(BODY_STEP) * n).tolist(),
+        }
         for n in numbers
     ]
-    body = {"mk": 60, "name": "box", "centroid": [1.0, 0.0, 0.2], "dp": 0.02,
-            "bounds": {"min": [0.95, -0.05, 0.15], "max": [1.05, 0.05, 0.25]},
-            "frames": frames, "rms": 0.0}
+    body = {
+        "mk": 60,
+        "name": "box",
+        "centroid": [1.0, 0.0, 0.2],
+        "dp": 0.02,
+        "bounds": {"min": [0.95, -0.05, 0.15], "max": [1.05, 0.05, 0.25]},
+        "frames": frames,
+        "rms": 0.0,
+    }
     doc = {"format": "sph2vdb-bodies", "version": 1, "bodies": [body]}
     (folder / "bodies.json").write_text(json.dumps(doc))
 
@@ -115,8 +125,10 @@ def test_usd_surface_mesh_has_velocities(stage):
 def test_usd_volume_references_the_vdb_files(stage, growing):
     from pxr import UsdVol
 
-    assets = {UsdVol.OpenVDBAsset(p).GetFieldNameAttr().Get(): UsdVol.OpenVDBAsset(p)
-              for p in prims_of(stage, UsdVol.OpenVDBAsset)}
+    assets = {
+        UsdVol.OpenVDBAsset(p).GetFieldNameAttr().Get(): UsdVol.OpenVDBAsset(p)
+        for p in prims_of(stage, UsdVol.OpenVDBAsset)
+    }
     assert {"surface", "density", "velocity"} <= set(assets)
     path_attr = assets["surface"].GetFilePathAttr()
     for t in EXPORTED:
@@ -152,8 +164,9 @@ def test_usd_floating_body_moves(stage):
     bodies = [p for p in stage.Traverse() if p.GetName() == "box" and p.IsA(UsdGeom.Xformable)]
     assert bodies, "the floating body is not in the USD"
     xform = UsdGeom.Xformable(bodies[0])
-    where = [np.asarray(xform.ComputeLocalToWorldTransform(t).ExtractTranslation())
-             for t in EXPORTED]
+    where = [
+        np.asarray(xform.ComputeLocalToWorldTransform(t).ExtractTranslation()) for t in EXPORTED
+    ]
     steps = np.diff(where, axis=0)
     assert np.allclose(steps, BODY_STEP, atol=1e-4)
 

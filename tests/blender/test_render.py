@@ -25,8 +25,17 @@ from sph2vdb.errors import InputError, Sph2VdbError
 pytestmark = pytest.mark.blender
 
 SIZE = (64, 48)
-ALPHA_ONLY = ["--frames", "3", "--resolution", "64x48", "--samples", "4", "--transparent",
-              "--no-backdrop", "--no-foam"]
+ALPHA_ONLY = [
+    "--frames",
+    "3",
+    "--resolution",
+    "64x48",
+    "--samples",
+    "4",
+    "--transparent",
+    "--no-backdrop",
+    "--no-foam",
+]
 
 
 def read_png(path) -> np.ndarray:
@@ -75,10 +84,10 @@ def exr_layers(path) -> dict:
             assert (spec.width, spec.height) == SIZE
             pixels = np.asarray(image.read_image("float"))
             for layer in dict.fromkeys(c.rpartition(".")[0] for c in spec.channelnames):
-                picked = [i for i, c in enumerate(spec.channelnames)
-                          if c.rpartition(".")[0] == layer]
-                layers[layer] = (tuple(spec.channelnames[i] for i in picked),
-                                 pixels[..., picked])
+                picked = [
+                    i for i, c in enumerate(spec.channelnames) if c.rpartition(".")[0] == layer
+                ]
+                layers[layer] = (tuple(spec.channelnames[i] for i in picked), pixels[..., picked])
             index += 1
     finally:
         image.close()
@@ -94,8 +103,9 @@ def leftovers(folder: Path) -> list[str]:
 def sphere_seq(tmp_path_factory):
     """A sphere moving 0.5 m a frame in +x at 24 fps (12 m/s), frames 1..5."""
     folder = tmp_path_factory.mktemp("sphere")
-    return make_sequence(folder, frames=range(1, 6), radius=0.5, step=(0.5, 0.0, 0.0),
-                         start=(-1.5, 0.0, 0.6))
+    return make_sequence(
+        folder, frames=range(1, 6), radius=0.5, step=(0.5, 0.0, 0.0), start=(-1.5, 0.0, 0.6)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -106,8 +116,20 @@ def sharp(sphere_seq, tmp_path_factory):
     """
     out = tmp_path_factory.mktemp("sharp")
     blend = out / "scene.blend"
-    assert cli([str(sphere_seq.folder), "-o", str(out), *ALPHA_ONLY, "--no-motion-blur",
-                "--save-blend", str(blend)]) == 0
+    assert (
+        cli(
+            [
+                str(sphere_seq.folder),
+                "-o",
+                str(out),
+                *ALPHA_ONLY,
+                "--no-motion-blur",
+                "--save-blend",
+                str(blend),
+            ]
+        )
+        == 0
+    )
     return out, blend
 
 
@@ -160,8 +182,9 @@ def test_job_holds_what_the_child_needs(sphere_seq, tmp_path):
     # The tank and obstacles come in by default, the near walls cut away; add-on defaults.
     assert job["scene"]["boundary"] and job["scene"]["cutaway"]
     assert job["scene"]["foam_scale"] is None and job["scene"]["smoothing"] is None
-    job = rn.render_job(sphere_seq.folder, tmp_path, boundary=False, cutaway=False,
-                        foam_scale=4.0, smoothing=0)
+    job = rn.render_job(
+        sphere_seq.folder, tmp_path, boundary=False, cutaway=False, foam_scale=4.0, smoothing=0
+    )
     assert not job["scene"]["boundary"] and not job["scene"]["cutaway"]
     assert (job["scene"]["foam_scale"], job["scene"]["smoothing"]) == (4.0, 0)
     with pytest.raises(rn.Sph2VdbError, match="foam scale"):
@@ -184,8 +207,12 @@ def test_quality_sets_samples_bounces_and_whitewater_points(sphere_seq, tmp_path
     assert preview["render"]["bounces"] < final["render"]["bounces"]
     assert preview["scene"]["foam_density"] < final["scene"]["foam_density"]
     # explicit samples win over the quality's
-    assert rn.render_job(sphere_seq.folder, tmp_path, quality="preview",
-                         samples=5)["render"]["samples"] == 5
+    assert (
+        rn.render_job(sphere_seq.folder, tmp_path, quality="preview", samples=5)["render"][
+            "samples"
+        ]
+        == 5
+    )
     with pytest.raises(rn.Sph2VdbError, match="unknown quality 'draft'"):
         rn.render_job(sphere_seq.folder, tmp_path, quality="draft")
     out = tmp_path / "frames"
@@ -197,8 +224,14 @@ def test_quality_sets_samples_bounces_and_whitewater_points(sphere_seq, tmp_path
 
 @pytest.mark.parametrize(
     "case",
-    ["empty folder", "missing folder", "missing blend", "missing hdri", "missing plate",
-     "no frame in range"],
+    [
+        "empty folder",
+        "missing folder",
+        "missing blend",
+        "missing hdri",
+        "missing plate",
+        "no frame in range",
+    ],
 )
 def test_bad_input_fails_before_blender(case, sphere_seq, tmp_path, capsys):
     folder, extra = str(sphere_seq.folder), []
@@ -292,8 +325,24 @@ def test_motion_blur_changes_the_image(sphere_seq, sharp, tmp_path, capsys):
 
 def test_frames_option_renders_only_those_and_video(sphere_seq, tmp_path):
     out = tmp_path / "frames"
-    assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "1:6:2", "--resolution",
-                "64x48", "--samples", "1", "--no-denoise", "--video"]) == 0
+    assert (
+        cli(
+            [
+                str(sphere_seq.folder),
+                "-o",
+                str(out),
+                "--frames",
+                "1:6:2",
+                "--resolution",
+                "64x48",
+                "--samples",
+                "1",
+                "--no-denoise",
+                "--video",
+            ]
+        )
+        == 0
+    )
     names = sorted(p.name for p in out.iterdir())
     assert names == ["animation.mp4", "frame_0001.png", "frame_0003.png", "frame_0005.png"]
     assert leftovers(out) == []
@@ -311,8 +360,24 @@ def test_frames_option_renders_only_those_and_video(sphere_seq, tmp_path):
 
 def test_exr_holds_the_passes(sphere_seq, tmp_path):
     out = tmp_path / "exr"
-    assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "2:4", "--resolution",
-                "64x48", "--samples", "1", "--exr", "--no-denoise"]) == 0
+    assert (
+        cli(
+            [
+                str(sphere_seq.folder),
+                "-o",
+                str(out),
+                "--frames",
+                "2:4",
+                "--resolution",
+                "64x48",
+                "--samples",
+                "1",
+                "--exr",
+                "--no-denoise",
+            ]
+        )
+        == 0
+    )
     assert sorted(p.name for p in out.iterdir()) == ["frame_0002.exr", "frame_0003.exr"]
     parts = exr_layers(out / "frame_0003.exr")
     assert {"Composite", "Combined", "Depth", "Normal", "Mist", "CryptoObject00"} <= set(parts)
@@ -324,8 +389,24 @@ def test_exr_holds_the_passes(sphere_seq, tmp_path):
 
 def test_unknown_look_is_one_line(sphere_seq, tmp_path, capsys):
     out = tmp_path / "look"
-    assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "1", "--resolution", "64x48",
-                "--samples", "1", "--compositing", "sepia"]) == 2
+    assert (
+        cli(
+            [
+                str(sphere_seq.folder),
+                "-o",
+                str(out),
+                "--frames",
+                "1",
+                "--resolution",
+                "64x48",
+                "--samples",
+                "1",
+                "--compositing",
+                "sepia",
+            ]
+        )
+        == 2
+    )
     err = error_text(capsys)
     assert "\n" not in err and "sepia" in err
     assert not out.exists() or not list(out.glob("frame_*"))
@@ -333,8 +414,24 @@ def test_unknown_look_is_one_line(sphere_seq, tmp_path, capsys):
 
 def test_unknown_camera_lists_the_cameras(sphere_seq, tmp_path, capsys):
     out = tmp_path / "cam"
-    assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "1", "--resolution", "64x48",
-                "--samples", "1", "--camera", "Nowhere"]) == 2
+    assert (
+        cli(
+            [
+                str(sphere_seq.folder),
+                "-o",
+                str(out),
+                "--frames",
+                "1",
+                "--resolution",
+                "64x48",
+                "--samples",
+                "1",
+                "--camera",
+                "Nowhere",
+            ]
+        )
+        == 2
+    )
     err = error_text(capsys)
     assert "\n" not in err and "'Nowhere'" in err and "Camera" in err
     assert not out.exists() or not list(out.glob("frame_*"))
@@ -342,21 +439,50 @@ def test_unknown_camera_lists_the_cameras(sphere_seq, tmp_path, capsys):
 
 def test_video_refuses_odd_size(sphere_seq, tmp_path, capsys):
     out = tmp_path / "odd"
-    assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "1", "--resolution", "65x48",
-                "--samples", "1", "--video"]) != 0
+    assert (
+        cli(
+            [
+                str(sphere_seq.folder),
+                "-o",
+                str(out),
+                "--frames",
+                "1",
+                "--resolution",
+                "65x48",
+                "--samples",
+                "1",
+                "--video",
+            ]
+        )
+        != 0
+    )
     assert "even width and height" in capsys.readouterr().err
     assert not list(out.glob("frame_*")) and leftovers(out) == []
 
 
 def test_vdb_without_surface_fails_in_one_line(tmp_path):
     """Through the real ``sph2vdb`` command: one line, the child's status, nothing written."""
-    info = make_sequence(tmp_path / "nosurf", frames=[1, 2], radius=0.2, surface=False,
-                         diffuse=False)
+    info = make_sequence(
+        tmp_path / "nosurf", frames=[1, 2], radius=0.2, surface=False, diffuse=False
+    )
     out = tmp_path / "frames"
     done = subprocess.run(
-        [sys.executable, "-m", "sph2vdb.cli", "render", str(info.folder), "-o", str(out),
-         "--resolution", "64x48", "--samples", "1"],
-        capture_output=True, text=True, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "sph2vdb.cli",
+            "render",
+            str(info.folder),
+            "-o",
+            str(out),
+            "--resolution",
+            "64x48",
+            "--samples",
+            "1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert done.returncode == 2  # the child's own status for bad input
     err = done.stderr.strip()
@@ -369,8 +495,26 @@ def test_blend_scene_gets_the_new_sequence(sphere_seq, sharp, tmp_path):
     """A saved scene renders another run: its Volume is pointed at the new folder."""
     other = make_sequence(tmp_path / "other", frames=range(1, 6), radius=0.3, diffuse=False)
     out, resaved = tmp_path / "frames", tmp_path / "again.blend"
-    assert cli([str(other.folder), "-o", str(out), "--blend", str(sharp[1]), "--frames", "2",
-                "--resolution", "64x48", "--samples", "1", "--save-blend", str(resaved)]) == 0
+    assert (
+        cli(
+            [
+                str(other.folder),
+                "-o",
+                str(out),
+                "--blend",
+                str(sharp[1]),
+                "--frames",
+                "2",
+                "--resolution",
+                "64x48",
+                "--samples",
+                "1",
+                "--save-blend",
+                str(resaved),
+            ]
+        )
+        == 0
+    )
     assert (out / "frame_0002.png").is_file()
     import bpy
 
@@ -383,8 +527,9 @@ def test_blend_scene_gets_the_new_sequence(sphere_seq, sharp, tmp_path):
 
 
 def test_preview_and_quiet_child(sphere_seq, tmp_path):
-    png = rn.render_preview(sphere_seq.folder, tmp_path / "p" / "preview.png", resolution=SIZE,
-                            samples=1)
+    png = rn.render_preview(
+        sphere_seq.folder, tmp_path / "p" / "preview.png", resolution=SIZE, samples=1
+    )
     assert read_png(png).shape[:2] == (SIZE[1], SIZE[0])
     assert sorted(p.name for p in png.parent.iterdir()) == ["preview.png"]
 
@@ -447,8 +592,14 @@ def test_malformed_frames_is_a_usage_error(command, sphere_seq, tmp_path, capsys
 
 def test_a_sparse_folder_renders_its_own_frames_without_a_link_per_number(tmp_path):
     """Frames 4 and 1000000 (issue 11, item 3): two images, each with its file's water."""
-    info = make_sequence(tmp_path / "sparse", frames=[4, 1_000_000], radius=0.5,
-                         step=(1e-6, 0.0, 0.0), start=(-0.5, 0.0, 0.6), diffuse=False)
+    info = make_sequence(
+        tmp_path / "sparse",
+        frames=[4, 1_000_000],
+        radius=0.5,
+        step=(1e-6, 0.0, 0.0),
+        start=(-0.5, 0.0, 0.6),
+        diffuse=False,
+    )
     out = tmp_path / "frames"
     assert cli([str(info.folder), "-o", str(out), *ALPHA_ONLY[2:], "--no-motion-blur"]) == 0
     assert sorted(p.name for p in out.iterdir()) == ["frame_0004.png", "frame_1000000.png"]

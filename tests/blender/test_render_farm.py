@@ -28,8 +28,9 @@ OPTIONS = {"frames": "1:4", "resolution": "64x48", "samples": 1, "denoise": Fals
 @pytest.fixture(scope="module")
 def sphere_seq(tmp_path_factory):
     folder = tmp_path_factory.mktemp("sphere")
-    return make_sequence(folder, frames=range(1, 5), radius=0.5, step=(0.5, 0.0, 0.0),
-                         start=(-1.0, 0.0, 0.6))
+    return make_sequence(
+        folder, frames=range(1, 5), radius=0.5, step=(0.5, 0.0, 0.0), start=(-1.0, 0.0, 0.6)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -61,28 +62,44 @@ def test_farm_render_equals_local_and_a_rerun_renders_only_the_missing(
 ):
     local, farm = local_frames, tmp_path / "farm"
     lines = []
-    written = rn.render(sphere_seq.folder, farm, scheduler="local", jobs=2, chunk=1,
-                        video=True, progress=lines.append, **OPTIONS)
+    written = rn.render(
+        sphere_seq.folder,
+        farm,
+        scheduler="local",
+        jobs=2,
+        chunk=1,
+        video=True,
+        progress=lines.append,
+        **OPTIONS,
+    )
     assert [p.name for p in written] == ["frame_0001.png", "frame_0002.png", "frame_0003.png"]
     assert_same_images(farm, local)
     assert sorted(p.name for p in farm.iterdir()) == [
-        "animation.mp4", "frame_0001.png", "frame_0002.png", "frame_0003.png"]
+        "animation.mp4",
+        "frame_0001.png",
+        "frame_0002.png",
+        "frame_0003.png",
+    ]
     assert lines[0].startswith("Dask scheduler tcp://") and "2 worker(s), dashboard: " in lines[0]
     assert sum(" rendered on tcp://" in line for line in lines) == 3  # one line a chunk
 
-    kept = {name: (farm / name).stat().st_mtime_ns for name in ("frame_0001.png",
-                                                                 "frame_0003.png")}
+    kept = {name: (farm / name).stat().st_mtime_ns for name in ("frame_0001.png", "frame_0003.png")}
     (farm / "frame_0002.png").unlink()
     (farm / ".partial-left-by-a-killed-child").mkdir()
     lines.clear()
-    rn.render(sphere_seq.folder, farm, scheduler="local", video=True, progress=lines.append,
-              **OPTIONS)
+    rn.render(
+        sphere_seq.folder, farm, scheduler="local", video=True, progress=lines.append, **OPTIONS
+    )
     assert "2 frame(s) already rendered, 1 to render in 1 chunk(s)" in lines
     assert [line for line in lines if " rendered on " in line][0].startswith("[1/1] frames 2 ")
     assert {name: (farm / name).stat().st_mtime_ns for name in kept} == kept
     assert_same_images(farm, local)
     assert sorted(p.name for p in farm.iterdir()) == [
-        "animation.mp4", "frame_0001.png", "frame_0002.png", "frame_0003.png"]
+        "animation.mp4",
+        "frame_0001.png",
+        "frame_0002.png",
+        "frame_0003.png",
+    ]
     import bpy
 
     clip = bpy.data.movieclips.load(str(farm / "animation.mp4"))

@@ -64,8 +64,12 @@ def one_point_per_particle(made):
         if made.get(kind) is not None:
             mod = made[kind].modifiers[foam_points.MODIFIER]
             scale = nodes.get_modifier_input(mod, "Radius Scale")
-            nodes.set_modifier_inputs(mod, Points_per_Particle=1, Spread=0.0,
-                                      Radius_Scale=scale / foam_points.DIFFUSE_LOOKS[kind]["size"])
+            nodes.set_modifier_inputs(
+                mod,
+                Points_per_Particle=1,
+                Spread=0.0,
+                Radius_Scale=scale / foam_points.DIFFUSE_LOOKS[kind]["size"],
+            )
     return made
 
 
@@ -76,13 +80,16 @@ def one_point_per_particle(made):
 def test_register_unregister_three_times():
     bpy.ops.wm.read_factory_settings(use_empty=True)
     handlers_before = len(bpy.app.handlers.frame_change_pre) + len(
-        bpy.app.handlers.frame_change_post)
+        bpy.app.handlers.frame_change_post
+    )
     for _ in range(3):
         blender_addon.register()
         assert hasattr(bpy.types.Object, "sph2vdb")
         assert hasattr(bpy.types.WindowManager, "sph2vdb_job")
-        assert bpy.ops.sph2vdb.import_simulation.get_rna_type().identifier == \
-            "SPH2VDB_OT_import_simulation"
+        assert (
+            bpy.ops.sph2vdb.import_simulation.get_rna_type().identifier
+            == "SPH2VDB_OT_import_simulation"
+        )
         assert hasattr(bpy.types, "SPH2VDB_PT_fluid")
         blender_addon.unregister()
         assert not hasattr(bpy.types.Object, "sph2vdb")
@@ -125,8 +132,13 @@ def test_build_zip_is_an_installable_pure_python_extension(tmp_path):
 def test_build_command_line(tmp_path):
     import subprocess
 
-    out = subprocess.run([sys.executable, "-m", "blender_addon.build", "-o", str(tmp_path)],
-                         cwd=REPO, capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "blender_addon.build", "-o", str(tmp_path)],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     assert Path(out.stdout.strip()).is_file()
 
 
@@ -156,11 +168,16 @@ def test_import_creates_volume_surface_foam_nodes_and_materials(addon, seq):
     else:
         assert mod.node_group.name == nodes.SURFACE_GROUP
         kinds = {n.bl_idname for n in mod.node_group.nodes}
-        assert {"GeometryNodeGetNamedGrid", "GeometryNodeGridToMesh", "GeometryNodeSampleGrid",
-                "GeometryNodeStoreNamedAttribute"} <= kinds
+        assert {
+            "GeometryNodeGetNamedGrid",
+            "GeometryNodeGridToMesh",
+            "GeometryNodeSampleGrid",
+            "GeometryNodeStoreNamedAttribute",
+        } <= kinds
     assert surface.active_material.name == "Sim Water"
-    assert made["materials"]["water"].node_tree.nodes["Water BSDF"].inputs["IOR"] \
-        .default_value == pytest.approx(1.333)
+    assert made["materials"]["water"].node_tree.nodes["Water BSDF"].inputs[
+        "IOR"
+    ].default_value == pytest.approx(1.333)
     for kind in ("foam", "spray", "bubbles"):
         obj = made[kind]
         assert obj.name == f"Sim {kind.capitalize()}"
@@ -230,7 +247,8 @@ def test_foam_spray_bubbles_are_separate_points_with_radius_and_velocity(addon, 
     from helpers.blender_fixtures import diffuse_points as expected_points
 
     made = one_point_per_particle(
-        importer.import_simulation(seq.folder, camera=False, backdrop=False, foam_scale=1.0))
+        importer.import_simulation(seq.folder, camera=False, backdrop=False, foam_scale=1.0)
+    )
     for kind, type_value in (("spray", 0), ("foam", 1), ("bubbles", 2)):
         for frame in (2, 5):
             pos, attrs = points_of(made[kind], frame)
@@ -240,7 +258,8 @@ def test_foam_spray_bubbles_are_separate_points_with_radius_and_velocity(addon, 
             assert np.all(attrs["type"] == type_value)
             assert attrs["radius"] == pytest.approx(want["radius"], rel=1e-5)
             assert attrs["velocity"] == pytest.approx(
-                np.tile(seq.velocity, (len(want), 1)), abs=1e-4)
+                np.tile(seq.velocity, (len(want), 1)), abs=1e-4
+            )
             assert np.sort(pos[:, 0]) == pytest.approx(np.sort(want["x"]), abs=1e-5)
 
 
@@ -251,7 +270,8 @@ def test_an_empty_foam_frame_gives_no_points_and_spares_the_others(addon, tmp_pa
     info = make_sequence(tmp_path / "quiet", frames=range(1, 4))
     write_ply(info.folder / "diffuse_0002.ply", np.zeros(0, dtype=PLY_DTYPE))
     made = one_point_per_particle(
-        importer.import_simulation(info.folder, camera=False, backdrop=False))
+        importer.import_simulation(info.folder, camera=False, backdrop=False)
+    )
     for frame, count in ((1, 10), (2, 0), (3, 10)):
         pos, _ = points_of(made["foam"], frame)
         assert len(pos) == count
@@ -261,19 +281,22 @@ def test_foam_scale_sets_the_render_radius(addon, seq):
     from helpers.blender_fixtures import diffuse_points as expected_points
 
     made = one_point_per_particle(
-        importer.import_simulation(seq.folder, camera=False, backdrop=False))
+        importer.import_simulation(seq.folder, camera=False, backdrop=False)
+    )
     pos, attrs = points_of(made["foam"], 2)
     want = expected_points(seq.center(2), seq.radius, seq.velocity, seed=2)
     want = want[want["type"] == 1]
     assert np.sort(attrs["radius"]) == pytest.approx(
-        np.sort(want["radius"]) * importer.FOAM_SCALE, rel=1e-5)
+        np.sort(want["radius"]) * importer.FOAM_SCALE, rel=1e-5
+    )
     with pytest.raises(importer.SimulationImportError, match="foam_scale"):
         importer.import_simulation(seq.folder, foam_scale=0.0)
 
 
 def test_foam_follows_the_volume_sequence_settings(addon, seq):
     made = one_point_per_particle(
-        importer.import_simulation(seq.folder, camera=False, backdrop=False))
+        importer.import_simulation(seq.folder, camera=False, backdrop=False)
+    )
     vol, foam = made["volume"], made["foam"]
     # Hold (EXTEND) the last file after the end, shifted by 2 frames.
     vol.data.frame_start = 3
@@ -292,25 +315,28 @@ def test_foam_follows_the_volume_sequence_settings(addon, seq):
         assert shown_file(vol, frame) == f"fluid_{number:04d}.vdb"
         pos, _ = points_of(foam, frame)
         want = diffuse_points(seq.center(number), seq.radius, seq.velocity, seed=number)
-        assert np.sort(pos[:, 0]) == pytest.approx(np.sort(want[want["type"] == 1]["x"]),
-                                                   abs=1e-5)
+        assert np.sort(pos[:, 0]) == pytest.approx(np.sort(want[want["type"] == 1]["x"]), abs=1e-5)
 
 
 def test_science_and_foam_volumes_share_the_sequence(addon, tmp_path):
     info = make_sequence(tmp_path / "foamy", frames=range(1, 4), foam_grids=True, diffuse=False)
-    made = importer.import_simulation(info.folder, science_grid="pressure", foam_volume=True,
-                                      camera=False, backdrop=False)
+    made = importer.import_simulation(
+        info.folder, science_grid="pressure", foam_volume=True, camera=False, backdrop=False
+    )
     sci, fog, vol = made["science"], made["foam_volume"], made["volume"]
     assert sci.data == vol.data and fog.data == vol.data
     assert not sci.hide_render and sci.material_slots[0].link == "OBJECT"
     sci_mat = made["materials"]["science"]
     assert sci_mat.node_tree.nodes["Value"].attribute_name == "pressure"
-    lo, hi = (sci_mat.node_tree.nodes["Value Range"].inputs[k].default_value
-              for k in ("From Min", "From Max"))
+    lo, hi = (
+        sci_mat.node_tree.nodes["Value Range"].inputs[k].default_value
+        for k in ("From Min", "From Max")
+    )
     assert 0.0 <= lo < hi and hi > info.radius  # the fixture's pressure rises with height
     fog_mat = made["materials"]["foam_volume"]
-    names = {n.attribute_name for n in fog_mat.node_tree.nodes
-             if n.bl_idname == "ShaderNodeAttribute"}
+    names = {
+        n.attribute_name for n in fog_mat.node_tree.nodes if n.bl_idname == "ShaderNodeAttribute"
+    }
     assert names == {"foam", "spray", "bubble"}
     assert made["foam"] is None  # no diffuse PLY files in this folder
 
@@ -367,8 +393,7 @@ def test_render_shows_water_where_the_fluid_projects(addon, seq, tmp_path):
 
 
 def test_motion_blur_changes_the_render(addon, tmp_path):
-    info = make_sequence(tmp_path / "fast", frames=range(1, 4), step=(0.3, 0.0, 0.0),
-                         diffuse=False)
+    info = make_sequence(tmp_path / "fast", frames=range(1, 4), step=(0.3, 0.0, 0.0), diffuse=False)
     made = importer.import_simulation(info.folder, backdrop=False, foam=False, shutter=1.0)
     scene = bpy.context.scene
     scene.frame_set(2)
@@ -420,14 +445,19 @@ def test_gaps_warn_and_hold_the_previous_file(addon, tmp_path):
     assert shown_file(vol, 4) == "fluid_0004.vdb"
     # The real files' folder gained no fake frames.
     assert sorted(p.name for p in info.folder.glob("fluid_*.vdb")) == [
-        "fluid_0001.vdb", "fluid_0002.vdb", "fluid_0004.vdb", "fluid_0005.vdb"]
+        "fluid_0001.vdb",
+        "fluid_0002.vdb",
+        "fluid_0004.vdb",
+        "fluid_0005.vdb",
+    ]
 
 
 def test_foam_holds_the_previous_file_across_a_gap(addon, tmp_path):
     info = make_sequence(tmp_path / "gappy", frames=[1, 2, 4, 5])
     with pytest.warns(importer.SequenceWarning, match="missing frame"):
         made = one_point_per_particle(
-            importer.import_simulation(info.folder, camera=False, backdrop=False))
+            importer.import_simulation(info.folder, camera=False, backdrop=False)
+        )
     # Frame 3 shows file 2's foam, as the fluid does; frames 4 and 5 their own.
     for frame, number in ((2, 2), (3, 2), (4, 4), (5, 5)):
         pos, _ = points_of(made["foam"], frame)
@@ -437,16 +467,23 @@ def test_foam_holds_the_previous_file_across_a_gap(addon, tmp_path):
         assert np.sort(pos[:, 0]) == pytest.approx(np.sort(want["x"]), abs=1e-5), frame
     # The real files' folder gained no fake foam files.
     assert sorted(p.name for p in info.folder.glob("diffuse_*.ply")) == [
-        "diffuse_0001.ply", "diffuse_0002.ply", "diffuse_0004.ply", "diffuse_0005.ply"]
+        "diffuse_0001.ply",
+        "diffuse_0002.ply",
+        "diffuse_0004.ply",
+        "diffuse_0005.ply",
+    ]
 
 
 def test_a_sparse_folder_is_not_held_link_by_link_and_shows_its_own_files(addon, tmp_path):
     info = make_sequence(tmp_path / "sparse", frames=[4, 100_000], step=(1e-5, 0.0, 0.0))
     with pytest.warns(importer.SequenceWarning, match="not held"):
         made = one_point_per_particle(
-            importer.import_simulation(info.folder, camera=False, backdrop=False))
-    assert "99,995 missing frame(s) (5, 6, 7, 8, 9 ...): more than 20,000 frames from the first " \
+            importer.import_simulation(info.folder, camera=False, backdrop=False)
+        )
+    assert (
+        "99,995 missing frame(s) (5, 6, 7, 8, 9 ...): more than 20,000 frames from the first "
         "file to the last, so they are not held and show no water" in made["warnings"]
+    )
     assert not (info.folder / ".sph2vdb_hold").exists()  # not 99,997 links
     for number in (4, 100_000):  # each file's own frame shows that file, fluid and foam
         pos, _, _ = evaluated_mesh(made["surface"], number)
@@ -454,8 +491,9 @@ def test_a_sparse_folder_is_not_held_link_by_link_and_shows_its_own_files(addon,
         assert centre == pytest.approx(info.center(number), abs=info.voxel), number
         pos, _ = points_of(made["foam"], number)
         want = diffuse_points(info.center(number), info.radius, info.velocity, seed=number)
-        assert np.sort(pos[:, 0]) == pytest.approx(np.sort(want[want["type"] == 1]["x"]),
-                                                   abs=1e-5), number
+        assert np.sort(pos[:, 0]) == pytest.approx(
+            np.sort(want[want["type"] == 1]["x"]), abs=1e-5
+        ), number
     assert sorted(p.name for p in info.folder.iterdir() if p.name.startswith(".")) == []
 
 
@@ -465,8 +503,9 @@ def test_missing_hdri_is_a_clear_error_and_changes_nothing(addon, seq, tmp_path)
     assert not bpy.data.objects
     assert bpy.context.scene.world is None or "SPH2VDB" not in bpy.context.scene.world.name
     with pytest.raises(RuntimeError, match="HDRI file not found"):
-        bpy.ops.sph2vdb.import_simulation(filepath=str(seq.files[0]), lighting="hdri",
-                                          hdri=str(tmp_path / "nope.exr"))
+        bpy.ops.sph2vdb.import_simulation(
+            filepath=str(seq.files[0]), lighting="hdri", hdri=str(tmp_path / "nope.exr")
+        )
 
 
 def test_bad_options_are_refused(addon, seq):
@@ -494,13 +533,16 @@ def test_progress_parser():
 
 
 def test_job_runs_a_child_and_reads_its_progress(tmp_path):
-    args = _script(tmp_path, """
+    args = _script(
+        tmp_path,
+        """
         import sys, time
         for i in range(1, 6):
             print(f"[{i}/5] {'#' * i}  {i * 20}%  frame {i} ok", file=sys.stderr, flush=True)
             time.sleep(0.02)
         print("5 frames written")
-    """)
+    """,
+    )
     job = jobs.Job(args, label="fake").start()
     seen = []
     while job.poll():
@@ -511,12 +553,15 @@ def test_job_runs_a_child_and_reads_its_progress(tmp_path):
 
 
 def test_job_failure_and_cancel(tmp_path):
-    failing = _script(tmp_path, """
+    failing = _script(
+        tmp_path,
+        """
         import sys
         print("[1/3] ok")
         print("sph2vdb: error: frame 2 is truncated", file=sys.stderr)
         sys.exit(2)
-    """)
+    """,
+    )
     job = jobs.Job(failing, label="convert").start()
     job.wait(timeout=30)
     assert job.returncode == 2
@@ -540,7 +585,13 @@ def test_command_discovery_and_arguments(tmp_path):
     assert jobs.sph2vdb_command(Prefs()) == [sys.executable, "-m", "sph2vdb"]
     assert jobs.sph2vdb_command(None)  # found on PATH, beside this Python, or importable
     assert jobs.convert_args("d/Part_*.bi4", "out", voxel_size=0.01) == [
-        "convert", "d/Part_*.bi4", "-o", "out", "--voxel-size", "0.01"]
+        "convert",
+        "d/Part_*.bi4",
+        "-o",
+        "out",
+        "--voxel-size",
+        "0.01",
+    ]
     assert jobs.sequence_glob(Path("/d/Part_0014.bi4")) == str(Path("/d/Part_*.bi4"))
     assert jobs.sequence_glob("/d/run2_0007.bgeo.gz") == str(Path("/d/run2_*.bgeo.gz"))
 
@@ -570,13 +621,18 @@ def test_foam_job_follows_the_panel_settings(addon, tmp_path):
     assert "k_wc" not in job["settings"]
     args = jobs.foam_args("p/*.bi4", str(tmp_path / "out"), foam)
     assert args[0] == "job" and json.loads(Path(args[1]).read_text()) == job | {
-        "output": str(tmp_path / "out")}
+        "output": str(tmp_path / "out")
+    }
     # The particle files a converted folder came from, from its manifest's sources.
     (tmp_path / "data").mkdir()
     for n in (3, 4):
         (tmp_path / "data" / f"Part_{n:04d}.bi4").write_bytes(b"")
-    manifest = {"frames": [{"number": 3, "source": "data/Part_0003.bi4"},
-                           {"number": 4, "source": "data/Part_0004.bi4"}]}
+    manifest = {
+        "frames": [
+            {"number": 3, "source": "data/Part_0003.bi4"},
+            {"number": 4, "source": "data/Part_0004.bi4"},
+        ]
+    }
     found = jobs.particle_source(str(tmp_path / "out"), manifest)
     assert found == str((tmp_path / "data" / "Part_*.bi4").resolve())
     assert jobs.particle_source(str(tmp_path), {"frames": [{"source": "gone.vtk"}]}) is None
@@ -588,9 +644,10 @@ def test_generate_foam_operator_runs_a_child_and_loads_the_points(addon, tmp_pat
     assert made["foam"] is None
     # A stand-in for ``sph2vdb job``: reads the foam job, writes diffuse PLYs, reports progress.
     child = tmp_path / "fake_foam.py"
-    child.write_text(textwrap.dedent(f"""
+    child.write_text(
+        textwrap.dedent(f"""
         import sys
-        sys.path.insert(0, {str(REPO / 'tests')!r})
+        sys.path.insert(0, {str(REPO / "tests")!r})
         from pathlib import Path
         from helpers.blender_fixtures import diffuse_points, write_ply
         import numpy as np
@@ -604,7 +661,8 @@ def test_generate_foam_operator_runs_a_child_and_loads_the_points(addon, tmp_pat
             write_ply(folder / f"diffuse_{{n:04d}}.ply",
                       diffuse_points(centre, {info.radius}, {list(info.velocity)}, seed=n))
             print(f"[{{i}}/3] frame {{n}} ok", flush=True)
-    """))
+    """)
+    )
     monkeypatch.setattr(jobs, "sph2vdb_command", lambda prefs=None: [sys.executable, str(child)])
     made["volume"].sph2vdb.foam.particles = "particles_*.vtk"
     with bpy.context.temp_override(object=made["surface"]):
@@ -621,8 +679,9 @@ def test_import_operator_converts_particle_files_with_the_real_converter(addon, 
     data = REPO / "samples" / "dambreak_box" / "data"
     particle_file = sorted(data.glob("Part_*.bi4"))[0]
     out = tmp_path / "converted"
-    result = bpy.ops.sph2vdb.import_simulation(filepath=str(particle_file), output=str(out),
-                                              voxel_size=0.02, generate_foam=True)
+    result = bpy.ops.sph2vdb.import_simulation(
+        filepath=str(particle_file), output=str(out), voxel_size=0.02, generate_foam=True
+    )
     assert result == {"FINISHED"}
     assert (out / "manifest.json").is_file()
     assert len(list(out.glob("diffuse_0*.ply"))) == len(list(data.glob("Part_*.bi4")))
@@ -643,12 +702,15 @@ def test_import_operator_converts_particle_files_with_the_real_converter(addon, 
 
 def test_modal_job_updates_progress_and_finishes(addon, tmp_path, monkeypatch):
     """The interactive path: timer events poll the child and update the status bar."""
-    child = _script(tmp_path, """
+    child = _script(
+        tmp_path,
+        """
         import time
         for i in range(1, 4):
             print(f"[{i}/3] frame {i} ok", flush=True)
             time.sleep(0.05)
-    """)
+    """,
+    )
     monkeypatch.setattr(jobs, "sph2vdb_command", lambda prefs=None: child[:1])
 
     class Runner(operators._JobRunner):
@@ -747,8 +809,9 @@ def test_fluid_panels_draw_the_sequence_water_motion_and_foam_settings(addon, se
     from blender_addon import panels
 
     made = importer.import_simulation(seq.folder, camera=False, backdrop=False)
-    context = SimpleNamespace(object=made["surface"], scene=bpy.context.scene,
-                              window_manager=bpy.context.window_manager)
+    context = SimpleNamespace(
+        object=made["surface"], scene=bpy.context.scene, window_manager=bpy.context.window_manager
+    )
     assert panels.SPH2VDB_PT_fluid.poll(context)
     assert not panels.SPH2VDB_PT_fluid.poll(SimpleNamespace(object=None))
     drawn = []
@@ -757,8 +820,16 @@ def test_fluid_panels_draw_the_sequence_water_motion_and_foam_settings(addon, se
         panel.draw(holder, context)
         if hasattr(panel, "draw_header"):
             panel.draw_header(holder, context)
-    for name in ("frame_start", "frame_offset", "sequence_mode", "water_preset", "refraction",
-                 "motion_blur_shutter", "auto_thresholds", "sph2vdb.generate_foam"):
+    for name in (
+        "frame_start",
+        "frame_offset",
+        "sequence_mode",
+        "water_preset",
+        "refraction",
+        "motion_blur_shutter",
+        "auto_thresholds",
+        "sph2vdb.generate_foam",
+    ):
         assert name in drawn
     assert "Frame 1 shows file 1" in drawn
 
@@ -767,22 +838,23 @@ def test_foam_paths_are_formatted_on_4_5_and_5_x(addon, seq):
     """Blender 4.5 and 5.x build the file name with Format String (4.3-4.4 pad and join)."""
     assert nodes.has_format_string() == (bpy.app.version >= (4, 5, 0))
     made = one_point_per_particle(
-        importer.import_simulation(seq.folder, camera=False, backdrop=False))
+        importer.import_simulation(seq.folder, camera=False, backdrop=False)
+    )
     tree = made["foam"].modifiers["SPH2VDB Diffuse"].node_group
     kinds = {n.bl_idname for n in tree.nodes}
     assert "FunctionNodeFormatString" in kinds and "GeometryNodeStringJoin" not in kinds
     for frame in (1, 4):
         pos, _ = points_of(made["foam"], frame)
         want = diffuse_points(seq.center(frame), seq.radius, seq.velocity, seed=frame)
-        assert np.sort(pos[:, 0]) == pytest.approx(np.sort(want[want["type"] == 1]["x"]),
-                                                   abs=1e-5)
+        assert np.sort(pos[:, 0]) == pytest.approx(np.sort(want[want["type"] == 1]["x"]), abs=1e-5)
 
 
 def test_generate_foam_with_the_real_generator_on_the_sample(addon, tmp_path):
     data = REPO / "samples" / "dambreak_box" / "data"
     out = tmp_path / "dam"
-    job = jobs.Job(jobs.sph2vdb_command(None) + jobs.convert_args(
-        str(data), str(out), voxel_size=0.02))
+    job = jobs.Job(
+        jobs.sph2vdb_command(None) + jobs.convert_args(str(data), str(out), voxel_size=0.02)
+    )
     assert job.start().wait(timeout=300) == 0, job.error_message()
     made = importer.import_simulation(out, camera=False, backdrop=False)
     assert made["foam"] is None
@@ -815,8 +887,7 @@ def test_importing_twice_keeps_the_two_fluids_apart(addon, seq):
         assert len(pos) > 100
 
 
-def test_gaps_in_a_read_only_folder_hold_through_a_temporary_folder(addon, tmp_path,
-                                                                    monkeypatch):
+def test_gaps_in_a_read_only_folder_hold_through_a_temporary_folder(addon, tmp_path, monkeypatch):
     from blender_addon import sequence
 
     info = make_sequence(tmp_path / "locked", frames=[1, 3], diffuse=False, manifest=False)
@@ -842,10 +913,12 @@ def _write_tank(folder: Path, lo, hi, obstacle_lo, obstacle_hi) -> Path:
     lines = ["# test boundary"]
     count = 0
     for name, (a, b), faces in (
-        ("tank", (lo, hi), [(1, 3, 7, 5), (1, 5, 6, 2), (7, 3, 4, 8), (5, 7, 8, 6),
-                            (1, 2, 4, 3)]),
-        ("obstacle", (obstacle_lo, obstacle_hi), [(1, 3, 7, 5), (1, 5, 6, 2), (7, 3, 4, 8),
-                                                  (5, 7, 8, 6), (1, 2, 4, 3), (2, 6, 8, 4)]),
+        ("tank", (lo, hi), [(1, 3, 7, 5), (1, 5, 6, 2), (7, 3, 4, 8), (5, 7, 8, 6), (1, 2, 4, 3)]),
+        (
+            "obstacle",
+            (obstacle_lo, obstacle_hi),
+            [(1, 3, 7, 5), (1, 5, 6, 2), (7, 3, 4, 8), (5, 7, 8, 6), (1, 2, 4, 3), (2, 6, 8, 4)],
+        ),
     ):
         lines.append(f"o {name}")
         for x in (a[0], b[0]):
@@ -862,13 +935,11 @@ def _write_tank(folder: Path, lo, hi, obstacle_lo, obstacle_hi) -> Path:
 def test_boundary_is_imported_with_the_near_walls_cut_away(addon, tmp_path):
     info = make_sequence(tmp_path / "tank", frames=range(1, 3), diffuse=False)
     # Walls twice as high as the water: from the default camera they hide it entirely.
-    _write_tank(info.folder, (-0.8, -0.7, 0.0), (1.3, 0.7, 2.4), (-0.7, 0.4, 0.0),
-                (-0.5, 0.6, 0.4))
+    _write_tank(info.folder, (-0.8, -0.7, 0.0), (1.3, 0.7, 2.4), (-0.7, 0.4, 0.0), (-0.5, 0.6, 0.4))
     scene = bpy.context.scene
     scene.render.resolution_x, scene.render.resolution_y = 64, 48  # the renders' size
     scene.render.resolution_percentage = 100
-    made = importer.import_simulation(info.folder, backdrop=False, foam=False,
-                                      material="murky")
+    made = importer.import_simulation(info.folder, backdrop=False, foam=False, material="murky")
     roles = {obj.name: obj["sph2vdb_role"] for obj in made["boundary"]}
     assert roles == {"tank": "TANK", "obstacle": "BOUNDARY"}
     tank = bpy.data.objects["tank"]
@@ -889,8 +960,9 @@ def test_boundary_is_imported_with_the_near_walls_cut_away(addon, tmp_path):
 
     assert water_seen() > 0.6  # through the cut-away near walls (4 samples: noisy)
     assert made["boundary"][0].visible_camera
-    full = importer.import_simulation(info.folder, name="Full", backdrop=False, foam=False,
-                                      camera=False, cutaway=False)
+    full = importer.import_simulation(
+        info.folder, name="Full", backdrop=False, foam=False, camera=False, cutaway=False
+    )
     assert not any(o.active_material.get("sph2vdb_cutaway") for o in full["boundary"])
     for obj in made["boundary"]:
         obj.hide_render = True
@@ -913,8 +985,9 @@ def _glossy_only_world(scene, seen_in_mirrors, lighting):
     sockets["B_Color"].default_value = (*seen_in_mirrors, 1.0)
     tree.links.new(path.outputs["Is Glossy Ray"], sockets["Factor_Float"])
     background = tree.nodes.new("ShaderNodeBackground")
-    tree.links.new(next(o for o in mix.outputs if o.identifier == "Result_Color"),
-                   background.inputs["Color"])
+    tree.links.new(
+        next(o for o in mix.outputs if o.identifier == "Result_Color"), background.inputs["Color"]
+    )
     out = tree.nodes.new("ShaderNodeOutputWorld")
     tree.links.new(background.outputs[0], out.inputs["Surface"])
     scene.world = world
@@ -927,8 +1000,7 @@ def test_reflections_see_through_the_cut_away_walls_too(addon, tmp_path):
     from mathutils import Vector
 
     info = make_sequence(tmp_path / "mirror", frames=range(1, 3), diffuse=False)
-    _write_tank(info.folder, (-0.8, -0.7, 0.0), (1.3, 0.7, 2.4), (-0.7, 0.4, 0.0),
-                (-0.5, 0.6, 0.4))
+    _write_tank(info.folder, (-0.8, -0.7, 0.0), (1.3, 0.7, 2.4), (-0.7, 0.4, 0.0), (-0.5, 0.6, 0.4))
     scene = bpy.context.scene
     scene.render.resolution_x, scene.render.resolution_y = 64, 48
     scene.render.resolution_percentage = 100
@@ -944,8 +1016,9 @@ def test_reflections_see_through_the_cut_away_walls_too(addon, tmp_path):
     # A mirror square at the fluid's centre, square to the camera's line of sight, so it
     # sends the camera's rays straight back through the cut-away near wall.
     mesh = bpy.data.meshes.new("Mirror")
-    mesh.from_pydata([(-0.3, -0.3, 0), (0.3, -0.3, 0), (0.3, 0.3, 0), (-0.3, 0.3, 0)], [],
-                     [(0, 1, 2, 3)])
+    mesh.from_pydata(
+        [(-0.3, -0.3, 0), (0.3, -0.3, 0), (0.3, 0.3, 0), (-0.3, 0.3, 0)], [], [(0, 1, 2, 3)]
+    )
     mirror = bpy.data.objects.new("Mirror", mesh)
     scene.collection.objects.link(mirror)
     camera = scene.camera.matrix_world.translation
@@ -970,8 +1043,7 @@ def test_reflections_see_through_the_cut_away_walls_too(addon, tmp_path):
 
 def test_boundary_can_be_left_out(addon, tmp_path):
     info = make_sequence(tmp_path / "tank", frames=range(1, 2), diffuse=False)
-    _write_tank(info.folder, (-0.8, -0.7, 0.0), (1.3, 0.7, 2.4), (-0.7, 0.4, 0.0),
-                (-0.5, 0.6, 0.4))
+    _write_tank(info.folder, (-0.8, -0.7, 0.0), (1.3, 0.7, 2.4), (-0.7, 0.4, 0.0), (-0.5, 0.6, 0.4))
     made = importer.import_simulation(info.folder, boundary=False, camera=False)
     assert made["boundary"] == [] and "tank" not in bpy.data.objects
 
@@ -981,8 +1053,9 @@ def test_motion_blur_keeps_the_smoothing_where_blender_is_safe(addon, seq):
     assert importer.default_smoothing(False) == importer.SMOOTHING == 2
     assert importer.default_smoothing(True) == (2 if bpy.app.version >= (5, 3, 0) else 0)
     if nodes.has_grid_nodes():
-        made = importer.import_simulation(seq.folder, camera=False, backdrop=False, foam=False,
-                                          motion_blur=True)
+        made = importer.import_simulation(
+            seq.folder, camera=False, backdrop=False, foam=False, motion_blur=True
+        )
         mod = made["surface"].modifiers[importer.SURFACE_MODIFIER]
         assert nodes.get_modifier_input(mod, "Mean Iterations") == importer.default_smoothing(True)
 

@@ -40,7 +40,6 @@ def _emissive(name, colour):
     return mat
 
 
-
 def test_presets_and_refraction_switch_through_properties(addon, seq):
     made = importer.import_simulation(seq.folder, camera=False, backdrop=False, foam=False)
     root, water = made["volume"], made["materials"]["water"]
@@ -57,8 +56,9 @@ def test_presets_and_refraction_switch_through_properties(addon, seq):
     with bpy.context.temp_override(object=made["surface"]):
         bpy.ops.sph2vdb.apply_water_preset(preset="ocean")
     assert root.sph2vdb.water_preset == "ocean"
-    assert water.node_tree.nodes["Water Volume"].inputs["Density"].default_value == \
-        pytest.approx(materials.WATER_PRESETS["ocean"]["density"])
+    assert water.node_tree.nodes["Water Volume"].inputs["Density"].default_value == pytest.approx(
+        materials.WATER_PRESETS["ocean"]["density"]
+    )
 
 
 def test_diffuse_materials_differ_per_type():
@@ -173,8 +173,9 @@ def test_camera_frames_the_fluid_bounds(addon, seq):
     assert scene.camera == cam
     lo = seq.center(seq.numbers[0]) - seq.radius
     hi = seq.center(seq.numbers[-1]) + seq.radius
-    corners = [Vector((x, y, z)) for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
-               for z in (lo[2], hi[2])]
+    corners = [
+        Vector((x, y, z)) for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])
+    ]
     for corner in corners:
         u, v, depth = world_to_camera_view(scene, cam, corner)
         assert 0.0 <= u <= 1.0 and 0.0 <= v <= 1.0 and depth > 0

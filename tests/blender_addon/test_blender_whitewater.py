@@ -58,13 +58,14 @@ def _patch_pixels(scene, z):
 
     (cx, cy), half = PATCH["centre"], 0.5 * PATCH["size"]
     corners = [(cx + sx * half, cy + sy * half, z) for sx in (-1, 1) for sy in (-1, 1)]
-    ndc = np.array([tuple(world_to_camera_view(scene, scene.camera, Vector(c)))[:2]
-                    for c in corners])
+    ndc = np.array(
+        [tuple(world_to_camera_view(scene, scene.camera, Vector(c)))[:2] for c in corners]
+    )
     w, h = SIZE
     xs, ys = ndc[:, 0] * w, (1.0 - ndc[:, 1]) * h  # row 0 is the top
     mask = np.zeros((h, w), bool)
     # Shrink the box by a pixel on each side: the patch's edges are ragged.
-    mask[int(ys.min()) + 1:int(ys.max()) - 1, int(xs.min()) + 1:int(xs.max()) - 1] = True
+    mask[int(ys.min()) + 1 : int(ys.max()) - 1, int(xs.min()) + 1 : int(xs.max()) - 1] = True
     return mask
 
 
@@ -75,10 +76,12 @@ def pool_renders(tmp_path_factory):
     cases = {
         "bare": None,
         "foam": diffuse_patch(FOAM, PATCH["centre"], PATCH["size"], DEPTH + 0.003),
-        "bubbles_above": diffuse_patch(BUBBLE, PATCH["centre"], PATCH["size"],
-                                       (DEPTH + 0.02, DEPTH + 0.06)),
-        "bubbles_in": diffuse_patch(BUBBLE, PATCH["centre"], PATCH["size"],
-                                    (DEPTH - 0.08, DEPTH - 0.02)),
+        "bubbles_above": diffuse_patch(
+            BUBBLE, PATCH["centre"], PATCH["size"], (DEPTH + 0.02, DEPTH + 0.06)
+        ),
+        "bubbles_in": diffuse_patch(
+            BUBBLE, PATCH["centre"], PATCH["size"], (DEPTH - 0.08, DEPTH - 0.02)
+        ),
     }
     out = {}
     for name, points in cases.items():
@@ -156,7 +159,9 @@ def test_default_look_sets_water_apart_from_the_ground(pool_renders):
     mean_water, mean_ground = bare[water].mean(axis=0), bare[ground].mean(axis=0)
     # the water is the bluer of the two by a clear margin: blue / red
     assert mean_water[2] / mean_water[0] > 1.5 * mean_ground[2] / mean_ground[0], (
-        mean_water, mean_ground)
+        mean_water,
+        mean_ground,
+    )
     # and the ground is lit: sunlit sand, not a dark void
     assert mean_ground.max() > 0.1, mean_ground
 
@@ -200,8 +205,12 @@ def _add_column(scene):
     ground = Vector((travel.x, travel.y, 0.0)).normalized()
     mesh = bpy.data.meshes.new("Column")
     half = (0.05, 0.05, 0.3)
-    corners = [(sx * half[0], sy * half[1], sz * half[2])
-               for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
+    corners = [
+        (sx * half[0], sy * half[1], sz * half[2])
+        for sx in (-1, 1)
+        for sy in (-1, 1)
+        for sz in (-1, 1)
+    ]
     faces = [(0, 1, 3, 2), (4, 6, 7, 5), (0, 4, 5, 1), (2, 3, 7, 6), (0, 2, 6, 4), (1, 5, 7, 3)]
     mesh.from_pydata(corners, [], faces)
     column = bpy.data.objects.new("Column", mesh)
@@ -242,8 +251,7 @@ def _sun_and_shade(scene, travel, z):
 def column_renders(tmp_path_factory):
     """Display-space renders of the pool, bare and covered with foam, with a column in it."""
     root = tmp_path_factory.mktemp("column")
-    cover = diffuse_patch(FOAM, COVER["centre"], COVER["size"], DEPTH + 0.003,
-                          count=COVER["count"])
+    cover = diffuse_patch(FOAM, COVER["centre"], COVER["size"], DEPTH + 0.003, count=COVER["count"])
     out = {}
     for name, points in (("bare", None), ("foam", cover)):
         folder = make_pool(root / name, points, depth=DEPTH)
@@ -292,8 +300,14 @@ def test_calm_pool_through_the_foam_generator_draws_no_whitewater(addon, tmp_pat
     # a 1 x 1 x 0.2 m pool of particles 0.02 m apart, at rest but for a solver's noise
     still = lattice(50, 50, 10, origin=(-0.49, -0.49, 0.01))
     rng = np.random.default_rng(0)
-    frames = [frame(still + rng.normal(scale=1e-4, size=still.shape),
-                    rng.normal(scale=1e-3, size=still.shape), 0.04 * k) for k in range(3)]
+    frames = [
+        frame(
+            still + rng.normal(scale=1e-4, size=still.shape),
+            rng.normal(scale=1e-3, size=still.shape),
+            0.04 * k,
+        )
+        for k in range(3)
+    ]
     generator = FoamGenerator(FoamSettings())
     generator.calibrate(frames)
     result = [generator.step(f, k) for k, f in enumerate(frames)][-1]
@@ -319,8 +333,9 @@ def test_each_particle_becomes_a_stable_cloud_of_small_points(addon, tmp_path):
     shutil.copy(folder / "fluid_0001.vdb", folder / "fluid_0002.vdb")
     write_ply(folder / "diffuse_0002.ply", moved)
     manifest = json.loads((folder / "manifest.json").read_text())
-    manifest["frames"].append({**manifest["frames"][0], "number": 2, "time": 0.04,
-                               "file": "fluid_0002.vdb"})
+    manifest["frames"].append(
+        {**manifest["frames"][0], "number": 2, "time": 0.04, "file": "fluid_0002.vdb"}
+    )
     (folder / "manifest.json").write_text(json.dumps(manifest))
     made = importer.import_simulation(folder, camera=False, backdrop=False)
     look = foam_points.DIFFUSE_LOOKS["foam"]
@@ -355,12 +370,15 @@ def test_calm_pool_without_foam_draws_no_whitewater(addon, tmp_path):
 
 def test_foam_density_scales_the_points_and_bubbles_cast_no_shadow(addon, tmp_path):
     particles = diffuse_patch(BUBBLE, (0.0, 0.0), 0.2, DEPTH - 0.05, count=6)
-    made = importer.import_simulation(make_pool(tmp_path / "b", particles), camera=False,
-                                      backdrop=False, foam_density=0.5)
+    made = importer.import_simulation(
+        make_pool(tmp_path / "b", particles), camera=False, backdrop=False, foam_density=0.5
+    )
     pos, _ = points_of(made["bubbles"], 1)
     assert len(pos) == foam_points.points_per_particle("bubbles", 0.5) * 6
-    assert foam_points.points_per_particle("bubbles", 0.5) < foam_points.DIFFUSE_LOOKS[
-        "bubbles"]["points"]
+    assert (
+        foam_points.points_per_particle("bubbles", 0.5)
+        < foam_points.DIFFUSE_LOOKS["bubbles"]["points"]
+    )
     assert made["bubbles"].visible_shadow is False and made["foam"].visible_shadow is True
     mod = made["bubbles"].modifiers[foam_points.MODIFIER]
     assert nodes.modifier_input_prop(mod, "Spread")

@@ -18,8 +18,16 @@ def _flume():
 
 def _beach():
     """GenCase's beach of the wave case: a prism whose sides lie in the flume's side walls."""
-    v = np.array([(1.11, 0.01, 0.01), (1.11, 0.23, 0.01), (1.81, 0.01, 0.01),
-                  (1.81, 0.01, 0.31), (1.81, 0.23, 0.01), (1.81, 0.23, 0.31)])
+    v = np.array(
+        [
+            (1.11, 0.01, 0.01),
+            (1.11, 0.23, 0.01),
+            (1.81, 0.01, 0.01),
+            (1.81, 0.01, 0.31),
+            (1.81, 0.23, 0.01),
+            (1.81, 0.23, 0.31),
+        ]
+    )
     faces = [[0, 3, 2], [4, 5, 1], [0, 2, 4, 1], [2, 3, 5, 4], [3, 0, 1, 5]]
     return Mesh("boundary_mk11", v, faces, 11)
 
@@ -35,8 +43,7 @@ def test_beach_sides_move_just_outside_the_flume_walls():
     expected_y = np.where(np.isclose(beach.vertices[:, 1], 0.01), -gap, gap)
     np.testing.assert_allclose(shift[:, 1], expected_y, rtol=1e-9)
     on_floor = np.isclose(beach.vertices[:, 2], 0.01)
-    np.testing.assert_allclose(shift[:, 2], np.where(on_floor, -gap, 0.0), rtol=1e-9,
-                               atol=1e-15)
+    np.testing.assert_allclose(shift[:, 2], np.where(on_floor, -gap, 0.0), rtol=1e-9, atol=1e-15)
     np.testing.assert_array_equal(shift[:, 0], 0.0)
     assert 1e-6 < gap < 1e-3
     assert moved_beach.faces == beach.faces and moved_beach.mk == 11

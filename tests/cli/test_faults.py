@@ -53,8 +53,11 @@ def disk_full_at(monkeypatch):
 
 
 def one_line(capsys) -> str:
-    lines = [line for line in capsys.readouterr().err.splitlines()
-             if not line.startswith(("[", "compiling kernels"))]
+    lines = [
+        line
+        for line in capsys.readouterr().err.splitlines()
+        if not line.startswith(("[", "compiling kernels"))
+    ]
     assert len(lines) == 1, lines
     return lines[0]
 
@@ -63,8 +66,9 @@ def temporaries(folder):
     return sorted(p.name for p in folder.iterdir() if p.name.endswith(".tmp"))
 
 
-def test_a_full_disk_names_the_frame_that_could_not_be_written(sequence, tmp_path, capsys,
-                                                               disk_full_at):
+def test_a_full_disk_names_the_frame_that_could_not_be_written(
+    sequence, tmp_path, capsys, disk_full_at
+):
     out = tmp_path / "out"
     disk_full_at.add("fluid_0002.vdb")
     assert main(["convert", str(sequence), "-o", str(out), "--dp", "0.02"]) == 1
@@ -76,13 +80,15 @@ def test_a_full_disk_names_the_frame_that_could_not_be_written(sequence, tmp_pat
     assert error.value.path == str(tmp_path / "api" / "fluid_0002.vdb")
 
 
-def test_a_full_disk_at_the_manifest_is_one_line_and_leaves_no_temporary(sequence, tmp_path,
-                                                                         capsys, disk_full_at):
+def test_a_full_disk_at_the_manifest_is_one_line_and_leaves_no_temporary(
+    sequence, tmp_path, capsys, disk_full_at
+):
     out = tmp_path / "out"
     disk_full_at.add(MANIFEST)
     assert main(["convert", str(sequence), "-o", str(out), "--dp", "0.02"]) == 1
-    assert one_line(capsys) == (f"sph2vdb: {out / MANIFEST}: cannot be written "
-                                "(No space left on device)")
+    assert one_line(capsys) == (
+        f"sph2vdb: {out / MANIFEST}: cannot be written (No space left on device)"
+    )
     assert not temporaries(out) and not (out / MANIFEST).exists()
 
 
@@ -94,23 +100,30 @@ def test_the_manifest_follows_the_umask_like_the_frames(sequence, tmp_path, mask
     finally:
         os.umask(saved)
     modes = {p.name: p.stat().st_mode & 0o777 for p in (tmp_path / "out").iterdir()}
-    assert modes == {MANIFEST: 0o666 & ~mask, "fluid_0001.vdb": 0o666 & ~mask,
-                     "fluid_0002.vdb": 0o666 & ~mask}
+    assert modes == {
+        MANIFEST: 0o666 & ~mask,
+        "fluid_0001.vdb": 0o666 & ~mask,
+        "fluid_0002.vdb": 0o666 & ~mask,
+    }
 
 
 def hold_the_lock(folder):
     """A real process holding ``folder``'s lock, as a run that is writing into it does."""
-    code = ("import sys, time\nfrom sph2vdb.pipeline.lock import writing_into\n"
-            "with writing_into(sys.argv[1]):\n    print('holding', flush=True)\n"
-            "    time.sleep(600)\n")
-    holder = subprocess.Popen([sys.executable, "-c", code, str(folder)], stdout=subprocess.PIPE,
-                              text=True)
+    code = (
+        "import sys, time\nfrom sph2vdb.pipeline.lock import writing_into\n"
+        "with writing_into(sys.argv[1]):\n    print('holding', flush=True)\n"
+        "    time.sleep(600)\n"
+    )
+    holder = subprocess.Popen(
+        [sys.executable, "-c", code, str(folder)], stdout=subprocess.PIPE, text=True
+    )
     assert holder.stdout.readline() == "holding\n"
     return holder
 
 
 def test_a_second_writer_into_a_folder_is_refused_naming_the_first_and_takes_over_its_lock(
-        sequence, tmp_path, capsys):
+    sequence, tmp_path, capsys
+):
     out = tmp_path / "out"
     out.mkdir()
     holder = hold_the_lock(out)
@@ -118,7 +131,8 @@ def test_a_second_writer_into_a_folder_is_refused_naming_the_first_and_takes_ove
         assert main(["convert", str(sequence), "-o", str(out), "--dp", "0.02"]) == 1
         assert one_line(capsys) == (
             f"sph2vdb: {out}: another sph2vdb run is writing into it (pid {holder.pid}); wait "
-            "for it to end or choose another folder")
+            "for it to end or choose another folder"
+        )
         assert main(["foam", str(sequence), "-o", str(out), "--dt", "0.1"]) == 1
         assert f"(pid {holder.pid})" in one_line(capsys)
         assert sorted(p.name for p in out.iterdir()) == [".sph2vdb.lock"]  # nothing written
@@ -165,9 +179,23 @@ def test_the_workers_of_convert_jobs_die_with_it_on_kill_9(tmp_path):
 
     source = write_sequence(tmp_path / "in", numbers=range(1, 13), n=(20, 20, 20))
     out = tmp_path / "out"
-    command = subprocess.Popen([sys.executable, "-m", "sph2vdb", "convert", str(source), "-o",
-                                str(out), "--dp", "0.02", "--jobs", "2"],
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    command = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sph2vdb",
+            "convert",
+            str(source),
+            "-o",
+            str(out),
+            "--dp",
+            "0.02",
+            "--jobs",
+            "2",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     workers: set[int] = set()
     try:
         deadline = time.monotonic() + 300

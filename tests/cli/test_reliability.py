@@ -28,8 +28,7 @@ def sequence(tmp_path):
     folder.mkdir()
     for number in (1, 2):
         pos = block(origin=(0.1 + 0.01 * number, 0.2, 0.3))
-        np.savez(folder / f"frame_{number:04d}.npz", positions=pos,
-                 velocity=np.ones_like(pos))
+        np.savez(folder / f"frame_{number:04d}.npz", positions=pos, velocity=np.ones_like(pos))
     return folder
 
 
@@ -47,8 +46,9 @@ def usage_error(capsys, *argv):
 def test_a_name_that_is_not_a_file_prefix_is_a_usage_error(sequence, tmp_path, capsys, name):
     out = tmp_path / "deep" / "out"
     name = name.replace("ABS", str(tmp_path / "abs"))  # absolute, but inside the test's folder
-    line = usage_error(capsys, "convert", str(sequence), "-o", str(out), "--dp", "0.02",
-                       "--name", name)
+    line = usage_error(
+        capsys, "convert", str(sequence), "-o", str(out), "--dp", "0.02", "--name", name
+    )
     assert "--name" in line
     assert not (tmp_path / "deep").exists()
     with pytest.raises(Sph2VdbError, match="name"):
@@ -59,8 +59,9 @@ def test_a_name_that_is_not_a_file_prefix_is_a_usage_error(sequence, tmp_path, c
 @pytest.mark.parametrize("jobs", ["0", "-1", "two"])
 def test_jobs_below_one_is_a_usage_error(sequence, tmp_path, capsys, jobs):
     out = tmp_path / "out"
-    line = usage_error(capsys, "convert", str(sequence), "-o", str(out), "--dp", "0.02",
-                       "--jobs", jobs)
+    line = usage_error(
+        capsys, "convert", str(sequence), "-o", str(out), "--dp", "0.02", "--jobs", jobs
+    )
     assert "--jobs" in line and not out.exists()
     if jobs != "two":
         with pytest.raises(Sph2VdbError, match="jobs"):
@@ -70,8 +71,11 @@ def test_jobs_below_one_is_a_usage_error(sequence, tmp_path, capsys, jobs):
 
 def test_info_into_a_closed_pipe_ends_quietly(sequence):
     paths = [str(sequence / "frame_0001.npz")] * 50
-    child = subprocess.Popen([sys.executable, "-m", "sph2vdb", "info", *paths],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    child = subprocess.Popen(
+        [sys.executable, "-m", "sph2vdb", "info", *paths],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
     child.stdout.close()  # as `| head` does once it has its lines
     _, err = child.communicate(timeout=300)
     assert child.returncode != 0
@@ -85,8 +89,7 @@ def dead_pid():
     return child.pid
 
 
-def test_a_rerun_redoes_frames_that_are_not_whole_and_removes_stale_temporaries(sequence,
-                                                                                 tmp_path):
+def test_a_rerun_redoes_frames_that_are_not_whole_and_removes_stale_temporaries(sequence, tmp_path):
     out = tmp_path / "out"
     sph2vdb.convert(sequence, out, dp=DP)
     whole = (out / "fluid_0002.vdb").read_bytes()
@@ -134,8 +137,9 @@ def test_an_infinite_length_is_a_usage_error(sequence, tmp_path, capsys, option,
 
 
 def run_cli(*argv):
-    return subprocess.run([sys.executable, "-m", "sph2vdb", *argv], capture_output=True,
-                          text=True, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "sph2vdb", *argv], capture_output=True, text=True, timeout=300
+    )
 
 
 @pytest.mark.parametrize("case", ["one point", "scattered"])
@@ -164,13 +168,17 @@ def no_bpy(monkeypatch):
     import importlib.util
 
     find_spec = importlib.util.find_spec
-    monkeypatch.setattr(importlib.util, "find_spec",
-                        lambda name, *rest: None if name == "bpy" else find_spec(name, *rest))
+    monkeypatch.setattr(
+        importlib.util,
+        "find_spec",
+        lambda name, *rest: None if name == "bpy" else find_spec(name, *rest),
+    )
 
 
 @pytest.mark.parametrize("command", ["render", "export-usd", "demo"])
-def test_blender_commands_without_bpy_say_so_in_one_line(no_bpy, sequence, tmp_path, capsys,
-                                                          command):
+def test_blender_commands_without_bpy_say_so_in_one_line(
+    no_bpy, sequence, tmp_path, capsys, command
+):
     source = sequence if command == "demo" else tmp_path / "converted"
     target = tmp_path / ("scene.usd" if command == "export-usd" else "frames")
     assert main([command, str(source), "-o", str(target)]) == 1
@@ -179,8 +187,9 @@ def test_blender_commands_without_bpy_say_so_in_one_line(no_bpy, sequence, tmp_p
     assert sorted(p.name for p in tmp_path.iterdir()) == ["in"]
 
 
-def test_compress_without_openvdb_is_one_line_naming_the_option(monkeypatch, sequence,
-                                                                tmp_path, capsys):
+def test_compress_without_openvdb_is_one_line_naming_the_option(
+    monkeypatch, sequence, tmp_path, capsys
+):
     import sph2vdb.vdb as vdb
 
     def missing():
@@ -194,14 +203,23 @@ def test_compress_without_openvdb_is_one_line_naming_the_option(monkeypatch, seq
     assert "frame_0001" not in err and not out.exists()
 
 
-def test_an_unreachable_scheduler_is_one_line_soon_and_writes_nothing(sequence, tmp_path,
-                                                                       capsys):
+def test_an_unreachable_scheduler_is_one_line_soon_and_writes_nothing(sequence, tmp_path, capsys):
     import time
 
     out = tmp_path / "out"
     started = time.monotonic()
-    status = main(["convert", str(sequence), "-o", str(out), "--dp", "0.02",
-                   "--scheduler", "tcp://127.0.0.1:1"])
+    status = main(
+        [
+            "convert",
+            str(sequence),
+            "-o",
+            str(out),
+            "--dp",
+            "0.02",
+            "--scheduler",
+            "tcp://127.0.0.1:1",
+        ]
+    )
     assert status == 1 and time.monotonic() - started < 25
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and err.startswith("sph2vdb: --scheduler tcp://127.0.0.1:1"), err
@@ -213,8 +231,10 @@ def test_foam_without_an_output_interval_fails_before_its_first_pass(sequence, t
     done = run_cli("foam", str(sequence), "-o", str(out))
     assert done.returncode == 1
     lines = (done.stdout + done.stderr).strip().splitlines()
-    assert lines == [f"sph2vdb: {sequence / 'frame_0001.npz'}: frame has no time and the case "
-                     "gives no output interval; pass dt (--dt SECONDS)"]
+    assert lines == [
+        f"sph2vdb: {sequence / 'frame_0001.npz'}: frame has no time and the case "
+        "gives no output interval; pass dt (--dt SECONDS)"
+    ]
     assert not list(out.rglob("*.npz")) and not list(out.rglob("*.json"))
 
 
@@ -231,8 +251,10 @@ def test_a_stray_particle_far_from_the_rest_is_dropped_and_counted(tmp_path):
     out = tmp_path / "out"
     done = run_cli("convert", str(folder), "-o", str(out), "--dp", "0.02")
     assert done.returncode == 0, done.stderr
-    assert "2 stray particles dropped in 2 frames (more than 10 x the bulk's size away from it)" \
+    assert (
+        "2 stray particles dropped in 2 frames (more than 10 x the bulk's size away from it)"
         in done.stderr.splitlines()
+    )
     reference = np.frombuffer((out / "fluid_0003.vdb").read_bytes(), np.uint8)
     for number in (1, 2):  # the grids of the other particles, as if the stray were not there:
         data = np.frombuffer((out / f"fluid_{number:04d}.vdb").read_bytes(), np.uint8)

@@ -125,8 +125,10 @@ def _sphere_grids(vdb, number, center, radius, voxel, velocity, attribute, foam_
         attr.name = attribute
         attr.transform = vdb.createLinearTransform(voxelSize=voxel)
         ramp = (pos[..., 2] - pos[..., 2].min()).astype(np.float32)
-        attr.copyFromArray(np.ascontiguousarray(np.where(inside, ramp, 0.0).astype(np.float32)),
-                           ijk=tuple(int(v) for v in lo))
+        attr.copyFromArray(
+            np.ascontiguousarray(np.where(inside, ramp, 0.0).astype(np.float32)),
+            ijk=tuple(int(v) for v in lo),
+        )
         grids.append(attr)
 
     if foam_grids:
@@ -135,8 +137,10 @@ def _sphere_grids(vdb, number, center, radius, voxel, velocity, attribute, foam_
             g.name = name
             g.transform = vdb.createLinearTransform(voxelSize=voxel)
             g.gridClass = vdb.GridClass.FOG_VOLUME
-            g.copyFromArray(np.ascontiguousarray((values > 0).astype(np.float32) * scale),
-                            ijk=tuple(int(v) for v in lo))
+            g.copyFromArray(
+                np.ascontiguousarray((values > 0).astype(np.float32) * scale),
+                ijk=tuple(int(v) for v in lo),
+            )
             grids.append(g)
 
     for g in grids:
@@ -221,8 +225,9 @@ def make_sequence(
     info = SequenceInfo(folder, numbers, radius, voxel, tuple(start), tuple(step), fps)
     entries = []
     for n in numbers:
-        grids = _sphere_grids(vdb, n, info.center(n), radius, voxel, info.velocity, attribute,
-                              foam_grids)
+        grids = _sphere_grids(
+            vdb, n, info.center(n), radius, voxel, info.velocity, attribute, foam_grids
+        )
         if not surface:
             grids = grids[1:]
         path = folder / f"fluid_{n:04d}.vdb"
@@ -233,8 +238,9 @@ def make_sequence(
             ply = folder / f"diffuse_{n:04d}.ply"
             write_ply(ply, diffuse_points(info.center(n), radius, info.velocity, seed=n))
             info.ply_files.append(ply)
-        entries.append({"number": n, "time": n / fps, "source": f"part_{n:04d}.vtk",
-                        "file": path.name})
+        entries.append(
+            {"number": n, "time": n / fps, "source": f"part_{n:04d}.vtk", "file": path.name}
+        )
     if manifest:
         centers = np.array([info.center(n) for n in numbers])
         lo, hi = centers.min(axis=0) - radius, centers.max(axis=0) + radius
@@ -251,8 +257,9 @@ def make_sequence(
 def make_many_frames(folder, count: int = 200, *, link: bool = True) -> Path:
     """A ``count``-frame sequence made of links (or copies) of one small file, for timing."""
     folder = Path(folder)
-    info = make_sequence(folder, frames=[0], radius=0.2, voxel=0.05, attribute=None,
-                         diffuse=False, manifest=False)
+    info = make_sequence(
+        folder, frames=[0], radius=0.2, voxel=0.05, attribute=None, diffuse=False, manifest=False
+    )
     first = info.files[0]
     for n in range(1, count):
         target = folder / f"fluid_{n:04d}.vdb"
@@ -429,8 +436,10 @@ def make_pool(folder, diffuse=None, *, half=(0.5, 0.5), depth=0.2, voxel=0.02) -
     hi_w = np.array([half[0], half[1], depth])
     lo = np.floor(lo_w / voxel).astype(int) - 4
     hi = np.ceil(hi_w / voxel).astype(int) + 4
-    idx = np.stack(np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi, strict=True)],
-                               indexing="ij"), axis=-1)
+    idx = np.stack(
+        np.meshgrid(*[np.arange(a, b + 1) for a, b in zip(lo, hi, strict=True)], indexing="ij"),
+        axis=-1,
+    )
     pos = idx * voxel
     # Signed distance to the box: positive outside, negative inside.
     q = np.abs(pos - 0.5 * (lo_w + hi_w)) - 0.5 * (hi_w - lo_w)
@@ -445,8 +454,9 @@ def make_pool(folder, diffuse=None, *, half=(0.5, 0.5), depth=0.2, voxel=0.02) -
     surface["frame"] = 1
     vdb.write(str(folder / "fluid_0001.vdb"), grids=[surface])
     del surface
-    write_ply(folder / "diffuse_0001.ply",
-              np.zeros(0, dtype=PLY_DTYPE) if diffuse is None else diffuse)
+    write_ply(
+        folder / "diffuse_0001.ply", np.zeros(0, dtype=PLY_DTYPE) if diffuse is None else diffuse
+    )
     doc = {
         "sph2vdb": "test-fixture",
         "settings": {"voxel_size": voxel, "dp": 2 * voxel, "h": 2 * voxel},

@@ -808,7 +808,8 @@ def case_copy(ds, tmp_path, xml_text: bytes):
 
 
 def test_a_case_xml_with_a_comment_before_its_declaration_reads_as_dualsphysics_reads_it(
-        ds, tmp_path):
+    ds, tmp_path
+):
     original = ds / "dambreak_v54" / "CaseDambreak.xml"
     data = case_copy(ds, tmp_path, b"<!-- made by a case generator -->\n" + original.read_bytes())
     assert read_case(tmp_path / "CaseDambreak.xml") == read_case(original)
@@ -823,8 +824,10 @@ def test_an_unreadable_case_xml_is_one_warning_and_the_bi4_files_are_read(ds, tm
     files = [str(data / "Part_0000.bi4"), str(data / "Part_0001.bi4")]
     assert main(["info", *files]) == 0
     err = capsys.readouterr().err.splitlines()
-    assert err == [f"sph2vdb: warning: {tmp_path / 'CaseDambreak.xml'}: not a readable XML file "
-                   "(no element found: line 1, column 27); going on with what the .bi4 files hold"]
+    assert err == [
+        f"sph2vdb: warning: {tmp_path / 'CaseDambreak.xml'}: not a readable XML file "
+        "(no element found: line 1, column 27); going on with what the .bi4 files hold"
+    ]
     frame = read_particles(files[1])
     assert len(frame) == N_FLUID and frame.time == pytest.approx(0.05, abs=1e-3)
     assert frame.meta["dp"] == pytest.approx(0.02) and "time_out" not in frame.meta
@@ -839,13 +842,15 @@ def test_a_head_of_another_case_is_one_warning_and_left_out(ds, tmp_path):
         name = f"Part_000{number}.bi4"
         (data / name).write_bytes((ds / "dambreak_v54" / "data" / name).read_bytes())
     (data / "Part_Head.ibi4").write_bytes(  # the floating box case's head
-        (ds / "dambreak_box_v54" / "data" / "Part_Head.ibi4").read_bytes())
+        (ds / "dambreak_box_v54" / "data" / "Part_Head.ibi4").read_bytes()
+    )
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         frames = [read_particles(data / f"Part_000{n}.bi4", particles="all") for n in (0, 1)]
     assert [str(w.message) for w in caught] == [
         f"{data / 'Part_Head.ibi4'}: is the head of case 'DamBreakBox' (17,698 particles), not "
-        "of the Part files' case 'CaseDambreak' (17,446 particles); left out"]
+        "of the Part files' case 'CaseDambreak' (17,446 particles); left out"
+    ]
     for frame in frames:  # no Mk from the other case's blocks (the box's 252 would show)
         assert "Mk" not in frame.arrays and len(frame) == N_FLUID + N_FIXED
         assert frame.meta["case_name"] == "CaseDambreak" and "gravity" not in frame.meta

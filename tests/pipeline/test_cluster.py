@@ -229,8 +229,9 @@ def test_foam_on_the_cluster_gives_the_local_files(shared_data, tmp_path, two_wo
     for k in range(4):
         shutil.copy(shared_data / DAMBREAK.format(k), tmp_path / "particles")
     for out, cluster in (("local", None), ("dask", Cluster(two_workers))):
-        summary = generate_foam(tmp_path / "particles", tmp_path / out, FoamSettings(),
-                                cluster=cluster)
+        summary = generate_foam(
+            tmp_path / "particles", tmp_path / out, FoamSettings(), cluster=cluster
+        )
         assert summary.done == [0, 1, 2, 3]
     local = file_bytes(tmp_path / "local", ".ply")
     assert len(local) == 8 and file_bytes(tmp_path / "dask", ".ply") == local

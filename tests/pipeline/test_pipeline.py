@@ -38,8 +38,12 @@ def npz_sequence(tmp_path):
     folder.mkdir()
     for number in (3, 4, 5):
         pos, vel = block(origin=(0.1 + 0.01 * number, 0.2, 0.3))
-        write_npz(folder / f"frame_{number:04d}.npz", pos, vel,
-                  Press=np.full(len(pos), 100.0 * number, np.float32))
+        write_npz(
+            folder / f"frame_{number:04d}.npz",
+            pos,
+            vel,
+            Press=np.full(len(pos), 100.0 * number, np.float32),
+        )
     return folder
 
 
@@ -171,8 +175,9 @@ def test_keep_going_converts_the_rest_and_lists_the_failure(npz_sequence, tmp_pa
 
 def test_cli_errors_are_one_line_with_nonzero_status(tmp_path, npz_sequence):
     def run(*args):
-        return subprocess.run([sys.executable, "-m", "sph2vdb", *args], capture_output=True,
-                              text=True, timeout=300)
+        return subprocess.run(
+            [sys.executable, "-m", "sph2vdb", *args], capture_output=True, text=True, timeout=300
+        )
 
     nothing = run("convert", str(tmp_path / "nope_*.vtk"), "-o", str(tmp_path / "o"))
     assert nothing.returncode != 0
@@ -183,8 +188,9 @@ def test_cli_errors_are_one_line_with_nonzero_status(tmp_path, npz_sequence):
     assert unwritable.returncode != 0 and "a_file" in unwritable.stderr
     assert unwritable.stderr.strip().count("\n") == 0
     (npz_sequence / "frame_0005.npz").write_bytes(b"not a zip")
-    bad = run("convert", str(npz_sequence), "-o", str(tmp_path / "k"), "--dp", "0.02",
-              "--keep-going")
+    bad = run(
+        "convert", str(npz_sequence), "-o", str(tmp_path / "k"), "--dp", "0.02", "--keep-going"
+    )
     assert bad.returncode == 1
     assert "frame_0005.npz" in bad.stderr and "2 frames written" in bad.stderr
 
@@ -222,8 +228,21 @@ def test_config_file_sets_options_and_command_line_wins(npz_sequence, tmp_path):
 
     config = tmp_path / "c.toml"
     config.write_text('[convert]\ndp = 0.02\nvoxel-size = 0.005\nname = "water"\n')
-    assert main(["convert", str(npz_sequence), "-o", str(tmp_path / "o"), "--config", str(config),
-                 "--voxel-size", "0.008"]) == 0
+    assert (
+        main(
+            [
+                "convert",
+                str(npz_sequence),
+                "-o",
+                str(tmp_path / "o"),
+                "--config",
+                str(config),
+                "--voxel-size",
+                "0.008",
+            ]
+        )
+        == 0
+    )
     manifest = json.loads((tmp_path / "o" / "manifest.json").read_text())
     assert manifest["settings"]["voxel_size"] == pytest.approx(0.008)
     assert (tmp_path / "o" / "water_0003.vdb").exists()
@@ -231,16 +250,25 @@ def test_config_file_sets_options_and_command_line_wins(npz_sequence, tmp_path):
     with pytest.raises(Sph2VdbError, match="voxel_sise"):
         from sph2vdb.cli import build_parser, settings_from_args
 
-        settings_from_args(build_parser().parse_args(
-            ["convert", "x", "-o", "y", "--config", str(config)]))
+        settings_from_args(
+            build_parser().parse_args(["convert", "x", "-o", "y", "--config", str(config)])
+        )
 
 
 def test_info_describes_vdb_and_particle_files(sample_dir, tmp_path, capsys):
     from sph2vdb.cli import main
 
     sph2vdb.convert(sample_dir / "data", tmp_path / "o", frames="14")
-    assert main(["info", str(tmp_path / "o" / "fluid_0014.vdb"),
-                 str(sample_dir / "data" / "Part_0014.bi4")]) == 0
+    assert (
+        main(
+            [
+                "info",
+                str(tmp_path / "o" / "fluid_0014.vdb"),
+                str(sample_dir / "data" / "Part_0014.bi4"),
+            ]
+        )
+        == 0
+    )
     text = capsys.readouterr().out
     assert "surface" in text and "level set" in text and "velocity" in text
     assert "active voxels" in text and "voxel 0.01" in text
@@ -265,8 +293,12 @@ def test_info_says_a_grid_is_empty(tmp_path, capsys):
     from sph2vdb.vdb import write_vdb
 
     empty = SparseGrid(
-        "spray", 0.01, np.zeros((0, 3), np.int64), np.zeros((0, 8, 8, 8), np.float32),
-        0.0, FOG_VOLUME,
+        "spray",
+        0.01,
+        np.zeros((0, 3), np.int64),
+        np.zeros((0, 8, 8, 8), np.float32),
+        0.0,
+        FOG_VOLUME,
     )
     write_vdb(tmp_path / "f.vdb", [empty], {"frame": 3})
     assert main(["info", str(tmp_path / "f.vdb")]) == 0
@@ -283,8 +315,12 @@ def test_blender_loads_the_converted_volume(sample_dir, tmp_path):
         "v.grids.load()\n"
         "print(sorted((g.name, g.data_type) for g in v.grids))\n"
     )
-    done = subprocess.run([sys.executable, "-c", script, str(tmp_path / "o" / "fluid_0015.vdb")],
-                          capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [sys.executable, "-c", script, str(tmp_path / "o" / "fluid_0015.vdb")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert "('surface', 'FLOAT')" in done.stdout, done.stderr
     assert "('density', 'FLOAT')" in done.stdout
     assert "('velocity', 'VECTOR_FLOAT')" in done.stdout
