@@ -25,6 +25,7 @@ from ..output_layout import (
     numbered_files,
     read_manifest,
 )
+from ..pipeline.lock import writing_into
 from .farm import CHILD_MODULE, frame_path, output_dirs, render_on_cluster
 from .job import require_bpy, run_job, stderr_progress
 
@@ -385,11 +386,15 @@ def render(
     """
     require_bpy()  # before any checks of the input: without bpy none of it can be used
     job = render_job(vdb_dir, out_dir, **options)
-    if scheduler is not None:
-        _render_on_cluster(job, scheduler, chunk, jobs, progress or stderr_progress)
-    else:
-        kwargs = {} if progress is None else {"progress": progress}
-        run_job(CHILD_MODULE, job, verbose=verbose, output_dirs=output_dirs(job), **kwargs)
+    # One render at a time in a frames folder: each removes the half-written frames it finds
+    # there at its end, which would be another render's frames in progress.
+    os.makedirs(job["output"]["dir"], exist_ok=True)
+    with writing_into(job["output"]["dir"]):
+        if scheduler is not None:
+            _render_on_cluster(job, scheduler, chunk, jobs, progress or stderr_progress)
+        else:
+            kwargs = {} if progress is None else {"progress": progress}
+            run_job(CHILD_MODULE, job, verbose=verbose, output_dirs=output_dirs(job), **kwargs)
     return [Path(frame_path(job, f["number"])) for f in job["frames"]]
 
 

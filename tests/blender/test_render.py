@@ -254,6 +254,22 @@ def test_bad_input_fails_before_blender(case, sphere_seq, tmp_path, capsys):
     assert not out.exists()
 
 
+def test_a_second_render_into_a_folder_being_written_is_refused(sphere_seq, tmp_path, capsys):
+    from sph2vdb.output_layout import PARTIAL_PREFIX
+    from sph2vdb.pipeline.lock import writing_into
+
+    out = tmp_path / "frames"
+    out.mkdir()
+    in_progress = out / f"{PARTIAL_PREFIX}frame_0003.png"  # the other render's frame being written
+    in_progress.write_bytes(b"half")
+    with writing_into(out):
+        assert cli([str(sphere_seq.folder), "-o", str(out), "--frames", "3"]) != 0
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and str(out) in err and f"pid {os.getpid()}" in err
+    assert in_progress.read_bytes() == b"half"
+    assert sorted(p.name for p in out.iterdir()) == [in_progress.name]
+
+
 def test_folder_with_other_vdb_names_is_refused(tmp_path):
     (tmp_path / "something.vdb").write_bytes(b"")
     with pytest.raises(InputError, match="no fluid_NNNN.vdb"):
