@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import glob
 import os
 
 import numpy as np
 
 from ..io import read_particles
-from ..io.sequence import FrameFile, find_frames, name_number
+from ..io.sequence import FrameFile, find_frames
 from ..io.spacing import nearest_neighbour_spacing
+from ..output_layout import converter_name, numbered_files
 
 
 def _is_diffuse_ply(path: str) -> bool:
@@ -35,9 +35,9 @@ def describe(path: str) -> str:
 
 def describe_sequence(source: str) -> str:
     """The frames of a folder (particle files, or converted ``.vdb`` files), and its first."""
-    vdb_files = sorted(glob.glob(os.path.join(source, "*.vdb"))) if os.path.isdir(source) else []
-    if vdb_files:
-        paths = [FrameFile(name_number(path, default=0), path) for path in vdb_files]
+    converted = numbered_files(source, converter_name(source)) if os.path.isdir(source) else {}
+    if converted:
+        paths = [FrameFile(number, converted[number]) for number in sorted(converted)]
     else:
         paths = find_frames(source)
     numbers = f"numbers {paths[0].number} to {paths[-1].number}" if len(paths) > 1 else ""
