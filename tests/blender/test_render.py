@@ -25,6 +25,7 @@ from sph2vdb.errors import InputError, Sph2VdbError
 pytestmark = pytest.mark.blender
 
 SIZE = (64, 48)
+TINY = ["--resolution", "64x48", "--samples", "1"]  # the cheapest render that runs every step
 ALPHA_ONLY = [
     "--frames",
     "3",
@@ -349,10 +350,7 @@ def test_frames_option_renders_only_those_and_video(sphere_seq, tmp_path):
                 str(out),
                 "--frames",
                 "1:6:2",
-                "--resolution",
-                "64x48",
-                "--samples",
-                "1",
+                *TINY,
                 "--no-denoise",
                 "--video",
             ]
@@ -384,10 +382,7 @@ def test_exr_holds_the_passes(sphere_seq, tmp_path):
                 str(out),
                 "--frames",
                 "2:4",
-                "--resolution",
-                "64x48",
-                "--samples",
-                "1",
+                *TINY,
                 "--exr",
                 "--no-denoise",
             ]
@@ -413,10 +408,7 @@ def test_unknown_look_is_one_line(sphere_seq, tmp_path, capsys):
                 str(out),
                 "--frames",
                 "1",
-                "--resolution",
-                "64x48",
-                "--samples",
-                "1",
+                *TINY,
                 "--compositing",
                 "sepia",
             ]
@@ -438,10 +430,7 @@ def test_unknown_camera_lists_the_cameras(sphere_seq, tmp_path, capsys):
                 str(out),
                 "--frames",
                 "1",
-                "--resolution",
-                "64x48",
-                "--samples",
-                "1",
+                *TINY,
                 "--camera",
                 "Nowhere",
             ]
@@ -491,10 +480,7 @@ def test_vdb_without_surface_fails_in_one_line(tmp_path):
             str(info.folder),
             "-o",
             str(out),
-            "--resolution",
-            "64x48",
-            "--samples",
-            "1",
+            *TINY,
         ],
         capture_output=True,
         text=True,
@@ -521,10 +507,7 @@ def test_blend_scene_gets_the_new_sequence(sphere_seq, sharp, tmp_path):
                 str(sharp[1]),
                 "--frames",
                 "2",
-                "--resolution",
-                "64x48",
-                "--samples",
-                "1",
+                *TINY,
                 "--save-blend",
                 str(resaved),
             ]
