@@ -45,8 +45,8 @@ ensure_venv() {
       return 0
     fi
   done
-  echo "setting up $folder (Python $version, sph2vdb[$extras]; about 2 GB, mostly Blender's bpy" \
-       "and VTK) ..." >&2
+  echo "setting up $folder (Python $version, sph2vdb[$extras]; 1-2 GB, mostly Blender's bpy)" \
+       "..." >&2
   # The venv's own pip (24 with Python 3.13, 22.3 or later with 3.11) installs an editable
   # pyproject package: no upgrade from the index first (10 s).  Byte-compiling at install stays:
   # bpy never writes the .pyc of its own scripts, so without it every Blender start compiles them.

@@ -9,6 +9,7 @@ folder's contract, cell lists) sit under every stage.
 from __future__ import annotations
 
 import ast
+import re
 import subprocess
 import sys
 import zipfile
@@ -190,3 +191,40 @@ def test_each_rule_of_the_folder_is_written_once(rule):
 def _is_prose(text: str) -> bool:
     """A docstring, help text or message (words and spaces), not a name being built."""
     return " " in text.strip() and len(text.split()) > 2
+
+
+# What Blender's bpy wheel brings besides bpy itself (the add-on runs inside Blender)
+_BLENDER_MODULES = {"bpy", "bpy_extras", "mathutils", "openvdb", "_cycles", "bmesh"}
+
+
+def test_the_code_imports_only_what_the_install_declares():
+    """Every third-party import of the package and the add-on is a declared dependency.
+
+    VTK in particular is a test tool only (the reference the own readers are checked
+    against): the package reads every VTK file itself, and the install is 565 MB lighter.
+    """
+    import tomllib
+
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    extras = project["optional-dependencies"]
+    declared = project["dependencies"] + extras["blender"] + extras["dask"]
+    allowed = {re.split(r"[<>=;\[ ]", spec, maxsplit=1)[0].strip() for spec in declared}
+    allowed = (allowed - {"bpy"}) | _BLENDER_MODULES | {"distributed"}
+    imported = {}
+    for root in (PACKAGE, REPO / "blender_addon"):
+        for path in root.rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.Import):
+                    names = [a.name for a in node.names]
+                elif isinstance(node, ast.ImportFrom) and not node.level:
+                    names = [node.module]
+                else:
+                    continue
+                for name in names:
+                    top = name.split(".")[0]
+                    ours = top in ("sph2vdb", "blender_addon")
+                    if not ours and top not in sys.stdlib_module_names:
+                        imported.setdefault(top, path.relative_to(REPO))
+    undeclared = {name: str(where) for name, where in imported.items() if name not in allowed}
+    assert not undeclared
+    assert "vtk" not in imported and "vtk" not in allowed

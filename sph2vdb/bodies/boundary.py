@@ -11,6 +11,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..frame import ParticleFrame
+from ..io import vtk_legacy
 from ..io.dualsphysics_case import parse_case_xml
 from ..output_layout import write_text
 from .fit import TYPE_FIXED
@@ -100,27 +101,15 @@ def voxel_surface(points: np.ndarray, spacing: float, name: str = "boundary") ->
 
 def _read_outline(path: Path) -> tuple[np.ndarray, list[list[int]], np.ndarray | None]:
     """Points, polygons and per-polygon Mk of a GenCase shape outline (legacy VTK polydata)."""
-    import vtk
-    from vtk.util.numpy_support import vtk_to_numpy
-
-    reader = vtk.vtkPolyDataReader()
-    reader.SetFileName(os.fspath(path))
-    reader.Update()
-    data = reader.GetOutput()
-    if data is None or data.GetPoints() is None or data.GetNumberOfPolys() == 0:
+    parsed = vtk_legacy.parse(path, polygons=True)
+    if parsed["polygons"] is None or len(parsed["polygons"][0]) < 2:
         raise InputError(path, "holds no polygons")
-    points = vtk_to_numpy(data.GetPoints().GetData()).astype(np.float64)
-    polys = data.GetPolys()
-    offsets = vtk_to_numpy(polys.GetOffsetsArray()).astype(np.int64)
-    connectivity = vtk_to_numpy(polys.GetConnectivityArray()).astype(np.int64)
-    if connectivity.size and (connectivity.max() >= len(points) or connectivity.min() < 0):
-        raise InputError(path, "corrupt: polygons refer to missing points")
+    offsets, connectivity = parsed["polygons"]
     faces = [connectivity[a:b].tolist() for a, b in zip(offsets[:-1], offsets[1:], strict=True)]
-    mk_array = data.GetCellData().GetArray("Mk")
-    mks = vtk_to_numpy(mk_array).astype(np.int64) if mk_array is not None else None
-    if mks is not None and len(mks) != len(faces):
-        raise InputError(path, f"corrupt: {len(mks)} Mk values for {len(faces)} polygons")
-    return points, faces, mks
+    mks = parsed["polygon_data"].get("Mk")
+    if mks is not None:
+        mks = np.asarray(mks, np.int64).reshape(-1)
+    return np.asarray(parsed["points"], np.float64), faces, mks
 
 
 def _outline_files(case_xml: Path) -> list[tuple[Path, set[int]]]:

@@ -216,23 +216,55 @@ def _header(path: str, handle) -> tuple[float, bool]:
     return version, mode == b"BINARY"
 
 
-def _read_cells(cursor: _Cursor, words: list[str], version: float) -> int:
-    """Check and skip a cell list (VERTICES, LINES, POLYGONS, ...); return its cell count."""
+def _read_cells(cursor: _Cursor, words: list[str], version: float, keep: bool = False):
+    """Read a cell list (VERTICES, LINES, POLYGONS, ...); return its cell count.
+
+    With ``keep`` the list is read, not skipped, and ``(count, offsets,
+    connectivity)`` is returned: cell ``c`` is ``connectivity[offsets[c]:offsets[c + 1]]``.
+    """
     section = words[0].upper()
     _words(cursor, words, 3, section)
     first, second = _int(cursor, words[1], section), _int(cursor, words[2], section)
     if cursor.peek_word() == "OFFSETS" or version >= 5.0:
         # VTK 5.1: first = number of offsets, second = connectivity length.
+        parts = []
         for part, count in (("OFFSETS", first), ("CONNECTIVITY", second)):
             line = _words(cursor, cursor.line(), 2, part)
             if line[0].upper() != part:
                 raise cursor.fail(
                     f"corrupt: {section} should be followed by {part}, not {line[0]!r}"
                 )
-            cursor.skip(count, line[1], f"{section} {part}")
-        return max(first - 1, 0)
-    cursor.skip(second, "int", section)
-    return first
+            if keep:
+                parts.append(cursor.values(count, line[1], f"{section} {part}").astype(np.int64))
+            else:
+                cursor.skip(count, line[1], f"{section} {part}")
+        n = max(first - 1, 0)
+        if not keep:
+            return n
+        offsets, connectivity = parts
+        if len(offsets) and (offsets[0] != 0 or offsets[-1] != len(connectivity)):
+            raise cursor.fail(f"corrupt: {section} OFFSETS do not span its CONNECTIVITY")
+        if np.any(np.diff(offsets) < 0):
+            raise cursor.fail(f"corrupt: {section} OFFSETS decrease")
+        return n, offsets if len(offsets) else np.zeros(1, np.int64), connectivity
+    if not keep:
+        cursor.skip(second, "int", section)
+        return first
+    # versions before 5: each cell is its point count followed by its point indices
+    flat = cursor.values(second, "int", section).astype(np.int64)
+    offsets = np.zeros(first + 1, np.int64)
+    at = 0
+    for c in range(first):
+        if at >= len(flat) or flat[at] < 0 or at + 1 + flat[at] > len(flat):
+            raise cursor.fail(f"corrupt: {section} cell {c} runs past its list of {second} values")
+        offsets[c + 1] = offsets[c] + flat[at]
+        at += 1 + flat[at]
+    if at != len(flat):
+        extra = len(flat) - at
+        raise cursor.fail(f"corrupt: {section} lists {extra} values after its {first} cells")
+    starts = np.repeat(np.arange(first) + offsets[:-1] + 1, np.diff(offsets))
+    within = np.arange(len(starts)) - np.repeat(offsets[:-1], np.diff(offsets))
+    return first, offsets, flat[starts + within]
 
 
 def _read_attribute(cursor: _Cursor, words: list[str], count: int, what: str):
@@ -308,20 +340,26 @@ def _shape(values: np.ndarray, ncomp: int) -> np.ndarray:
     return values if ncomp == 1 else values.reshape(-1, ncomp)
 
 
-def parse(path: str | os.PathLike) -> dict:
+def parse(path: str | os.PathLike, polygons: bool = False) -> dict:
     """Parse a legacy VTK file into its points, point arrays and dataset fields.
 
     Parameters
     ----------
     path : str or os.PathLike
         The ``.vtk`` file.
+    polygons : bool
+        Also keep the POLYGONS and the cell arrays (shape outlines), which a
+        particle file's reading skips.
 
     Returns
     -------
     dict
         ``points`` (ndarray (N, 3) of the file's type), ``point_data`` (dict of
         name to ndarray with N rows, in file order), ``field_data`` (dataset
-        FIELD arrays), ``version`` (float) and ``dataset`` (str).
+        FIELD arrays), ``version`` (float) and ``dataset`` (str); with
+        ``polygons``, also ``polygons`` (offsets, connectivity, or None without a
+        POLYGONS section) and ``polygon_data`` (dict of name to ndarray with a
+        row per polygon).
 
     Raises
     ------
@@ -331,12 +369,12 @@ def parse(path: str | os.PathLike) -> dict:
     path = os.fspath(path)
     try:
         with open(path, "rb") as handle:
-            return _parse_open(path, handle)
+            return _parse_open(path, handle, polygons)
     except OSError as exc:
         raise InputError(path, f"cannot be read ({exc.strerror or exc})") from None
 
 
-def _parse_open(path: str, handle) -> dict:
+def _parse_open(path: str, handle, polygons: bool = False) -> dict:
     """:func:`parse` on an open file."""
     size = os.fstat(handle.fileno()).st_size
     version, binary = _header(path, handle)
@@ -348,9 +386,11 @@ def _parse_open(path: str, handle) -> dict:
     if dataset not in ("POLYDATA", "UNSTRUCTURED_GRID"):
         raise cursor.fail(f"DATASET {dataset} is not supported (POLYDATA or UNSTRUCTURED_GRID)")
 
-    points, point_data, field_data = None, {}, {}
+    points, point_data, field_data, cell_data = None, {}, {}, {}
     section, section_count = None, 0
     n_cells = None  # cells still waiting for their CELL_TYPES
+    polys = None  # (offsets, connectivity) of the POLYGONS
+    before_polys = 0  # polydata numbers its cells verts, lines, polygons, strips, in any file order
     while True:
         words = cursor.line()
         if not words:
@@ -360,8 +400,12 @@ def _parse_open(path: str, handle) -> dict:
             _words(cursor, words, 3, "POINTS")
             n = _int(cursor, words[1], "POINTS")
             points = cursor.values(3 * n, words[2], "POINTS").reshape(n, 3)
+        elif key == "POLYGONS" and polygons:
+            count, offsets, connectivity = _read_cells(cursor, words, version, keep=True)
+            polys = (offsets, connectivity)
         elif key in _CELL_SECTIONS:
             cells = _read_cells(cursor, words, version)
+            before_polys += cells if key in ("VERTICES", "LINES") else 0
             if key == "CELLS":
                 n_cells = cells
         elif key == "CELL_TYPES":
@@ -384,22 +428,31 @@ def _parse_open(path: str, handle) -> dict:
             what = "particles" if section == "POINT_DATA" else "cells"
             found = _read_attribute(cursor, words, section_count, what)
             found = [found] if isinstance(found, tuple) else (found or [])
-            if section == "POINT_DATA":
-                for name, values in found:
-                    point_data.setdefault(name, values)
+            for name, values in found:
+                (point_data if section == "POINT_DATA" else cell_data).setdefault(name, values)
         else:
             raise cursor.fail(f"corrupt: unknown section {words[0][:30]!r}")
     if points is None:
         raise cursor.fail("truncated or corrupt: no POINTS section")
     if n_cells:
         raise cursor.fail(f"truncated: CELLS lists {n_cells} cells but CELL_TYPES is missing")
-    return {
+    parsed = {
         "points": points,
         "point_data": point_data,
         "field_data": field_data,
         "version": version,
         "dataset": dataset,
     }
+    if polygons:
+        parsed["polygons"] = polys
+        n_polys = 0 if polys is None else len(polys[0]) - 1
+        if polys is not None and not np.all((polys[1] >= 0) & (polys[1] < len(points))):
+            raise cursor.fail("corrupt: polygons refer to missing points")
+        parsed["polygon_data"] = {
+            name: values[before_polys : before_polys + n_polys]
+            for name, values in cell_data.items()
+        }
+    return parsed
 
 
 def read(path: str | os.PathLike, particles: str = "fluid", **_) -> ParticleFrame:

@@ -854,3 +854,96 @@ def test_a_head_of_another_case_is_one_warning_and_left_out(ds, tmp_path):
     for frame in frames:  # no Mk from the other case's blocks (the box's 252 would show)
         assert "Mk" not in frame.arrays and len(frame) == N_FLUID + N_FIXED
         assert frame.meta["case_name"] == "CaseDambreak" and "gravity" not in frame.meta
+
+
+def _vtk_polygons(vtk, polygons):
+    """The polygons of a reader's polydata as lists of point indices, and its cell Mk."""
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    offsets = vtk_to_numpy(polygons.GetOffsetsArray())
+    connectivity = vtk_to_numpy(polygons.GetConnectivityArray())
+    return [connectivity[a:b].tolist() for a, b in zip(offsets[:-1], offsets[1:], strict=True)]
+
+
+def _outline_polydata(vtk):
+    """Points with vertices, a line and polygons of 3 and 4 corners, and an Mk per cell."""
+    data = vtk.vtkPolyData()
+    points = vtk.vtkPoints()
+    for p in [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0.5, 0.5, 1), (2, 2, 2)]:
+        points.InsertNextPoint(*p)
+    data.SetPoints(points)
+    cells = {"verts": [[5]], "lines": [[0, 5]], "polys": [[0, 1, 2, 3], [0, 1, 4], [2, 3, 4]]}
+    for kind, lists in cells.items():
+        array = vtk.vtkCellArray()
+        for ids in lists:
+            array.InsertNextCell(len(ids), ids)
+        getattr(data, "Set" + kind.capitalize())(array)
+    mk = vtk.vtkIntArray()
+    mk.SetName("Mk")
+    for value in (7, 8, 11, 12, 13):  # verts, lines, then polygons: VTK's cell numbering
+        mk.InsertNextValue(value)
+    data.GetCellData().AddArray(mk)
+    return data
+
+
+@pytest.mark.parametrize("version", [42, 51])
+@pytest.mark.parametrize("binary", [False, True])
+def test_polygons_and_their_cell_data_agree_with_the_vtk_library(tmp_path, version, binary):
+    """Shape outlines are read without VTK: each polygon and its own Mk, in every layout."""
+    vtk = pytest.importorskip("vtk")
+    path = tmp_path / "outline.vtk"
+    writer = vtk.vtkPolyDataWriter()
+    writer.SetInputData(_outline_polydata(vtk))
+    writer.SetFileName(str(path))
+    writer.SetFileVersion(version)
+    writer.SetFileTypeToBinary() if binary else writer.SetFileTypeToASCII()
+    writer.Write()
+    reader = vtk.vtkPolyDataReader()
+    reader.SetFileName(str(path))
+    reader.Update()
+    theirs = _vtk_polygons(vtk, reader.GetOutput().GetPolys())
+    ours = parse(path, polygons=True)
+    offsets, connectivity = ours["polygons"]
+    faces = [connectivity[a:b].tolist() for a, b in zip(offsets[:-1], offsets[1:], strict=True)]
+    assert faces == theirs == [[0, 1, 2, 3], [0, 1, 4], [2, 3, 4]]
+    np.testing.assert_array_equal(ours["polygon_data"]["Mk"], [11, 12, 13])
+
+
+def test_gencase_outlines_agree_with_the_vtk_library(ds):
+    vtk = pytest.importorskip("vtk")
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    paths = sorted((ds / "dambreak_box_v54").glob("*_Dp.vtk"))
+    assert len(paths) == 3
+    for path in paths:
+        reader = vtk.vtkPolyDataReader()
+        reader.SetFileName(str(path))
+        reader.Update()
+        data = reader.GetOutput()
+        ours = parse(path, polygons=True)
+        np.testing.assert_array_equal(vtk_to_numpy(data.GetPoints().GetData()), ours["points"])
+        offsets, connectivity = ours["polygons"]
+        faces = [connectivity[a:b].tolist() for a, b in zip(offsets[:-1], offsets[1:], strict=True)]
+        assert faces == _vtk_polygons(vtk, data.GetPolys()), path
+        mk = vtk_to_numpy(data.GetCellData().GetArray("Mk"))
+        np.testing.assert_array_equal(mk, ours["polygon_data"]["Mk"])
+
+
+@pytest.mark.parametrize(
+    "old, new, problem",
+    [
+        (b"3 0 1 4\n3 2 3 4", b"3 0 1 4\n5 2 3 4", "runs past"),
+        (b"3 2 3 4\n", b"3 2 3 9\n", "missing points"),
+    ],
+)  # fmt: skip
+def test_damaged_polygons_raise(tmp_path, old, new, problem):
+    text = (
+        b"# vtk DataFile Version 3.0\nx\nASCII\nDATASET POLYDATA\n"
+        b"POINTS 5 float\n0 0 0 1 0 0 1 1 0 0 1 0 0.5 0.5 1\n"
+        b"POLYGONS 3 13\n4 0 1 2 3\n3 0 1 4\n3 2 3 4\n"
+    )
+    assert old in text
+    path = tmp_path / "bad.vtk"
+    path.write_bytes(text.replace(old, new))
+    with pytest.raises(InputError, match=problem):
+        parse(path, polygons=True)
