@@ -56,6 +56,7 @@ def _variant(settings: ConvertSettings) -> dict:
         "denoise": bool(settings.surface_denoise),
         "velocity_voxel": settings.velocity_voxel_size,
         "voxel": settings.voxel_size,
+        "attributes": bool(settings.attributes),  # the gather's variant with attribute sums
     }
 
 

@@ -316,26 +316,29 @@ def _finish_group(
                 phi[t, i, j, k] = math.sqrt(nearest2[v, k]) - radius
 
 
-_variants: dict[tuple[int, int], object] = {}
+_variants: dict[tuple[int, int, bool, bool], object] = {}
 
 
-def tiles_kernel(kind: int, method: int):
-    """The gather's serial kernel for one kernel shape and level-set method.
+def tiles_kernel(kind: int, method: int, coarse: bool, with_attrs: bool):
+    """The gather's serial kernel for one kernel shape, level-set method and set of outputs.
 
-    Each pair is its own compiled function, with both as constants: only the
-    loops that pair runs are compiled (a fraction of the whole), and those
-    loops carry no branch on either.  Serial and free of the GIL, so that
+    Each combination is its own compiled function, with all four as constants:
+    only the loops it runs are compiled (a fraction of the whole; a first run
+    compiles one), and those loops carry no branch on them.  ``coarse``: the
+    velocity lattice is coarser than the voxels (stride > 1); ``with_attrs``:
+    attribute grids are splatted.  Serial and free of the GIL, so that
     :func:`gather` runs its parts on Python threads: a ``prange`` over this
     body made Numba's parallel passes and LLVM work through it several times
     (a minute and a half of the first run's compile).
     """
-    kernel = _variants.get((kind, method))
+    key = (kind, method, bool(coarse), bool(with_attrs))
+    kernel = _variants.get(key)
     if kernel is None:
-        kernel = _variants[kind, method] = _tiles_kernel(kind, method)
+        kernel = _variants[key] = _tiles_kernel(*key)
     return kernel
 
 
-def _tiles_kernel(KIND, METHOD):  # noqa: N803 (constants of the closure)
+def _tiles_kernel(KIND, METHOD, COARSE, ATTRS):  # noqa: N803 (constants of the closure)
     @njit(cache=True, fastmath=True, nogil=True)
     def gather_tiles(
         t0,
@@ -562,7 +565,7 @@ def _tiles_kernel(KIND, METHOD):  # noqa: N803 (constants of the closure)
                         on_lattice = True  # voxel (gi, gj, k) lies on the velocity lattice
                         if n_vel == 3:
                             vx, vy, vz = gv[0, lo:end], gv[1, lo:end], gv[2, lo:end]
-                            if stride == 1:
+                            if not COARSE:
                                 _dot4x3(w00, w01, w10, w11, vx, vy, vz, sums, 0)
                             else:  # only (gi, gj, k) can be on it: stride is even
                                 on_lattice = (gi % stride == 0) and (gj % stride == 0)
@@ -570,7 +573,7 @@ def _tiles_kernel(KIND, METHOD):  # noqa: N803 (constants of the closure)
                                 if on_lattice:
                                     _dot1x3(w00, vx, vy, vz, sums)
                             start = 3
-                        for a in range(start, n_val):
+                        for a in range(start, n_val if ATTRS else 0):
                             sums[0, a], sums[1, a], sums[2, a], sums[3, a] = _dot4(
                                 w00, w01, w10, w11, gv[a, lo:end]
                             )
@@ -684,4 +687,5 @@ def gather(lookup: Lookup, particles: Particles, splatting: Splatting, outputs: 
     n_tiles = tile_coords.shape[0]
     args = (tile_coords, table, ranges, ring, first, last, u, volume, norm, velocity, stride)
     args += (attrs, h, radius, slope, cap, density, phi, vel_out, attr_out)
-    in_parts(tiles_kernel(kind, method), n_tiles, 512, *args)
+    kernel = tiles_kernel(kind, method, stride > 1, attrs.shape[1] > 0)
+    in_parts(kernel, n_tiles, 512, *args)
