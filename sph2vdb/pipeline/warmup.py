@@ -3,15 +3,15 @@
 Numba compiles a kernel on its first call and one kernel at a time (its
 compiler holds a process-wide lock), so on an empty cache the first frame
 waited for every kernel in turn on one core.  :func:`prepare` splits that work
-between this process and two helper processes: they compile the level set's
-solver and its denoising filter on made-up tiles of the same types while this
-process splats a few hundred particles of the real first frame (binning and
-the gather, then the level set from what the helpers cached).  Three
-processes on two cores: the parts take unequal times, and the system shares
-the cores among them as they go.  The VDB writer has one small kernel left,
-compiled by the first write.  Every process saves to Numba's on-disk cache,
-which every later process, pool worker or Dask worker that sees the same
-cache folder loads instead of compiling.
+between this process and three helper processes: they compile the gather (the
+largest kernel), the level set's solver and its denoising filter on made-up
+tiles of the same types while this process splats a few hundred particles of
+the real first frame (it compiles the binning, then loads the gather and the
+level set from what the helpers cached).  Four processes on two cores: the
+parts take unequal times, and the system shares the cores among them as they
+go.  The VDB writer has one small kernel left, compiled by the first write.
+Every process saves to Numba's on-disk cache, which every later process, pool
+worker or Dask worker that sees the same cache folder loads instead of compiling.
 
 A marker file in that cache folder records that a set of kernels is there;
 :func:`kernels_ready` only looks for it, so it costs microseconds and tells a
@@ -134,12 +134,12 @@ def prepare(settings: ConvertSettings, splat, frame=None) -> bool:
             if os.path.exists(_marker(settings)):
                 _done.add(_key(settings))
                 return False
-            helpers = [_start_helper(settings, part) for part in _parts(settings)]
+            helpers = {part: _start_helper(settings, part) for part in _parts(settings)}
             try:
-                with _level_set_after(helpers):
+                with _steps_after(helpers):
                     _compile_splat(settings, splat, frame)
             finally:
-                ok = all([h is not None and h.wait() == 0 for h in helpers])
+                ok = all([h is not None and h.wait() == 0 for h in helpers.values()])
             if ok:
                 with open(_marker(settings), "w") as handle:
                     handle.write(json.dumps(_variant(settings), default=str) + "\n")
@@ -150,30 +150,34 @@ def prepare(settings: ConvertSettings, splat, frame=None) -> bool:
 
 
 def _parts(settings: ConvertSettings) -> list[str]:
-    """What the helper processes compile: the level set's solver and its denoising filter."""
-    return ["levelset", "bandfilter"] if settings.surface_denoise else ["levelset"]
+    """What the helper processes compile: the gather, the level set's solver, its filter."""
+    return ["gather", "levelset"] + (["bandfilter"] if settings.surface_denoise else [])
 
 
 @contextlib.contextmanager
-def _level_set_after(helpers):
-    """While splatting the sample, its level set waits for the helpers to finish.
+def _steps_after(helpers: dict):
+    """While splatting the sample, its gather and level set wait for their helpers.
 
-    Numba looks in its on-disk cache when a kernel is first called: a level set
-    started before the helpers have saved theirs would compile the same kernels a
-    second time, on the core the helpers need.  The wait goes in front of the level
-    set's band (``levelset.before_band``), which the splatter reaches after the gather:
-    the neighbour table comes earlier, the binning uses it too, and a wait there held
-    the gather's compile back until the helpers were done.
+    Numba looks in its on-disk cache when a kernel is first called: a step started
+    before its helper has saved the kernels would compile them a second time, on the
+    core the helpers need.  The waits go in front of the gather
+    (``gather.before_gather``) and the level set's band (``levelset.before_band``):
+    the binning, before both, compiles here meanwhile.
     """
-    from ..splat import levelset
+    from ..splat.gather import before_gather
+    from ..splat.levelset import before_band
 
-    def wait_for_helpers():
-        for helper in helpers:
-            if helper is not None:
-                helper.wait()
+    def waiting_for(*parts):
+        def wait():
+            for part in parts:
+                if helpers.get(part) is not None:
+                    helpers[part].wait()
 
-    with levelset.before_band(wait_for_helpers):
-        yield
+        return wait
+
+    with before_gather.held(waiting_for("gather")):
+        with before_band.held(waiting_for("levelset", "bandfilter")):
+            yield
 
 
 def _start_helper(settings: ConvertSettings, part: str):
@@ -238,9 +242,17 @@ def _block_neighbours(coords: np.ndarray) -> np.ndarray:
 
 
 def _compile_part(part: str, settings: ConvertSettings) -> None:
-    """Redistance (``"levelset"``) or denoise (``"bandfilter"``) made-up tiles of a sphere."""
-    from ..splat import _surface, bandfilter, levelset
+    """Gather one empty tile (``"gather"``), redistance (``"levelset"``) or denoise
+    (``"bandfilter"``) made-up tiles of a sphere."""
+    from ..splat import _surface, bandfilter, compile_gather, levelset
     from ..splat.grids import TILE
+
+    if part == "gather":
+        compile_gather(
+            voxel_size=settings.voxel_size, kernel=settings.kernel, surface=settings.surface,
+            velocity_voxel_size=settings.velocity_voxel_size, attributes=len(settings.attributes),
+        )  # fmt: skip
+        return
 
     phi0, coords = _sphere_tiles()
     cap = float(settings.half_width)

@@ -95,6 +95,7 @@ from .gather import (
     Particles,
     Splatting,
     gather,
+    placeholder_call,
 )
 from .grids import FOG_VOLUME, LEVEL_SET, TILE, UNKNOWN, SparseGrid
 from .kernels import SUPPORT, kernel_id
@@ -305,6 +306,21 @@ def splat_frame(
         block_tiles=block_tiles,
         scratch=scratch,
     )
+
+
+def compile_gather(*, voxel_size, kernel, surface, velocity_voxel_size=None, attributes=0) -> None:
+    """Compile (or load from Numba's cache) the gather :func:`splat_frame` runs with these settings.
+
+    On one tile that no particle reaches, so without binning any: the first run's
+    warm-up compiles it in a process of its own while the converter compiles the binning.
+    ``attributes`` is the number of attribute grids.  A velocity voxel off the lattice of
+    ``voxel_size`` (a gather of its own at run time) compiles nothing here.
+    """
+    stride, _ = _velocity_lattice(voxel_size, velocity_voxel_size)
+    if stride == 0:
+        return
+    method = NO_SURFACE if surface is None else SURFACES[surface]
+    gather(*placeholder_call(kernel_id(kernel), method, stride, attributes))
 
 
 def plan_frame(positions: np.ndarray, **settings) -> budget.Plan:

@@ -1,8 +1,9 @@
 """The splatter's kernel: every grid of a frame from one pass over its tiles.
 
 Tiles run in chunks that reuse their scratch arrays, the chunks shared out to
-Python threads by serial, GIL-free kernels (one per kernel shape and level-set
-method, see :func:`tiles_kernel`).  Each tile gathers the particles within the
+Python threads by serial, GIL-free kernels (one per kernel shape, level-set
+method and set of outputs, see :func:`tiles_kernel`; a fog alone runs the
+Zhu-Bridson one).  Each tile gathers the particles within the
 support of its voxels, counting-sorted by voxel slab along z, and each 2 x 2
 group of voxel columns sums over the slabs its support spans, four voxels to a
 vectorised loop.  A tile writes only its own voxels in a fixed order, so
@@ -19,7 +20,7 @@ import numpy as np
 from numba import njit
 
 from .binning import sub_in_reach
-from .grids import TILE, in_parts
+from .grids import TILE, Waits, in_parts
 from .kernels import CUBIC_SPLINE, SUPPORT, WENDLAND, kernel_shape
 
 # level-set methods, as the gather codes them
@@ -256,6 +257,7 @@ def _finish_group(
     n_vel,
     stride,
     method,
+    surface,
     radius,
     slope,
     cap,
@@ -274,7 +276,7 @@ def _finish_group(
     (``t >= len(density)``) lie outside every support and only carry level-set
     values.  A coarser velocity lattice (``stride`` > 1) is written at the
     group's first column only, where ``values[0, :n_vel]`` holds the sums of
-    its lattice voxels.
+    its lattice voxels.  Without ``surface`` the level set is not written.
     """
     fog = t < density.shape[0]
     for v in range(4):
@@ -295,7 +297,7 @@ def _finish_group(
                             vel_out[t, i // stride, j // stride, k // stride, a] = (
                                 values[v, a, k] * inv
                             )
-            if method < 0:
+            if method < 0 or not surface:
                 continue
             if method == COLOUR_FIELD:
                 phi[t, i, j, k] = _HALF - s
@@ -356,6 +358,7 @@ def _tiles_kernel(KIND, METHOD, COARSE, ATTRS):  # noqa: N803 (constants of the 
         stride,
         attrs,
         h,
+        surface,
         radius,
         slope,
         cap,
@@ -605,6 +608,7 @@ def _tiles_kernel(KIND, METHOD, COARSE, ATTRS):  # noqa: N803 (constants of the 
                         n_vel,
                         stride,
                         METHOD,
+                        surface,
                         radius,
                         slope,
                         cap,
@@ -659,6 +663,10 @@ class Outputs(NamedTuple):
     attr_out: np.ndarray
 
 
+#: What :func:`gather` waits for first (the warm-up's helper compiling the gather).
+before_gather = Waits()
+
+
 def gather(lookup: Lookup, particles: Particles, splatting: Splatting, outputs: Outputs) -> None:
     """Splat sorted particles into the given tiles (all lengths in voxel units).
 
@@ -680,12 +688,51 @@ def gather(lookup: Lookup, particles: Particles, splatting: Splatting, outputs: 
     reproducible for any number of threads.  Tiles run in up to 512 chunks
     that reuse their scratch arrays (allocating them per tile cost 5 %).
     """
+    before_gather()
     tile_coords, table, ranges, ring, first, last = lookup
     u, volume, velocity, attrs = particles
     norm, stride, h, kind, method, radius, slope, cap = splatting
     density, phi, vel_out, attr_out = outputs
     n_tiles = tile_coords.shape[0]
-    args = (tile_coords, table, ranges, ring, first, last, u, volume, norm, velocity, stride)
-    args += (attrs, h, radius, slope, cap, density, phi, vel_out, attr_out)
-    kernel = tiles_kernel(kind, method, stride > 1, attrs.shape[1] > 0)
+    surface = method != NO_SURFACE
+    with_attrs = attrs.shape[1] > 0
+    if surface:
+        kernel = tiles_kernel(kind, method, stride > 1, with_attrs)
+    else:
+        # a fog alone (the foam's grids) runs the default conversion's variant without its
+        # level set: its centre sums are wasted work, but a first foam step compiles no gather
+        coarse = velocity.shape[0] == 0 or stride > 1  # without velocity either will do
+        kernel = tiles_kernel(kind, ZHU_BRIDSON, coarse, with_attrs)
+    args = (tile_coords, table, ranges, ring, first, last, u, volume, float(norm), velocity)
+    args += (int(stride), attrs, float(h), surface, float(radius), float(slope), float(cap))
+    args += (density, phi, vel_out, attr_out)
     in_parts(kernel, n_tiles, 512, *args)
+
+
+def placeholder_call(
+    kind: int, method: int, stride: int, n_attrs: int
+) -> tuple[Lookup, Particles, Splatting, Outputs]:
+    """Arguments of a :func:`gather` of one tile that no particle reaches.
+
+    They have the types of the splatter's own call with these settings, so that a
+    process that runs it compiles (and caches) the very kernel the splatter will load,
+    without binning any particles first.
+    """
+    slots = 27  # a tile and its neighbours; every slot empty
+    side = TILE // stride
+    lookup = Lookup(np.zeros((1, 3), np.int64), np.full((1, slots), -1, np.int64),
+                    np.zeros((0, 8, 2), np.int64), 1, -1, 2)  # fmt: skip
+    particles = Particles(
+        np.zeros((0, 3), np.float32),
+        np.ones(1, np.float32),
+        np.zeros((0, 3), np.float32),
+        np.zeros((0, n_attrs), np.float32),
+    )
+    splatting = Splatting(1.0, stride, 2.0, kind, method, 1.0, 1.0, 3.0)
+    outputs = Outputs(
+        np.zeros((1, TILE, TILE, TILE), np.float32),
+        np.zeros((1 if method >= 0 else 0, TILE, TILE, TILE), np.float32),
+        np.zeros((1, side, side, side, 3), np.float32),
+        np.zeros((n_attrs, 1, TILE, TILE, TILE), np.float32),
+    )
+    return lookup, particles, splatting, outputs

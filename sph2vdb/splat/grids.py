@@ -8,6 +8,7 @@ nodes: a tile's origin is a multiple of :data:`TILE` on every axis.
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -22,6 +23,31 @@ FOG_VOLUME = "fog_volume"
 UNKNOWN = "unknown"
 
 _pools: dict[int, ThreadPoolExecutor] = {}  # by thread count
+
+
+class Waits:
+    """Calls made before a step of the splatter, while a block holds them (see :meth:`held`).
+
+    The first run's warm-up (:mod:`sph2vdb.pipeline.warmup`) waits there for the helper
+    processes that compile that step's kernels, so that this process loads them from Numba's
+    cache instead of compiling them a second time; earlier steps go on meanwhile.
+    """
+
+    def __init__(self):
+        self._hooks = []
+
+    @contextlib.contextmanager
+    def held(self, hook):
+        """Inside the block, the step calls ``hook()`` before its work."""
+        self._hooks.append(hook)
+        try:
+            yield
+        finally:
+            self._hooks.remove(hook)
+
+    def __call__(self) -> None:
+        for hook in tuple(self._hooks):
+            hook()
 
 
 def in_parts(kernel, n: int, parts: int, *args) -> None:

@@ -34,13 +34,12 @@ a missing tile are never at the interface.
 
 from __future__ import annotations
 
-import contextlib
 import math
 
 import numpy as np
 from numba import njit
 
-from .grids import TILE, in_parts
+from .grids import TILE, Waits, in_parts
 
 _PARTS = 32  # parts of a pass over tiles, handed out to the threads as they come free
 _BITS = 21
@@ -714,22 +713,8 @@ def redistance(phi0: np.ndarray, table: np.ndarray, cap: float, max_sweeps: int 
     return tiles, solve(sub, sub_table, cap, max_sweeps), sub_table
 
 
-_before_band: list = []  # what band_domain calls first (see before_band)
-
-
-@contextlib.contextmanager
-def before_band(hook):
-    """Inside the block, every :func:`band_domain` calls ``hook()`` before its work.
-
-    The first run's warm-up (:mod:`sph2vdb.pipeline.warmup`) waits there for the helper
-    processes that compile the solver, so that this process loads their kernels instead of
-    compiling them again; earlier steps (the binning, the gather) go on meanwhile.
-    """
-    _before_band.append(hook)
-    try:
-        yield
-    finally:
-        _before_band.remove(hook)
+#: What :func:`band_domain` waits for first (the warm-up's level-set helpers).
+before_band = Waits()
 
 
 def band_domain(phi0: np.ndarray, table: np.ndarray, cap: float):
@@ -746,8 +731,7 @@ def band_domain(phi0: np.ndarray, table: np.ndarray, cap: float):
     table : ndarray of int64, shape (D, 27)
         The neighbour table restricted to them.
     """
-    for hook in tuple(_before_band):
-        hook()
+    before_band()
     if len(phi0) == 0:
         return np.zeros(0, np.int64), np.zeros((0,) + (TILE,) * 3, np.float32), table[:0]
     seeds = np.zeros(len(phi0), np.bool_)

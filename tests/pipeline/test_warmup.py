@@ -1,8 +1,11 @@
-"""The first-run warm-up: what its helpers compile; the sample's level set waits for them."""
+"""The first-run warm-up: what its helpers compile; the sample's steps wait for their helpers."""
 
 from __future__ import annotations
 
+import importlib
+
 import numpy as np
+import pytest
 
 from sph2vdb.pipeline import warmup
 from sph2vdb.pipeline.settings import ConvertSettings
@@ -17,15 +20,17 @@ def test_the_denoising_helpers_table_is_the_level_sets():
 
 
 def test_helpers_by_settings():
-    assert warmup._parts(ConvertSettings(surface_denoise=3.0)) == ["levelset", "bandfilter"]
-    assert warmup._parts(ConvertSettings(surface_denoise=0.0)) == ["levelset"]
+    denoised = ["gather", "levelset", "bandfilter"]
+    assert warmup._parts(ConvertSettings(surface_denoise=3.0)) == denoised
+    assert warmup._parts(ConvertSettings(surface_denoise=0.0)) == ["gather", "levelset"]
 
 
-def test_the_gather_compiles_while_the_helpers_do_and_the_level_set_waits(monkeypatch):
-    """A real splat under the warm-up: its gather runs before the wait, its level set after.
+def test_the_binning_compiles_while_the_helpers_do_and_each_step_waits_for_its_own(monkeypatch):
+    """A real splat under the warm-up: the binning runs at once, the gather after its helper,
+    the level set after the level set's helpers.
 
     The binning looks tiles up with the level set's neighbour table too, so a wait put in
-    front of the table held the gather (the largest compile) back until the helpers were done.
+    front of the table held everything back until the helpers were done.
     """
     import sph2vdb.splat as splat
 
@@ -39,19 +44,60 @@ def test_the_gather_compiles_while_the_helpers_do_and_the_level_set_waits(monkey
             events.append(f"{self.name} done")
             return 0
 
-    real_gather = splat.gather
+    real_gather, real_layout = splat.gather, splat.layout
 
     def gather(*args):
         events.append("gather")
         return real_gather(*args)
 
+    def layout(*args):
+        events.append("binning")
+        return real_layout(*args)
+
     monkeypatch.setattr(splat, "gather", gather)
+    monkeypatch.setattr(splat, "layout", layout)
     g = (np.arange(6, dtype=np.float32) + 0.5) * np.float32(0.02)
     pos = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
-    with warmup._level_set_after([Helper("levelset"), None, Helper("bandfilter")]):
+    helpers = {"gather": Helper("gather"), "levelset": Helper("levelset"), "bandfilter": None}
+    with warmup._steps_after(helpers):
         grids = splat.splat_frame(pos, voxel_size=0.01, h=0.02, volumes=0.02**3)
-    assert events[:3] == ["gather", "levelset done", "bandfilter done"], events
+    assert events[:4] == ["binning", "gather", "gather done", "levelset done"], events
     assert (grids["surface"].values < 0).any()  # the real level set ran after the wait
     events.clear()
     splat.splat_frame(pos, voxel_size=0.01, h=0.02, volumes=0.02**3)
-    assert events == ["gather"]  # after the block the level set waits for nothing
+    assert events == ["binning", "gather"]  # after the block the steps wait for nothing
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [
+        ConvertSettings(dp=0.01),
+        ConvertSettings(dp=0.01, kernel="cubic", surface="spheres", attributes=("Press", "Rhop")),
+        ConvertSettings(dp=0.01, surface="colour-field", velocity_voxel_size=0.005),
+    ],
+    ids=["defaults", "cubic-spheres-attributes", "colour-field-fine-velocity"],
+)
+def test_the_gather_helper_compiles_the_kernel_the_converter_calls(monkeypatch, settings):
+    """The helper's made-up call has the converter's argument types: the same cached kernel."""
+    import numba
+
+    gather_module = importlib.import_module("sph2vdb.splat.gather")
+    from sph2vdb.pipeline.convert import grids_for_frame
+
+    calls = []
+    real = gather_module.in_parts
+
+    def recording(kernel, n, parts, *args):
+        calls.append((kernel, tuple(numba.typeof(a) for a in args)))
+        return real(kernel, n, parts, *args)
+
+    monkeypatch.setattr(gather_module, "in_parts", recording)
+    frame = warmup._sample_frame(settings, None)
+    settings = settings.resolved(frame)
+    warmup._compile_part("gather", settings)
+    for name in settings.attributes:
+        frame.arrays[name] = np.ones(len(frame), np.float32)
+    grids_for_frame(frame, settings)
+    helper, converter = calls[0], calls[-1]
+    assert helper[0] is converter[0]  # the same variant
+    assert helper[1] == converter[1]  # and the same signature: loaded, not compiled again

@@ -9,6 +9,7 @@ low bits, never other values beyond rounding.
 from __future__ import annotations
 
 import hashlib
+import importlib
 
 import numpy as np
 import pytest
@@ -64,3 +65,47 @@ def gather_digest(monkeypatch, kernel, surface, stride, attribute):
 @pytest.mark.parametrize("case", list(CASES), ids=lambda c: "-".join(map(str, c)))
 def test_gather_output_is_unchanged_bit_for_bit(monkeypatch, case):
     assert gather_digest(monkeypatch, *case) == CASES[case]
+
+
+# Fog without a level set (the foam's grids; ``surface=None``), recorded when it began to run
+# the default surface's compiled variant: equal to the grids before within one float32 ulp
+# (the sums are ordered by that variant's vector loops).
+FOG_CASES = {"splat_fog": "a50bca97cdc29b4c", "frame_without_surface": "40a4d25317fa40ed"}
+
+
+def _fog_outputs(monkeypatch, which):
+    seen = []
+    real = splat.gather
+    monkeypatch.setattr(splat, "gather", lambda *a: (real(*a), seen.append(a[3])))
+    points, velocity = particles()
+    if which == "splat_fog":
+        splat.splat_fog(points, 1e-6, voxel_size=0.005, h=0.01, kernel="cubic")
+    else:
+        splat_frame(
+            points, voxel_size=0.005, h=0.01, volumes=1e-6, surface=None, velocity=velocity,
+            velocity_voxel_size=0.01, attributes={"x": points[:, 0]},
+        )  # fmt: skip
+    (outputs,) = seen
+    return outputs
+
+
+@pytest.mark.parametrize("which", list(FOG_CASES))
+def test_fog_alone_is_unchanged_bit_for_bit(monkeypatch, which):
+    h = hashlib.sha256()
+    for array in _fog_outputs(monkeypatch, which):
+        h.update(str(array.shape).encode())
+        h.update(np.ascontiguousarray(array).tobytes())
+    assert h.hexdigest()[:16] == FOG_CASES[which]
+
+
+def test_the_foams_fog_compiles_no_gather_of_its_own():
+    """After a default conversion's frame, the foam's fog grids run the same compiled kernel."""
+    gather = importlib.import_module("sph2vdb.splat.gather")  # the module, not its function
+    points, velocity = particles()
+    splat_frame(points, voxel_size=0.005, h=0.01, volumes=1e-6, velocity=velocity,
+                velocity_voxel_size=0.01)  # fmt: skip
+    before = {key: len(kernel.signatures) for key, kernel in gather._variants.items()}
+    fog = splat.splat_fog(points[:300], 1e-6, voxel_size=0.005, h=0.01)
+    assert fog.values.sum() > 0
+    after = {key: len(kernel.signatures) for key, kernel in gather._variants.items()}
+    assert after == before
