@@ -109,11 +109,15 @@ def print_summary(summary, stream=None) -> None:
     stream = stream or sys.stderr
     s = summary.settings
     particles = sum(f.particles for f in summary.written)
-    rate = particles / summary.seconds if summary.seconds else 0.0
+    # processes compile side by side (--jobs, workers): the longest compile held the run up
+    compiling = max((f.compile_seconds for f in summary.frames), default=0.0)
+    working = summary.seconds - compiling
+    rate = rate_text(particles / working) if working > 0 else "no time"
+    if compiling:
+        rate += f" after {compiling:.0f} s compiling kernels, first run only"
     print(
         f"{len(summary.written)} frames written, {len(summary.skipped)} skipped, "
-        f"{len(summary.failures)} failed in {summary.seconds:.1f} s "
-        f"({rate_text(rate)}) -> {summary.output}",
+        f"{len(summary.failures)} failed in {summary.seconds:.1f} s ({rate}) -> {summary.output}",
         file=stream,
     )
     print(

@@ -46,6 +46,7 @@ class FrameResult:
     time: float | None = None
     particles: int = 0
     seconds: float = 0.0
+    compile_seconds: float = 0.0  # of ``seconds``: compiling the kernels (a first run)
     skipped: bool = False
     error: str | None = None
     error_path: str | None = None  # the file at fault: the input, or the output not written
@@ -233,7 +234,9 @@ def convert_frame(
         result.warnings += said
         frame, result.strays, result.stray_rule = drop_strays(frame)
         # the first frame of a process: compile on two cores
-        warmup.prepare(settings, grids_for_frame, frame)
+        compiling = time.perf_counter()
+        if warmup.prepare(settings, grids_for_frame, frame):
+            result.compile_seconds = time.perf_counter() - compiling
         result.particles = len(frame)
         result.time = frame_time(frame.time, frame_file.number, frame.meta.get("time_out"))
         grids, notes = grids_for_frame(frame, settings, output)

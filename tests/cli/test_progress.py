@@ -32,3 +32,28 @@ def test_a_log_gets_one_plain_line_per_frame():
     assert re.search(r"\| compiled and converted in \d+ s  ETA --:--  frame 14", lines[1])
     assert re.search(r"particles/s  ETA \d\d:\d\d", lines[2])
     assert " 25%|#####" in lines[3]
+
+
+def test_the_summary_rate_leaves_the_compile_out():
+    """A first run's summary: the rate of the frames' own work, and the compile said apart."""
+    from sph2vdb.cli.progress import print_summary
+
+    settings = SimpleNamespace(dp=0.02, dp_source="case file", voxel_size=0.01,
+                               smoothing_length=0.02, surface="zhu-bridson", surface_denoise=3.0,
+                               kernel="wendland")  # fmt: skip
+    frames = [
+        SimpleNamespace(particles=9600, compile_seconds=20.0, file="a", skipped=False, error=None),
+        SimpleNamespace(particles=9600, compile_seconds=0.0, file="b", skipped=False, error=None),
+    ]
+    summary = SimpleNamespace(settings=settings, frames=frames, written=frames, skipped=[],
+                              failures=[], seconds=21.2, output="out", strays=None,
+                              bodies=None)  # fmt: skip
+    out = io.StringIO()
+    print_summary(summary, out)
+    first = out.getvalue().splitlines()[0]
+    # 19,200 particles in the 1.2 s left after the compile: 16k, not 906 particles/s
+    assert "in 21.2 s (16.0k particles/s after 20 s compiling kernels, first run only)" in first
+    frames[0].compile_seconds = 0.0
+    out = io.StringIO()
+    print_summary(summary, out)
+    assert "(906 particles/s) -> out" in out.getvalue()
