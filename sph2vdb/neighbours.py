@@ -14,7 +14,6 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
 
 _BITS = 21
 _OFFSET = 1 << (_BITS - 1)  # keys hold cell coordinates in [-2^20, 2^20)
@@ -49,51 +48,30 @@ class CellList(NamedTuple):
     neighbours: np.ndarray
 
 
-@njit(cache=True, parallel=True)
+# Whole-array NumPy rather than kernels: the same integers, and nothing to compile on a
+# first run (the two parallel kernels and their searchsorted cost 6 CPU s to compile).
+
+
 def _cell_keys(positions, inv_size):
-    n = positions.shape[0]
-    keys = np.empty(n, np.int64)
-    for p in prange(n):
-        i = np.int64(np.floor(positions[p, 0] * inv_size)) + _OFFSET
-        j = np.int64(np.floor(positions[p, 1] * inv_size)) + _OFFSET
-        k = np.int64(np.floor(positions[p, 2] * inv_size)) + _OFFSET
-        keys[p] = (i << (2 * _BITS)) | (j << _BITS) | k
-    return keys
+    """The key of each particle's cell: its three cell coordinates packed into an int64."""
+    cells = np.floor(positions.astype(np.float64) * inv_size).astype(np.int64) + _OFFSET
+    return (cells[:, 0] << (2 * _BITS)) | (cells[:, 1] << _BITS) | cells[:, 2]
 
 
-@njit(cache=True)
-def _decode(key):
-    i = (key >> (2 * _BITS)) & _MASK
-    j = (key >> _BITS) & _MASK
-    k = key & _MASK
-    return i - _OFFSET, j - _OFFSET, k - _OFFSET
-
-
-@njit(cache=True)
-def _encode(i, j, k):
-    return ((i + _OFFSET) << (2 * _BITS)) | ((j + _OFFSET) << _BITS) | (k + _OFFSET)
-
-
-@njit(cache=True, parallel=True)
 def _neighbour_table(unique_keys):
+    """Coordinates of the occupied cells (sorted keys) and their 27 neighbours' indices (or -1)."""
     c = unique_keys.shape[0]
-    coords = np.empty((c, 3), np.int64)
-    table = np.full((c, 27), -1, np.int64)
-    for n in prange(c):
-        i, j, k = _decode(unique_keys[n])
-        coords[n, 0] = i
-        coords[n, 1] = j
-        coords[n, 2] = k
-        slot = 0
-        for di in range(-1, 2):
-            for dj in range(-1, 2):
-                for dk in range(-1, 2):
-                    key = _encode(i + di, j + dj, k + dk)
-                    at = np.searchsorted(unique_keys, key)
-                    if at < c and unique_keys[at] == key:
-                        table[n, slot] = at
-                    slot += 1
-    return coords, table
+    coords = (
+        np.stack([(unique_keys >> shift) & _MASK for shift in (2 * _BITS, _BITS, 0)], axis=1)
+        - _OFFSET
+    )
+    steps = np.stack(np.meshgrid(*(np.arange(-1, 2),) * 3, indexing="ij"), -1).reshape(-1, 3)
+    around = coords[:, None, :] + steps[None] + _OFFSET  # (c, 27, 3), di slowest as before
+    keys = (around[..., 0] << (2 * _BITS)) | (around[..., 1] << _BITS) | around[..., 2]
+    at = np.minimum(np.searchsorted(unique_keys, keys), max(c - 1, 0))
+    found = unique_keys[at] == keys if c else np.zeros(keys.shape, bool)
+    table = np.where(found, at, -1).astype(np.int64)
+    return coords.astype(np.int64), table
 
 
 def build_cell_list(positions: np.ndarray, cell_size: float) -> CellList:
