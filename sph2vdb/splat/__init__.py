@@ -396,7 +396,7 @@ def _splat(
             )
             plan = budget.plan(positions, voxel_size, pad=pad, halo=margin, per_tile=per_tile,
                                attributes=len(attributes), bound=max_memory or 1 << 62,
-                               unit=unit)  # fmt: skip
+                               unit=unit, estimate=plan_only)  # fmt: skip
             if plan_only:
                 return plan
             block_tiles = plan.block_tiles

@@ -105,6 +105,14 @@ class Footprint:
     held: np.ndarray | None = None
 
 
+def box_tiles(positions: np.ndarray, voxel_size: float, reach: float) -> float:
+    """How many tiles the particles' bounding box holds, grown by ``reach`` voxels: a bound."""
+    scale = 1.0 / (voxel_size * TILE)
+    ring = max(1, math.ceil(reach / TILE))
+    extent = (positions.max(axis=0).astype(np.float64) - positions.min(axis=0)) * scale
+    return float(np.prod(extent + 2 * ring + 1))
+
+
 def footprint(positions: np.ndarray, voxel_size: float, reach: float) -> Footprint:
     """Count the tiles holding a particle and those within ``reach`` voxels of one.
 
@@ -127,8 +135,7 @@ def footprint(positions: np.ndarray, voxel_size: float, reach: float) -> Footpri
     # the groups within `rings` of an occupied one, found by offsetting their keys
     span = np.arange(-rings, rings + 1)
     offsets = np.stack(np.meshgrid(span, span, span, indexing="ij"), -1).reshape(-1, 3)
-    extent = (positions.max(axis=0).astype(np.float64) - positions.min(axis=0)) * scale
-    box = float(np.prod(extent + 2 * ring + 1))  # never more than the box around everything
+    box = box_tiles(positions, voxel_size, reach)  # never more than the box around everything
     if len(cells) * len(offsets) > 1 << 25 or not _packable(cells):  # count, do not list
         return Footprint(n, len(occupied), min(float(len(cells)) * len(offsets) * group**3, box))
     keys = np.unique(_pack((cells[:, None, :] + offsets).reshape(-1, 3)))
@@ -288,6 +295,7 @@ def plan(
     attributes: int,
     bound: int,
     unit: int = 1,
+    estimate: bool = True,
 ) -> Plan:
     """Splat at once when the estimate fits ``bound``, else in the largest blocks that fit.
 
@@ -307,6 +315,11 @@ def plan(
         Bytes the frame may take.
     unit : int
         Block edges are a multiple of this many tiles (a coarse velocity tile's span).
+    estimate : bool
+        Count the tiles even when the particles' bounding box fits the bound.  Without,
+        such a frame (the usual case) is planned at once from its box alone, and
+        ``whole`` holds the box's figures, an upper bound: a converter's every frame is
+        spared the count (a tenth of a 1 M-particle frame's time).
 
     Raises
     ------
@@ -316,8 +329,12 @@ def plan(
     """
     n = len(positions)
     per_particle = PER_PARTICLE + attributes * PER_ATTRIBUTE_PARTICLE
-    where = footprint(positions, voxel_size, pad)
     working, output = per_tile
+    if not estimate and n:
+        box = box_tiles(positions, voxel_size, pad)
+        if n * per_particle + box * working <= bound:
+            return Plan(Estimate(n, box, n * per_particle + box * working, box * output), None)
+    where = footprint(positions, voxel_size, pad)
     whole = Estimate(n, where.tiles, n * per_particle + where.tiles * working, where.tiles * output)
     if whole.working <= bound:
         return Plan(whole, None)

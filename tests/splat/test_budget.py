@@ -71,3 +71,26 @@ def test_the_default_bound_is_half_the_machine():
         total = int(handle.readline().split()[1]) * 1024
     assert machine_memory() == total
     assert default_max_memory() == total // 2
+
+
+def test_a_converters_frame_whose_box_fits_is_not_counted(monkeypatch):
+    """Converting (estimate=False): a frame whose bounding box fits goes at once uncounted;
+    one whose box does not fit is counted, and goes at once when its tiles fit."""
+    import sph2vdb.splat.budget as budget
+
+    voxel = DP / 2
+    one = np.array([[4.5, 4.5, 4.5]]) * voxel
+    two = np.concatenate((one, one + 800 * voxel))  # 100 tiles apart: a box of a million tiles
+    kw = dict(pad=5.0, halo=5.0, per_tile=(10_000, 2_000), attributes=0, unit=1)
+    counted = budget.plan(two, voxel, bound=1 << 40, **kw)
+    assert counted.whole.tiles == 54 and counted.block_tiles is None
+    calls = []
+    real = budget.footprint
+    monkeypatch.setattr(budget, "footprint", lambda *a: calls.append(a) or real(*a))
+    # a bound the box fits: at once, the box's figures, nothing counted
+    quick = budget.plan(two, voxel, bound=1 << 40, estimate=False, **kw)
+    assert quick.block_tiles is None and not calls
+    assert quick.whole.tiles >= 100**3 and quick.whole.working >= counted.whole.working
+    # a bound the box does not fit but the 54 tiles do: counted, then at once
+    tight = budget.plan(two, voxel, bound=10**7, estimate=False, **kw)
+    assert tight.block_tiles is None and len(calls) == 1 and tight.whole.tiles == 54
