@@ -90,6 +90,13 @@ def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
         "0 turns it off (default: 3)",
     )
     grid.add_argument(
+        "--walls",
+        choices=("auto", "off"),
+        help="auto: the water meets the walls of a DualSPHysics case's tank and fixed "
+        "obstacles (GenCase's outlines), flat against each face; off: the particles alone "
+        "(default: auto)",
+    )
+    grid.add_argument(
         "--attribute",
         dest="attributes",
         action="append",
@@ -197,6 +204,7 @@ _SETTING_OPTIONS = (
     "compress",
     "name",
     "max_memory",
+    "walls",
 )
 
 

@@ -123,6 +123,8 @@ def print_summary(summary, stream=None) -> None:
     )
     if summary.strays:
         print(summary.strays, file=stream)
+    if summary.walls:
+        print(summary.walls, file=stream)
     for failure in summary.failures:
         print(f"  failed: {failure.error}", file=stream)
     if summary.bodies:

@@ -34,6 +34,7 @@ from .lock import writing_into
 from .orphans import die_with_parent
 from .settings import ConvertSettings
 from .strays import drop_strays
+from .walls import tank_walls
 
 
 @dataclass
@@ -71,6 +72,7 @@ class ConvertSummary:
     frames: list[FrameResult]
     seconds: float
     bodies: dict | None = None  # what bodies_from_sequence wrote and noted; None when not run
+    walls: str | None = None  # the walls the water was made to meet (see walls.tank_walls)
 
     @property
     def failures(self) -> list[FrameResult]:
@@ -98,11 +100,14 @@ class ConvertSummary:
         )
 
 
-def grids_for_frame(frame: ParticleFrame, settings: ConvertSettings, scratch: str | None = None):
+def grids_for_frame(
+    frame: ParticleFrame, settings: ConvertSettings, scratch: str | None = None, tank=()
+):
     """Splat one frame into its grids (the settings must be resolved).
 
     ``scratch`` is where a frame converted in blocks keeps its finished tiles until they
     are written (unnamed temporary files): the output folder, on the disk that gets the file.
+    ``tank`` holds the walls the water meets (:func:`sph2vdb.pipeline.walls.tank_walls`).
     """
     frame.check_finite()
     notes = []
@@ -125,7 +130,7 @@ def grids_for_frame(frame: ParticleFrame, settings: ConvertSettings, scratch: st
             raise InputError(frame.source, f"array {name!r} is not a scalar per particle")
         attributes[name] = values.astype(np.float32)
     try:
-        grids = _splat(frame, settings, velocity, attributes, scratch)
+        grids = _splat(frame, settings, velocity, attributes, scratch, tank)
     except ValueError as exc:  # over the memory bound, or a stray particle beyond the lattice
         raise InputError(frame.source, _explained(exc)) from None
     except OSError as exc:  # the blocks' temporary files (a full disk)
@@ -146,7 +151,7 @@ def _explained(exc: ValueError) -> str:
     return f"{exc}; {MEMORY_HINT}" if isinstance(exc, OverBudget) else str(exc)
 
 
-def _splat_options(frame: ParticleFrame, settings: ConvertSettings, velocity, attributes):
+def _splat_options(frame: ParticleFrame, settings: ConvertSettings, velocity, attributes, tank):
     """The arguments of :func:`sph2vdb.splat.splat_frame` for one frame."""
     from ..splat.budget import default_max_memory
 
@@ -164,17 +169,18 @@ def _splat_options(frame: ParticleFrame, settings: ConvertSettings, velocity, at
         "particle_radius": settings.particle_radius,
         "velocity_voxel_size": settings.velocity_voxel_size,
         "max_memory": settings.max_memory or default_max_memory(),
+        "tank": tank,
     }
 
 
-def _splat(frame: ParticleFrame, settings: ConvertSettings, velocity, attributes, scratch):
+def _splat(frame: ParticleFrame, settings: ConvertSettings, velocity, attributes, scratch, tank):
     from ..splat import splat_frame
 
-    options = _splat_options(frame, settings, velocity, attributes)
+    options = _splat_options(frame, settings, velocity, attributes, tank)
     return splat_frame(frame.positions, scratch=scratch, **options)
 
 
-def check_memory(frame: ParticleFrame, settings: ConvertSettings) -> None:
+def check_memory(frame: ParticleFrame, settings: ConvertSettings, tank=()) -> None:
     """Refuse a frame whose conversion cannot fit its memory bound, before anything is allocated.
 
     The estimate (:func:`sph2vdb.splat.plan_frame`) counts tiles on a coarse
@@ -191,7 +197,7 @@ def check_memory(frame: ParticleFrame, settings: ConvertSettings) -> None:
     velocity = None if settings.velocity == "off" else frame.velocity
     attributes = {name: np.zeros(1, np.float32) for name in settings.attributes}
     try:
-        plan_frame(frame.positions, **_splat_options(frame, settings, velocity, attributes))
+        plan_frame(frame.positions, **_splat_options(frame, settings, velocity, attributes, tank))
     except ValueError as exc:
         raise InputError(frame.source, _explained(exc)) from None
 
@@ -211,9 +217,16 @@ def reported_warnings():
 
 
 def convert_frame(
-    frame_file: FrameFile, settings: ConvertSettings, output: str, *, overwrite: bool = False
+    frame_file: FrameFile,
+    settings: ConvertSettings,
+    output: str,
+    *,
+    overwrite: bool = False,
+    tank=(),
 ) -> FrameResult:
     """Convert one particle file into ``OUTPUT/NAME_NNNN.vdb``.
+
+    ``tank``: the sequence's walls (:func:`sph2vdb.pipeline.walls.tank_walls`).
 
     Never raises for bad input: the error goes into the result, so a pool or a
     Dask worker can carry on with other frames.
@@ -236,7 +249,7 @@ def convert_frame(
         warmup.prepare(settings, grids_for_frame, frame)
         result.particles = len(frame)
         result.time = frame_time(frame.time, frame_file.number, frame.meta.get("time_out"))
-        grids, notes = grids_for_frame(frame, settings, output)
+        grids, notes = grids_for_frame(frame, settings, output, tank)
         result.warnings += notes
         del frame  # the particles are done with: free them before the grids are copied
         metadata = {
@@ -307,7 +320,7 @@ def prepare_output(output: str, settings: ConvertSettings, overwrite: bool) -> N
     if previous and not overwrite:
         try:
             # frames written before the level set was denoised have no such setting
-            earlier = {"surface_denoise": 0.0, **previous["settings"]}
+            earlier = {"surface_denoise": 0.0, "walls": "off", **previous["settings"]}
             before = _settings_key(ConvertSettings.from_dict(earlier))
         except (KeyError, TypeError, ValueError):
             before = None
@@ -325,10 +338,10 @@ def prepare_output(output: str, settings: ConvertSettings, overwrite: bool) -> N
 # --- running frames ----------------------------------------------------------------------------
 
 
-def _run_local(tasks, settings, output, overwrite, jobs, on_result):
+def _run_local(tasks, settings, output, overwrite, jobs, on_result, tank):
     if jobs <= 1:
         for task in tasks:
-            on_result(convert_frame(task, settings, output, overwrite=overwrite))
+            on_result(convert_frame(task, settings, output, overwrite=overwrite, tank=tank))
         return
     import multiprocessing
 
@@ -345,7 +358,7 @@ def _run_local(tasks, settings, output, overwrite, jobs, on_result):
             initargs=(os.getpid(),),
         ) as pool:
             futures = [
-                pool.submit(convert_frame, task, settings, output, overwrite=overwrite)
+                pool.submit(convert_frame, task, settings, output, overwrite=overwrite, tank=tank)
                 for task in tasks
             ]
             for future in as_completed(futures):
@@ -357,7 +370,7 @@ def _run_local(tasks, settings, output, overwrite, jobs, on_result):
             os.environ["NUMBA_NUM_THREADS"] = saved
 
 
-def _run_dask(tasks, settings, output, overwrite, cluster, on_result):
+def _run_dask(tasks, settings, output, overwrite, cluster, on_result, tank):
     """Convert the frames on the cluster, with absolute paths; results carry the paths as given."""
     given = {task.number: task for task in tasks}
     absolute = [FrameFile(t.number, os.path.abspath(t.path)) for t in tasks]
@@ -374,7 +387,7 @@ def _run_dask(tasks, settings, output, overwrite, cluster, on_result):
 
     cluster.run_tasks(
         convert_frame, absolute, as_given, lost, settings, os.path.abspath(output),
-        overwrite=overwrite,
+        overwrite=overwrite, tank=tank,
     )  # fmt: skip
 
 
@@ -479,7 +492,10 @@ def convert(
     with reported_warnings() as said:
         settings, first = _resolve_from_first_readable(tasks, settings, keep_going)
     say(said)
-    check_memory(first, settings)  # a memory bomb is refused before the output folder is touched
+    tank, walls_note = tank_walls(first, settings.walls)  # once: every frame meets the same walls
+    check_memory(
+        first, settings, tank
+    )  # a memory bomb is refused before the output folder is touched
     # reach the scheduler before anything is written: an unreachable one leaves no output
     cluster = connect(scheduler, jobs) if isinstance(scheduler, str) else scheduler
 
@@ -519,9 +535,9 @@ def convert(
 
         try:
             if cluster:
-                _run_dask(tasks, settings, output, overwrite, cluster, collect)
+                _run_dask(tasks, settings, output, overwrite, cluster, collect, tank)
             else:
-                _run_local(tasks, settings, output, overwrite, jobs, collect)
+                _run_local(tasks, settings, output, overwrite, jobs, collect, tank)
         finally:
             write_manifest(output, settings, results)
             if cluster:
@@ -531,9 +547,8 @@ def convert(
         if bodies and _from_dualsphysics(first):
             body_result = _bodies(input, output, frames, keep_going)
     results.sort(key=lambda r: r.number)
-    return ConvertSummary(
-        output, settings, results, time.perf_counter() - started, bodies=body_result
-    )
+    seconds = time.perf_counter() - started
+    return ConvertSummary(output, settings, results, seconds, bodies=body_result, walls=walls_note)
 
 
 def _bodies(input, output, frames, keep_going) -> dict | None:

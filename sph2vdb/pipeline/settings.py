@@ -14,6 +14,7 @@ from ..output_layout import DEFAULT_NAME, name_problem
 
 SURFACE_METHODS = ("zhu-bridson", "spheres", "colour-field")
 VELOCITY_MODES = ("auto", "require", "off")
+WALL_MODES = ("auto", "off")
 
 
 @dataclass
@@ -66,6 +67,11 @@ class ConvertSettings:
         the grids are the same, so frames written either way can be mixed.
     name : str
         Output file prefix: ``NAME_0000.vdb``.
+    walls : {"auto", "off"}
+        ``auto`` makes the water meet the walls of a DualSPHysics case's tank and
+        its fixed obstacles (GenCase's outlines, :mod:`sph2vdb.pipeline.walls`):
+        particles mirrored across them and the surface cut flat at their faces;
+        without a case nothing changes.  ``off``: the particles alone.
     max_memory : int or None
         Bytes one frame's splatting may take, estimated before it starts
         (:mod:`sph2vdb.splat.budget`); None: half of the memory of the machine
@@ -91,6 +97,7 @@ class ConvertSettings:
     half: bool = False
     compress: bool = False
     name: str = DEFAULT_NAME
+    walls: str = "auto"
     max_memory: int | None = None
     dp_source: str = field(default="user", compare=False)
 
@@ -102,6 +109,8 @@ class ConvertSettings:
             )
         if self.velocity not in VELOCITY_MODES:
             raise ValueError(f"velocity must be one of {VELOCITY_MODES}, not {self.velocity!r}")
+        if self.walls not in WALL_MODES:
+            raise ValueError(f"walls must be one of {WALL_MODES}, not {self.walls!r}")
         if self.kernel not in ("wendland", "cubic"):
             raise ValueError(f"kernel must be 'wendland' or 'cubic', not {self.kernel!r}")
         for name in (

@@ -40,6 +40,7 @@ _MODULES = (
     "splat/gather",
     "splat/levelset",
     "splat/bandfilter",
+    "splat/walls",
     "splat/__init__",
     "splat/kernels",
     "io/spacing",

@@ -82,7 +82,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import bandfilter, blocks, budget, levelset
+from . import bandfilter, blocks, budget, levelset, walls
 from .binning import layout, reach_of, take_rows
 from .calibration import centre_value, face_slope, flat_face_calibration
 from .gather import (
@@ -206,6 +206,7 @@ def splat_frame(
     max_memory: int | None = None,
     block_tiles: int | tuple[int, int, int] | None = None,
     scratch: str | None = None,
+    tank: tuple[walls.ConvexWall, ...] = (),
 ) -> dict[str, SparseGrid]:
     """Splat one particle frame into surface, density, velocity and attribute grids.
 
@@ -270,6 +271,10 @@ def splat_frame(
         (unnamed, gone with the grids; default the system's temporary folder).  In
         blocks, the grids returned map those files instead of holding their values:
         put it on a disk, not a memory-backed ``/tmp``.
+    tank : sequence of ConvexWall
+        The walls the fluid meets (:mod:`sph2vdb.splat.walls`): the particles
+        near them are mirrored across them, the surface is cut flat at their
+        faces and the fog is 0 beyond them.  Empty: the particles alone.
 
     Returns
     -------
@@ -286,8 +291,13 @@ def splat_frame(
     >>> sorted(grids)
     ['density', 'surface', 'velocity']
     """
+    positions = _as_positions(positions)
+    if tank:
+        positions, volumes, velocity, attributes = _with_ghosts(
+            tank, positions, volumes, velocity, attributes, voxel_size, h, half_width
+        )
     return _splat(
-        _as_positions(positions),
+        positions,
         volumes,
         voxel_size=voxel_size,
         h=h,
@@ -304,7 +314,24 @@ def splat_frame(
         max_memory=max_memory,
         block_tiles=block_tiles,
         scratch=scratch,
+        tank=tuple(tank),
     )
+
+
+def _with_ghosts(tank, positions, volumes, velocity, attributes, voxel_size, h, half_width):
+    """The particles and their ghosts across the walls (:func:`sph2vdb.splat.walls.with_ghosts`).
+
+    Ghosts are made within the kernel's support and the band of a wall, so that the
+    raw level set the redistancing reads near the wall is that of water going on.
+    """
+    reach = SUPPORT * h + half_width * voxel_size
+    if velocity is not None:
+        velocity = np.asarray(velocity, np.float32).reshape(len(positions), 3)
+    spacing = float(np.cbrt(np.mean(volumes, dtype=np.float64)))
+    positions, volumes, velocity, attributes = walls.with_ghosts(
+        tank, positions, volumes, velocity, attributes, reach, spacing
+    )
+    return np.ascontiguousarray(positions, np.float32), volumes, velocity, attributes
 
 
 def plan_frame(positions: np.ndarray, **settings) -> budget.Plan:
@@ -317,8 +344,15 @@ def plan_frame(positions: np.ndarray, **settings) -> budget.Plan:
     """
     settings = {"kernel": "wendland", "surface": "zhu-bridson", "half_width": 3,
                 "smoothing": 0, "particle_radius": None, "density": True,
-                "denoise": DENOISE, "velocity": None, "attributes": None, **settings}  # fmt: skip
-    return _splat(_as_positions(positions), settings.pop("volumes"), plan_only=True, **settings)
+                "denoise": DENOISE, "velocity": None, "attributes": None, "tank": (),
+                **settings}  # fmt: skip
+    positions, volumes = _as_positions(positions), settings.pop("volumes")
+    if settings["tank"]:
+        positions, volumes, settings["velocity"], settings["attributes"] = _with_ghosts(
+            settings["tank"], positions, volumes, settings["velocity"], settings["attributes"],
+            settings["voxel_size"], settings["h"], settings["half_width"],
+        )  # fmt: skip
+    return _splat(positions, volumes, plan_only=True, **settings)
 
 
 def _splat(
@@ -342,6 +376,7 @@ def _splat(
     block_tiles=None,
     scratch=None,
     plan_only=False,
+    tank=(),
 ):
     _check_common(voxel_size, h)
     if not 0 <= denoise <= bandfilter.MAX_SIGMA:
@@ -392,7 +427,7 @@ def _splat(
                 voxel_size=voxel_size, h=h, kernel=kernel, surface=surface,
                 half_width=half_width, smoothing=smoothing, particle_radius=particle_radius,
                 density=density, velocity_voxel_size=velocity_voxel_size, denoise=denoise,
-                mean_volume=mean_volume, scratch=scratch,
+                mean_volume=mean_volume, scratch=scratch, tank=tank,
             )  # fmt: skip
     if n == 0:
         with_velocity = velocity is not None
@@ -454,10 +489,14 @@ def _splat(
         table = levelset.neighbour_table(coords)
         tiles, phi, table = levelset.band_domain(phi, table, cap)  # drops the full raw array
         grids["surface"] = _surface(
-            phi, table, origins[tiles], voxel_size, half_width, cap, shift, smoothing, denoise
-        )
+            phi, table, origins[tiles], voxel_size, half_width, cap, shift, smoothing, denoise,
+            tank,
+        )  # fmt: skip
     del phi
     near = origins[:n_near]  # the leading tiles are those a kernel reaches
+    if tank and density:
+        cut, beyond = walls.clip_values(tank, near, voxel_size, 0.0)
+        dens[cut] = np.where(beyond > 0, np.float32(0), dens[cut])
     if density:
         grids["density"] = SparseGrid("density", voxel_size, near, dens, 0.0, FOG_VOLUME)
     if velocity is not None:
@@ -568,8 +607,11 @@ def _coarse_tiles(origins, blocks, stride):
     return coarse, values.reshape(len(keys), TILE, TILE, TILE, 3)
 
 
-def _surface(phi0, table, origins, voxel_size, half_width, cap, shift, smoothing, denoise=0.0):
+def _surface(phi0, table, origins, voxel_size, half_width, cap, shift, smoothing, denoise=0.0,
+             tank=()):  # fmt: skip
     """Redistance the raw level set of the band's tiles, keep those holding band voxels.
+
+    The walls of ``tank`` cut it last (after any smoothing, which would round the cut).
 
     ``phi0`` and ``table`` come from :func:`sph2vdb.splat.levelset.band_domain`; values
     are returned in world units with everything beyond the band at the background.
@@ -584,6 +626,9 @@ def _surface(phi0, table, origins, voxel_size, half_width, cap, shift, smoothing
         phi = levelset.smooth(phi, table, cap, smoothing, coords)
     if shift:
         phi += np.float32(shift)
+    if tank:
+        cut, beyond = walls.clip_values(tank, origins, voxel_size, float(cap))
+        phi[cut] = np.maximum(phi[cut], beyond)
     band = np.abs(phi) < half_width
     keep = band.any(axis=(1, 2, 3))
     phi = phi[keep]
