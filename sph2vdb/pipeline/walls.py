@@ -5,8 +5,8 @@ solid's face, half a ``dp`` off the boundary particles: the face that
 ``boundary.obj`` draws (:func:`sph2vdb.bodies.boundary_meshes`).  Every fixed,
 convex outline becomes a :class:`~sph2vdb.splat.walls.ConvexWall`: a *container*
 when most of the first frame's fluid is inside it (the tank), an *obstacle* when
-it is closed and the fluid is outside (a beach, a building).  Bodies that move
-are left out: their outline is only where they started.
+the fluid is outside (a beach, a building standing on the floor).  Bodies that
+move are left out: their outline is only where they started.
 """
 
 from __future__ import annotations
@@ -36,11 +36,13 @@ def tank_walls(first: ParticleFrame, mode: str = "auto") -> tuple[tuple[ConvexWa
         For the summary: the walls found, or why there are none.
     """
     from ..bodies import boundary_meshes
-    from ..io.dualsphysics_case import read_case
+    from ..io.dualsphysics_case import find_case_xml, read_case
 
     if mode == "off":
         return (), "walls: off"
     case_xml = first.meta.get("case_xml")
+    if not case_xml and first.source:  # a PartVTK file: its case is beside it or above
+        case_xml = find_case_xml(first.source)
     if not case_xml or not Path(case_xml).is_file():
         return (), "walls: none (no DualSPHysics case XML beside the data)"
     blocks = read_case(case_xml).get("mk_blocks", [])
@@ -61,5 +63,5 @@ def tank_walls(first: ParticleFrame, mode: str = "auto") -> tuple[tuple[ConvexWa
     parts = [f"{w.name} ({'tank' if w.container else 'obstacle'})" for w in found]
     note = "walls: " + (", ".join(parts) or "none")
     if skipped:
-        note += f"; not convex or not closed, so left as they are: {', '.join(skipped)}"
+        note += f"; not convex solids, so left as they are: {', '.join(skipped)}"
     return tuple(found), note

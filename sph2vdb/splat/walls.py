@@ -53,6 +53,10 @@ class ConvexWall:
         when ``x`` lies over face ``f``'s polygon.
     container : bool
         True for a tank (the fluid inside), False for an obstacle (the fluid outside).
+    low, high : ndarray, shape (3,)
+        The solid's bounding box.  An obstacle's inside is behind all its planes
+        and within this box: a building open at its foot is cut by its five faces
+        down to the floor, not down to infinity.
     name : str
         What the wall was made from, for the summary.
     """
@@ -62,6 +66,8 @@ class ConvexWall:
     edge_normals: np.ndarray
     edge_offsets: np.ndarray
     container: bool
+    low: np.ndarray
+    high: np.ndarray
     name: str = "wall"
 
 
@@ -73,9 +79,9 @@ def convex_wall(vertices, faces, *, container: bool, name: str = "wall",
     ----------
     vertices : array_like, shape (V, 3)
     faces : list of list of int
-        Planar polygons; degenerate ones are left out.  A container may be open
-        (a tank without a lid); an obstacle must be closed, since its inside is
-        where every face's plane has it behind.
+        Planar polygons; degenerate ones are left out.  Either kind may be open
+        (a tank without a lid, a building without a floor); at least three faces
+        of different planes are needed.
     container : bool
         Whether the fluid is inside the solid (see :class:`ConvexWall`).
     tolerance : float
@@ -111,8 +117,6 @@ def convex_wall(vertices, faces, *, container: bool, name: str = "wall",
         edges.setdefault(key, []).append(points)
     if len(planes) < 3:
         return None
-    if not container and not _closed(faces):
-        return None
     sign = -1.0 if container else 1.0  # into the fluid: inward for a tank, outward else
     normals = np.array([sign * n for n, _ in planes.values()])
     offsets = np.array([sign * d for _, d in planes.values()])
@@ -123,7 +127,8 @@ def convex_wall(vertices, faces, *, container: bool, name: str = "wall",
     for f, (m, e) in enumerate(chosen):
         edge_normals[f, : len(m)] = m
         edge_offsets[f, : len(e)] = e
-    return ConvexWall(normals, offsets, edge_normals, edge_offsets, container, name)
+    low, high = vertices.min(axis=0), vertices.max(axis=0)
+    return ConvexWall(normals, offsets, edge_normals, edge_offsets, container, low, high, name)
 
 
 def _edge_planes(points: np.ndarray, normal: np.ndarray):
@@ -167,16 +172,6 @@ def _turn(a, b, c) -> float:
     return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
 
 
-def _closed(faces) -> bool:
-    """Whether every edge of the polygons is shared by two of them."""
-    count: dict[tuple[int, int], int] = {}
-    for face in faces:
-        for a, b in zip(face, face[1:] + face[:1], strict=True):
-            key = (min(a, b), max(a, b))
-            count[key] = count.get(key, 0) + 1
-    return all(c == 2 for c in count.values())
-
-
 def plane_distances(wall: ConvexWall, points: np.ndarray) -> np.ndarray:
     """(N, F) distances of points from each face's plane, positive on the fluid's side."""
     return points @ wall.normals.T - wall.offsets
@@ -192,9 +187,12 @@ def inside_share(wall: ConvexWall, points: np.ndarray) -> float:
     """The share of points on the solid's side of every face's plane (inside it)."""
     if not len(points):
         return 0.0
-    distances = plane_distances(wall, np.asarray(points, np.float64))
-    sign = 1.0 if wall.container else -1.0
-    return float((sign * distances >= 0).all(axis=1).mean())
+    points = np.asarray(points, np.float64)
+    distances = plane_distances(wall, points)
+    if wall.container:
+        return float((distances >= 0).all(axis=1).mean())
+    boxed = ((points >= wall.low) & (points <= wall.high)).all(axis=1)
+    return float(((distances <= 0).all(axis=1) & boxed).mean())
 
 
 def _reflect(points: np.ndarray, normal: np.ndarray, distance: np.ndarray) -> np.ndarray:
@@ -381,19 +379,21 @@ def _packed(walls):
     edge_offsets = np.zeros((len(walls), faces, edges))
     counts = np.zeros(len(walls), np.int64)
     container = np.zeros(len(walls), np.bool_)
+    boxes = np.zeros((len(walls), 2, 3))
     for w, wall in enumerate(walls):
         f, e = wall.edge_offsets.shape
         normals[w, :f], offsets[w, :f] = wall.normals, wall.offsets
         edge_normals[w, :f, :e], edge_offsets[w, :f, :e] = wall.edge_normals, wall.edge_offsets
-        counts[w], container[w] = f, wall.container
-    return normals, offsets, edge_normals, edge_offsets, counts, container
+        counts[w], container[w], boxes[w] = f, wall.container, (wall.low, wall.high)
+    return normals, offsets, edge_normals, edge_offsets, counts, container, boxes
 
 
 @njit(cache=True, nogil=True)
 def _clip_tiles(origins, voxel, normals, offsets, edge_normals, edge_offsets, counts, container,
-                margin, out):  # fmt: skip
+                boxes, margin, out):  # fmt: skip
     """:func:`clip_values`' voxels: a tank's largest distance beyond a face it lies over,
-    an obstacle's smallest distance inside its planes (negative: the largest outside)."""
+    an obstacle's smallest distance inside its planes (negative: the largest outside)
+    within its box widened by ``margin``."""
     for t in range(origins.shape[0]):
         for i in range(TILE):
             x = (origins[t, 0] + i) * voxel
@@ -403,6 +403,12 @@ def _clip_tiles(origins, voxel, normals, offsets, edge_normals, edge_offsets, co
                     z = (origins[t, 2] + k) * voxel
                     value = -np.inf
                     for w in range(counts.shape[0]):
+                        if not container[w] and not (
+                            boxes[w, 0, 0] - margin <= x <= boxes[w, 1, 0] + margin
+                            and boxes[w, 0, 1] - margin <= y <= boxes[w, 1, 1] + margin
+                            and boxes[w, 0, 2] - margin <= z <= boxes[w, 1, 2] + margin
+                        ):
+                            continue
                         inner = -np.inf if container[w] else np.inf
                         for f in range(counts[w]):
                             n = normals[w, f]

@@ -14,7 +14,13 @@ import numpy as np
 import pytest
 
 from sph2vdb.splat import splat_frame
-from sph2vdb.splat.walls import clip_values, convex_wall, inside_share, with_ghosts
+from sph2vdb.splat.walls import (
+    clip_values,
+    convex_wall,
+    ghost_sources,
+    inside_share,
+    with_ghosts,
+)
 
 DP = 0.01
 VOXEL = DP / 2
@@ -69,10 +75,9 @@ def surface_of(points, tank):
     return grids["surface"].to_dense()
 
 
-@pytest.mark.parametrize("with_walls", [True])
-def test_side_faces_lie_on_the_wall_planes_and_are_flat(with_walls):
+def test_side_faces_lie_on_the_wall_planes_and_are_flat():
     points, _ = pool()
-    values, lo = surface_of(points, (tank_wall(),) if with_walls else ())
+    values, lo = surface_of(points, (tank_wall(),))
     found = []
     for x in np.arange(0.03, 0.131, 0.01):
         for z in np.arange(0.01, 0.061, 0.01):  # below the top's edge
@@ -159,12 +164,17 @@ def test_water_lies_on_a_slope_and_the_slope_does_not_cut_the_floor_beyond_its_t
     # beyond the toe the water goes down to the floor as it does without the slope
     floor = crossings_along(values, lo, 2, (0.05, 0.06, 0.0)).min()
     assert abs(floor) < 0.05 * VOXEL
+    # and its particles there, near the slope's plane but not over the slope, get no image
+    source, _, _ = ghost_sources((wedge,), points, 3 * DP)
+    slope_rows = source[np.abs(height[height >= GAP][source]) < 3 * DP]
+    feet = points[slope_rows] - np.outer(points[slope_rows] @ normal - normal[0] * x0, normal)
+    assert len(feet) and feet[:, 0].min() >= x0 - 1e-9
 
 
 def test_convex_wall_refuses_what_is_not_a_convex_solid():
     vertices, faces = box((0, 0, 0), (1, 1, 1), lid=False)
-    assert convex_wall(vertices, faces, container=False) is None  # open: no inside
-    assert convex_wall(vertices, faces, container=True) is not None
+    assert convex_wall(vertices, faces, container=True) is not None  # a tank without a lid
+    assert convex_wall(vertices, faces[1:2], container=False) is None  # one face: no solid
     # an L-shaped prism: one of its corners lies beyond a face's plane
     outline = [(0, 0), (2, 0), (2, 1), (1, 1), (1, 2), (0, 2)]
     vertices = np.array([(x, y, z) for z in (0, 1) for x, y in outline], float)
