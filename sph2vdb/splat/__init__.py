@@ -318,13 +318,22 @@ def splat_frame(
     )
 
 
-def _with_ghosts(tank, positions, volumes, velocity, attributes, voxel_size, h, half_width):
-    """The particles and their ghosts across the walls (:func:`sph2vdb.splat.walls.with_ghosts`).
+def ghost_reach(h, voxel_size, half_width) -> float:
+    """How far from a wall particles get ghosts (world units): the kernel's support and the band.
 
-    Ghosts are made within the kernel's support and the band of a wall, so that the
-    raw level set the redistancing reads near the wall is that of water going on.
+    So that the raw level set the redistancing reads near the wall is that of water going on.
     """
-    reach = SUPPORT * h + half_width * voxel_size
+    return SUPPORT * h + half_width * voxel_size
+
+
+def _wall_margin(h, voxel_size, reach: Reach) -> float:
+    """How far beyond the walls the ghosts reach the grids: their own reach, a kernel, the band."""
+    return ghost_reach(h, voxel_size, reach.cap) + (reach.support + reach.cap) * voxel_size
+
+
+def _with_ghosts(tank, positions, volumes, velocity, attributes, voxel_size, h, half_width):
+    """The particles and their ghosts across the walls (:func:`sph2vdb.splat.walls.with_ghosts`)."""
+    reach = ghost_reach(h, voxel_size, half_width)
     if velocity is not None:
         velocity = np.asarray(velocity, np.float32).reshape(len(positions), 3)
     spacing = float(np.cbrt(np.mean(volumes, dtype=np.float64)))
@@ -490,13 +499,14 @@ def _splat(
         tiles, phi, table = levelset.band_domain(phi, table, cap)  # drops the full raw array
         grids["surface"] = _surface(
             phi, table, origins[tiles], voxel_size, half_width, cap, shift, smoothing, denoise,
-            tank,
+            tank, _wall_margin(h, voxel_size, reach),
         )  # fmt: skip
     del phi
     near = origins[:n_near]  # the leading tiles are those a kernel reaches
-    if tank and density:
-        cut, beyond = walls.clip_values(tank, near, voxel_size, 0.0)
-        dens[cut] = np.where(beyond > 0, np.float32(0), dens[cut])
+    if tank:
+        near, dens, vel_out, attr_out = _cut_at_walls(
+            tank, near, dens, vel_out, attr_out, voxel_size, _wall_margin(h, voxel_size, reach)
+        )
     if density:
         grids["density"] = SparseGrid("density", voxel_size, near, dens, 0.0, FOG_VOLUME)
     if velocity is not None:
@@ -566,6 +576,23 @@ def _in_blocks(positions, vol, velocity, attributes, block_tiles, margin, pad, *
     return spill.grids()
 
 
+def _cut_at_walls(tank, near, dens, vel_out, attr_out, voxel_size, margin):
+    """The fog, velocity and attribute tiles without those wholly in a wall; the fog 0 in walls.
+
+    The ghosts' tiles beyond a wall would hold fog where the wall is, and make the
+    grids' boxes wider than the tank they fill.
+    """
+    cut, beyond = walls.clip_values(tank, near, voxel_size, 0.0, margin)
+    solid = beyond > 0
+    dens[cut] = np.where(solid, np.float32(0), dens[cut])
+    keep = np.ones(len(near), dtype=bool)
+    keep[cut[solid.all(axis=(1, 2, 3))]] = False
+    if keep.all():
+        return near, dens, vel_out, attr_out
+    vel_out = vel_out[keep] if len(vel_out) else vel_out
+    return near[keep], dens[keep], vel_out, attr_out[:, keep]
+
+
 def _rows_of(values, rows):
     """The rows of a per-particle array; a scalar stays as it is."""
     values = np.asarray(values)
@@ -608,7 +635,7 @@ def _coarse_tiles(origins, blocks, stride):
 
 
 def _surface(phi0, table, origins, voxel_size, half_width, cap, shift, smoothing, denoise=0.0,
-             tank=()):  # fmt: skip
+             tank=(), margin=0.0):  # fmt: skip
     """Redistance the raw level set of the band's tiles, keep those holding band voxels.
 
     The walls of ``tank`` cut it last (after any smoothing, which would round the cut).
@@ -627,7 +654,7 @@ def _surface(phi0, table, origins, voxel_size, half_width, cap, shift, smoothing
     if shift:
         phi += np.float32(shift)
     if tank:
-        cut, beyond = walls.clip_values(tank, origins, voxel_size, float(cap))
+        cut, beyond = walls.clip_values(tank, origins, voxel_size, float(cap), margin)
         phi[cut] = np.maximum(phi[cut], beyond)
     band = np.abs(phi) < half_width
     keep = band.any(axis=(1, 2, 3))

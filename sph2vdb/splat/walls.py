@@ -332,7 +332,7 @@ def _extended(values: np.ndarray, source: np.ndarray) -> np.ndarray:
     )
 
 
-def clip_values(walls, origins: np.ndarray, voxel_size: float, reach: float):
+def clip_values(walls, origins: np.ndarray, voxel_size: float, reach: float, margin: float):
     """Signed distances beyond the walls for the tiles near one, in voxels.
 
     Parameters
@@ -343,8 +343,11 @@ def clip_values(walls, origins: np.ndarray, voxel_size: float, reach: float):
         ``(i, j, k) * voxel_size``.
     reach : float
         In voxels: tiles whose every voxel is deeper in the fluid than this are
-        left out (a level set's clip matters only within its band).  A tank's
-        face also counts this far beyond its polygon, so that its edges meet.
+        left out (a level set's clip matters only within its band).
+    margin : float
+        World units: how far beyond its polygon a tank's face still counts (and
+        beyond its box an obstacle), at least as far as the ghosts go, so that
+        the images at a tank's edge, behind two walls, are cut too.
 
     Returns
     -------
@@ -364,8 +367,7 @@ def clip_values(walls, origins: np.ndarray, voxel_size: float, reach: float):
         near |= (beyond.max(axis=1) if wall.container else beyond.min(axis=1)) > -slack
     tiles = np.flatnonzero(near)
     clip = np.empty((len(tiles), TILE, TILE, TILE), np.float32)
-    _clip_tiles(np.ascontiguousarray(origins[tiles]), voxel_size, *_packed(walls),
-                reach * voxel_size, clip)  # fmt: skip
+    _clip_tiles(np.ascontiguousarray(origins[tiles]), voxel_size, *_packed(walls), margin, clip)
     return tiles, clip
 
 

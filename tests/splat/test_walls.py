@@ -110,6 +110,22 @@ def test_without_walls_the_block_ends_short_of_them_and_rounded():
     assert (mid - near) / VOXEL > 1.5
 
 
+def test_no_water_and_no_tile_beyond_the_walls():
+    """The ghosts' own surface, behind one wall or two (the tank's edges), is cut away."""
+    points, _ = pool()
+    grids = splat_frame(points, tank=(tank_wall(),), velocity=np.zeros_like(points), **SETTINGS)
+    values, lo = grids["surface"].to_dense()
+    inside = np.argwhere(values < 0) + lo
+    assert (inside * VOXEL >= -1e-9).all() and (inside * VOXEL <= TANK + 1e-9).all()
+    # the grids reach no further beyond a wall than the band and one tile
+    for name in ("surface", "density", "velocity"):
+        grid = grids[name]
+        low = grid.origins.min(axis=0) * grid.voxel_size
+        high = (grid.origins.max(axis=0) + 8) * grid.voxel_size
+        assert (low > -8 * grid.voxel_size - 3 * VOXEL).all(), name
+        assert (high[:2] < TANK[:2] + 8 * grid.voxel_size + 3 * VOXEL).all(), name
+
+
 def test_the_fog_is_full_up_to_the_wall_and_empty_beyond():
     points, _ = pool()
     grids = splat_frame(points, tank=(tank_wall(),), **SETTINGS)
@@ -194,7 +210,7 @@ def test_ghosts_stay_near_the_walls_and_clip_covers_only_near_tiles():
     assert (outside > 0).all() and (outside < reach).all()
     # a tile at the tank's corner, one deep inside, one above the open top
     origins = np.array([[0, 0, 0], [8, 8, 8], [0, 8, 80]])
-    tiles, clip = clip_values((tank_wall(),), origins, VOXEL, 3.0)
+    tiles, clip = clip_values((tank_wall(),), origins, VOXEL, 3.0, 3 * VOXEL)
     assert list(tiles) == [0, 2]  # deeper inside than the band: left out
     assert clip[0, 0, 0, 0] == pytest.approx(0.0) and clip[0, 7, 7, 7] == pytest.approx(-7.0)
     # above the open top only the floor counts, not the side walls' planes
