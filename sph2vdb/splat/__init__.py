@@ -583,10 +583,9 @@ def _cut_at_walls(tank, near, dens, vel_out, attr_out, voxel_size, margin):
     grids' boxes wider than the tank they fill.
     """
     cut, beyond = walls.clip_values(tank, near, voxel_size, 0.0, margin)
-    solid = beyond > 0
-    dens[cut] = np.where(solid, np.float32(0), dens[cut])
+    dens[cut] = np.where(beyond > 0, np.float32(0), dens[cut])
     keep = np.ones(len(near), dtype=bool)
-    keep[cut[solid.all(axis=(1, 2, 3))]] = False
+    keep[cut] = dens[cut].any(axis=(1, 2, 3))  # no kernel reaches them outside the walls
     if keep.all():
         return near, dens, vel_out, attr_out
     vel_out = vel_out[keep] if len(vel_out) else vel_out

@@ -26,12 +26,14 @@ so a slope's plane does not cut the floor beyond its toe.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
-from .grids import TILE
+from .grids import TILE, in_parts
+
+PARTS = 64  # tiles near the walls are cut in this many parts, on the Numba thread count
 
 
 @dataclass(frozen=True)
@@ -183,6 +185,12 @@ def over_faces(wall: ConvexWall, points: np.ndarray, margin: float = 0.0) -> np.
     return (side <= margin).all(axis=2)
 
 
+def over_face(wall: ConvexWall, f: int, points: np.ndarray, margin: float = 0.0) -> np.ndarray:
+    """(N,) whether each point lies over face ``f``'s polygon (widened by ``margin``)."""
+    side = points @ wall.edge_normals[f].T - wall.edge_offsets[f]
+    return (side <= margin).all(axis=1)
+
+
 def inside_share(wall: ConvexWall, points: np.ndarray) -> float:
     """The share of points on the solid's side of every face's plane (inside it)."""
     if not len(points):
@@ -195,88 +203,159 @@ def inside_share(wall: ConvexWall, points: np.ndarray) -> float:
     return float(((distances <= 0).all(axis=1) & boxed).mean())
 
 
-def _reflect(points: np.ndarray, normal: np.ndarray, distance: np.ndarray) -> np.ndarray:
-    return points - 2.0 * distance[:, None] * normal
+#: The farthest (in dp) a wall's first fluid layer may lie from the face and still be taken
+#: for water touching the wall: DualSPHysics' boundary particles hold it 1 dp off the
+#: outline at rest and up to about 2.5 dp where the flow is fast; water further off is
+#: water apart from the wall, left as it is.
+TOUCHING = 3.0
+
+#: Tangential size (in dp) of the patches of a face that each get their own mirror plane.
+PATCH = 2.0
 
 
-def mirror_offset(walls, positions: np.ndarray, spacing: float) -> float:
-    """How far into the fluid the mirror planes lie from the wall faces.
-
-    The solver keeps the particles next to a wall further off it than half a
-    spacing (DualSPHysics' boundary particles push them to 0.8 - 1 dp of the
-    face).  Mirrored across the face itself, that layer and its image would be
-    almost two spacings apart, and the kernel sums between them would dip as at
-    a free surface; mirrored across a plane half a spacing inside the layer, the
-    images go on at the fluid's own spacing.  The layer's distance is the median
-    over every face of the particles within 1.5 spacings of it (one figure for
-    the frame, so that a face with few particles does not make its own), and the
-    offset stays between 0 and half a spacing.
-    """
-    points = np.asarray(positions, np.float64)
-    near = []
-    for wall in walls:
-        distances = plane_distances(wall, points)
-        layer = (distances >= 0) & (distances < 1.5 * spacing) & over_faces(wall, points)
-        near.append(distances[layer])
-    near = np.concatenate(near) if near else np.zeros(0)
-    if not len(near):
-        return 0.0
-    return float(np.clip(np.median(near) - 0.5 * spacing, 0.0, 0.5 * spacing))
+def _face_basis(normal: np.ndarray) -> np.ndarray:
+    """(2, 3) two unit vectors spanning the plane with this normal."""
+    u = np.cross(normal, np.eye(3)[np.argmin(np.abs(normal))])
+    u /= np.linalg.norm(u)
+    return np.stack([u, np.cross(normal, u)])
 
 
-def ghost_sources(walls, positions: np.ndarray, reach: float):
-    """Which particles get ghosts, and the mirror planes of each.
+def _patch_keys(points: np.ndarray, normal: np.ndarray, spacing: float) -> np.ndarray:
+    """One integer per patch of ``PATCH`` dp of the plane, for the points' feet on it."""
+    cells = np.floor(points @ _face_basis(normal).T / (PATCH * spacing)).astype(np.int64)
+    return (cells[:, 0] + (1 << 31)) * (1 << 32) + (cells[:, 1] + (1 << 31))
+
+
+def mirror_planes(distance: np.ndarray, keys: np.ndarray, spacing: float):
+    """Per patch, how far into the fluid its mirror plane lies from the face.
+
+    A particle layer ends half a spacing beyond its centres, so a plane half a
+    spacing inside a patch's first layer (its nearest particle) mirrors that layer
+    into images that go on at the fluid's own spacing: the water then reaches the
+    wall however far the solver held it off (0.8 - 2.5 dp).  Patches whose first
+    layer is more than :data:`TOUCHING` dp off the face mirror across the face
+    itself (their images lie too deep in the wall to matter).
 
     Returns
     -------
+    patches : ndarray of int64
+        The patch keys, sorted.
+    offsets : ndarray of float64
+        Their mirror planes' distances from the face (world units, >= 0).
+    """
+    patches, which = np.unique(keys, return_inverse=True)
+    nearest = np.full(len(patches), np.inf)
+    np.minimum.at(nearest, which.reshape(-1), distance)
+    touching = nearest <= TOUCHING * spacing
+    offsets = np.where(touching, np.maximum(nearest - 0.5 * spacing, 0.0), 0.0)
+    return patches, offsets
+
+
+def _offsets_at(patches, offsets, keys) -> np.ndarray:
+    """The mirror-plane offsets of the patches ``keys`` fall in (0 for patches not listed)."""
+    if not len(patches):
+        return np.zeros(len(keys))
+    at = np.minimum(np.searchsorted(patches, keys), len(patches) - 1)
+    return np.where(patches[at] == keys, offsets[at], 0.0)
+
+
+class Ghosts:
+    """Images of particles across the walls: each copies a particle, reflected once or twice.
+
+    Attributes
+    ----------
     source : ndarray of int64, shape (G,)
-        The particle each ghost copies.
-    planes : list of (normal, offset) lists, one per ghost group
-    groups : list of (start, stop)
-        Ghosts ``start:stop`` are ``source[start:stop]`` reflected in order across
-        the planes of that group (one plane, or two at a container's edge).
+        The particle each image copies.
+    normals : ndarray, shape (G, 2, 3)
+        The one or two mirror planes' unit normals (zero rows: no second reflection).
+    offsets : ndarray, shape (G, 2)
+        The planes' offsets: ``normal @ x = offset`` on the plane.
+    """
+
+    def __init__(self, source, normals, offsets):
+        self.source, self.normals, self.offsets = source, normals, offsets
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+    def positions(self, points: np.ndarray) -> np.ndarray:
+        x = np.asarray(points, np.float64)[self.source]
+        for r in range(2):
+            n, d = self.normals[:, r], self.offsets[:, r]
+            x = x - 2.0 * (np.einsum("ij,ij->i", x, n) - d)[:, None] * n
+        return x
+
+    def velocities(self, velocity: np.ndarray) -> np.ndarray:
+        v = np.asarray(velocity, np.float64)[self.source]
+        for r in range(2):
+            n = self.normals[:, r]
+            v = v - 2.0 * np.einsum("ij,ij->i", v, n)[:, None] * n
+        return v
+
+
+def ghost_sources(walls, positions: np.ndarray, reach: float, spacing: float) -> Ghosts:
+    """The images the particles near the walls get (see :func:`mirror_planes`).
+
+    A particle over a face gets an image across the face's mirror plane when the
+    image lands less than ``reach`` beyond the face; at a tank's edge the images of
+    one face are mirrored again across the other.
     """
     points = np.asarray(positions, np.float64)
-    source, planes, groups = [], [], []
-    count = 0
+    found = []
+    deepest = 2.0 * (TOUCHING - 0.5) * spacing + reach  # the farthest a plane's images reach
     for wall in walls:
         distances = plane_distances(wall, points)
-        over = over_faces(wall, points)
-        near = (np.abs(distances) < reach) & over
-        for f in range(len(wall.offsets)):
-            rows = np.flatnonzero(near[:, f])
-            if not len(rows):
-                continue
-            first = [(wall.normals[f], wall.offsets[f])]
-            source.append(rows)
-            planes.append(first)
-            groups.append((count, count + len(rows)))
-            count += len(rows)
-            if not wall.container:
-                continue
-            # at a tank's edge the ghosts of one face are missing the other face's too
-            once = _reflect(points[rows], wall.normals[f], distances[rows, f])
+        planes, firsts = [], []
+        for f, normal in enumerate(wall.normals):
+            d = distances[:, f]
+            rows = np.flatnonzero((d > -reach) & (d < deepest))
+            rows = rows[over_face(wall, f, points[rows])]
+            keys = _patch_keys(points[rows], normal, spacing)
+            patches, shift = mirror_planes(np.maximum(d[rows], 0.0), keys, spacing)
+            planes.append((patches, shift))
+            inward = _offsets_at(patches, shift, keys)
+            pick = d[rows] < 2.0 * inward + reach  # the image 2 o - d within reach beyond
+            firsts.append(_images(rows[pick], [normal], [wall.offsets[f] + inward[pick]]))
+        found += firsts
+        if not wall.container:
+            continue
+        # at a tank's edge the images of one face are missing the other face's too
+        for f, first in enumerate(firsts):
+            once = first.positions(points)
             second = plane_distances(wall, once)
-            wide = over_faces(wall, once, margin=reach)
             for g in range(f + 1, len(wall.offsets)):  # each pair of faces once
                 if abs(wall.normals[f] @ wall.normals[g]) > 0.99:
                     continue
-                pick = np.flatnonzero((np.abs(second[:, g]) < reach) & wide[:, g])
-                if not len(pick):
-                    continue
-                source.append(rows[pick])
-                planes.append(first + [(wall.normals[g], wall.offsets[g])])
-                groups.append((count, count + len(pick)))
-                count += len(pick)
-    if not source:
-        return np.zeros(0, np.int64), [], []
-    return np.concatenate(source).astype(np.int64), planes, groups
+                # the particle's own patch of face g: its image lies in the wall of face f
+                keys = _patch_keys(points[first.source], wall.normals[g], spacing)
+                inward = _offsets_at(*planes[g], keys)
+                d = second[:, g]
+                pick = (d > -reach) & (d < 2.0 * inward + reach)
+                pick[pick] = over_face(wall, g, once[pick], margin=reach)
+                both = [first.offsets[pick, 0], wall.offsets[g] + inward[pick]]
+                found.append(_images(first.source[pick], wall.normals[[f, g]], both))
+    if not found:
+        return Ghosts(np.zeros(0, np.int64), np.zeros((0, 2, 3)), np.zeros((0, 2)))
+    return Ghosts(np.concatenate([g.source for g in found]),
+                  np.concatenate([g.normals for g in found]),
+                  np.concatenate([g.offsets for g in found]))  # fmt: skip
+
+
+def _images(rows, normals, offsets) -> Ghosts:
+    """Ghosts of ``rows`` across one or two planes (a normal each, offsets per row)."""
+    count = len(rows)
+    planes = np.zeros((count, 2, 3))
+    shifts = np.zeros((count, 2))
+    for r, (normal, offset) in enumerate(zip(normals, offsets, strict=True)):
+        planes[:, r] = normal
+        shifts[:, r] = offset
+    return Ghosts(rows.astype(np.int64), planes, shifts)
 
 
 def with_ghosts(walls, positions, volumes, velocity, attributes, reach: float, spacing: float):
     """The particles with their mirror images across the walls added after them.
 
-    Ghosts keep their particle's volume and attributes; their velocity is mirrored
+    Images keep their particle's volume and attributes; their velocity is mirrored
     too (the component through the wall turns round), so the velocity grid has no
     flow through the wall.
 
@@ -288,37 +367,28 @@ def with_ghosts(walls, positions, volumes, velocity, attributes, reach: float, s
     velocity : ndarray, shape (N, 3), or None
     attributes : dict of str to ndarray, or None
     reach : float
-        How far from a wall (world units) particles get a ghost: the kernel's
-        support plus the band, so that every voxel up to the band's edge beyond
-        the wall sees full kernel sums.
+        How far beyond a mirror plane (world units) the images go: the kernel's
+        support plus the band, so that every voxel of the band near the wall
+        sees full kernel sums.
     spacing : float
-        The particles' mean spacing ``dp``: the mirror planes lie
-        :func:`mirror_offset` inside the faces.
+        The particles' mean spacing ``dp`` (the patches and mirror planes of
+        :func:`mirror_planes`).
 
     Returns
     -------
     positions, volumes, velocity, attributes
-        As given, longer by the ghosts (``volumes`` stays a scalar when it was one).
+        As given, longer by the images (``volumes`` stays a scalar when it was one).
     """
-    offset = mirror_offset(walls, positions, spacing)
-    walls = [replace(w, offsets=w.offsets + offset) for w in walls]
-    source, planes, groups = ghost_sources(walls, positions, reach)
-    if not len(source):
+    ghosts = ghost_sources(walls, positions, reach, spacing)
+    if not len(ghosts):
         return positions, volumes, velocity, attributes
-    ghosts = positions[source].astype(np.float64)
-    moved = None if velocity is None else np.asarray(velocity, np.float64)[source]
-    for group, (start, stop) in zip(planes, groups, strict=True):
-        for normal, offset in group:
-            part = ghosts[start:stop]
-            ghosts[start:stop] = _reflect(part, normal, part @ normal - offset)
-            if moved is not None:
-                moved[start:stop] -= 2.0 * (moved[start:stop] @ normal)[:, None] * normal
-    positions = np.concatenate([positions, ghosts.astype(positions.dtype)])
+    source = ghosts.source
+    positions = np.concatenate([positions, ghosts.positions(positions).astype(positions.dtype)])
     volumes = np.asarray(volumes)
     if volumes.ndim and len(volumes) > 1:
         volumes = np.concatenate([volumes, volumes[source]])
     if velocity is not None:
-        velocity = np.concatenate([velocity, moved.astype(np.float32)])
+        velocity = np.concatenate([velocity, ghosts.velocities(velocity).astype(np.float32)])
     if attributes:
         attributes = {
             key: _extended(np.asarray(values), source) for key, values in attributes.items()
@@ -327,9 +397,9 @@ def with_ghosts(walls, positions, volumes, velocity, attributes, reach: float, s
 
 
 def _extended(values: np.ndarray, source: np.ndarray) -> np.ndarray:
-    return (
-        values if values.ndim == 0 or len(values) == 1 else np.concatenate([values, values[source]])
-    )
+    if values.ndim == 0 or len(values) == 1:
+        return values
+    return np.concatenate([values, values[source]])
 
 
 def clip_values(walls, origins: np.ndarray, voxel_size: float, reach: float, margin: float):
@@ -360,14 +430,16 @@ def clip_values(walls, origins: np.ndarray, voxel_size: float, reach: float, mar
     if not walls or not len(origins):
         return np.zeros(0, np.int64), np.zeros((0, TILE, TILE, TILE), np.float32)
     centres = (origins + 0.5 * (TILE - 1)) * voxel_size
-    slack = (reach + np.sqrt(3.0) * TILE / 2) * voxel_size
     near = np.zeros(len(origins), dtype=bool)
     for wall in walls:  # without the polygons: they only ever lower a tank's clip
-        beyond = -plane_distances(wall, centres)
-        near |= (beyond.max(axis=1) if wall.container else beyond.min(axis=1)) > -slack
+        # the tile's farthest voxel beyond each plane: its centre's, plus the box's reach
+        spread = 0.5 * (TILE - 1) * voxel_size * np.abs(wall.normals).sum(axis=1)
+        beyond = spread - plane_distances(wall, centres)
+        near |= (beyond.max(axis=1) if wall.container else beyond.min(axis=1)) > -reach * voxel_size
     tiles = np.flatnonzero(near)
     clip = np.empty((len(tiles), TILE, TILE, TILE), np.float32)
-    _clip_tiles(np.ascontiguousarray(origins[tiles]), voxel_size, *_packed(walls), margin, clip)
+    chosen = np.ascontiguousarray(origins[tiles])
+    in_parts(_clip_tiles, len(tiles), PARTS, chosen, voxel_size, *_packed(walls), margin, clip)
     return tiles, clip
 
 
@@ -391,12 +463,12 @@ def _packed(walls):
 
 
 @njit(cache=True, nogil=True)
-def _clip_tiles(origins, voxel, normals, offsets, edge_normals, edge_offsets, counts, container,
-                boxes, margin, out):  # fmt: skip
+def _clip_tiles(start, stop, origins, voxel, normals, offsets, edge_normals, edge_offsets, counts,
+                container, boxes, margin, out):  # fmt: skip
     """:func:`clip_values`' voxels: a tank's largest distance beyond a face it lies over,
     an obstacle's smallest distance inside its planes (negative: the largest outside)
     within its box widened by ``margin``."""
-    for t in range(origins.shape[0]):
+    for t in range(start, stop):
         for i in range(TILE):
             x = (origins[t, 0] + i) * voxel
             for j in range(TILE):

@@ -181,7 +181,7 @@ def test_water_lies_on_a_slope_and_the_slope_does_not_cut_the_floor_beyond_its_t
     floor = crossings_along(values, lo, 2, (0.05, 0.06, 0.0)).min()
     assert abs(floor) < 0.05 * VOXEL
     # and its particles there, near the slope's plane but not over the slope, get no image
-    source, _, _ = ghost_sources((wedge,), points, 3 * DP)
+    source = ghost_sources((wedge,), points, 3 * DP, DP).source
     slope_rows = source[np.abs(height[height >= GAP][source]) < 3 * DP]
     feet = points[slope_rows] - np.outer(points[slope_rows] @ normal - normal[0] * x0, normal)
     assert len(feet) and feet[:, 0].min() >= x0 - 1e-9
