@@ -503,10 +503,11 @@ def _splat(
         )  # fmt: skip
     del phi
     near = origins[:n_near]  # the leading tiles are those a kernel reaches
-    if tank:
-        near, dens, vel_out, attr_out = _cut_at_walls(
-            tank, near, dens, vel_out, attr_out, voxel_size, _wall_margin(h, voxel_size, reach)
+    if tank:  # no fog in the walls (the tiles stay: a blocked frame orders by them)
+        cut, beyond = walls.clip_values(
+            tank, near, voxel_size, 0.0, _wall_margin(h, voxel_size, reach)
         )
+        dens[cut] = np.where(beyond > 0, np.float32(0), dens[cut])
     if density:
         grids["density"] = SparseGrid("density", voxel_size, near, dens, 0.0, FOG_VOLUME)
     if velocity is not None:
@@ -574,22 +575,6 @@ def _in_blocks(positions, vol, velocity, attributes, block_tiles, margin, pad, *
         spill.add(pieces, [name for name in pieces if density or name != "density"])
         del pieces
     return spill.grids()
-
-
-def _cut_at_walls(tank, near, dens, vel_out, attr_out, voxel_size, margin):
-    """The fog, velocity and attribute tiles without those wholly in a wall; the fog 0 in walls.
-
-    The ghosts' tiles beyond a wall would hold fog where the wall is, and make the
-    grids' boxes wider than the tank they fill.
-    """
-    cut, beyond = walls.clip_values(tank, near, voxel_size, 0.0, margin)
-    dens[cut] = np.where(beyond > 0, np.float32(0), dens[cut])
-    keep = np.ones(len(near), dtype=bool)
-    keep[cut] = dens[cut].any(axis=(1, 2, 3))  # no kernel reaches them outside the walls
-    if keep.all():
-        return near, dens, vel_out, attr_out
-    vel_out = vel_out[keep] if len(vel_out) else vel_out
-    return near[keep], dens[keep], vel_out, attr_out[:, keep]
 
 
 def _rows_of(values, rows):

@@ -110,20 +110,17 @@ def test_without_walls_the_block_ends_short_of_them_and_rounded():
     assert (mid - near) / VOXEL > 1.5
 
 
-def test_no_water_and_no_tile_beyond_the_walls():
+def test_no_water_beyond_the_walls():
     """The ghosts' own surface, behind one wall or two (the tank's edges), is cut away."""
     points, _ = pool()
-    grids = splat_frame(points, tank=(tank_wall(),), velocity=np.zeros_like(points), **SETTINGS)
-    values, lo = grids["surface"].to_dense()
+    surface = splat_frame(points, tank=(tank_wall(),), **SETTINGS)["surface"]
+    values, lo = surface.to_dense()
     inside = np.argwhere(values < 0) + lo
     assert (inside * VOXEL >= -1e-9).all() and (inside * VOXEL <= TANK + 1e-9).all()
-    # the grids reach no further beyond a wall than the band and one tile
-    for name in ("surface", "density", "velocity"):
-        grid = grids[name]
-        low = grid.origins.min(axis=0) * grid.voxel_size
-        high = (grid.origins.max(axis=0) + 8) * grid.voxel_size
-        assert (low > -8 * grid.voxel_size - 3 * VOXEL).all(), name
-        assert (high[:2] < TANK[:2] + 8 * grid.voxel_size + 3 * VOXEL).all(), name
+    # the level set reaches no further beyond a wall than its band, in whole tiles
+    low = surface.origins.min(axis=0) * VOXEL
+    high = (surface.origins.max(axis=0) + 8) * VOXEL
+    assert (low >= -8 * VOXEL).all() and (high[:2] <= TANK[:2] + 16 * VOXEL).all()
 
 
 def test_the_fog_is_full_up_to_the_wall_and_empty_beyond():
@@ -215,3 +212,16 @@ def test_ghosts_stay_near_the_walls_and_clip_covers_only_near_tiles():
     assert clip[0, 0, 0, 0] == pytest.approx(0.0) and clip[0, 7, 7, 7] == pytest.approx(-7.0)
     # above the open top only the floor counts, not the side walls' planes
     assert clip[1].max() == pytest.approx(-80.0) and clip[1, 0, 0, 7] == pytest.approx(-87.0)
+
+
+def test_blocks_give_the_grids_of_the_whole_frame_with_walls():
+    points, _ = pool()
+    velocity = np.tile(np.float32([[0.3, 0.1, 0.0]]), (len(points), 1))
+    kw = {**SETTINGS, "velocity": velocity, "velocity_voxel_size": DP, "tank": (tank_wall(),),
+          "attributes": {"Press": np.linspace(0, 1, len(points), dtype=np.float32)}}  # fmt: skip
+    whole = splat_frame(points, **kw)
+    blocked = splat_frame(points, block_tiles=2, **kw)
+    assert list(whole) == list(blocked)
+    for name, grid in whole.items():
+        assert np.array_equal(grid.origins, blocked[name].origins), name
+        assert grid.values.tobytes() == blocked[name].values.tobytes(), name
