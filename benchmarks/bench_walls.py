@@ -79,7 +79,7 @@ def measure(positions, tank, options, repeat: int) -> dict:
             start = time.process_time()
             splat_frame(positions, tank=tank if mode == "on" else (), **options)
             cpu[mode].append(time.process_time() - start)
-    reach = ghost_reach(options["h"], options["voxel_size"], 3)
+    reach = ghost_reach(options["h"])
     spacing = float(np.cbrt(np.mean(options["volumes"])))
     ghosts = len(ghost_sources(tank, positions, reach, spacing))
     return {"off": min(cpu["off"]), "on": min(cpu["on"]), "ghosts": ghosts}

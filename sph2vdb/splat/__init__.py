@@ -294,7 +294,7 @@ def splat_frame(
     positions = _as_positions(positions)
     if tank:
         positions, volumes, velocity, attributes = _with_ghosts(
-            tank, positions, volumes, velocity, attributes, voxel_size, h, half_width
+            tank, positions, volumes, velocity, attributes, h
         )
     return _splat(
         positions,
@@ -318,22 +318,24 @@ def splat_frame(
     )
 
 
-def ghost_reach(h, voxel_size, half_width) -> float:
-    """How far from a wall particles get ghosts (world units): the kernel's support and the band.
+def ghost_reach(h) -> float:
+    """How far beyond a wall's face the ghosts go (world units): the kernel's support.
 
-    So that the raw level set the redistancing reads near the wall is that of water going on.
+    Every voxel on the water's side of the face then sums the kernels of water going on
+    through the wall; beyond the face the cut replaces what they give (a band and its
+    redistancing read there gave the same surface, at 1.5 times the ghosts).
     """
-    return SUPPORT * h + half_width * voxel_size
+    return SUPPORT * h
 
 
 def _wall_margin(h, voxel_size, reach: Reach) -> float:
     """How far beyond the walls the ghosts reach the grids: their own reach, a kernel, the band."""
-    return ghost_reach(h, voxel_size, reach.cap) + (reach.support + reach.cap) * voxel_size
+    return ghost_reach(h) + (reach.support + reach.cap) * voxel_size
 
 
-def _with_ghosts(tank, positions, volumes, velocity, attributes, voxel_size, h, half_width):
+def _with_ghosts(tank, positions, volumes, velocity, attributes, h):
     """The particles and their ghosts across the walls (:func:`sph2vdb.splat.walls.with_ghosts`)."""
-    reach = ghost_reach(h, voxel_size, half_width)
+    reach = ghost_reach(h)
     if velocity is not None:
         velocity = np.asarray(velocity, np.float32).reshape(len(positions), 3)
     spacing = float(np.cbrt(np.mean(volumes, dtype=np.float64)))
@@ -359,7 +361,7 @@ def plan_frame(positions: np.ndarray, **settings) -> budget.Plan:
     if settings["tank"]:
         positions, volumes, settings["velocity"], settings["attributes"] = _with_ghosts(
             settings["tank"], positions, volumes, settings["velocity"], settings["attributes"],
-            settings["voxel_size"], settings["h"], settings["half_width"],
+            settings["h"],
         )  # fmt: skip
     return _splat(positions, volumes, plan_only=True, **settings)
 

@@ -367,9 +367,8 @@ def with_ghosts(walls, positions, volumes, velocity, attributes, reach: float, s
     velocity : ndarray, shape (N, 3), or None
     attributes : dict of str to ndarray, or None
     reach : float
-        How far beyond a mirror plane (world units) the images go: the kernel's
-        support plus the band, so that every voxel of the band near the wall
-        sees full kernel sums.
+        How far beyond a wall's face (world units) the images go: the kernel's
+        support, so that every voxel on the water's side sees full kernel sums.
     spacing : float
         The particles' mean spacing ``dp`` (the patches and mirror planes of
         :func:`mirror_planes`).
