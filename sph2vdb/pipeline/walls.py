@@ -17,7 +17,9 @@ from ..frame import ParticleFrame
 from ..splat.walls import ConvexWall, convex_wall, inside_share
 
 
-def tank_walls(first: ParticleFrame, mode: str = "auto") -> tuple[tuple[ConvexWall, ...], str]:
+def tank_walls(
+    first: ParticleFrame, mode: str = "auto"
+) -> tuple[tuple[ConvexWall, ...], str | None]:
     """The walls of the first frame's case and one line saying what they are.
 
     Parameters
@@ -32,8 +34,9 @@ def tank_walls(first: ParticleFrame, mode: str = "auto") -> tuple[tuple[ConvexWa
     -------
     walls : tuple of ConvexWall
         Empty when there is no case, no outline or the mode is off.
-    note : str
-        For the summary: the walls found, or why there are none.
+    note : str or None
+        For the summary: the walls found, or why a case has none; None for data
+        without a DualSPHysics case (nothing to say).
     """
     from ..bodies import boundary_meshes
     from ..io.dualsphysics_case import find_case_xml, read_case
@@ -44,7 +47,7 @@ def tank_walls(first: ParticleFrame, mode: str = "auto") -> tuple[tuple[ConvexWa
     if not case_xml and first.source:  # a PartVTK file: its case is beside it or above
         case_xml = find_case_xml(first.source)
     if not case_xml or not Path(case_xml).is_file():
-        return (), "walls: none (no DualSPHysics case XML beside the data)"
+        return (), None
     blocks = read_case(case_xml).get("mk_blocks", [])
     moving = [b["mk"] for b in blocks if b["type"] != "fixed"]
     meshes, source = boundary_meshes(case_xml=case_xml, exclude_mk=moving)
