@@ -8,10 +8,11 @@ surface is rounded over a couple of ``dp``: behind a cut-away glass wall it read
 as a tube lying in the tank.  Two steps make the water meet the wall as real water
 does:
 
-1. :func:`with_ghosts` mirrors the particles within ``reach`` of a wall face across
-   its plane (and, at a container's edges, across both faces), so that the kernel
-   sums near the wall are those of water going on through it: the free surface
-   stays level up to the wall and the fog stays full;
+1. :func:`with_ghosts` mirrors the particles near a wall face across a plane half a
+   spacing inside their first layer (one plane per patch of the face, see
+   :func:`mirror_planes`; at a container's edges across both faces), so that the
+   kernel sums near the wall are those of water going on through it: the free
+   surface stays level up to the wall and the fog stays full;
 2. :func:`clip_values` gives every voxel near a wall its signed distance beyond the
    wall (positive in the wall's material); the level set is then
    ``max(phi, clip)``, so the water's face is flat and exactly on the wall face, and
