@@ -57,6 +57,7 @@ def _variant(settings: ConvertSettings) -> dict:
         "denoise": bool(settings.surface_denoise),
         "velocity_voxel": settings.velocity_voxel_size,
         "voxel": settings.voxel_size,
+        "walls": settings.walls != "off",
     }
 
 
@@ -256,6 +257,18 @@ def _compile_part(part: str, settings: ConvertSettings) -> None:
         phi, table, (coords * TILE)[keep], settings.voxel_size, settings.half_width, cap, 0.5,
         settings.smoothing,
     )  # fmt: skip
+    if settings.walls != "off":  # the cut at the walls: its kernel compiles here too
+        _compile_wall_cut(coords * TILE, settings.voxel_size, cap)
+
+
+def _compile_wall_cut(origins, voxel_size: float, cap: float) -> None:
+    """Cut made-up tiles at an open box's walls (:func:`sph2vdb.splat.walls.clip_values`)."""
+    from ..splat import walls
+
+    corners = np.array([[(c >> a) & 1 for a in range(3)] for c in range(8)], float)
+    faces = [[0, 2, 3, 1], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]]
+    box = walls.convex_wall(corners * voxel_size * 16, faces, container=True)
+    walls.clip_values((box,), origins, voxel_size, cap, cap * voxel_size)
 
 
 def main(argv: list[str]) -> None:
