@@ -39,15 +39,13 @@ DAMBREAK = "/work/shared/data/dualsphysics/dambreak_box_v54/data/Part_0022.bi4"
 
 def block_in_tank(n: int):
     """The block 0.9 dp off the tank's faces, and the tank's wall."""
-    from sph2vdb.splat.walls import convex_wall
+    from sph2vdb.splat.walls import box, convex_wall
 
     pos, vel = dam_break_block(n)
     pos = pos + np.float32(0.4 * DP)
     size = pos.max(axis=0) + 0.9 * DP
-    lo, hi = np.zeros(3), np.array([2 * size[0], size[1], 2 * size[2]])
-    corners = np.array([[(hi if (c >> a) & 1 else lo)[a] for a in range(3)] for c in range(8)])
-    faces = [[0, 2, 3, 1], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]]
-    tank = (convex_wall(corners, faces, container=True, name="tank"),)
+    vertices, faces = box((0, 0, 0), (2 * size[0], size[1], 2 * size[2]))
+    tank = (convex_wall(vertices, faces, container=True, name="tank"),)
     options = {"voxel_size": DP / 2, "h": DP, "volumes": DP**3, "velocity": vel,
                "velocity_voxel_size": DP, "kernel": "wendland"}  # fmt: skip
     return pos, tank, options

@@ -265,10 +265,8 @@ def _compile_wall_cut(origins, voxel_size: float, cap: float) -> None:
     """Cut made-up tiles at an open box's walls (:func:`sph2vdb.splat.walls.clip_values`)."""
     from ..splat import walls
 
-    corners = np.array([[(c >> a) & 1 for a in range(3)] for c in range(8)], float)
-    faces = [[0, 2, 3, 1], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]]
-    box = walls.convex_wall(corners * voxel_size * 16, faces, container=True)
-    walls.clip_values((box,), origins, voxel_size, cap, cap * voxel_size)
+    tank = walls.convex_wall(*walls.box((0, 0, 0), (16 * voxel_size,) * 3), container=True)
+    walls.clip_values((tank,), origins, voxel_size, cap, cap * voxel_size)
 
 
 def main(argv: list[str]) -> None:

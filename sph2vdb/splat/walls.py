@@ -134,6 +134,20 @@ def convex_wall(vertices, faces, *, container: bool, name: str = "wall",
     return ConvexWall(normals, offsets, edge_normals, edge_offsets, container, low, high, name)
 
 
+def box(low, high, *, lid: bool = False):
+    """Vertices and quads of an axis-aligned box, open at the top unless ``lid``.
+
+    For :func:`convex_wall`: a tank given by its inner corners, e.g. for particles
+    from a solver that writes no outlines.
+    """
+    low, high = np.asarray(low, float), np.asarray(high, float)
+    corners = np.array([[(high if (c >> a) & 1 else low)[a] for a in range(3)] for c in range(8)])
+    faces = [[0, 2, 3, 1], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]]
+    if lid:
+        faces.append([4, 5, 7, 6])
+    return corners, faces
+
+
 def _edge_planes(points: np.ndarray, normal: np.ndarray):
     """Outward in-plane normals and offsets of the edges of the points' convex hull in a plane.
 
@@ -178,12 +192,6 @@ def _turn(a, b, c) -> float:
 def plane_distances(wall: ConvexWall, points: np.ndarray) -> np.ndarray:
     """(N, F) distances of points from each face's plane, positive on the fluid's side."""
     return points @ wall.normals.T - wall.offsets
-
-
-def over_faces(wall: ConvexWall, points: np.ndarray, margin: float = 0.0) -> np.ndarray:
-    """(N, F) whether each point lies over each face's polygon (widened by ``margin``)."""
-    side = np.einsum("nk,fek->nfe", points, wall.edge_normals) - wall.edge_offsets
-    return (side <= margin).all(axis=2)
 
 
 def over_face(wall: ConvexWall, f: int, points: np.ndarray, margin: float = 0.0) -> np.ndarray:

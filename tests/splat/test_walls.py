@@ -15,6 +15,7 @@ import pytest
 
 from sph2vdb.splat import splat_frame
 from sph2vdb.splat.walls import (
+    box,
     clip_values,
     convex_wall,
     ghost_sources,
@@ -28,16 +29,6 @@ GAP = 0.9 * DP  # the first fluid layer's distance from a wall face
 TANK = np.array([0.15, 0.11, 0.2]) + 2 * GAP  # inner size: the lattice fits it with GAP each side
 DEPTH = 0.08
 SETTINGS = {"voxel_size": VOXEL, "h": DP, "volumes": DP**3}
-
-
-def box(lo, hi, *, lid: bool):
-    """Vertices and quads of an axis-aligned box (``lid=False``: no top face)."""
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    corners = np.array([[(hi if (c >> a) & 1 else lo)[a] for a in range(3)] for c in range(8)])
-    faces = [[0, 2, 3, 1], [0, 1, 5, 4], [2, 6, 7, 3], [0, 4, 6, 2], [1, 3, 7, 5]]
-    if lid:
-        faces.append([4, 5, 7, 6])
-    return corners, faces
 
 
 def tank_wall():
