@@ -86,3 +86,22 @@ def test_convert_records_the_walls_and_says_what_they_are(shared_data, tmp_path)
     assert off.walls == "walls: off"
     with pytest.raises(Exception, match="walls"):
         convert(data, tmp_path / "on", frames="22:23", bodies=False, walls="off")
+
+
+def test_the_command_line_option_and_the_config_reach_the_settings(shared_data, tmp_path, capsys):
+    from sph2vdb.cli import build_parser, settings_from_args
+    from sph2vdb.cli import main as cli_main
+
+    parser = build_parser()
+    off = settings_from_args(parser.parse_args(["convert", "in", "-o", "out", "--walls", "off"]))
+    assert off.walls == "off"
+    assert settings_from_args(parser.parse_args(["convert", "in", "-o", "out"])).walls == "auto"
+    config = tmp_path / "c.toml"
+    config.write_text('[convert]\nwalls = "sometimes"\n')
+    # a bad value: one line naming the setting and the value, no traceback, nothing written
+    out = tmp_path / "o"
+    data = str(shared_data / CASE / "data")
+    assert cli_main(["convert", data, "-o", str(out), "--frames", "22:23", "--config", str(config)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "walls" in err[0] and "sometimes" in err[0], err
+    assert not out.exists()
