@@ -184,6 +184,7 @@ def _reordered(source, order: np.ndarray, shape: tuple, folder: str | None) -> n
     tile = int(np.prod(shape)) * 4
     step = max(1, _COPY_BYTES // tile)
     buffer = np.empty((min(step, len(order)),) + shape, np.float32)
+    source.flush()  # a last piece smaller than the file's buffer is not on disk yet
     fd = source.fileno()
     target = tempfile.TemporaryFile(dir=folder)
     with target:

@@ -116,3 +116,15 @@ def test_blocks_keep_their_finished_tiles_on_disk_not_in_memory(tmp_path):
     assert list(tmp_path.iterdir()) == []
     # what the blocks hold is their own work and the tiles' origins, not the frame's values
     assert held < 0.1 * values and peak < values, (held, peak, values)
+
+
+def test_a_spill_smaller_than_its_files_buffer_reads_back_whole(tmp_path):
+    """One block's single tile (2 kB) stays in the spill's write buffer until it is flushed."""
+    from sph2vdb.splat.blocks import Spill
+    from sph2vdb.splat.grids import FOG_VOLUME, SparseGrid
+
+    values = np.arange(512, dtype=np.float32).reshape(1, 8, 8, 8)
+    grid = SparseGrid("density", 0.01, np.zeros((1, 3), np.int64), values, 0.0, FOG_VOLUME)
+    spill = Spill(str(tmp_path))
+    spill.add({"density": (grid, None)}, ["density"])
+    assert np.array_equal(spill.grids()["density"].values, values)
