@@ -40,6 +40,7 @@ _MODULES = (
     "splat/gather",
     "splat/levelset",
     "splat/bandfilter",
+    "splat/walls",
     "splat/__init__",
     "splat/kernels",
     "io/spacing",
@@ -57,6 +58,7 @@ def _variant(settings: ConvertSettings) -> dict:
         "velocity_voxel": settings.velocity_voxel_size,
         "voxel": settings.voxel_size,
         "attributes": bool(settings.attributes),  # the gather's variant with attribute sums
+        "walls": settings.walls != "off",
     }
 
 
@@ -268,6 +270,16 @@ def _compile_part(part: str, settings: ConvertSettings) -> None:
         phi, table, (coords * TILE)[keep], settings.voxel_size, settings.half_width, cap, 0.5,
         settings.smoothing,
     )  # fmt: skip
+    if settings.walls != "off":  # the cut at the walls: its kernel compiles here too
+        _compile_wall_cut(coords * TILE, settings.voxel_size, cap)
+
+
+def _compile_wall_cut(origins, voxel_size: float, cap: float) -> None:
+    """Cut made-up tiles at an open box's walls (:func:`sph2vdb.splat.walls.clip_values`)."""
+    from ..splat import walls
+
+    tank = walls.convex_wall(*walls.box((0, 0, 0), (16 * voxel_size,) * 3), container=True)
+    walls.clip_values((tank,), origins, voxel_size, cap, cap * voxel_size)
 
 
 def main(argv: list[str]) -> None:
