@@ -233,13 +233,21 @@ OURS = {
     "sph2vdb denoise 3, correction 1": {"denoise": 3.0, "_correction": 1.0},
     "sph2vdb denoise 3, no correction": {"denoise": 3.0, "_correction": 0.0},
     "sph2vdb denoise 3, bound 1 voxel": {"denoise": 3.0, "_bound": 1.0},
+    "sph2vdb --surface anisotropic (Yu & Turk), denoise 3": {"surface": "anisotropic"},
+    "sph2vdb --surface anisotropic, no denoising": {"surface": "anisotropic", "denoise": 0.0},
+    "sph2vdb anisotropic, lambda 0 (centres kept), no denoising": {
+        "surface": "anisotropic",
+        "denoise": 0.0,
+        "_lambda": 0.0,
+    },
 }
 
 
 def _ours_grids(pos, options):
-    from sph2vdb.splat import bandfilter, splat_frame
+    from sph2vdb.splat import anisotropy, bandfilter, splat_frame
 
     options = dict(options)
+    anisotropy.LAMBDA = options.pop("_lambda", 0.9)
     # the filter's inner constants, for the candidates that change them
     bandfilter.CORRECTION = options.pop("_correction", 1.5)
     bandfilter.BOUND = options.pop("_bound", 0.5)

@@ -66,8 +66,9 @@ def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
     )
     grid.add_argument(
         "--surface",
-        choices=("zhu-bridson", "spheres", "colour-field"),
-        help="level-set method (default: zhu-bridson)",
+        choices=("zhu-bridson", "spheres", "colour-field", "anisotropic"),
+        help="level-set method; anisotropic: ellipsoidal kernels from each particle's "
+        "neighbourhood (Yu & Turk 2013) (default: zhu-bridson)",
     )
     grid.add_argument(
         "--half-width",
@@ -88,6 +89,14 @@ def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
         help="width (Gaussian sigma, 0-4 voxels) of the level set's denoising filter, which "
         "flattens calm water while changing no level-set value by more than half a voxel; "
         "0 turns it off (default: 3)",
+    )
+    grid.add_argument(
+        "--fill-bubbles",
+        dest="fill_bubbles",
+        type=float,
+        metavar="DP3",
+        help="fill air pockets enclosed by water up to this volume, in particle volumes dp^3, "
+        "in the level set; 0 keeps them (default: 0)",
     )
     grid.add_argument(
         "--attribute",
@@ -190,6 +199,7 @@ _SETTING_OPTIONS = (
     "half_width",
     "smoothing",
     "surface_denoise",
+    "fill_bubbles",
     "attributes",
     "velocity",
     "particles",

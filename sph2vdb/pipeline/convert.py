@@ -161,6 +161,7 @@ def _splat_options(frame: ParticleFrame, settings: ConvertSettings, velocity, at
         "half_width": settings.half_width,
         "smoothing": settings.smoothing,
         "denoise": settings.surface_denoise,
+        "fill_bubbles": settings.fill_bubbles * settings.dp**3,
         "particle_radius": settings.particle_radius,
         "velocity_voxel_size": settings.velocity_voxel_size,
         "max_memory": settings.max_memory or default_max_memory(),
@@ -306,8 +307,9 @@ def prepare_output(output: str, settings: ConvertSettings, overwrite: bool) -> N
     previous = read_manifest(output)
     if previous and not overwrite:
         try:
-            # frames written before the level set was denoised have no such setting
-            earlier = {"surface_denoise": 0.0, **previous["settings"]}
+            # frames written before the level set was denoised (or its pockets filled) have
+            # no such setting
+            earlier = {"surface_denoise": 0.0, "fill_bubbles": 0.0, **previous["settings"]}
             before = _settings_key(ConvertSettings.from_dict(earlier))
         except (KeyError, TypeError, ValueError):
             before = None

@@ -12,7 +12,7 @@ from ..frame import ParticleFrame
 from ..io.spacing import particle_spacing
 from ..output_layout import DEFAULT_NAME, name_problem
 
-SURFACE_METHODS = ("zhu-bridson", "spheres", "colour-field")
+SURFACE_METHODS = ("zhu-bridson", "spheres", "colour-field", "anisotropic")
 VELOCITY_MODES = ("auto", "require", "off")
 
 
@@ -52,6 +52,10 @@ class ConvertSettings:
         (1.5 dp at the default voxel), which flattens a still pool's top to
         under 1 degree of tilt while no value of the level set changes by more
         than half a voxel (so thin sheets and small drops stay).
+    fill_bubbles : float
+        Air pockets enclosed by water up to this volume, in particle volumes
+        (dp^3), are filled in the level set (:mod:`sph2vdb.splat.bubbles`);
+        0 keeps them all.
     attributes : tuple of str
         Particle arrays to write as extra float grids (e.g. ``Press``).
     velocity : {"auto", "require", "off"}
@@ -85,6 +89,7 @@ class ConvertSettings:
     half_width: int = 3
     smoothing: int = 0
     surface_denoise: float = 3.0
+    fill_bubbles: float = 0.0
     attributes: tuple[str, ...] = ()
     velocity: str = "auto"
     particles: str = "fluid"
@@ -121,6 +126,10 @@ class ConvertSettings:
         if not 0 <= self.surface_denoise <= 4:
             raise ValueError(
                 f"surface_denoise must be between 0 and 4 voxels, not {self.surface_denoise}"
+            )
+        if not (math.isfinite(self.fill_bubbles) and self.fill_bubbles >= 0):
+            raise ValueError(
+                f"fill_bubbles must be a finite volume >= 0 in dp^3, not {self.fill_bubbles}"
             )
         if self.max_memory is not None and not (
             isinstance(self.max_memory, int) and self.max_memory > 0

@@ -78,14 +78,17 @@ face where it belongs; :mod:`sph2vdb.splat.levelset` redistances and smooths.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 
-from . import bandfilter, blocks, budget, levelset
+from . import anisotropy, bandfilter, blocks, bubbles, budget, levelset
 from .binning import layout, reach_of, take_rows
-from .calibration import centre_value, face_slope, flat_face_calibration
+from .calibration import centre_value, face_slope, flat_face_calibration, flat_face_depth
+from .ellipsoid_gather import raw_level_set
 from .gather import (
+    ANISOTROPIC,
     COLOUR_FIELD,
     NO_SURFACE,
     SPHERES,
@@ -100,7 +103,12 @@ from .grids import FOG_VOLUME, LEVEL_SET, TILE, UNKNOWN, SparseGrid
 from .kernels import SUPPORT, kernel_id
 
 DENOISE = 3.0  # voxels: the default width of the level set's denoising filter
-SURFACES = {"spheres": SPHERES, "zhu-bridson": ZHU_BRIDSON, "colour-field": COLOUR_FIELD}
+SURFACES = {
+    "spheres": SPHERES,
+    "zhu-bridson": ZHU_BRIDSON,
+    "colour-field": COLOUR_FIELD,
+    "anisotropic": ANISOTROPIC,
+}
 
 
 def _as_positions(positions):
@@ -203,6 +211,7 @@ def splat_frame(
     density: bool = True,
     velocity_voxel_size: float | None = None,
     denoise: float = DENOISE,
+    fill_bubbles: float = 0.0,
     max_memory: int | None = None,
     block_tiles: int | tuple[int, int, int] | None = None,
     scratch: str | None = None,
@@ -243,6 +252,11 @@ def splat_frame(
         denoising filter (:func:`sph2vdb.bandfilter.denoise`: a still pool's
         particle-scale ripple goes, planes stay where they are, no value of the
         level set changes by more than half a voxel); 0 turns it off.
+    fill_bubbles : float
+        Volume (world units cubed) up to which an air pocket enclosed by water
+        (:mod:`sph2vdb.splat.bubbles`) is filled before the redistancing; 0
+        keeps every pocket.  In blocks, a pocket that crosses a block's halo
+        (a few tiles) is kept.
     particle_radius : float, optional
         ``"spheres"``: the sphere radius (default ``dp``; it must be below
         ``2 h``).  ``"zhu-bridson"``: the radius ``rbar`` (default from
@@ -301,6 +315,7 @@ def splat_frame(
         density=density,
         velocity_voxel_size=velocity_voxel_size,
         denoise=denoise,
+        fill_bubbles=fill_bubbles,
         max_memory=max_memory,
         block_tiles=block_tiles,
         scratch=scratch,
@@ -337,6 +352,7 @@ def _splat(
     density,
     velocity_voxel_size=None,
     denoise=0.0,
+    fill_bubbles=0.0,
     mean_volume=None,
     max_memory=None,
     block_tiles=None,
@@ -346,6 +362,8 @@ def _splat(
     _check_common(voxel_size, h)
     if not 0 <= denoise <= bandfilter.MAX_SIGMA:
         raise ValueError(f"denoise must be between 0 and {bandfilter.MAX_SIGMA} voxels")
+    if not (fill_bubbles >= 0 and np.isfinite(fill_bubbles)):
+        raise ValueError("fill_bubbles must be a finite volume >= 0")
     n = len(positions)
     kind = kernel_id(kernel)
     if surface is not None and surface not in SURFACES:
@@ -370,7 +388,9 @@ def _splat(
         widest = velocity_voxel / voxel_size if velocity is not None else 1.0
         unit = stride if velocity is not None and stride > 1 else 1
         margin = blocks.halo(*reach[:2], cap, denoise, smoothing, surface=method >= 0,
-                             widest_voxel=max(widest, 1.0))  # fmt: skip
+                             widest_voxel=max(widest, 1.0), fill=bool(fill_bubbles))  # fmt: skip
+        if method == ANISOTROPIC:  # the kernels near the owned tiles see whole neighbourhoods
+            margin += int(math.ceil(anisotropy.RADIUS * h_vox))
         if block_tiles is None:
             per_tile = budget.tile_bytes(
                 surface=method >= 0,
@@ -392,7 +412,7 @@ def _splat(
                 voxel_size=voxel_size, h=h, kernel=kernel, surface=surface,
                 half_width=half_width, smoothing=smoothing, particle_radius=particle_radius,
                 density=density, velocity_voxel_size=velocity_voxel_size, denoise=denoise,
-                mean_volume=mean_volume, scratch=scratch,
+                fill_bubbles=fill_bubbles, mean_volume=mean_volume, scratch=scratch,
             )  # fmt: skip
     if n == 0:
         with_velocity = velocity is not None
@@ -419,6 +439,10 @@ def _splat(
         velocity = None
         stride = 1
 
+    kernels = None
+    if method == ANISOTROPIC:
+        kernels, far = _ellipsoid_kernels(positions, h, mean_volume, voxel_size)
+        pad = max(support, far + cap + 1.0)  # this frame's own, within band_reach's bound
     order, u, ranges, coords, table, ring, n_near = layout(positions, voxel_size, pad, support)
     t = len(coords)
     _, first, last = reach_of(support)
@@ -440,12 +464,22 @@ def _splat(
     vel_out = np.empty((n_near if velocity is not None else 0, side, side, side, 3), np.float32)
     attr_out = np.empty((len(names), n_near, TILE, TILE, TILE), np.float32)
     # chunks handed out as threads come free: a thread slowed by other work holds up less
+    shared = NO_SURFACE if method == ANISOTROPIC else method  # which the shared gather makes
     gather(
         Lookup(coords, table, ranges, ring, first, last),
         Particles(u, vol, vel_in, attrs),
-        Splatting(norm, stride, h_vox, kind, method, radius, face_slope(kernel, h_vox), cap),
+        Splatting(norm, stride, h_vox, kind, shared, radius, face_slope(kernel, h_vox), cap),
         Outputs(dens, phi, vel_out, attr_out),
     )
+    if kernels is not None:
+        centres, inverse, scale, stretch = (np.ascontiguousarray(a[order]) for a in kernels)
+        lookup = Lookup(coords, table, ranges, ring, *reach_of(far)[1:])
+        weight = (vol * np.float32(norm) * scale).astype(np.float32)
+        reach_vox = np.float32(SUPPORT * h_vox) * stretch
+        centres *= np.float32(1.0 / voxel_size)  # in voxels, as the binning's positions
+        inverse *= np.float32(1.0 / h_vox)
+        raw_level_set(lookup, centres, inverse, weight, reach_vox, 0.5, kind, phi)
+        del centres, inverse, scale, stretch, weight, reach_vox, kernels
     del u, order, attrs, vel_in
 
     origins = coords * TILE
@@ -454,8 +488,9 @@ def _splat(
         table = levelset.neighbour_table(coords)
         tiles, phi, table = levelset.band_domain(phi, table, cap)  # drops the full raw array
         grids["surface"] = _surface(
-            phi, table, origins[tiles], voxel_size, half_width, cap, shift, smoothing, denoise
-        )
+            phi, table, origins[tiles], voxel_size, half_width, cap, shift, smoothing, denoise,
+            fill_bubbles / voxel_size**3,
+        )  # fmt: skip
     del phi
     near = origins[:n_near]  # the leading tiles are those a kernel reaches
     if density:
@@ -494,6 +529,13 @@ def band_reach(kernel, method, h_vox, spacing, half_width, particle_radius, voxe
         else:
             radius = flat_face_calibration(kernel, round(h_vox / spacing, 6))[0] * spacing
         reach = max(radius, 0.5 * spacing) + half_width
+    elif method == ANISOTROPIC:
+        radius = 0.0
+        shift = -flat_face_depth(kernel, round(h_vox / spacing, 6), anisotropy.LAMBDA) * spacing  # outwards
+        # the kernels' farthest reach: the longest axis, plus the farthest a centre can move
+        bound = (SUPPORT * anisotropy.MAX_STRETCH + anisotropy.LAMBDA * anisotropy.RADIUS) * h_vox
+        pad = max(support, bound + half_width - shift + 1.0)
+        return Reach(support, pad, radius, shift, float(half_width) - shift)
     elif method == SPHERES:
         radius = particle_radius / voxel_size if particle_radius else spacing
         if radius >= support:
@@ -505,6 +547,14 @@ def band_reach(kernel, method, h_vox, spacing, half_width, particle_radius, voxe
         reach = 0.5 * spacing + half_width
     pad = max(support, reach + 1.0)
     return Reach(support, pad, radius, shift, float(half_width) + max(shift, 0.0))
+
+
+def _ellipsoid_kernels(positions, h, mean_volume, voxel_size):
+    """Each particle's ellipsoidal kernel, and their farthest reach from the particles, in voxels."""
+    kernels = anisotropy.ellipsoids(positions, h, float(np.cbrt(mean_volume)))
+    moved = np.sqrt(((kernels.centres - positions) ** 2).sum(axis=1)).max()
+    far = (SUPPORT * h * float(kernels.stretch.max()) + float(moved)) / voxel_size
+    return kernels, far
 
 
 def _in_blocks(positions, vol, velocity, attributes, block_tiles, margin, pad, *, density,
@@ -568,11 +618,14 @@ def _coarse_tiles(origins, blocks, stride):
     return coarse, values.reshape(len(keys), TILE, TILE, TILE, 3)
 
 
-def _surface(phi0, table, origins, voxel_size, half_width, cap, shift, smoothing, denoise=0.0):
+def _surface(phi0, table, origins, voxel_size, half_width, cap, shift, smoothing, denoise=0.0,
+             fill_voxels=0.0):  # fmt: skip
     """Redistance the raw level set of the band's tiles, keep those holding band voxels.
 
     ``phi0`` and ``table`` come from :func:`sph2vdb.splat.levelset.band_domain`; values
     are returned in world units with everything beyond the band at the background.
+    Pockets of up to ``fill_voxels`` are filled last, on the finished distance
+    (the denoising can close a few), then redistanced again.
     """
     coords = origins // TILE  # the world lattice's checkerboard: the same in blocks
     phi = levelset.solve(phi0, table, cap, coords=coords)
@@ -582,6 +635,10 @@ def _surface(phi0, table, origins, voxel_size, half_width, cap, shift, smoothing
         phi = levelset.solve(phi, table, cap, coords=coords)
     if smoothing:
         phi = levelset.smooth(phi, table, cap, smoothing, coords)
+    # a missing tile counts as open air: band_domain keeps every tile within cap of the surface,
+    # so a pocket that reaches one is wider than the band, and is kept anyway
+    if fill_voxels and bubbles.fill(phi, table, fill_voxels, -cap):
+        phi = levelset.solve(phi, table, cap, coords=coords)
     if shift:
         phi += np.float32(shift)
     band = np.abs(phi) < half_width

@@ -42,16 +42,16 @@ from . import levelset
 from .grids import LEVEL_SET, TILE, SparseGrid
 
 
-def influence(cap: float, denoise: float, smoothing: int) -> float:
+def influence(cap: float, denoise: float, smoothing: int, fill: bool = False) -> float:
     """Voxels from which a level-set value's computation can read, raw values onwards."""
     solve = cap * math.sqrt(3.0) + 2.0  # the paths of the sweeps, the interface voxels' stencil
     domain = math.ceil(cap / TILE) * TILE + 1  # the band's tiles: interface tiles, dilated
-    solves = 1 + (1 if denoise else 0) + smoothing
+    solves = 1 + (1 if denoise else 0) + smoothing + (1 if fill else 0)
     return domain + solves * solve + (3 * TILE + 2 if denoise else 0) + smoothing * 1.0
 
 
 def halo(support: float, pad: float, cap: float, denoise: float, smoothing: int, *,
-         surface: bool, widest_voxel: float) -> int:  # fmt: skip
+         surface: bool, widest_voxel: float, fill: bool = False) -> int:  # fmt: skip
     """Halo, in voxels, around a block for its owned tiles to be exact.
 
     ``widest_voxel`` is the largest voxel of the grids, in voxels of the
@@ -59,7 +59,7 @@ def halo(support: float, pad: float, cap: float, denoise: float, smoothing: int,
     its voxels beyond its origin).
     """
     fog = support + TILE * widest_voxel
-    level_set = TILE + influence(cap, denoise, smoothing) + max(support, pad) if surface else 0.0
+    level_set = TILE + influence(cap, denoise, smoothing, fill) + max(support, pad) if surface else 0.0
     return int(math.ceil(max(fog, level_set))) + 2
 
 

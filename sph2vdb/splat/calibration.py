@@ -99,3 +99,55 @@ def flat_face_calibration(kernel_name: str, h_over_dp: float, radius_over_dp: fl
     """
     kind = kernel_id(kernel_name)
     return _flat_face(kind, float(h_over_dp), float(radius_over_dp), 16)
+
+
+
+@lru_cache(maxsize=16)
+def flat_face_depth(kernel_name: str, h_over_dp: float, lam: float) -> float:
+    """How far below a flat lattice face's continuum boundary ellipsoidal kernels put it.
+
+    For ``"anisotropic"`` surfaces (:mod:`sph2vdb.splat.anisotropy`): a cubic
+    lattice of unit spacing with its top layer at z = -1/2 gets its kernels as
+    a frame would (wide enough around the measured cell for them to be a
+    semi-infinite lattice's), and the height of the colour field's 1/2
+    iso-surface is averaged over 8 x 8 columns of one cell.  The kernels'
+    centres move towards their neighbours' mean, so the height is below 0: it
+    is returned as a depth (in dp, positive), the outward shift that puts the
+    face back on the boundary.  ``lam`` is the centres' smoothing weight
+    (:data:`sph2vdb.splat.anisotropy.LAMBDA`).
+    """
+    from . import anisotropy
+
+    kind = kernel_id(kernel_name)
+    h = float(h_over_dp)
+    kernel_reach = SUPPORT * h * anisotropy.MAX_STRETCH
+    side = int(math.ceil(anisotropy.RADIUS * h + kernel_reach)) + 1
+    lateral = np.arange(-side, side + 1, dtype=np.float64)
+    layers = -0.5 - np.arange(side + 1, dtype=np.float64)
+    x, y, z = np.meshgrid(lateral, lateral, layers, indexing="ij")
+    lattice = np.stack([x.ravel(), y.ravel(), z.ravel()], axis=1)
+    kernels = anisotropy.ellipsoids(lattice, h, 1.0, lam=lam)
+    reach = SUPPORT * h * float(kernels.stretch.max())
+    near = (np.abs(lattice[:, :2] - 0.5).max(axis=1) < reach + 1.0 + lam) & (
+        lattice[:, 2] > -3.0 - reach - anisotropy.RADIUS * h
+    )
+    centres = kernels.centres[near].astype(np.float64)
+    inverse = kernels.inverse[near].astype(np.float64)
+    scale = kernels.scale[near].astype(np.float64)
+
+    def field(points):  # the colour field minus 1/2 at (P, 3) points
+        offsets = points[:, None, :] - centres[None, :, :]
+        q = np.linalg.norm(np.einsum("pab,spb->spa", inverse, offsets), axis=2) / h
+        shape = kernel_shape.py_func(kind, q.astype(np.float32)).astype(np.float64)
+        return centre_value(kind, h) * (scale[None, :] * shape).sum(axis=1) - 0.5
+
+    s = (np.arange(8) + 0.5) / 8.0
+    columns = np.stack(np.meshgrid(s, s, indexing="ij"), -1).reshape(-1, 2)
+    above = np.full(len(columns), 1.0)  # outside: no kernel reaches a spacing above the face
+    below = np.full(len(columns), -3.0)  # inside: the bulk's field is about 1
+    for _ in range(30):  # bisection of each column's crossing, to 4e-9 dp
+        middle = 0.5 * (above + below)
+        inside = field(np.column_stack([columns, middle])) > 0.0
+        below = np.where(inside, middle, below)
+        above = np.where(inside, above, middle)
+    return float(-np.mean(0.5 * (above + below)))

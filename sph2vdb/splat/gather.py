@@ -26,6 +26,7 @@ from .kernels import CUBIC_SPLINE, SUPPORT, WENDLAND, kernel_shape
 SPHERES = 0
 ZHU_BRIDSON = 1
 COLOUR_FIELD = 2
+ANISOTROPIC = 3  # ellipsoidal kernels: a gather of its own (ellipsoid_gather), not this one
 NO_SURFACE = -1
 
 
