@@ -92,7 +92,9 @@ def main(argv=None) -> int:
     for path in args.files:
         dp, voxel, sizes, water = pockets(path, overrides)
         per_dp3 = (voxel / dp) ** 3
-        shown = ", ".join(f"{s * per_dp3:.2g}" for s in sizes[:12]) + (" …" if len(sizes) > 12 else "")
+        shown = ", ".join(f"{s * per_dp3:.2g}" for s in sizes[:12]) + (
+            " …" if len(sizes) > 12 else ""
+        )
         largest = f"{sizes[0] * per_dp3:.3g}" if len(sizes) else "—"
         share = sizes.sum() / max(water, 1)
         name = os.path.join(os.path.basename(os.path.dirname(os.path.dirname(path))),

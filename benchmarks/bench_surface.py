@@ -233,9 +233,12 @@ OURS = {
     "sph2vdb denoise 3, correction 1": {"denoise": 3.0, "_correction": 1.0},
     "sph2vdb denoise 3, no correction": {"denoise": 3.0, "_correction": 0.0},
     "sph2vdb denoise 3, bound 1 voxel": {"denoise": 3.0, "_bound": 1.0},
-    "sph2vdb --surface anisotropic (Yu & Turk), denoise 3": {"surface": "anisotropic"},
-    "sph2vdb --surface anisotropic, no denoising": {"surface": "anisotropic", "denoise": 0.0},
-    "sph2vdb anisotropic, lambda 0 (centres kept), no denoising": {
+    "sph2vdb --surface anisotropic --denoise-surface 0": {
+        "surface": "anisotropic",
+        "denoise": 0.0,
+    },
+    "sph2vdb --surface anisotropic (denoise 3)": {"surface": "anisotropic"},
+    "sph2vdb anisotropic, lambda 0 (centres kept), denoise 0": {
         "surface": "anisotropic",
         "denoise": 0.0,
         "_lambda": 0.0,

@@ -88,7 +88,7 @@ def add_convert_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="VOXELS",
         help="width (Gaussian sigma, 0-4 voxels) of the level set's denoising filter, which "
         "flattens calm water while changing no level-set value by more than half a voxel; "
-        "0 turns it off (default: 3)",
+        "0 turns it off (default: 3; 0 with --surface anisotropic)",
     )
     grid.add_argument(
         "--fill-bubbles",

@@ -46,9 +46,11 @@ class ConvertSettings:
         Narrow-band half width of the level set, in voxels.
     smoothing : int
         Mean-curvature smoothing passes on the level set (after the denoising).
-    surface_denoise : float
+    surface_denoise : float or None
         Width in voxels (Gaussian sigma, 0 to 4; 0 turns it off) of the level
-        set's denoising filter, :func:`sph2vdb.splat.bandfilter.denoise`; default 3
+        set's denoising filter, :func:`sph2vdb.splat.bandfilter.denoise`; default 0
+        for the ``anisotropic`` surface (its kernels already flatten calm water,
+        and the filter would open its thin sheets), else 3
         (1.5 dp at the default voxel), which flattens a still pool's top to
         under 1 degree of tilt while no value of the level set changes by more
         than half a voxel (so thin sheets and small drops stay).
@@ -88,7 +90,7 @@ class ConvertSettings:
     surface: str = "zhu-bridson"
     half_width: int = 3
     smoothing: int = 0
-    surface_denoise: float = 3.0
+    surface_denoise: float | None = None
     fill_bubbles: float = 0.0
     attributes: tuple[str, ...] = ()
     velocity: str = "auto"
@@ -123,7 +125,7 @@ class ConvertSettings:
             raise ValueError("half_width must be at least 1 voxel")
         if self.smoothing < 0:
             raise ValueError("smoothing must be 0 or more passes")
-        if not 0 <= self.surface_denoise <= 4:
+        if self.surface_denoise is not None and not 0 <= self.surface_denoise <= 4:
             raise ValueError(
                 f"surface_denoise must be between 0 and 4 voxels, not {self.surface_denoise}"
             )
@@ -162,6 +164,10 @@ class ConvertSettings:
             out.velocity_voxel_size = 2.0 * out.voxel_size
         if out.smoothing_length is None:
             out.smoothing_length = out.dp
+        if out.surface_denoise is None:
+            from ..splat import DENOISE
+
+            out.surface_denoise = 0.0 if out.surface == "anisotropic" else DENOISE
         return out
 
     def to_dict(self) -> dict:

@@ -85,7 +85,7 @@ import numpy as np
 
 from . import anisotropy, bandfilter, blocks, bubbles, budget, levelset
 from .binning import layout, reach_of, take_rows
-from .calibration import centre_value, face_slope, flat_face_calibration, flat_face_depth
+from .calibration import centre_value, face_slope, flat_face_calibration, flat_face_profile
 from .ellipsoid_gather import raw_level_set
 from .gather import (
     ANISOTROPIC,
@@ -478,7 +478,10 @@ def _splat(
         reach_vox = np.float32(SUPPORT * h_vox) * stretch
         centres *= np.float32(1.0 / voxel_size)  # in voxels, as the binning's positions
         inverse *= np.float32(1.0 / h_vox)
-        raw_level_set(lookup, centres, inverse, weight, reach_vox, 0.5, kind, phi)
+        profile = flat_face_profile(kernel, round(h_vox / spacing, 6), anisotropy.LAMBDA)
+        colour = profile.colour.astype(np.float32)
+        height = (profile.height * spacing).astype(np.float32)  # in voxels
+        raw_level_set(lookup, centres, inverse, weight, reach_vox, colour, height, kind, phi)
         del centres, inverse, scale, stretch, weight, reach_vox, kernels
     del u, order, attrs, vel_in
 
@@ -531,7 +534,8 @@ def band_reach(kernel, method, h_vox, spacing, half_width, particle_radius, voxe
         reach = max(radius, 0.5 * spacing) + half_width
     elif method == ANISOTROPIC:
         radius = 0.0
-        shift = -flat_face_depth(kernel, round(h_vox / spacing, 6), anisotropy.LAMBDA) * spacing  # outwards
+        profile = flat_face_profile(kernel, round(h_vox / spacing, 6), anisotropy.LAMBDA)
+        shift = -profile.depth * spacing  # outwards
         # the kernels' farthest reach: the longest axis, plus the farthest a centre can move
         bound = (SUPPORT * anisotropy.MAX_STRETCH + anisotropy.LAMBDA * anisotropy.RADIUS) * h_vox
         pad = max(support, bound + half_width - shift + 1.0)

@@ -1,24 +1,27 @@
 """Ellipsoidal kernels from each particle's neighbourhood (Yu & Turk 2013).
 
-For every particle ``i`` the neighbours within ``r = radius`` weigh
-``w_ij = 1 - (|x_i - x_j| / r)^3``.  Their weighted mean ``xw_i`` and weighted
-covariance ``C_i`` give the kernel's axes: the eigenvectors of ``C_i``, with
-stretches ``s = k_s * sigma`` from its eigenvalues ``sigma_1 >= sigma_2 >=
-sigma_3``, the two smaller raised to at least ``sigma_1 / k_r`` so that no
-kernel is flatter than ``k_r`` to 1.  ``k_s`` is chosen so that a particle
-inside a uniform lattice has ``s = 1`` (the isotropic kernel of the
-splatter's ``h``); Yu & Turk's ``k_s = 1400`` does the same in their scenes'
-units.  A particle with fewer than ``n_eps`` neighbours (spray, thin
-filaments) gets the isotropic stretch ``k_n``.  The kernel's centre is moved
-towards its neighbours' mean, ``(1 - lam) x_i + lam xw_i`` (one step of
-Laplacian smoothing), which pulls stragglers on a surface into it.
+After Yu & Turk, "Reconstructing surfaces of particle-based fluids using
+anisotropic kernels" (ACM TOG 32(1), 2013).  For every particle ``i`` the
+neighbours within ``r = RADIUS h`` weigh ``w_ij = 1 - (|x_i - x_j| / r)^3``.
+Their weighted mean ``xw_i`` and weighted covariance ``C_i`` give the
+kernel's axes: the eigenvectors of ``C_i``, with stretches ``s = k_s sigma``
+from its eigenvalues ``sigma_1 >= sigma_2 >= sigma_3``, the two smaller
+raised to at least ``sigma_1 / k_r`` so that no kernel is flatter than
+``k_r`` to 1.  ``k_s`` is chosen so that a particle inside a uniform lattice
+gets the round kernel of ``BASE h`` (Yu & Turk's kernel is the solver's
+smoothing length, half the neighbourhood radius, about 2 dp; their
+``k_s = 1400`` does the same in their scenes' units).  A particle with fewer
+than ``n_eps`` neighbours (spray, thin filaments) gets the round stretch
+``BASE k_n``.  The kernel's centre is moved towards its neighbours' mean,
+``(1 - lam) x_i + lam xw_i`` (one step of Laplacian smoothing), which pulls
+stragglers on a surface into it.
 
 The splat of particle ``i`` at ``x`` is then ``V_i W(|A_i^-1 (x - c_i)|, h) /
 det A_i`` with ``A_i = R_i diag(s) R_i^T``: the splatter's kernel, stretched by
 ``s_k`` along axis ``k``, with the same integral.  In a flat calm surface's
-particles the smallest axis points along the normal and is short, so the
-colour field falls off in a thin layer and the particles' ripple under it is
-ironed out.
+particles the smallest axis points along the normal, so the colour field
+falls off in a layer thinner than the kernels are wide, and the particles'
+ripple under it is averaged over a wide kernel.
 
 Neighbours come from :func:`sph2vdb.neighbours.build_cell_list`.
 """
@@ -40,7 +43,8 @@ K_N = 0.5  # stretch of the kernels of particles with few neighbours
 N_EPS = 25  # fewer neighbours than this: the isotropic stretch K_N
 LAMBDA = 0.9  # weight of the neighbours' mean in each kernel's centre
 RADIUS = 4.0  # neighbourhood radius in splatting h: Yu & Turk's 2 h of a solver's h ~ 2 dp
-MAX_STRETCH = 2.0  # longest axis in h: bounds the kernels' reach (a straight line gets ~1.5)
+BASE = RADIUS / 2  # the bulk's kernel in splatting h: Yu & Turk's is the solver's h, r / 2
+MAX_STRETCH = 2.0 * BASE  # longest axis in splatting h: bounds the reach (a line gets 1.5 BASE)
 _PARTS = 32
 
 
@@ -119,50 +123,47 @@ def _ellipsoid_part(p0, p1, positions, order, start, particle_cell, neighbours, 
     """Particles ``p0`` to ``p1`` (excluded) of :func:`ellipsoids`."""
     r2 = radius * radius
     cov = np.empty((3, 3))
+    mean = np.empty(3)
+    d = np.empty(3)
     for i in range(p0, p1):
         xi = positions[i]
         total = 0.0
-        mean = np.zeros(3)
         count = 0
+        mean[:] = 0.0
+        cov[:, :] = 0.0
         cell = particle_cell[i]
+        # one pass: the weighted moments of the offsets from x_i (float64, so that the
+        # covariance's subtraction below loses nothing that matters)
         for slot in range(27):
             c = neighbours[cell, slot]
             if c < 0:
                 continue
             for at in range(start[c], start[c + 1]):
                 j = order[at]
-                d2 = 0.0
                 for a in range(3):
-                    d2 += (positions[j, a] - xi[a]) ** 2
+                    d[a] = positions[j, a] - xi[a]
+                d2 = d[0] * d[0] + d[1] * d[1] + d[2] * d[2]
                 if d2 < r2:
                     w = 1.0 - (math.sqrt(d2) / radius) ** 3
                     total += w
                     count += 1
                     for a in range(3):
-                        mean[a] += w * positions[j, a]
+                        mean[a] += w * d[a]
+                        for b in range(a, 3):
+                            cov[a, b] += w * d[a] * d[b]
         mean /= total  # the particle itself weighs 1: total >= 1
-        cov[:, :] = 0.0
-        for slot in range(27):
-            c = neighbours[cell, slot]
-            if c < 0:
-                continue
-            for at in range(start[c], start[c + 1]):
-                j = order[at]
-                d2 = 0.0
-                for a in range(3):
-                    d2 += (positions[j, a] - xi[a]) ** 2
-                if d2 < r2:
-                    w = 1.0 - (math.sqrt(d2) / radius) ** 3
-                    for a in range(3):
-                        for b in range(3):
-                            cov[a, b] += w * (positions[j, a] - mean[a]) * (positions[j, b] - mean[b])
+        for a in range(3):
+            for b in range(a, 3):
+                cov[a, b] = cov[a, b] / total - mean[a] * mean[b]
+                cov[b, a] = cov[a, b]
+            mean[a] += xi[a]
         for a in range(3):
             centres[i, a] = (1.0 - lam) * xi[a] + lam * mean[a]
         if count < n_eps:
             s = np.full(3, k_n)
             axes = np.eye(3)
         else:
-            sigma, axes = eigen_symmetric(cov / total)
+            sigma, axes = eigen_symmetric(cov)
             s = np.empty(3)
             for k in range(3):
                 s[k] = min(k_s * max(sigma[k], sigma[0] / k_r), max_stretch)
@@ -206,7 +207,7 @@ def ellipsoids(positions: np.ndarray, h: float, spacing: float, **parameters) ->
     cells = build_cell_list(positions, radius)
     in_parts(
         _ellipsoid_part, n, _PARTS, positions, cells.order, cells.cell_start, cells.particle_cell,
-        cells.neighbours, float(radius), float(k_s), float(k_r), float(k_n), int(n_eps),
+        cells.neighbours, float(radius), BASE * k_s, float(k_r), BASE * k_n, int(n_eps),
         float(lam), MAX_STRETCH, *out,
     )  # fmt: skip
     return out

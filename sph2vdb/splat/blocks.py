@@ -59,7 +59,9 @@ def halo(support: float, pad: float, cap: float, denoise: float, smoothing: int,
     its voxels beyond its origin).
     """
     fog = support + TILE * widest_voxel
-    level_set = TILE + influence(cap, denoise, smoothing, fill) + max(support, pad) if surface else 0.0
+    level_set = (
+        TILE + influence(cap, denoise, smoothing, fill) + max(support, pad) if surface else 0.0
+    )
     return int(math.ceil(max(fog, level_set))) + 2
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from functools import cache, lru_cache
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -101,20 +102,31 @@ def flat_face_calibration(kernel_name: str, h_over_dp: float, radius_over_dp: fl
     return _flat_face(kind, float(h_over_dp), float(radius_over_dp), 16)
 
 
+class FaceProfile(NamedTuple):
+    """How ellipsoidal kernels' colour field crosses a flat lattice face (lengths in dp).
+
+    ``depth`` is how far below the continuum boundary its 1/2 iso-surface lies
+    (the outward shift that puts the face back); ``colour`` (increasing) and
+    ``height`` give the mean height above that iso-surface at which the field
+    takes each value: ``numpy.interp(c, colour, height)`` is a signed distance
+    for a flat face, where the field itself is steep and far from linear.
+    """
+
+    depth: float
+    colour: np.ndarray
+    height: np.ndarray
+
 
 @lru_cache(maxsize=16)
-def flat_face_depth(kernel_name: str, h_over_dp: float, lam: float) -> float:
-    """How far below a flat lattice face's continuum boundary ellipsoidal kernels put it.
+def flat_face_profile(kernel_name: str, h_over_dp: float, lam: float) -> FaceProfile:
+    """The :class:`FaceProfile` of ``"anisotropic"`` surfaces (:mod:`sph2vdb.splat.anisotropy`).
 
-    For ``"anisotropic"`` surfaces (:mod:`sph2vdb.splat.anisotropy`): a cubic
-    lattice of unit spacing with its top layer at z = -1/2 gets its kernels as
-    a frame would (wide enough around the measured cell for them to be a
-    semi-infinite lattice's), and the height of the colour field's 1/2
-    iso-surface is averaged over 8 x 8 columns of one cell.  The kernels'
-    centres move towards their neighbours' mean, so the height is below 0: it
-    is returned as a depth (in dp, positive), the outward shift that puts the
-    face back on the boundary.  ``lam`` is the centres' smoothing weight
-    (:data:`sph2vdb.splat.anisotropy.LAMBDA`).
+    A cubic lattice of unit spacing with its top layer at z = -1/2 gets its
+    kernels as a frame would (wide enough around the measured cell for them to
+    be a semi-infinite lattice's); the field is sampled over 8 x 8 columns of
+    one cell.  The kernels' centres move towards their neighbours' mean (by
+    ``lam``, :data:`sph2vdb.splat.anisotropy.LAMBDA`), so the 1/2 iso-surface
+    lies below z = 0.
     """
     from . import anisotropy
 
@@ -135,11 +147,11 @@ def flat_face_depth(kernel_name: str, h_over_dp: float, lam: float) -> float:
     inverse = kernels.inverse[near].astype(np.float64)
     scale = kernels.scale[near].astype(np.float64)
 
-    def field(points):  # the colour field minus 1/2 at (P, 3) points
+    def field(points):  # the colour field at (P, 3) points
         offsets = points[:, None, :] - centres[None, :, :]
         q = np.linalg.norm(np.einsum("pab,spb->spa", inverse, offsets), axis=2) / h
         shape = kernel_shape.py_func(kind, q.astype(np.float32)).astype(np.float64)
-        return centre_value(kind, h) * (scale[None, :] * shape).sum(axis=1) - 0.5
+        return centre_value(kind, h) * (scale[None, :] * shape).sum(axis=1)
 
     s = (np.arange(8) + 0.5) / 8.0
     columns = np.stack(np.meshgrid(s, s, indexing="ij"), -1).reshape(-1, 2)
@@ -147,7 +159,17 @@ def flat_face_depth(kernel_name: str, h_over_dp: float, lam: float) -> float:
     below = np.full(len(columns), -3.0)  # inside: the bulk's field is about 1
     for _ in range(30):  # bisection of each column's crossing, to 4e-9 dp
         middle = 0.5 * (above + below)
-        inside = field(np.column_stack([columns, middle])) > 0.0
+        inside = field(np.column_stack([columns, middle])) > 0.5
         below = np.where(inside, middle, below)
         above = np.where(inside, above, middle)
-    return float(-np.mean(0.5 * (above + below)))
+    crossing = float(np.mean(0.5 * (above + below)))
+    # the mean field down the columns, from above its reach to a spacing below the crossing,
+    # kept increasing (the bulk's ripple would fold it back)
+    heights = np.arange(1.0, crossing - 1.0, -1.0 / 32.0)
+    points = np.column_stack(
+        [np.repeat(columns, len(heights), axis=0), np.tile(heights, len(columns))]
+    )
+    mean = field(points).reshape(len(columns), len(heights)).mean(axis=0)
+    mean = np.maximum.accumulate(mean)
+    rising = np.concatenate(([True], np.diff(mean) > 1e-9))
+    return FaceProfile(-crossing, mean[rising], heights[rising] - crossing)
