@@ -69,10 +69,11 @@ def test_a_void_above_the_threshold_is_kept():
 
 def test_an_open_pocket_is_kept_whatever_the_threshold():
     points, _ = pool(shaft=True)
-    grid = surface(points, fill_bubbles=1e3 * DP**3)
+    grid = surface(points, fill_bubbles=1e6 * DP**3)  # more than all the air around
     assert value_at(grid, CENTRE) > 0
     # the shaft is still open too: air halfway up it
     assert value_at(grid, CENTRE + [0.0, 0.0, 3 * DP]) > 0
+    assert value_at(grid, CENTRE + [4 * DP, 0.0, 0.0]) < 0  # and the water is still water
 
 
 def test_regions_tell_enclosed_from_open_across_tiles():
