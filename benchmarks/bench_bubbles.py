@@ -12,7 +12,8 @@ Not a test: it prints a Markdown table.
 
 Usage::
 
-    python benchmarks/bench_bubbles.py [--fill-bubbles DP3] [--surface METHOD] [--denoise-surface VOXELS] [FILE ...]
+    python benchmarks/bench_bubbles.py [--fill-bubbles DP3] [--surface METHOD]
+        [--denoise-surface VOXELS] [FILE ...]
 """
 
 from __future__ import annotations
@@ -80,11 +81,11 @@ def main(argv=None) -> int:
     parser.add_argument("files", nargs="*", default=DEFAULT_FRAMES)
     parser.add_argument("--fill-bubbles", type=float, default=0.0, metavar="DP3")
     parser.add_argument("--surface", default="zhu-bridson")
-    parser.add_argument("--denoise-surface", type=float, default=3.0, metavar="VOXELS")
+    parser.add_argument("--denoise-surface", type=float, metavar="VOXELS")
     args = parser.parse_args(argv)
     overrides = {"fill_bubbles": args.fill_bubbles, "surface": args.surface,
                  "surface_denoise": args.denoise_surface}  # fmt: skip
-    print(f"surface {args.surface}, --denoise-surface {args.denoise_surface:g}, "
+    print(f"surface {args.surface}, --denoise-surface {args.denoise_surface} (None: default), "
           f"--fill-bubbles {args.fill_bubbles:g}; "
           f"load average {os.getloadavg()[0]:.2f}")  # fmt: skip
     print("| frame | dp (m) | pockets | largest (dp³) | sizes (dp³) | share of the water |")
@@ -99,8 +100,8 @@ def main(argv=None) -> int:
         share = sizes.sum() / max(water, 1)
         name = os.path.join(os.path.basename(os.path.dirname(os.path.dirname(path))),
                             os.path.basename(path))  # fmt: skip
-        print(f"| {name} | {dp:g} | {len(sizes)} | {largest} | {shown or '—'} | {100 * share:.3f} % |",
-              flush=True)  # fmt: skip
+        cells = f"| {name} | {dp:g} | {len(sizes)} | {largest} | {shown or '—'} |"
+        print(f"{cells} {100 * share:.3f} % |", flush=True)
     return 0
 
 

@@ -11,6 +11,9 @@ Scenes (dp = 0.01 m, voxel = dp / 2 for every grid tool, h = dp):
 - **flicker**: a jittered 20 x 20 x 10 block translated by (0.3, 0.2, 0.1) voxel
   a frame for 6 frames.
 
+sph2vdb's rows include ``--surface anisotropic`` (Yu & Turk's ellipsoidal kernels, with and
+without the denoising, and with the centres' smoothing off).
+
 Every tool's surface is meshed and measured the same way.  Grid tools are
 meshed by OpenVDB's ``volumeToMesh`` at iso 0 with no adaptivity (the
 ``convertToQuads`` of OpenVDB's Python module for sph2vdb; Blender's own

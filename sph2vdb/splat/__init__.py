@@ -554,7 +554,7 @@ def band_reach(kernel, method, h_vox, spacing, half_width, particle_radius, voxe
 
 
 def _ellipsoid_kernels(positions, h, mean_volume, voxel_size):
-    """Each particle's ellipsoidal kernel, and their farthest reach from the particles, in voxels."""
+    """The particles' ellipsoidal kernels, and the farthest one reaches (voxels)."""
     kernels = anisotropy.ellipsoids(positions, h, float(np.cbrt(mean_volume)))
     moved = np.sqrt(((kernels.centres - positions) ** 2).sum(axis=1)).max()
     far = (SUPPORT * h * float(kernels.stretch.max()) + float(moved)) / voxel_size

@@ -118,8 +118,8 @@ def eigen_symmetric(a):
 
 
 @njit(cache=True, nogil=True)
-def _ellipsoid_part(p0, p1, positions, order, start, particle_cell, neighbours, radius,
-                    k_s, k_r, k_n, n_eps, lam, max_stretch, centres, inverse, scale, stretch):  # fmt: skip
+def _ellipsoid_part(p0, p1, positions, order, start, particle_cell, neighbours, radius, k_s,
+                    k_r, k_n, n_eps, lam, most, centres, inverse, scale, stretch):  # fmt: skip
     """Particles ``p0`` to ``p1`` (excluded) of :func:`ellipsoids`."""
     r2 = radius * radius
     cov = np.empty((3, 3))
@@ -166,7 +166,7 @@ def _ellipsoid_part(p0, p1, positions, order, start, particle_cell, neighbours, 
             sigma, axes = eigen_symmetric(cov)
             s = np.empty(3)
             for k in range(3):
-                s[k] = min(k_s * max(sigma[k], sigma[0] / k_r), max_stretch)
+                s[k] = min(k_s * max(sigma[k], sigma[0] / k_r), most)
         for a in range(3):
             for b in range(3):
                 value = 0.0

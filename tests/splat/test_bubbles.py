@@ -1,4 +1,4 @@
-"""Filling of small air pockets enclosed by water (sph2vdb.splat.bubbles, splat_frame's fill_bubbles)."""
+"""Filling of small air pockets enclosed by water (sph2vdb.splat.bubbles; fill_bubbles)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,8 @@ from sph2vdb.splat.grids import TILE
 DP = 0.02
 VOXEL = DP / 2
 COUNTS = (16, 16, 12)
-CENTRE = np.array([8.0, 8.0, 6.0]) * DP + [0.0031, 0.0017, 0.0043]
+OFFSET = (0.0031, 0.0017, 0.0043)  # keeps lattice and voxels out of step
+CENTRE = np.array([8.0, 8.0, 6.0]) * DP + OFFSET
 
 
 def pool(void_radius=1.7, shaft=False):
@@ -20,7 +21,7 @@ def pool(void_radius=1.7, shaft=False):
     With ``shaft`` the particles of a 2 x 2 column from the void up to the top go too, so
     that the void opens to the air above.
     """
-    axes = [(np.arange(n) + 0.5) * DP + o for n, o in zip(COUNTS, [0.0031, 0.0017, 0.0043])]
+    axes = [(np.arange(n) + 0.5) * DP + o for n, o in zip(COUNTS, OFFSET, strict=True)]
     points = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
     keep = np.linalg.norm(points - CENTRE, axis=1) > void_radius * DP
     if shaft:
@@ -85,7 +86,10 @@ def test_regions_tell_enclosed_from_open_across_tiles():
     phi[1, 7, 0, 0] = 1.0  # touches the missing tile at +x: open
     coords = np.array([[0, 0, 0], [1, 0, 0]])
     found = bubbles.regions(phi, levelset.neighbour_table(coords))
-    assert sorted(zip(found.size.tolist(), found.enclosed.tolist())) == [(1, False), (8, True)]
+    assert sorted(zip(found.size.tolist(), found.enclosed.tolist(), strict=True)) == [
+        (1, False),
+        (8, True),
+    ]
     assert bubbles.fill(phi, levelset.neighbour_table(coords), 8, -3.0) == 1
     assert phi[0, 7, 3, 3] == -3.0 and phi[1, 0, 4, 4] == -3.0 and phi[1, 7, 0, 0] == 1.0
 

@@ -37,7 +37,9 @@ from sph2vdb.splat.grids import FOG_VOLUME, LEVEL_SET, TILE, SparseGrid
 from sph2vdb.splat.kernels import CUBIC_SPLINE, WENDLAND, kernel, kernel_shape
 
 DP = 0.02
-METHODS = sorted(SURFACES)
+# anisotropic kernels reach 4 dp, so a face this small is all near an edge: they are tested
+# in test_anisotropy.py on wider scenes
+METHODS = sorted(set(SURFACES) - {"anisotropic"})
 KERNELS = ["wendland", "cubic"]
 OFFSET = np.array([0.0031, 0.0017, 0.0043])  # keeps lattice and voxels out of step
 
