@@ -61,6 +61,13 @@ continuum the particles sample; ``dp`` is the cube root of the mean volume):
     leaves no voids between lattice neighbours), moved inwards by the mean
     height of that union above a flat lattice face (0.411 dp for radius dp) as
     an OpenVDB user would with an offset filter.  Bumpy at the particle scale.
+``"anisotropic"``
+    The colour field of ellipsoidal kernels shaped by each particle's
+    neighbourhood (Yu & Turk 2013, :mod:`sph2vdb.splat.anisotropy`), mapped
+    through a flat lattice face's profile into a distance and moved out by
+    that face's calibrated depth; its own gather
+    (:mod:`sph2vdb.splat.ellipsoid_gather`) on the same binning.  Flat on calm
+    water without the denoising, about 9 times the cost.
 
 Measured on the project's tests (voxel = dp/2, h = dp): flat faces within
 0.03 voxel (0.2 for spheres), a lattice-filled sphere within 0.15 voxel on
@@ -240,7 +247,7 @@ def splat_frame(
     attributes : dict of str to ndarray, optional
         Named per-particle scalars (``Press`` ...), each giving a float grid of
         its Shepard average under the same name.
-    surface : {"zhu-bridson", "colour-field", "spheres"} or None
+    surface : {"zhu-bridson", "colour-field", "spheres", "anisotropic"} or None
         Level-set method (see the module docstring); None skips the surface.
     half_width : int
         Narrow-band half width in voxels; the level set's background is

@@ -222,7 +222,7 @@ def bulk_variance(radius: float) -> float:
     Examples
     --------
     >>> round(bulk_variance(4.0), 3)
-    2.386
+    2.409
     """
     reach = int(math.ceil(radius))
     axis = np.arange(-reach, reach + 1, dtype=np.float64)

@@ -78,16 +78,20 @@ def test_a_lone_particle_gets_the_small_round_kernel():
     assert kernels.scale[-1] == pytest.approx(small**-3)
 
 
-def test_a_flat_slab_top_lies_half_a_spacing_above_its_top_centres():
+@pytest.mark.parametrize("kernel_name", ["wendland", "cubic"])
+@pytest.mark.parametrize("lift", [0.0, 0.6])  # voxels: the face's place between voxel centres
+def test_a_flat_slab_top_lies_half_a_spacing_above_its_top_centres(kernel_name, lift):
     counts = (24, 24, 8)
-    top = OFFSET[2] + counts[2] * DP  # the continuum's top
-    heights = column_crossings(surface(lattice(counts)))
+    top = OFFSET[2] + counts[2] * DP + lift * VOXEL  # the continuum's top
+    points = lattice(counts) + [0.0, 0.0, lift * VOXEL]
+    heights = column_crossings(surface(points, kernel=kernel_name))
     inner = [z.max() for (i, j), z in heights.items() if len(z)
              and 6 * DP < i * VOXEL - OFFSET[0] < 18 * DP
              and 6 * DP < j * VOXEL - OFFSET[1] < 18 * DP]  # fmt: skip
     assert len(inner) > 500
+    # kernels of the splatter's own h (flatter than a voxel) put it 0.3 voxel off at lift 0.6
     error = (np.array(inner) - top) / VOXEL
-    assert np.abs(error).max() < 0.1
+    assert np.abs(error).max() < 0.05
 
 
 def crossings(grid):
