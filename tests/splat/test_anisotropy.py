@@ -146,3 +146,16 @@ def test_the_converter_does_not_denoise_anisotropic_surfaces_by_default():
     assert ConvertSettings(dp=DP).resolved(frame).surface_denoise == 3.0
     chosen = ConvertSettings(dp=DP, surface="anisotropic", surface_denoise=2.0).resolved(frame)
     assert chosen.surface_denoise == 2.0
+
+
+def test_blocks_give_the_surface_of_the_whole_frame():
+    # each block's halo holds its kernels' whole neighbourhoods (4 h beyond the band's reach);
+    # blocks of 8 tiles: with smaller ones every block splats about the whole of so small a frame
+    points = np.concatenate((lattice((40, 6, 6), jitter=0.1, seed=2), [[0.5, 0.06, 0.3]]))
+    from sph2vdb.splat.blocks import split
+
+    assert len(list(split(points, VOXEL, 8, 0, 8.0))) > 1  # the frame spans several blocks
+    whole = surface(points, fill_bubbles=8 * DP**3)
+    blocked = surface(points, fill_bubbles=8 * DP**3, block_tiles=8)
+    assert np.array_equal(whole.origins, blocked.origins)
+    assert whole.values.tobytes() == blocked.values.tobytes()

@@ -43,7 +43,7 @@ def assert_same(whole, blocked):
         {"velocity_voxel_size": DP},  # coarse velocity (stride 2), the convert default
         {"surface": "spheres", "smoothing": 1, "denoise": 0.0},
         {"surface": "colour-field", "velocity_voxel_size": 1.5 * DP},  # a lattice of its own
-        {"surface": "anisotropic", "fill_bubbles": 8 * DP**3},  # neighbourhoods, pockets
+        {"fill_bubbles": 8 * DP**3},  # pockets filled after the denoising
     ],
 )
 def test_blocks_give_the_grids_of_the_whole_frame(extra):
