@@ -11,6 +11,9 @@ Scenes (dp = 0.01 m, voxel = dp / 2 for every grid tool, h = dp):
 - **flicker**: a jittered 20 x 20 x 10 block translated by (0.3, 0.2, 0.1) voxel
   a frame for 6 frames.
 
+sph2vdb's rows include ``--surface anisotropic`` (Yu & Turk's ellipsoidal kernels, with and
+without the denoising, and with the centres' smoothing off).
+
 Every tool's surface is meshed and measured the same way.  Grid tools are
 meshed by OpenVDB's ``volumeToMesh`` at iso 0 with no adaptivity (the
 ``convertToQuads`` of OpenVDB's Python module for sph2vdb; Blender's own
@@ -233,13 +236,24 @@ OURS = {
     "sph2vdb denoise 3, correction 1": {"denoise": 3.0, "_correction": 1.0},
     "sph2vdb denoise 3, no correction": {"denoise": 3.0, "_correction": 0.0},
     "sph2vdb denoise 3, bound 1 voxel": {"denoise": 3.0, "_bound": 1.0},
+    "sph2vdb --surface anisotropic --denoise-surface 0": {
+        "surface": "anisotropic",
+        "denoise": 0.0,
+    },
+    "sph2vdb --surface anisotropic (denoise 3)": {"surface": "anisotropic"},
+    "sph2vdb anisotropic, lambda 0 (centres kept), denoise 0": {
+        "surface": "anisotropic",
+        "denoise": 0.0,
+        "_lambda": 0.0,
+    },
 }
 
 
 def _ours_grids(pos, options):
-    from sph2vdb.splat import bandfilter, splat_frame
+    from sph2vdb.splat import anisotropy, bandfilter, splat_frame
 
     options = dict(options)
+    anisotropy.LAMBDA = options.pop("_lambda", 0.9)
     # the filter's inner constants, for the candidates that change them
     bandfilter.CORRECTION = options.pop("_correction", 1.5)
     bandfilter.BOUND = options.pop("_bound", 0.5)

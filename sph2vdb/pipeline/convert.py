@@ -167,6 +167,7 @@ def _splat_options(frame: ParticleFrame, settings: ConvertSettings, velocity, at
         "half_width": settings.half_width,
         "smoothing": settings.smoothing,
         "denoise": settings.surface_denoise,
+        "fill_bubbles": settings.fill_bubbles * settings.dp**3,
         "particle_radius": settings.particle_radius,
         "velocity_voxel_size": settings.velocity_voxel_size,
         "max_memory": settings.max_memory or default_max_memory(),
@@ -322,8 +323,10 @@ def prepare_output(output: str, settings: ConvertSettings, overwrite: bool) -> N
     previous = read_manifest(output)
     if previous and not overwrite:
         try:
-            # frames written before the level set was denoised have no such setting
-            earlier = {"surface_denoise": 0.0, "walls": "off", **previous["settings"]}
+            # frames written before the level set was denoised (its pockets filled, the water
+            # made to meet the walls) have no such setting
+            earlier = {"surface_denoise": 0.0, "fill_bubbles": 0.0, "walls": "off",
+                       **previous["settings"]}  # fmt: skip
             before = _settings_key(ConvertSettings.from_dict(earlier))
         except (KeyError, TypeError, ValueError):
             before = None

@@ -12,7 +12,7 @@ from ..frame import ParticleFrame
 from ..io.spacing import particle_spacing
 from ..output_layout import DEFAULT_NAME, name_problem
 
-SURFACE_METHODS = ("zhu-bridson", "spheres", "colour-field")
+SURFACE_METHODS = ("zhu-bridson", "spheres", "colour-field", "anisotropic")
 VELOCITY_MODES = ("auto", "require", "off")
 WALL_MODES = ("auto", "off")
 
@@ -47,12 +47,18 @@ class ConvertSettings:
         Narrow-band half width of the level set, in voxels.
     smoothing : int
         Mean-curvature smoothing passes on the level set (after the denoising).
-    surface_denoise : float
+    surface_denoise : float or None
         Width in voxels (Gaussian sigma, 0 to 4; 0 turns it off) of the level
-        set's denoising filter, :func:`sph2vdb.splat.bandfilter.denoise`; default 3
+        set's denoising filter, :func:`sph2vdb.splat.bandfilter.denoise`; default 0
+        for the ``anisotropic`` surface (its kernels already flatten calm water,
+        and the filter would open its thin sheets), else 3
         (1.5 dp at the default voxel), which flattens a still pool's top to
         under 1 degree of tilt while no value of the level set changes by more
         than half a voxel (so thin sheets and small drops stay).
+    fill_bubbles : float
+        Air pockets enclosed by water up to this volume, in particle volumes
+        (dp^3), are filled in the level set (:mod:`sph2vdb.splat.bubbles`);
+        0 keeps them all.
     attributes : tuple of str
         Particle arrays to write as extra float grids (e.g. ``Press``).
     velocity : {"auto", "require", "off"}
@@ -90,7 +96,8 @@ class ConvertSettings:
     surface: str = "zhu-bridson"
     half_width: int = 3
     smoothing: int = 0
-    surface_denoise: float = 3.0
+    surface_denoise: float | None = None
+    fill_bubbles: float = 0.0
     attributes: tuple[str, ...] = ()
     velocity: str = "auto"
     particles: str = "fluid"
@@ -127,9 +134,13 @@ class ConvertSettings:
             raise ValueError("half_width must be at least 1 voxel")
         if self.smoothing < 0:
             raise ValueError("smoothing must be 0 or more passes")
-        if not 0 <= self.surface_denoise <= 4:
+        if self.surface_denoise is not None and not 0 <= self.surface_denoise <= 4:
             raise ValueError(
                 f"surface_denoise must be between 0 and 4 voxels, not {self.surface_denoise}"
+            )
+        if not (math.isfinite(self.fill_bubbles) and self.fill_bubbles >= 0):
+            raise ValueError(
+                f"fill_bubbles must be a finite volume >= 0 in dp^3, not {self.fill_bubbles}"
             )
         if self.max_memory is not None and not (
             isinstance(self.max_memory, int) and self.max_memory > 0
@@ -162,6 +173,10 @@ class ConvertSettings:
             out.velocity_voxel_size = 2.0 * out.voxel_size
         if out.smoothing_length is None:
             out.smoothing_length = out.dp
+        if out.surface_denoise is None:
+            from ..splat import DENOISE
+
+            out.surface_denoise = 0.0 if out.surface == "anisotropic" else DENOISE
         return out
 
     def to_dict(self) -> dict:

@@ -61,6 +61,13 @@ continuum the particles sample; ``dp`` is the cube root of the mean volume):
     leaves no voids between lattice neighbours), moved inwards by the mean
     height of that union above a flat lattice face (0.411 dp for radius dp) as
     an OpenVDB user would with an offset filter.  Bumpy at the particle scale.
+``"anisotropic"``
+    The colour field of ellipsoidal kernels shaped by each particle's
+    neighbourhood (Yu & Turk 2013, :mod:`sph2vdb.splat.anisotropy`), mapped
+    through a flat lattice face's profile into a distance and moved out by
+    that face's calibrated depth; its own gather
+    (:mod:`sph2vdb.splat.ellipsoid_gather`) on the same binning.  Flat on calm
+    water without the denoising, about 9 times the cost.
 
 Measured on the project's tests (voxel = dp/2, h = dp): flat faces within
 0.03 voxel (0.2 for spheres), a lattice-filled sphere within 0.15 voxel on
@@ -78,14 +85,17 @@ face where it belongs; :mod:`sph2vdb.splat.levelset` redistances and smooths.
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import numpy as np
 
-from . import bandfilter, blocks, budget, levelset, walls
+from . import anisotropy, bandfilter, blocks, bubbles, budget, levelset, walls
 from .binning import layout, reach_of, take_rows
-from .calibration import centre_value, face_slope, flat_face_calibration
+from .calibration import centre_value, face_slope, flat_face_calibration, flat_face_profile
+from .ellipsoid_gather import raw_level_set
 from .gather import (
+    ANISOTROPIC,
     COLOUR_FIELD,
     NO_SURFACE,
     SPHERES,
@@ -101,7 +111,12 @@ from .grids import FOG_VOLUME, LEVEL_SET, TILE, UNKNOWN, SparseGrid
 from .kernels import SUPPORT, kernel_id
 
 DENOISE = 3.0  # voxels: the default width of the level set's denoising filter
-SURFACES = {"spheres": SPHERES, "zhu-bridson": ZHU_BRIDSON, "colour-field": COLOUR_FIELD}
+SURFACES = {
+    "spheres": SPHERES,
+    "zhu-bridson": ZHU_BRIDSON,
+    "colour-field": COLOUR_FIELD,
+    "anisotropic": ANISOTROPIC,
+}
 
 
 def _as_positions(positions):
@@ -204,6 +219,7 @@ def splat_frame(
     density: bool = True,
     velocity_voxel_size: float | None = None,
     denoise: float = DENOISE,
+    fill_bubbles: float = 0.0,
     max_memory: int | None = None,
     block_tiles: int | tuple[int, int, int] | None = None,
     scratch: str | None = None,
@@ -233,7 +249,7 @@ def splat_frame(
     attributes : dict of str to ndarray, optional
         Named per-particle scalars (``Press`` ...), each giving a float grid of
         its Shepard average under the same name.
-    surface : {"zhu-bridson", "colour-field", "spheres"} or None
+    surface : {"zhu-bridson", "colour-field", "spheres", "anisotropic"} or None
         Level-set method (see the module docstring); None skips the surface.
     half_width : int
         Narrow-band half width in voxels; the level set's background is
@@ -245,6 +261,11 @@ def splat_frame(
         denoising filter (:func:`sph2vdb.bandfilter.denoise`: a still pool's
         particle-scale ripple goes, planes stay where they are, no value of the
         level set changes by more than half a voxel); 0 turns it off.
+    fill_bubbles : float
+        Volume (world units cubed) up to which an air pocket enclosed by water
+        (:mod:`sph2vdb.splat.bubbles`) is filled before the redistancing; 0
+        keeps every pocket.  In blocks, a pocket that crosses a block's halo
+        (a few tiles) is kept.
     particle_radius : float, optional
         ``"spheres"``: the sphere radius (default ``dp``; it must be below
         ``2 h``).  ``"zhu-bridson"``: the radius ``rbar`` (default from
@@ -312,6 +333,7 @@ def splat_frame(
         density=density,
         velocity_voxel_size=velocity_voxel_size,
         denoise=denoise,
+        fill_bubbles=fill_bubbles,
         max_memory=max_memory,
         block_tiles=block_tiles,
         scratch=scratch,
@@ -331,7 +353,12 @@ def compile_gather(*, voxel_size, kernel, surface, velocity_voxel_size=None, att
     if stride == 0:
         return
     method = NO_SURFACE if surface is None else SURFACES[surface]
-    gather(*placeholder_call(kernel_id(kernel), method, stride, attributes))
+    gather(*placeholder_call(kernel_id(kernel), _shared_gather_method(method), stride, attributes))
+
+
+def _shared_gather_method(method: int) -> int:
+    """The level set the shared gather makes: none for ellipsoids (a gather of their own)."""
+    return NO_SURFACE if method == ANISOTROPIC else method
 
 
 def ghost_reach(h) -> float:
@@ -398,6 +425,7 @@ def _splat(
     density,
     velocity_voxel_size=None,
     denoise=0.0,
+    fill_bubbles=0.0,
     mean_volume=None,
     max_memory=None,
     block_tiles=None,
@@ -408,6 +436,8 @@ def _splat(
     _check_common(voxel_size, h)
     if not 0 <= denoise <= bandfilter.MAX_SIGMA:
         raise ValueError(f"denoise must be between 0 and {bandfilter.MAX_SIGMA} voxels")
+    if not (fill_bubbles >= 0 and np.isfinite(fill_bubbles)):
+        raise ValueError("fill_bubbles must be a finite volume >= 0")
     n = len(positions)
     kind = kernel_id(kernel)
     if surface is not None and surface not in SURFACES:
@@ -432,7 +462,9 @@ def _splat(
         widest = velocity_voxel / voxel_size if velocity is not None else 1.0
         unit = stride if velocity is not None and stride > 1 else 1
         margin = blocks.halo(*reach[:2], cap, denoise, smoothing, surface=method >= 0,
-                             widest_voxel=max(widest, 1.0))  # fmt: skip
+                             widest_voxel=max(widest, 1.0), fill=bool(fill_bubbles))  # fmt: skip
+        if method == ANISOTROPIC:  # the kernels near the owned tiles see whole neighbourhoods
+            margin += int(math.ceil(anisotropy.RADIUS * h_vox))
         if block_tiles is None:
             per_tile = budget.tile_bytes(
                 surface=method >= 0,
@@ -454,7 +486,7 @@ def _splat(
                 voxel_size=voxel_size, h=h, kernel=kernel, surface=surface,
                 half_width=half_width, smoothing=smoothing, particle_radius=particle_radius,
                 density=density, velocity_voxel_size=velocity_voxel_size, denoise=denoise,
-                mean_volume=mean_volume, scratch=scratch, tank=tank,
+                fill_bubbles=fill_bubbles, mean_volume=mean_volume, scratch=scratch, tank=tank,
             )  # fmt: skip
     if n == 0:
         with_velocity = velocity is not None
@@ -481,6 +513,10 @@ def _splat(
         velocity = None
         stride = 1
 
+    kernels = None
+    if method == ANISOTROPIC:
+        kernels, far = _ellipsoid_kernels(positions, h, mean_volume, voxel_size)
+        pad = max(support, far + cap + 1.0)  # this frame's own, within band_reach's bound
     order, u, ranges, coords, table, ring, n_near = layout(positions, voxel_size, pad, support)
     t = len(coords)
     _, first, last = reach_of(support)
@@ -502,12 +538,25 @@ def _splat(
     vel_out = np.empty((n_near if velocity is not None else 0, side, side, side, 3), np.float32)
     attr_out = np.empty((len(names), n_near, TILE, TILE, TILE), np.float32)
     # chunks handed out as threads come free: a thread slowed by other work holds up less
+    shared = _shared_gather_method(method)
     gather(
         Lookup(coords, table, ranges, ring, first, last),
         Particles(u, vol, vel_in, attrs),
-        Splatting(norm, stride, h_vox, kind, method, radius, face_slope(kernel, h_vox), cap),
+        Splatting(norm, stride, h_vox, kind, shared, radius, face_slope(kernel, h_vox), cap),
         Outputs(dens, phi, vel_out, attr_out),
     )
+    if kernels is not None:
+        centres, inverse, scale, stretch = (np.ascontiguousarray(a[order]) for a in kernels)
+        lookup = Lookup(coords, table, ranges, ring, *reach_of(far)[1:])
+        weight = (vol * np.float32(norm) * scale).astype(np.float32)
+        reach_vox = np.float32(SUPPORT * h_vox) * stretch
+        centres *= np.float32(1.0 / voxel_size)  # in voxels, as the binning's positions
+        inverse *= np.float32(1.0 / h_vox)
+        profile = flat_face_profile(kernel, round(h_vox / spacing, 6), anisotropy.LAMBDA)
+        colour = profile.colour.astype(np.float32)
+        height = (profile.height * spacing).astype(np.float32)  # in voxels
+        raw_level_set(lookup, centres, inverse, weight, reach_vox, colour, height, kind, phi)
+        del centres, inverse, scale, stretch, weight, reach_vox, kernels
     del u, order, attrs, vel_in
 
     origins = coords * TILE
@@ -517,7 +566,7 @@ def _splat(
         tiles, phi, table = levelset.band_domain(phi, table, cap)  # drops the full raw array
         grids["surface"] = _surface(
             phi, table, origins[tiles], voxel_size, half_width, cap, shift, smoothing, denoise,
-            tank, _wall_margin(h, voxel_size, reach),
+            tank, _wall_margin(h, voxel_size, reach), fill_bubbles / voxel_size**3,
         )  # fmt: skip
     del phi
     near = origins[:n_near]  # the leading tiles are those a kernel reaches
@@ -562,6 +611,14 @@ def band_reach(kernel, method, h_vox, spacing, half_width, particle_radius, voxe
         else:
             radius = flat_face_calibration(kernel, round(h_vox / spacing, 6))[0] * spacing
         reach = max(radius, 0.5 * spacing) + half_width
+    elif method == ANISOTROPIC:
+        radius = 0.0
+        profile = flat_face_profile(kernel, round(h_vox / spacing, 6), anisotropy.LAMBDA)
+        shift = -profile.depth * spacing  # outwards
+        # the kernels' farthest reach: the longest axis, plus the farthest a centre can move
+        bound = (SUPPORT * anisotropy.MAX_STRETCH + anisotropy.LAMBDA * anisotropy.RADIUS) * h_vox
+        pad = max(support, bound + half_width - shift + 1.0)
+        return Reach(support, pad, radius, shift, float(half_width) - shift)
     elif method == SPHERES:
         radius = particle_radius / voxel_size if particle_radius else spacing
         if radius >= support:
@@ -573,6 +630,14 @@ def band_reach(kernel, method, h_vox, spacing, half_width, particle_radius, voxe
         reach = 0.5 * spacing + half_width
     pad = max(support, reach + 1.0)
     return Reach(support, pad, radius, shift, float(half_width) + max(shift, 0.0))
+
+
+def _ellipsoid_kernels(positions, h, mean_volume, voxel_size):
+    """The particles' ellipsoidal kernels, and the farthest one reaches (voxels)."""
+    kernels = anisotropy.ellipsoids(positions, h, float(np.cbrt(mean_volume)))
+    moved = np.sqrt(((kernels.centres - positions) ** 2).sum(axis=1)).max()
+    far = (SUPPORT * h * float(kernels.stretch.max()) + float(moved)) / voxel_size
+    return kernels, far
 
 
 def _in_blocks(positions, vol, velocity, attributes, block_tiles, margin, pad, *, density,
@@ -637,13 +702,15 @@ def _coarse_tiles(origins, blocks, stride):
 
 
 def _surface(phi0, table, origins, voxel_size, half_width, cap, shift, smoothing, denoise=0.0,
-             tank=(), margin=0.0):  # fmt: skip
+             tank=(), margin=0.0, fill_voxels=0.0):  # fmt: skip
     """Redistance the raw level set of the band's tiles, keep those holding band voxels.
 
     The walls of ``tank`` cut it last (after any smoothing, which would round the cut).
 
     ``phi0`` and ``table`` come from :func:`sph2vdb.splat.levelset.band_domain`; values
     are returned in world units with everything beyond the band at the background.
+    Pockets of up to ``fill_voxels`` are filled last, on the finished distance
+    (the denoising can close a few), then redistanced again.
     """
     coords = origins // TILE  # the world lattice's checkerboard: the same in blocks
     phi = levelset.solve(phi0, table, cap, coords=coords)
@@ -653,6 +720,10 @@ def _surface(phi0, table, origins, voxel_size, half_width, cap, shift, smoothing
         phi = levelset.solve(phi, table, cap, coords=coords)
     if smoothing:
         phi = levelset.smooth(phi, table, cap, smoothing, coords)
+    # a missing tile counts as open air: band_domain keeps every tile within cap of the surface,
+    # so a pocket that reaches one is wider than the band, and is kept anyway
+    if fill_voxels and bubbles.fill(phi, table, fill_voxels, -cap):
+        phi = levelset.solve(phi, table, cap, coords=coords)
     if shift:
         phi += np.float32(shift)
     if tank:
