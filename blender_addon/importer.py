@@ -12,7 +12,8 @@ One call turns an sph2vdb output folder into a scene:
   a colour ramp), both sharing the Volume's datablock and sequence settings;
 * the static tank and obstacles of ``boundary.obj`` (when the folder has one), the tank's
   walls on the camera's side cut away for camera rays so the water stays in view;
-* a world (physical sky or HDRI), an optional backdrop plane, camera and sun.
+* a world (physical sky or HDRI), an optional backdrop plane, camera and sun, and the sun's
+  highlight on the water where the camera sees calm water mirror it.
 
 Other add-on modules and ``sph2vdb render`` build on this function; its keyword arguments and
 the keys of the returned dict are kept stable.
@@ -30,6 +31,7 @@ from mathutils import Vector
 
 from . import bodies as bodies_module  # the name `boundary` is a keyword argument
 from . import foam_points, gridinfo, materials, nodes
+from . import glint as glint_module  # the name `glint` is a keyword argument
 from . import lighting as lighting_module  # the name `lighting` is a keyword argument
 from .output_layout import MANIFEST
 from .sequence import (
@@ -256,6 +258,7 @@ class ImportOptions:
     backdrop: bool = True
     camera: bool = True
     sun: bool = True
+    glint: bool = True
     color_management: bool = True
     caustics: bool = False
     set_frame_range: bool = True
@@ -340,6 +343,10 @@ def import_simulation(folder, *, scene: bpy.types.Scene | None = None, **options
     sun : bool
         Light the scene with a sun lamp at the sky's sun (crisp shadows and highlights; the
         sky's own sun disc is then off); ``False`` leaves the sun in the sky texture.
+    glint : bool
+        With the sky, the sun lamp and a scene camera, let the water show the sun's highlight
+        where calm water mirrors it into that camera (:mod:`glint`): a highlight without a
+        second light or shadow.
     color_management : bool
         Set the default look's view transform, contrast and exposure
         (:func:`lighting.apply_view`); ``False`` keeps the scene's.
@@ -556,6 +563,7 @@ def _add_surroundings(made, name, inp, collection, root, folder_str, scene, o: I
             lighting_module.aim_sky_sun(made["world"], rotation=rotation)
         _tag(sun, "LIGHT", root, folder_str)
         made["sun"] = sun
+    _aim_glint(made, scene, bounds, o)
     if o.caustics:
         # Cycles traces the refracted light itself: the surface must block shadow rays.
         materials.set_clear_shadows(made["materials"]["water"], False)
@@ -566,6 +574,18 @@ def _add_surroundings(made, name, inp, collection, root, folder_str, scene, o: I
             lights=[made["sun"]],
             world=made["world"],
         )
+
+
+def _aim_glint(made, scene, bounds, o: ImportOptions):
+    """Point the water's glint where the scene camera sees calm water mirror the sun."""
+    camera = scene.camera
+    direction = None
+    # The glint is the sun lamp's reflection: an HDRI or the user's world has its own sun.
+    if o.glint and o.lighting == "sky" and made["sun"] is not None and camera is not None:
+        # A new object's world matrix is stale until the depsgraph is next evaluated.
+        seen_from = camera.location if camera == made["camera"] else camera.matrix_world.translation
+        direction = lighting_module.glint_direction(seen_from, bounds)
+    glint_module.set_glint(made["materials"]["water"], direction, lighting_module.SUN_STRENGTH)
 
 
 def _render_settings(scene, seq, o: ImportOptions):

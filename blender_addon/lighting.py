@@ -259,6 +259,30 @@ def add_sun(
     return obj
 
 
+#: Below this elevation (degrees) the water would mirror the glint into the camera only at a
+#: grazing angle, where it reads as a white sheet rather than a highlight.
+GLINT_MIN_ELEVATION = 5.0
+
+
+def glint_direction(camera_location, water_bounds) -> Vector | None:
+    """Unit vector towards the sun whose reflection in flat water the camera sees.
+
+    The camera's line of sight to the centre of ``water_bounds`` (min, max corners),
+    reflected in a horizontal surface: the highlight lands where that line of sight meets
+    the water, whatever the water's height.  The key sun stands on the camera's side (see
+    :func:`sun_rotation_for`), so calm water mirrors no sun of its own.  None when the
+    camera is less than :data:`GLINT_MIN_ELEVATION` above the water's centre.
+    """
+    lo, hi = Vector(water_bounds[0]), Vector(water_bounds[1])
+    sight = 0.5 * (lo + hi) - Vector(camera_location)
+    if sight.length == 0.0:
+        return None
+    mirrored = Vector((sight.x, sight.y, -sight.z)).normalized()
+    if math.degrees(math.asin(mirrored.z)) < GLINT_MIN_ELEVATION:
+        return None
+    return mirrored
+
+
 def apply_view(scene: bpy.types.Scene, *, exposure: float = EXPOSURE) -> None:
     """The default look's colour management: AgX, medium-high contrast, ``exposure`` stops."""
     view = scene.view_settings

@@ -16,6 +16,8 @@ import os
 
 import bpy
 
+from . import glint
+
 WATER_IOR = 1.333
 #: Air bubbles seen from inside water: the relative index of refraction is 1 / 1.333.
 BUBBLE_IOR = 1.0 / WATER_IOR
@@ -138,7 +140,7 @@ def water_material(
     passing = _node(tree, "ShaderNodeBsdfTransparent", 250, -150, "Shadow Through")
     lit = _node(tree, "ShaderNodeMixShader", 450, 100, "Shadow Switch")
     links.new(gate.outputs[0], lit.inputs[0])
-    links.new(mix.outputs[0], lit.inputs[1])
+    links.new(glint.add_glint_nodes(tree, mix.outputs[0], WATER_IOR, x=250), lit.inputs[1])
     links.new(passing.outputs[0], lit.inputs[2])
     links.new(lit.outputs[0], out.inputs["Surface"])
 
