@@ -46,9 +46,6 @@ RUNGS = (
 )
 MAX_BYTES = 700_000  # a 960x540 PNG of a rung is 150-500 KB
 WATER = "ocean"  # the water preset of rungs (e) on
-#: Shutter (frames) of the motion-blur rungs: longer than the render default (0.5) so the
-#: blur of the front running along the tank reads at gallery size.
-SHUTTER = 1.5
 
 
 # --------------------------------------------------------------------------- parent side
@@ -138,9 +135,10 @@ def gallery_job(vdb_dir: Path, out: Path, number: int, size, samples: int, parti
     return job
 
 
-def write_index(out: Path, number: int, size, samples: int, times: dict) -> Path:
+def write_index(out: Path, number: int, size, samples: int, shutter: float, times: dict) -> Path:
     """``README.md`` beside the pictures: the command, one line, image and time a rung.
 
+    ``shutter`` is the motion-blur rungs' shutter in frames (the render job's default).
     ``times`` maps a rung to (wall s, CPU s of its Blender child, load average at its end).
     Whatever follows the first ``## `` heading of an existing README is kept.
     """
@@ -154,8 +152,8 @@ def write_index(out: Path, number: int, size, samples: int, times: dict) -> Path
         "included, and the load average of the shared 2-core machine when it ended).",
         "Each picture adds one feature to the one before. The tank and the building come",
         "from `boundary.obj`; the tank walls between the camera and the water are cut away",
-        "for every ray but shadow rays (they keep their shadows). Rungs (g) and (h) use a",
-        f"{SHUTTER:g}-frame shutter.",
+        "for every ray but shadow rays (they keep their shadows). Rungs (g) and (h) use",
+        f"`sph2vdb render`'s default shutter, {shutter:g} frames.",
         "",
     ]
     path = out / "README.md"
@@ -228,7 +226,7 @@ def main(argv=None) -> int:
                 output_dirs=(str(args.out),),
             )
             times[stem] = (time.perf_counter() - wall, _children_cpu() - cpu, os.getloadavg()[0])
-    write_index(args.out, number, size, args.samples, times)
+    write_index(args.out, number, size, args.samples, job["scene"]["shutter"], times)
     for stem, what in RUNGS:
         path = args.out / f"{stem}.png"
         if stem not in times:
@@ -330,7 +328,6 @@ def _rung_scene(job: dict, stem: str):
         backdrop=at["c_basic"] or stem == "a_particles",
         bodies=at["c_basic"],
         boundary=True,
-        shutter=SHUTTER,
     )
     # Rung (b) brings its own grey world and viewer light instead of the sky and the sun.
     prepared = job_scene.import_sequence(
