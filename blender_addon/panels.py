@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import bpy
 
-from . import foam_points, importer, nodes, properties
+from . import foam_points, glint, importer, nodes, properties
 
 
 class _FluidPanel:
@@ -74,6 +74,11 @@ class SPH2VDB_PT_fluid_water(_FluidPanel, bpy.types.Panel):
         layout.prop(root.sph2vdb, "water_preset")
         layout.prop(root.sph2vdb, "refraction")
         layout.operator("sph2vdb.apply_water_preset").preset = root.sph2vdb.water_preset
+        water = properties.water_material_of(root)
+        glint_strength = water.node_tree.nodes.get(glint.STRENGTH_NODE) if water else None
+        if glint_strength is not None:
+            # The sun's irradiance the glint reflects: 0 switches it off.
+            layout.prop(glint_strength.outputs[0], "default_value", text="Sun Glint")
         surface = next((c for c in root.children if c.sph2vdb.role == "SURFACE"), None)
         mod = surface.modifiers.get(importer.SURFACE_MODIFIER) if surface else None
         if mod is None:

@@ -826,6 +826,7 @@ def test_fluid_panels_draw_the_sequence_water_motion_and_foam_settings(addon, se
         "sequence_mode",
         "water_preset",
         "refraction",
+        "default_value",  # the water material's Sun Glint
         "motion_blur_shutter",
         "auto_thresholds",
         "sph2vdb.generate_foam",
