@@ -64,11 +64,13 @@ def _falloff(tree, x, y, name, cosine, inner, outer, share):
     return node.outputs["Result"]
 
 
-def add_glint_nodes(tree: bpy.types.NodeTree, surface, ior: float, x: float = 0.0):
-    """Add the glint's emission to the shader socket ``surface``; return the sum's socket.
+def add_glint_nodes(material: bpy.types.Material, surface, ior: float, x: float = 0.0):
+    """Add the glint's emission to the shader socket ``surface`` of ``material``'s tree;
+    return the sum's socket.
 
     Off (strength 0, pointing straight up) until :func:`set_glint` aims it.
     """
+    tree = material.node_tree
     links = tree.links
     y = 900.0
     geometry = _node(tree, "ShaderNodeNewGeometry", x - 900, y, "Glint Geometry")
@@ -135,6 +137,9 @@ def add_glint_nodes(tree: bpy.types.NodeTree, surface, ior: float, x: float = 0.
     emission = _node(tree, "ShaderNodeEmission", x + 300, y - 200, "Glint Emission")
     emission.inputs["Color"].default_value = (1.0, 1.0, 1.0, 1.0)
     links.new(weight, emission.inputs["Strength"])
+    # Seen by camera rays only, so never a light to sample: Cycles would otherwise make every
+    # triangle of the surface a light and spend its light samples on them.
+    material.cycles.emission_sampling = "NONE"
     total = _node(tree, "ShaderNodeAddShader", x + 500, y - 100, "Glint Add")
     links.new(surface, total.inputs[0])
     links.new(emission.outputs[0], total.inputs[1])

@@ -140,7 +140,7 @@ def water_material(
     passing = _node(tree, "ShaderNodeBsdfTransparent", 250, -150, "Shadow Through")
     lit = _node(tree, "ShaderNodeMixShader", 450, 100, "Shadow Switch")
     links.new(gate.outputs[0], lit.inputs[0])
-    links.new(glint.add_glint_nodes(tree, mix.outputs[0], WATER_IOR, x=250), lit.inputs[1])
+    links.new(glint.add_glint_nodes(mat, mix.outputs[0], WATER_IOR, x=250), lit.inputs[1])
     links.new(passing.outputs[0], lit.inputs[2])
     links.new(lit.outputs[0], out.inputs["Surface"])
 
