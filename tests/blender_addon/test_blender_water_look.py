@@ -3,7 +3,8 @@
 A still pool (``make_pool``: 1 x 1 x 0.2 m of water) stands at one end of an open tank
 2 m long, so the tank's floor is seen both through the water and dry beside it.  The
 render is a 128 x 72 linear EXR of the importer's default scene (camera, sun, sky, ground,
-the tank with its near walls cut away): what a user gets without options.
+the tank with its near walls cut away): what a user gets without options, but for the sun's
+glint on the water, which lands over the floor compared here (``test_blender_glint``).
 """
 
 from __future__ import annotations
@@ -71,7 +72,9 @@ def tank_render(tmp_path_factory):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     blender_addon.register()
     try:
-        made = importer.import_simulation(folder)
+        # The sun's glint lands on the pool's centre, over the floor compared here: it is a
+        # reflection, not the floor (test_blender_glint looks at it).
+        made = importer.import_simulation(folder, glint=False)
         scene = bpy.context.scene
         scene.frame_set(1)
         pixels = render(root, "tank", *SIZE, samples=SAMPLES)[..., :3]

@@ -46,7 +46,9 @@ def _import(folder):
     bpy.ops.wm.read_factory_settings(use_empty=True)
     blender_addon.register()
     try:
-        return importer.import_simulation(folder)
+        # The sun's glint lands on the pool's centre, in the bare water the foam is compared
+        # with: a reflection, not the water's shading (test_blender_glint looks at it).
+        return importer.import_simulation(folder, glint=False)
     finally:
         blender_addon.unregister()
 
