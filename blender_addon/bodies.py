@@ -7,7 +7,7 @@ positions to that frame's.  Here those transforms become ordinary object
 keyframes (location + quaternion rotation), so
 
 * any mesh the user models and textures for the body keeps its UV mapping, as
-  it moves only by its object transform (the seed paper's Fig. 2d, a wooden box);
+  it moves only by its object transform (Fig. 2d of the DualSPHysics-Blender paper, a wooden box);
 * Cycles' native object motion blur works, as it reads the keyframes.
 
 **Binding is relative.**  The bound object's placement at the scene frame that

@@ -1,8 +1,8 @@
 """Compositing: looks (grading, contrast, vignette, glare), background plates, multilayer EXR.
 
-The seed paper's last step (IV.F): adjust the final image, and merge the
-simulation with real footage.  Everything here lives in one compositor node
-tree that this module owns.  On Blender 5.x that is the node group
+The last step (IV.F) of "Advanced fluid visualisation with DualSPHysics and Blender":
+adjust the final image, and merge the simulation with real footage.  Everything here lives
+in one compositor node tree that this module owns.  On Blender 5.x that is the node group
 ``SPH2VDB Compositing``, assigned to ``scene.compositing_node_group`` (5.0 made
 the compositing tree a data block of its own; its result leaves through a Group
 Output socket "Image").  Blender 4.5 has one compositor tree per scene,

@@ -7,7 +7,8 @@ and :func:`set_refraction` can edit a tree the user has extended without rebuild
 Water model: a Principled BSDF with full transmission and IOR 1.333 for the surface, a
 Principled Volume (absorption, optional scattering) for the body of water.  A "Refraction"
 value mixes the refracting surface with a non-refracting one (transparent + Fresnel-weighted
-gloss) so objects inside the water can be seen undistorted (seed paper, section IV.C).
+gloss) so objects inside the water can be seen undistorted (the DualSPHysics-Blender
+paper, section IV.C).
 """
 
 from __future__ import annotations

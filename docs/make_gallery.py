@@ -1,4 +1,6 @@
-"""Render the bundled sample at each rung of the seed paper's Fig. 2 ladder.
+"""Render the bundled sample at each rung of the Fig. 2 ladder.
+
+The ladder is that of "Advanced fluid visualisation with DualSPHysics and Blender".
 
     python docs/make_gallery.py [--vdb DIR] [--frame N] [--size 960x540] [--samples 24]
 
@@ -33,7 +35,9 @@ REPO = Path(__file__).resolve().parent.parent
 SAMPLE = REPO / "samples" / "dambreak_box" / "data"
 GALLERY = REPO / "docs" / "gallery"
 
-#: (file stem, what the rung adds), in the order of the seed's Fig. 2.
+PAPER = "Advanced fluid visualisation with DualSPHysics and Blender"
+
+#: (file stem, what the rung adds), in the order of the paper's Fig. 2.
 RUNGS = (
     ("a_particles", "SPH particles as exported by the solver"),
     ("b_surface", "the level-set surface, plainly shaded"),
@@ -144,7 +148,7 @@ def write_index(out: Path, number: int, size, samples: int, shutter: float, time
     """
     command = f"python docs/make_gallery.py --size {size[0]}x{size[1]} --samples {samples}"
     lines = [
-        "# Gallery: the seed paper's Fig. 2 ladder on the bundled sample",
+        f'# Gallery: the Fig. 2 ladder of "{PAPER}" on the bundled sample',
         "",
         f"Frame {number} of `samples/dambreak_box` (DualSPHysics dam break with a floating box),",
         f"{size[0]}x{size[1]}, {samples} Cycles samples, made by `{command}`",

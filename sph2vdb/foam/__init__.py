@@ -1,6 +1,7 @@
 """Diffuse material (spray, foam, bubbles) generated from SPH frames after the fact.
 
-The method is the seed paper's section V (after Ihmsen et al. 2012): per fluid
+The method is section V of "Advanced fluid visualisation with DualSPHysics and Blender"
+(after Ihmsen et al. 2012): per fluid
 particle potentials for trapped air, wave crests and kinetic energy, emission
 in a cylinder along the velocity, classification by fluid neighbour count, and
 type-specific motion and lifetime.

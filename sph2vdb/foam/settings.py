@@ -38,7 +38,7 @@ class FoamSettings:
     trapped_air, wave_crest, kinetic : (float, float)
         Explicit ``(tau_min, tau_max)`` of the trapped-air potential (m/s),
         the wave-crest potential (dimensionless) and the kinetic energy per
-        unit mass (J/kg).  Defaults are the seed paper's 5/20, 2/8 and 5/50.
+        unit mass (J/kg).  Defaults are the DualSPHysics-Blender paper's 5/20, 2/8 and 5/50.
     auto_low, auto_high : float
         Fractions of the mean per-frame maximum that give ``tau_min`` and
         ``tau_max`` in automatic mode.
@@ -73,7 +73,7 @@ class FoamSettings:
     h : float or None
         Smoothing length of the potentials (m); default the case's, else sqrt(3) dp.
     kernel : {"wendland", "cubic"}
-        Kernel of the potentials (the seed uses Wendland C2).
+        Kernel of the potentials (the DualSPHysics-Blender paper uses Wendland C2).
     surface_threshold : float
         Fluid particles with a colour field below this are surface particles.
     vn_min : float

@@ -143,7 +143,7 @@ def test_normals_point_out_of_the_water():
 def test_convex_sign_bump_counts_dent_does_not():
     """Eq. (8)-(9): pairs below the tangent plane count, so a crest is convex, a trough is not.
 
-    With the opposite sign (the seed's x^_ij with an outward normal) the dent
+    With the opposite sign (the DualSPHysics-Blender paper's x^_ij with an outward normal) the dent
     would light up and the bump would not.
     """
     up = np.array([0.0, 0.0, 1.0])

@@ -1,4 +1,5 @@
-"""Per-fluid-particle potentials for diffuse material (seed paper section V, eq. 1-10).
+"""Per-fluid-particle potentials for diffuse material (section V, eq. 1-10, of
+"Advanced fluid visualisation with DualSPHysics and Blender").
 
 Three unclamped potentials per fluid particle:
 
@@ -6,7 +7,7 @@ Three unclamped potentials per fluid particle:
 * wave crest, eq. (7)-(10): curvature over convex pairs of surface particles,
   kept only where the particle moves along its outward normal (dimensionless);
 * kinetic energy per unit mass, ``|v|^2 / 2`` (J/kg), so thresholds do not
-  depend on the particle mass (the seed's ``m v^2 / 2`` made its defaults
+  depend on the particle mass (the paper's ``m v^2 / 2`` made its defaults
   unreachable at dp = 0.02).
 
 The pair weight ``w_ij`` of eq. (1) and (7) is the kernel of eq. (4) divided by
@@ -282,7 +283,7 @@ def compute_potentials(
     h : float
         Smoothing length (m); the kernel support is ``2 h``.
     kernel_name : {"wendland", "cubic"}
-        Kernel of eq. (1), (5) and (7); the seed uses Wendland C2.
+        Kernel of eq. (1), (5) and (7); the paper uses Wendland C2.
     surface_threshold : float
         Particles with a colour field below this are surface particles
         (VisualSPHysics uses 0.75).

@@ -1,6 +1,6 @@
 """Threshold ranges of the potentials: explicit, or found from the sequence itself.
 
-Each potential ``I`` is mapped to [0, 1] by the seed's clamp
+Each potential ``I`` is mapped to [0, 1] by the DualSPHysics-Blender paper's clamp
 ``Phi(I, tau_min, tau_max) = (min(I, tau_max) - min(I, tau_min)) / (tau_max - tau_min)``.
 
 Automatic mode (the default) follows SPlisHSPlasH's FoamGenerator: the range of
@@ -72,7 +72,7 @@ class Thresholds:
 
 
 def clamp_potential(values: np.ndarray, tau_min: float, tau_max: float) -> np.ndarray:
-    """The seed's clamp ``(min(I, tau_max) - min(I, tau_min)) / (tau_max - tau_min)``.
+    """The paper's clamp ``(min(I, tau_max) - min(I, tau_min)) / (tau_max - tau_min)``.
 
     Examples
     --------
