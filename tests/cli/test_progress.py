@@ -47,7 +47,7 @@ def test_the_summary_rate_leaves_the_compile_out():
     ]
     summary = SimpleNamespace(settings=settings, frames=frames, written=frames, skipped=[],
                               failures=[], seconds=21.2, output="out", strays=None,
-                              bodies=None)  # fmt: skip
+                              bodies=None, walls=None)  # fmt: skip
     out = io.StringIO()
     print_summary(summary, out)
     first = out.getvalue().splitlines()[0]
