@@ -530,8 +530,20 @@ def convert(
             progress.state("compiling kernels, first run only ...")
 
         results: list[FrameResult] = []
+        # a frame found whole that was not there when the run began was written by this run: by
+        # a worker lost before it said so, whose frame was then redone and found done
+        from ..vdb.vdbfile import is_whole
+
+        whole_before = {
+            t.number
+            for t in tasks
+            if not overwrite
+            and is_whole(os.path.join(output, frame_file_name(t.number, settings.name)))
+        }
 
         def collect(result: FrameResult) -> None:
+            if result.skipped and result.number not in whole_before:
+                result.skipped = False
             results.append(result)
             say(result.warnings)
             if progress:
