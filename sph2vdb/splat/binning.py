@@ -216,6 +216,19 @@ def _box_keys(tlo, thi):
 
 
 @njit(cache=True, inline="always")
+def candidates_of(t, table, ranges, ring, first, last):
+    """The particles in the sub-cells within reach of tile ``t`` (see :func:`sub_in_reach`)."""
+    total = 0
+    for slot in range(table.shape[1]):
+        o = table[t, slot]
+        if o >= 0:
+            for sub in range(8):
+                if sub_in_reach(slot, sub, ring, first, last):
+                    total += ranges[o, sub, 1] - ranges[o, sub, 0]
+    return total
+
+
+@njit(cache=True, inline="always")
 def sub_in_reach(slot, sub, reach_tiles, first, last):
     """Whether sub-cell ``sub`` of the tile in table ``slot`` lies in half-cells first..last.
 

@@ -18,7 +18,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .binning import sub_in_reach
+from .binning import candidates_of, sub_in_reach
 from .grids import TILE, in_parts
 from .kernels import kernel_shape
 
@@ -62,13 +62,7 @@ def _kernel(kind):
             ox = np.float32(tile_coords[t, 0] * TILE)
             oy = np.float32(tile_coords[t, 1] * TILE)
             oz = np.float32(tile_coords[t, 2] * TILE)
-            total = 0
-            for slot in range(table.shape[1]):
-                o = table[t, slot]
-                if o >= 0:
-                    for sub in range(8):
-                        if sub_in_reach(slot, sub, ring, first, last):
-                            total += ranges[o, sub, 1] - ranges[o, sub, 0]
+            total = candidates_of(t, table, ranges, ring, first, last)
             if total > n_cap:
                 n_cap = total
                 found = np.empty(total, np.int64)

@@ -19,7 +19,7 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from .binning import sub_in_reach
+from .binning import candidates_of, sub_in_reach
 from .grids import TILE, Waits, in_parts
 from .kernels import CUBIC_SPLINE, SUPPORT, WENDLAND, kernel_shape
 
@@ -412,13 +412,7 @@ def _tiles_kernel(KIND, METHOD, COARSE, ATTRS):  # noqa: N803 (constants of the 
             oy = np.float32(tile_coords[t, 1] * TILE)
             oz = np.float32(tile_coords[t, 2] * TILE)
             # 1. the tile's candidates, counting-sorted by z slab
-            total = 0
-            for slot in range(table.shape[1]):
-                o = table[t, slot]
-                if o >= 0:
-                    for sub in range(8):
-                        if sub_in_reach(slot, sub, ring, first, last):
-                            total += ranges[o, sub, 1] - ranges[o, sub, 0]
+            total = candidates_of(t, table, ranges, ring, first, last)
             if total > cap_total:
                 cap_total = total
                 slab = np.empty(total, np.int64)
