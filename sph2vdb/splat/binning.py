@@ -193,16 +193,16 @@ def _sub_boxes_part(o0, o1, ranges, u, lo, hi):
                     hi[o, s, a] = max(hi[o, s, a], u[p, a])
 
 
-@njit(cache=True)
 def _box_keys(tlo, thi):
     """Keys (levelset packing) of every tile inside the boxes [tlo, thi] of tile coordinates."""
-    total = 0
-    for n in range(tlo.shape[0]):
-        count = 1
-        for a in range(3):
-            count *= max(thi[n, a] - tlo[n, a] + 1, 0)
-        total += count
-    keys = np.empty(total, np.int64)
+    # allocated here: np.empty in a kernel compiles NumPy's implementation (0.3 CPU s)
+    keys = np.empty(int(np.prod(np.maximum(thi - tlo + 1, 0), axis=1).sum()), np.int64)
+    _fill_box_keys(tlo, thi, keys)
+    return keys
+
+
+@njit(cache=True)
+def _fill_box_keys(tlo, thi, keys):
     at = 0
     off = levelset._OFFSET
     bits = levelset._BITS
@@ -212,7 +212,6 @@ def _box_keys(tlo, thi):
                 for k in range(tlo[n, 2], thi[n, 2] + 1):
                     keys[at] = ((i + off) << (2 * bits)) | ((j + off) << bits) | (k + off)
                     at += 1
-    return keys
 
 
 @njit(cache=True, inline="always")

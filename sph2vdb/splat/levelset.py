@@ -170,34 +170,6 @@ def _face_value(phi, other, axis, side, a, b):
     return phi[other, a, b, src]
 
 
-@njit(cache=True, nogil=True)
-def _interface_tiles(t0, t1, phi, table, found):
-    """``found``: True for tiles holding a voxel whose sign differs from one of its 6 neighbours.
-
-    A tile with both signs holds one; a tile of one sign holds one only where a
-    face neighbour's touching layer has the other sign.
-    """
-    n = phi.shape[0]
-    flat = phi.reshape(n, TILE**3)  # one loop over a row vectorises
-    for t in range(t0, t1):
-        negative = 0
-        for v in range(TILE**3):
-            negative += np.int32(flat[t, v] < 0.0)
-        if 0 < negative < TILE**3:
-            found[t] = True
-            continue
-        inside = negative > 0
-        for axis in range(3):
-            for side in range(2):
-                other = table[t, _FACE_SLOTS[axis, side]]
-                if other < 0 or found[t]:
-                    continue
-                for a in range(TILE):
-                    for b in range(TILE):
-                        if (_face_value(phi, other, axis, side, a, b) < 0.0) != inside:
-                            found[t] = True
-
-
 @njit(cache=True, inline="always")
 def _padded(phi, table, t, rim, out):
     """Tile t with a one-voxel rim from its face neighbours (``rim`` where there is none).
@@ -262,53 +234,61 @@ def _neighbours_of(src, faces, t, i):
     return m
 
 
-@njit(cache=True, nogil=True)
-def _signs(t0, t1, phi0, negative, positive):
-    """Bit masks per tile layer (bit ``8 j + k``) of the voxels below 0 and at or above 0."""
-    for t in range(t0, t1):
-        for i in range(TILE):
-            m = np.uint64(0)
-            for j in range(TILE):
-                for k in range(TILE):
-                    if phi0[t, i, j, k] < 0.0:
-                        m |= np.uint64(1) << np.uint64(8 * j + k)
-            negative[t, i] = m
-            positive[t, i] = ~m
+_SIGN_CHUNK = 1024  # tiles compared at a time: a bool per voxel of them (512 kB), not of the frame
 
 
-def _initialise(phi0, table, faces, cap, out, fixed):
-    """Distance estimate at interface voxels (held fixed); +-cap elsewhere.
+def _sign_masks(phi0: np.ndarray) -> np.ndarray:
+    """Bit masks per tile layer (bit ``8 j + k``) of the voxels below 0, shape (T, 8).
 
-    ``fixed`` (T, 8) gets one uint64 bit mask per x layer of each tile, bit
-    ``8 j + k`` for voxel ``(i, j, k)``: the voxels with a neighbour of the
-    other sign (a missing tile has neither sign).
+    NumPy's bit packing, not a kernel: the same bits, and one kernel fewer to compile.
     """
-    count = phi0.shape[0]
-    negative = np.empty((count, TILE), np.uint64)
-    positive = np.empty((count, TILE), np.uint64)
-    in_parts(_signs, count, _PARTS, phi0, negative, positive)
-    args = (phi0, table, faces, cap, out, fixed, negative, positive)
-    in_parts(_initialise_tiles, count, _PARTS, *args)
+    out = np.empty((len(phi0), TILE * TILE), np.uint8)  # byte 8 i + j: row (i, j), bit k
+    below = np.empty((min(len(phi0), _SIGN_CHUNK), TILE**3), np.bool_)
+    flat = phi0.reshape(len(phi0), TILE**3)
+    for c in range(0, len(phi0), _SIGN_CHUNK):
+        part = flat[c : c + _SIGN_CHUNK]
+        np.less(part, 0.0, out=below[: len(part)])
+        out[c : c + len(part)] = np.packbits(below[: len(part)], bitorder="little").reshape(
+            len(part), -1
+        )
+    return out.view("<u8").astype(np.uint64, copy=False)
+
+
+def _interface_masks(phi0: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Bit masks per tile layer of the voxels with a face neighbour of the other sign, (T, 8).
+
+    ``faces`` (T, 6) are the tiles' face neighbours (a missing tile has neither sign).
+    A voxel's neighbours of the other sign are those of :func:`_grow` of that sign's
+    mask (the two masks share no voxel).
+    """
+    negative = _sign_masks(phi0)
+    positive = ~negative
+    fixed = np.empty_like(negative)
+    grown = np.empty_like(negative)
+    in_parts(_grow, len(negative), _PARTS, positive, faces, grown)
+    np.bitwise_and(negative, grown, out=fixed)
+    in_parts(_grow, len(negative), _PARTS, negative, faces, grown)
+    fixed |= positive & grown
+    return fixed
 
 
 @njit(cache=True, nogil=True)
-def _initialise_tiles(t0, t1, phi0, table, faces, cap, out, fixed, negative, positive):
-    """Tiles ``t0`` to ``t1`` of :func:`_initialise`, given the sign masks."""
+def _initialise_tiles(t0, t1, phi0, table, cap, fixed, out):
+    """Distance estimate at the interface voxels of tiles ``t0`` to ``t1``; +-cap elsewhere.
+
+    ``fixed`` holds the interface voxels (:func:`_interface_masks`).
+    """
+    pad = np.empty((TILE + 2, TILE + 2, TILE + 2), np.float32)
     for t in range(t0, t1):
         anything = np.uint64(0)
         for i in range(TILE):
-            m = (negative[t, i] & _neighbours_of(positive, faces, t, i)) | (
-                positive[t, i] & _neighbours_of(negative, faces, t, i)
-            )
-            fixed[t, i] = m
-            anything |= m
+            anything |= fixed[t, i]
         for i in range(TILE):
             for j in range(TILE):
                 for k in range(TILE):
                     out[t, i, j, k] = -cap if phi0[t, i, j, k] < 0.0 else cap
         if anything == 0:
             continue  # most tiles of the band domain
-        pad = np.empty((TILE + 2, TILE + 2, TILE + 2), np.float32)
         _padded(phi0, table, t, np.float32(np.nan), pad)
         for i in range(TILE):
             for j in range(TILE):
@@ -428,14 +408,10 @@ def _mag(phi, other, i, j, k, cap):
     return cap if other < 0 else abs(phi[other, i, j, k])
 
 
-@njit(cache=True, inline="always")
-def _to_rows(byte, shift):
-    """The 8 bits of ``byte`` placed at bit ``8 j + shift`` for j = 0..7."""
-    out = np.uint64(0)
-    for j in range(TILE):
-        if (byte >> np.uint64(j)) & np.uint64(1):
-            out |= np.uint64(1) << np.uint64(8 * j + shift)
-    return out
+# bit j of a byte moved to bit 8 j: a +-z face's marks (bits 8 i + j) as rows of layer i
+_SPREAD = np.array(
+    [sum(((b >> j) & 1) << (8 * j) for j in range(TILE)) for b in range(256)], np.uint64
+)
 
 
 @njit(cache=True, inline="always")
@@ -456,14 +432,10 @@ def _incoming(sent, faces, t, i):
         m |= ((sent[n, 2] >> np.uint64(8 * i)) & _ROW) << np.uint64(56)
     n = faces[t, 4]  # its +z face, bits 8 i + j, touches our voxels k = 0
     if n >= 0:
-        byte = (sent[n, 5] >> np.uint64(8 * i)) & _ROW
-        if byte:
-            m |= _to_rows(byte, 0)
+        m |= _SPREAD[(sent[n, 5] >> np.uint64(8 * i)) & _ROW]
     n = faces[t, 5]
     if n >= 0:
-        byte = (sent[n, 4] >> np.uint64(8 * i)) & _ROW
-        if byte:
-            m |= _to_rows(byte, TILE - 1)
+        m |= _SPREAD[(sent[n, 4] >> np.uint64(8 * i)) & _ROW] << np.uint64(TILE - 1)
     return m
 
 
@@ -494,11 +466,16 @@ def _sweep(n0, n1, phi, live, fixed, faces, cap, tiles, fresh, pending, sent, mo
     pick = _LOWEST if order & 1 else _HIGHEST
     one = np.uint64(1)
     eight = np.uint64(8)
+    # one array, allocated once: each distinct np.empty/np.zeros compiles NumPy's implementation
+    scratch = np.empty((3, TILE), np.uint64)
+    due = scratch[0]
+    later = scratch[1]  # marks upstream in this pass: for the next visit
+    out = scratch[2]  # marks across the 6 faces (2 slots spare)
     for n in range(n0, n1):
         t = tiles[n]
-        due = np.empty(TILE, np.uint64)
-        later = np.zeros(TILE, np.uint64)  # marks upstream in this pass: for the next visit
         for i in range(TILE):
+            later[i] = 0
+            out[i] = 0
             d = pending[t, i] | _incoming(sent, faces, t, i)
             if fresh[t]:
                 d |= _neighbours_of(fixed, faces, t, i)
@@ -507,7 +484,6 @@ def _sweep(n0, n1, phi, live, fixed, faces, cap, tiles, fresh, pending, sent, mo
             if faces[t, f] >= 0:
                 sent[faces[t, f], f ^ 1] = 0  # read: only this tile reads that face
         fresh[t] = False
-        out = np.zeros(6, np.uint64)
         for a in range(TILE):
             i = a ^ fi
             if due[i] == 0:
@@ -734,8 +710,7 @@ def band_domain(phi0: np.ndarray, table: np.ndarray, cap: float):
     before_band()
     if len(phi0) == 0:
         return np.zeros(0, np.int64), np.zeros((0,) + (TILE,) * 3, np.float32), table[:0]
-    seeds = np.zeros(len(phi0), np.bool_)
-    in_parts(_interface_tiles, len(phi0), _PARTS, phi0, table, seeds)
+    seeds = (_interface_masks(phi0, table[:, _FACE_SLOTS.ravel()]) != 0).any(axis=1)
     keep = _dilate(seeds, table, math.ceil(cap / TILE))
     tiles = np.flatnonzero(keep)
     remap = np.full(len(phi0) + 1, -1, np.int64)  # last slot maps "no tile" (-1) to -1
@@ -759,9 +734,9 @@ def solve(
     in the same order (a frame splatted in blocks gives the same values).
     """
     phi = np.empty_like(phi0)
-    fixed = np.empty((len(phi0), TILE), np.uint64)
     faces = table[:, _FACE_SLOTS.ravel()]
-    _initialise(phi0, table, faces, np.float32(cap), phi, fixed)
+    fixed = _interface_masks(phi0, faces)
+    in_parts(_initialise_tiles, len(phi0), _PARTS, phi0, table, np.float32(cap), fixed, phi)
     # information moves one voxel a sweep; a diagonal path to distance cap takes cap*sqrt(3)
     limit = max_sweeps if max_sweeps is not None else int(math.ceil(cap * math.sqrt(3.0))) + 2
     live = _within_reach(fixed, faces, cap)

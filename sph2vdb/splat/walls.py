@@ -493,13 +493,19 @@ def _clip_tiles(start, stop, origins, voxel, normals, offsets, edge_normals, edg
                             continue
                         inner = -np.inf if container[w] else np.inf
                         for f in range(counts[w]):
-                            n = normals[w, f]
-                            beyond = offsets[w, f] - (n[0] * x + n[1] * y + n[2] * z)
+                            # scalars, not a row's view: a view compiles its own array code
+                            beyond = offsets[w, f] - (
+                                normals[w, f, 0] * x + normals[w, f, 1] * y + normals[w, f, 2] * z
+                            )
                             if container[w]:
                                 over = True
                                 for e in range(edge_offsets.shape[2]):
-                                    m = edge_normals[w, f, e]
-                                    side = m[0] * x + m[1] * y + m[2] * z - edge_offsets[w, f, e]
+                                    side = (
+                                        edge_normals[w, f, e, 0] * x
+                                        + edge_normals[w, f, e, 1] * y
+                                        + edge_normals[w, f, e, 2] * z
+                                        - edge_offsets[w, f, e]
+                                    )
                                     if side > margin:
                                         over = False
                                         break
