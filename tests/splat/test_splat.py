@@ -692,3 +692,51 @@ def test_neighbour_table_matches_a_dictionary_lookup():
             for c in coords
         ]
         assert np.array_equal(table, np.array(expected))
+
+
+def sparse_block_with_a_plane():
+    """Tiles of a 4^3 block, a quarter missing, holding ``x - 15.5`` (a sign change on a tile
+    face: the tiles either side are of one sign); one row of tiles with noise, NaN and -0.0."""
+    rng = np.random.default_rng(5)
+    coords = np.stack(np.meshgrid(*[np.arange(4)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    coords = coords[rng.random(len(coords)) > 0.25]
+    x = coords[:, 0, None, None, None] * TILE + np.arange(TILE)[:, None, None] + np.zeros((8, 8))
+    phi0 = (x - 15.5).astype(np.float32)
+    noisy = coords[:, 1] == 3  # a row of tiles with a ragged surface of their own
+    ragged = phi0[noisy] + rng.normal(0, 6, phi0[noisy].shape).astype(np.float32)
+    ragged[rng.random(ragged.shape) < 0.01] = np.nan
+    ragged[rng.random(ragged.shape) < 0.01] = -0.0
+    phi0[noisy] = ragged
+    return coords, phi0
+
+
+def test_interface_voxels_and_band_domain_match_a_dense_search():
+    coords, phi0 = sparse_block_with_a_plane()
+    table = levelset.neighbour_table(coords)
+    negative = np.zeros((32,) * 3, bool)
+    present = np.zeros((32,) * 3, bool)
+    for c, v in zip(coords * TILE, phi0, strict=True):
+        negative[c[0] : c[0] + 8, c[1] : c[1] + 8, c[2] : c[2] + 8] = v < 0  # NaN: not below
+        present[c[0] : c[0] + 8, c[1] : c[1] + 8, c[2] : c[2] + 8] = True
+    interface = np.zeros_like(negative)
+    for axis in range(3):
+        for step in (-1, 1):
+            other = np.roll(negative, -step, axis=axis)
+            there = np.roll(present, -step, axis=axis)
+            edge = [slice(None)] * 3
+            edge[axis] = -1 if step == 1 else 0  # np.roll wraps: no neighbour past the block
+            there[tuple(edge)] = False
+            interface |= there & (other != negative)
+    expected = np.stack([interface[c[0] : c[0] + 8, c[1] : c[1] + 8, c[2] : c[2] + 8]
+                         for c in coords * TILE])  # fmt: skip
+    faces = table[:, levelset._FACE_SLOTS.ravel()]
+    masks = levelset._interface_masks(phi0, faces)
+    bits = (masks[:, :, None] >> np.arange(64, dtype=np.uint64)) & np.uint64(1)
+    assert np.array_equal(bits.reshape(expected.shape).astype(bool), expected)
+    seeds = expected.any(axis=(1, 2, 3))
+    one_sign = (phi0 < 0).all(axis=(1, 2, 3)) | (phi0 >= 0).all(axis=(1, 2, 3))
+    assert 0 < seeds.sum() < len(coords) and (seeds & one_sign).sum() > 4  # the face case
+    near = table[seeds].ravel()  # a cap of 3 voxels reaches one ring of tiles
+    tiles, sub, _ = levelset.band_domain(phi0, table, 3.0)
+    assert np.array_equal(tiles, np.unique(near[near >= 0]))
+    assert np.array_equal(sub, phi0[tiles], equal_nan=True)
