@@ -25,6 +25,7 @@ from ..errors import InputError, OutputError
 from ..foam.settings import FoamSettings
 from ..output_layout import STATE_FOLDER, write_json
 from .lock import writing_into
+from .warmup import foam_motion
 
 
 @dataclass
@@ -154,7 +155,8 @@ def generate_foam(
     except OSError as exc:
         raise OutputError(outdir, f"cannot create the output folder ({exc.strerror})") from None
 
-    with writing_into(outdir):  # one writer at a time in the folder
+    # one writer at a time in the folder; on an empty cache a helper compiles the motion kernels
+    with writing_into(outdir), foam_motion():
         return _foam_sequence(
             input,
             outdir,

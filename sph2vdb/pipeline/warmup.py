@@ -13,6 +13,10 @@ go.  The VDB writer has one small kernel left, compiled by the first write.
 Every process saves to Numba's on-disk cache, which every later process, pool
 worker or Dask worker that sees the same cache folder loads instead of compiling.
 
+The foam's first steps get one helper too (:func:`foam_motion`): it compiles the
+kernels that move the diffuse particles while this process compiles the
+potentials and the emission.
+
 A marker file in that cache folder records that a set of kernels is there;
 :func:`kernels_ready` only looks for it, so it costs microseconds and tells a
 progress display whether the first frame will compile.  A lock file in the
@@ -45,6 +49,14 @@ _MODULES = (
     "splat/kernels",
     "io/spacing",
 )
+# the foam's motion kernels (sph2vdb.foam.runtime.warmup) and the modules they come from
+_FOAM_MODULES = (
+    "foam/search/fluidgrid",
+    "foam/physics/advection",
+    "foam/physics/merge",
+    "foam/runtime/particles",
+    "foam/runtime/warmup",
+)
 _done: set[str] = set()  # kernel sets this process has made ready
 
 
@@ -69,25 +81,29 @@ def _cache_folder() -> str:
     return levelset._sweep._cache._cache_path
 
 
-def _key(settings: ConvertSettings) -> str:
-    """Names the kernels of these settings as compiled from these sources by this Numba."""
+def _key(settings: ConvertSettings | None) -> str:
+    """Names the kernels of these settings (None: the foam's motion) as compiled from these
+    sources by this Numba."""
     import numba
 
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the package
     stamps = []
-    for name in _MODULES:
+    for name in _MODULES if settings is not None else _FOAM_MODULES:
         st = os.stat(os.path.join(here, name + ".py"))
         stamps.append((name, st.st_mtime_ns, st.st_size))
-    text = json.dumps([numba.__version__, sys.version, stamps, _variant(settings)], default=str)
+    variant = _variant(settings) if settings is not None else "foam motion"
+    text = json.dumps([numba.__version__, sys.version, stamps, variant], default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
-def _marker(settings: ConvertSettings) -> str:
+def _marker(settings: ConvertSettings | None) -> str:
     return os.path.join(_cache_folder(), f"sph2vdb-ready-{_key(settings)}")
 
 
-def kernels_ready(settings: ConvertSettings) -> bool:
+def kernels_ready(settings: ConvertSettings | None) -> bool:
     """Whether a conversion with these (resolved) settings finds its kernels compiled.
+
+    None asks for the foam's motion kernels (:func:`foam_motion`).
 
     True when this process has prepared them or the cache folder holds the
     marker :func:`prepare` leaves; False means the first frame compiles
@@ -98,6 +114,40 @@ def kernels_ready(settings: ConvertSettings) -> bool:
         return key in _done or os.path.exists(_marker(settings))
     except OSError:
         return False
+
+
+@contextlib.contextmanager
+def foam_motion():
+    """While the block runs the foam's first steps, a helper process compiles its motion kernels.
+
+    On an empty cache the generator compiled every kernel in turn on one core;
+    the helper compiles the fluid grid, the advection and the merge
+    (:func:`sph2vdb.foam.runtime.warmup.compile_motion`) while this process
+    compiles the potentials and the emission, and moving particles waits for it
+    (``generator.before_motion``) so that their kernels are loaded, not compiled
+    twice.  Nothing happens when the marker says they are cached.
+    """
+    from ..foam.runtime.generator import before_motion
+
+    if kernels_ready(None):
+        yield
+        return
+    helper = _start_helper(None, "foam")
+    if helper is None:
+        yield
+        return
+    try:
+        with before_motion.held(helper.wait):
+            yield
+    finally:
+        compiled = helper.wait() == 0  # even when the run failed: no process is left behind
+    try:
+        if compiled:
+            with open(_marker(None), "w") as handle:
+                handle.write("foam motion\n")
+            _done.add(_key(None))
+    except OSError:
+        pass
 
 
 @contextlib.contextmanager
@@ -182,7 +232,7 @@ def _steps_after(helpers: dict):
             yield
 
 
-def _start_helper(settings: ConvertSettings, part: str):
+def _start_helper(settings: ConvertSettings | None, part: str):
     """A helper process compiling one part of the kernels (see :func:`_parts`), or None."""
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     env = dict(os.environ)
@@ -190,7 +240,7 @@ def _start_helper(settings: ConvertSettings, part: str):
     env["NUMBA_NUM_THREADS"] = "1"
     # -c, not -m: running a module of an imported package as __main__ warns on stderr
     code = "import sys; from sph2vdb.pipeline import warmup; warmup.main(sys.argv[1:])"
-    argv = [sys.executable, "-c", code, part, json.dumps(settings.to_dict())]
+    argv = [sys.executable, "-c", code, part, json.dumps(settings and settings.to_dict())]
     try:
         return subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
     except OSError:
@@ -284,4 +334,9 @@ def _compile_wall_cut(origins, voxel_size: float, cap: float) -> None:
 
 def main(argv: list[str]) -> None:
     """A helper process: ``PART SETTINGS_JSON`` (see :func:`_start_helper`)."""
+    if argv[0] == "foam":
+        from ..foam.runtime.warmup import compile_motion
+
+        compile_motion()
+        return
     _compile_part(argv[0], ConvertSettings.from_dict(json.loads(argv[1])))

@@ -101,3 +101,53 @@ def test_the_gather_helper_compiles_the_kernel_the_converter_calls(monkeypatch, 
     helper, converter = calls[0], calls[-1]
     assert helper[0] is converter[0]  # the same variant
     assert helper[1] == converter[1]  # and the same signature: loaded, not compiled again
+
+
+_FOAM_RUN = """
+import json, sys
+from numba.core import event
+from sph2vdb.foam import FoamSettings
+from sph2vdb.pipeline import warmup
+from sph2vdb.pipeline.foam import generate_foam
+
+compiled = []
+
+class Listener(event.Listener):
+    def on_start(self, e):
+        f = e.data["dispatcher"].py_func
+        compiled.append(f.__module__.rsplit(".", 1)[-1] + "." + f.__name__)
+
+    def on_end(self, e):
+        pass
+
+event.register("numba:compile", Listener())
+before = warmup.kernels_ready(None)
+generate_foam(sys.argv[1], sys.argv[2], FoamSettings(), frames="14:17", fog=False)
+print(json.dumps({"before": before, "after": warmup.kernels_ready(None), "compiled": compiled}))
+"""
+
+
+def test_a_first_foam_run_loads_the_motion_kernels_its_helper_compiled(tmp_path):
+    """On an empty cache the helper compiles the advection and the merge while this process
+    compiles the potentials and the emission; the particles' first move waits for it."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    sample = os.path.join(os.path.dirname(__file__), "..", "..", "samples", "dambreak_box", "data")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    argv = [sys.executable, "-c", _FOAM_RUN, sample, str(tmp_path / "out")]
+
+    def run():  # the foam's lines, then the report
+        out = subprocess.run(argv, env=env, capture_output=True, check=True, text=True).stdout
+        return json.loads(out.splitlines()[-1])
+
+    first = run()
+    assert not first["before"] and first["after"]
+    assert "emission._place" in first["compiled"]  # what this process compiles itself
+    moved = {"advection._sweep", "advection._axis", "advection._rates", "merge._clusters"}
+    assert not moved & set(first["compiled"]), first["compiled"]
+    argv[-1] = str(tmp_path / "again")
+    again = run()
+    assert again == {"before": True, "after": True, "compiled": []}

@@ -28,6 +28,7 @@ from ...errors import InputError
 from ...frame import ParticleFrame
 from ...io.spacing import particle_volumes
 from ...output_layout import frame_time
+from ...splat.grids import Waits
 from ..physics.advection import advance, sample
 from ..physics.case import CaseFacts, resolve_case
 from ..physics.classify import classify_counts
@@ -139,6 +140,11 @@ def frame_keys(frame: ParticleFrame) -> tuple[np.ndarray, bool]:
         if name in frame.arrays:
             return np.asarray(frame.arrays[name]).astype(np.int64), True
     return np.arange(len(frame), dtype=np.int64), False
+
+
+#: What moving or sampling diffuse particles waits for first (the warm-up's helper compiling
+#: those kernels, :mod:`sph2vdb.foam.runtime.warmup`); the emission goes on meanwhile.
+before_motion = Waits()
 
 
 class FoamGenerator:
@@ -460,6 +466,7 @@ class FoamGenerator:
         # frame's own time: the grid holds the frame's own fluid now (back = 0).
         p = pool.take(grid.order(pool.views()[0], pool.alive_mask()))
         if len(p):
+            before_motion()
             counts, _ = sample(grid, p.positions, velocity=False)
             p.types = classify_counts(counts, s.spray_max, s.bubble_min)
         new.particles = p
@@ -485,6 +492,7 @@ class FoamGenerator:
         """
         if pool.alive == 0:
             return 0, 0
+        before_motion()
         s = self.settings
         pos, vel, types, life, _, _ = pool.views()
         expired, lost, removed = advance(
