@@ -25,7 +25,7 @@ from ..errors import InputError, OutputError
 from ..foam.settings import FoamSettings
 from ..output_layout import STATE_FOLDER, write_json
 from .lock import writing_into
-from .warmup import foam_motion
+from .warmup import foam_kernels
 
 
 @dataclass
@@ -155,8 +155,8 @@ def generate_foam(
     except OSError as exc:
         raise OutputError(outdir, f"cannot create the output folder ({exc.strerror})") from None
 
-    # one writer at a time in the folder; on an empty cache a helper compiles the motion kernels
-    with writing_into(outdir), foam_motion():
+    # one writer at a time in the folder; on an empty cache helpers compile the later kernels
+    with writing_into(outdir), foam_kernels():
         return _foam_sequence(
             input,
             outdir,

@@ -13,9 +13,9 @@ go.  The VDB writer has one small kernel left, compiled by the first write.
 Every process saves to Numba's on-disk cache, which every later process, pool
 worker or Dask worker that sees the same cache folder loads instead of compiling.
 
-The foam's first steps get one helper too (:func:`foam_motion`): it compiles the
-kernels that move the diffuse particles while this process compiles the
-potentials and the emission.
+The foam's first steps get two helpers (:func:`foam_kernels`): they compile the
+kernels that emit and move the diffuse particles while this process compiles
+the potentials.
 
 A marker file in that cache folder records that a set of kernels is there;
 :func:`kernels_ready` only looks for it, so it costs microseconds and tells a
@@ -49,10 +49,11 @@ _MODULES = (
     "splat/kernels",
     "io/spacing",
 )
-# the foam's motion kernels (sph2vdb.foam.runtime.warmup) and the modules they come from
+# the foam's kernels its warm-up compiles (sph2vdb.foam.runtime.warmup), and their modules
 _FOAM_MODULES = (
     "foam/search/fluidgrid",
     "foam/physics/advection",
+    "foam/physics/emission",
     "foam/physics/merge",
     "foam/runtime/particles",
     "foam/runtime/warmup",
@@ -82,8 +83,8 @@ def _cache_folder() -> str:
 
 
 def _key(settings: ConvertSettings | None) -> str:
-    """Names the kernels of these settings (None: the foam's motion) as compiled from these
-    sources by this Numba."""
+    """Names the kernels of these settings (None: the foam's, see :func:`foam_kernels`) as
+    compiled from these sources by this Numba."""
     import numba
 
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the package
@@ -91,7 +92,7 @@ def _key(settings: ConvertSettings | None) -> str:
     for name in _MODULES if settings is not None else _FOAM_MODULES:
         st = os.stat(os.path.join(here, name + ".py"))
         stamps.append((name, st.st_mtime_ns, st.st_size))
-    variant = _variant(settings) if settings is not None else "foam motion"
+    variant = _variant(settings) if settings is not None else "foam"
     text = json.dumps([numba.__version__, sys.version, stamps, variant], default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
@@ -103,7 +104,7 @@ def _marker(settings: ConvertSettings | None) -> str:
 def kernels_ready(settings: ConvertSettings | None) -> bool:
     """Whether a conversion with these (resolved) settings finds its kernels compiled.
 
-    None asks for the foam's motion kernels (:func:`foam_motion`).
+    None asks for the foam's (:func:`foam_kernels`).
 
     True when this process has prepared them or the cache folder holds the
     marker :func:`prepare` leaves; False means the first frame compiles
@@ -117,34 +118,37 @@ def kernels_ready(settings: ConvertSettings | None) -> bool:
 
 
 @contextlib.contextmanager
-def foam_motion():
-    """While the block runs the foam's first steps, a helper process compiles its motion kernels.
+def foam_kernels():
+    """While the block runs the foam's first steps, two helper processes compile its later kernels.
 
-    On an empty cache the generator compiled every kernel in turn on one core;
-    the helper compiles the fluid grid, the advection and the merge
-    (:func:`sph2vdb.foam.runtime.warmup.compile_motion`) while this process
-    compiles the potentials and the emission, and moving particles waits for it
-    (``generator.before_motion``) so that their kernels are loaded, not compiled
-    twice.  Nothing happens when the marker says they are cached.
+    On an empty cache the generator compiled every kernel in turn on one core.
+    The helpers compile the emission and the motion (fluid grid, advection, merge;
+    :data:`sph2vdb.foam.runtime.warmup.PARTS`) while this process compiles the
+    potentials of the thresholds' pass; emitting and moving particles wait for
+    their helper (``generator.before_emission``, ``generator.before_motion``) so
+    that their kernels are loaded, not compiled twice.  Nothing happens when the
+    marker says they are cached.
     """
-    from ..foam.runtime.generator import before_motion
+    from ..foam.runtime import generator
 
     if kernels_ready(None):
         yield
         return
-    helper = _start_helper(None, "foam")
-    if helper is None:
-        yield
-        return
+    helpers = {part: _start_helper(None, part) for part in ("foam-emission", "foam-motion")}
+
+    def waiting_for(part):
+        return helpers[part].wait if helpers[part] is not None else lambda: None
+
     try:
-        with before_motion.held(helper.wait):
-            yield
-    finally:
-        compiled = helper.wait() == 0  # even when the run failed: no process is left behind
+        with generator.before_emission.held(waiting_for("foam-emission")):
+            with generator.before_motion.held(waiting_for("foam-motion")):
+                yield
+    finally:  # even when the run failed: no process is left behind
+        compiled = all([h is not None and h.wait() == 0 for h in helpers.values()])
     try:
         if compiled:
             with open(_marker(None), "w") as handle:
-                handle.write("foam motion\n")
+                handle.write("foam kernels\n")
             _done.add(_key(None))
     except OSError:
         pass
@@ -334,9 +338,9 @@ def _compile_wall_cut(origins, voxel_size: float, cap: float) -> None:
 
 def main(argv: list[str]) -> None:
     """A helper process: ``PART SETTINGS_JSON`` (see :func:`_start_helper`)."""
-    if argv[0] == "foam":
-        from ..foam.runtime.warmup import compile_motion
+    if argv[0].startswith("foam-"):
+        from ..foam.runtime.warmup import PARTS
 
-        compile_motion()
+        PARTS[argv[0]]()
         return
     _compile_part(argv[0], ConvertSettings.from_dict(json.loads(argv[1])))

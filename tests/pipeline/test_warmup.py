@@ -127,9 +127,9 @@ print(json.dumps({"before": before, "after": warmup.kernels_ready(None), "compil
 """
 
 
-def test_a_first_foam_run_loads_the_motion_kernels_its_helper_compiled(tmp_path):
-    """On an empty cache the helper compiles the advection and the merge while this process
-    compiles the potentials and the emission; the particles' first move waits for it."""
+def test_a_first_foam_run_loads_the_kernels_its_helpers_compiled(tmp_path):
+    """On an empty cache the helpers compile the emission, the advection and the merge while
+    this process compiles the potentials; emitting and moving wait for their helpers."""
     import json
     import os
     import subprocess
@@ -145,9 +145,10 @@ def test_a_first_foam_run_loads_the_motion_kernels_its_helper_compiled(tmp_path)
 
     first = run()
     assert not first["before"] and first["after"]
-    assert "emission._place" in first["compiled"]  # what this process compiles itself
-    moved = {"advection._sweep", "advection._axis", "advection._rates", "merge._clusters"}
-    assert not moved & set(first["compiled"]), first["compiled"]
+    assert "potentials.colour_and_trapped_air" in first["compiled"]  # compiled here
+    helpers = {"emission._dither", "emission._counts", "emission._place", "advection._sweep",
+               "advection._axis", "advection._rates", "merge._clusters"}  # fmt: skip
+    assert not helpers & set(first["compiled"]), first["compiled"]
     argv[-1] = str(tmp_path / "again")
     again = run()
     assert again == {"before": True, "after": True, "compiled": []}

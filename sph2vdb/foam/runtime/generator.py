@@ -142,9 +142,10 @@ def frame_keys(frame: ParticleFrame) -> tuple[np.ndarray, bool]:
     return np.arange(len(frame), dtype=np.int64), False
 
 
-#: What moving or sampling diffuse particles waits for first (the warm-up's helper compiling
-#: those kernels, :mod:`sph2vdb.foam.runtime.warmup`); the emission goes on meanwhile.
+#: What moving or sampling diffuse particles, and emitting them, wait for first: the warm-up's
+#: helpers compiling those kernels (:mod:`sph2vdb.foam.runtime.warmup`).
 before_motion = Waits()
+before_emission = Waits()
 
 
 class FoamGenerator:
@@ -413,6 +414,7 @@ class FoamGenerator:
                 s.k_ta,
                 s.k_wc,
             )
+            before_emission()
             carry = _lookup(old.carry_keys, old.carry_values, keys, s.seed) if have_ids else None
             volumes = np.broadcast_to(particle_volumes(frame, case.dp), (len(frame),))[order]
             r_v = np.cbrt(3.0 * np.asarray(volumes, np.float64) / (4.0 * math.pi))
