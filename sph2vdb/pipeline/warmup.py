@@ -13,6 +13,10 @@ go.  The VDB writer has one small kernel left, compiled by the first write.
 Every process saves to Numba's on-disk cache, which every later process, pool
 worker or Dask worker that sees the same cache folder loads instead of compiling.
 
+The foam's first steps get two helpers (:func:`foam_kernels`): they compile the
+kernels that emit and move the diffuse particles while this process compiles
+the potentials.
+
 A marker file in that cache folder records that a set of kernels is there;
 :func:`kernels_ready` only looks for it, so it costs microseconds and tells a
 progress display whether the first frame will compile.  A lock file in the
@@ -45,6 +49,15 @@ _MODULES = (
     "splat/kernels",
     "io/spacing",
 )
+# the foam's kernels its warm-up compiles (sph2vdb.foam.runtime.warmup), and their modules
+_FOAM_MODULES = (
+    "foam/search/fluidgrid",
+    "foam/physics/advection",
+    "foam/physics/emission",
+    "foam/physics/merge",
+    "foam/runtime/particles",
+    "foam/runtime/warmup",
+)
 _done: set[str] = set()  # kernel sets this process has made ready
 
 
@@ -69,25 +82,29 @@ def _cache_folder() -> str:
     return levelset._sweep._cache._cache_path
 
 
-def _key(settings: ConvertSettings) -> str:
-    """Names the kernels of these settings as compiled from these sources by this Numba."""
+def _key(settings: ConvertSettings | None) -> str:
+    """Names the kernels of these settings (None: the foam's, see :func:`foam_kernels`) as
+    compiled from these sources by this Numba."""
     import numba
 
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))  # the package
     stamps = []
-    for name in _MODULES:
+    for name in _MODULES if settings is not None else _FOAM_MODULES:
         st = os.stat(os.path.join(here, name + ".py"))
         stamps.append((name, st.st_mtime_ns, st.st_size))
-    text = json.dumps([numba.__version__, sys.version, stamps, _variant(settings)], default=str)
+    variant = _variant(settings) if settings is not None else "foam"
+    text = json.dumps([numba.__version__, sys.version, stamps, variant], default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:20]
 
 
-def _marker(settings: ConvertSettings) -> str:
+def _marker(settings: ConvertSettings | None) -> str:
     return os.path.join(_cache_folder(), f"sph2vdb-ready-{_key(settings)}")
 
 
-def kernels_ready(settings: ConvertSettings) -> bool:
+def kernels_ready(settings: ConvertSettings | None) -> bool:
     """Whether a conversion with these (resolved) settings finds its kernels compiled.
+
+    None asks for the foam's (:func:`foam_kernels`).
 
     True when this process has prepared them or the cache folder holds the
     marker :func:`prepare` leaves; False means the first frame compiles
@@ -98,6 +115,43 @@ def kernels_ready(settings: ConvertSettings) -> bool:
         return key in _done or os.path.exists(_marker(settings))
     except OSError:
         return False
+
+
+@contextlib.contextmanager
+def foam_kernels():
+    """While the block runs the foam's first steps, two helper processes compile its later kernels.
+
+    On an empty cache the generator compiled every kernel in turn on one core.
+    The helpers compile the emission and the motion (fluid grid, advection, merge;
+    :data:`sph2vdb.foam.runtime.warmup.PARTS`) while this process compiles the
+    potentials of the thresholds' pass; emitting and moving particles wait for
+    their helper (``generator.before_emission``, ``generator.before_motion``) so
+    that their kernels are loaded, not compiled twice.  Nothing happens when the
+    marker says they are cached.
+    """
+    from ..foam.runtime import generator
+
+    if kernels_ready(None):
+        yield
+        return
+    helpers = {part: _start_helper(None, part) for part in ("foam-emission", "foam-motion")}
+
+    def waiting_for(part):
+        return helpers[part].wait if helpers[part] is not None else lambda: None
+
+    try:
+        with generator.before_emission.held(waiting_for("foam-emission")):
+            with generator.before_motion.held(waiting_for("foam-motion")):
+                yield
+    finally:  # even when the run failed: no process is left behind
+        compiled = all([h is not None and h.wait() == 0 for h in helpers.values()])
+    try:
+        if compiled:
+            with open(_marker(None), "w") as handle:
+                handle.write("foam kernels\n")
+            _done.add(_key(None))
+    except OSError:
+        pass
 
 
 @contextlib.contextmanager
@@ -182,7 +236,7 @@ def _steps_after(helpers: dict):
             yield
 
 
-def _start_helper(settings: ConvertSettings, part: str):
+def _start_helper(settings: ConvertSettings | None, part: str):
     """A helper process compiling one part of the kernels (see :func:`_parts`), or None."""
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     env = dict(os.environ)
@@ -190,7 +244,7 @@ def _start_helper(settings: ConvertSettings, part: str):
     env["NUMBA_NUM_THREADS"] = "1"
     # -c, not -m: running a module of an imported package as __main__ warns on stderr
     code = "import sys; from sph2vdb.pipeline import warmup; warmup.main(sys.argv[1:])"
-    argv = [sys.executable, "-c", code, part, json.dumps(settings.to_dict())]
+    argv = [sys.executable, "-c", code, part, json.dumps(settings and settings.to_dict())]
     try:
         return subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
     except OSError:
@@ -284,4 +338,9 @@ def _compile_wall_cut(origins, voxel_size: float, cap: float) -> None:
 
 def main(argv: list[str]) -> None:
     """A helper process: ``PART SETTINGS_JSON`` (see :func:`_start_helper`)."""
+    if argv[0].startswith("foam-"):
+        from ..foam.runtime.warmup import PARTS
+
+        PARTS[argv[0]]()
+        return
     _compile_part(argv[0], ConvertSettings.from_dict(json.loads(argv[1])))
