@@ -75,3 +75,21 @@ def test_select_refuses_a_mask_of_the_wrong_length():
     frame = _frame()
     with pytest.raises(IndexError):
         frame.select(np.ones(len(frame) - 1, bool))
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("where", [(0, 0), (517, 1), (-1, 2)])
+def test_check_finite_finds_one_bad_value_anywhere(bad, where):
+    from sph2vdb.errors import InputError
+
+    positions = np.random.default_rng(4).uniform(-1, 1, (1000, 3)).astype(np.float32)
+    frame = ParticleFrame(positions.copy(), velocity=positions.copy(), source="f.vtk")
+    frame.check_finite()  # all finite: no error
+    frame.positions[where] = bad
+    row = where[0] % 1000
+    with pytest.raises(InputError, match=rf"1 particle positions .* \(first at index {row}\)"):
+        frame.check_finite()
+    frame.positions[where] = 0.0
+    frame.velocity[where] = bad
+    with pytest.raises(InputError, match="velocity holds NaN or infinite values"):
+        frame.check_finite()

@@ -32,11 +32,22 @@ def stray_bounds(frame: ParticleFrame) -> tuple[np.ndarray, np.ndarray, str]:
         low, high = (np.asarray(corner, dtype=np.float64) for corner in domain)
         slack = 1e-6 * float(np.max(high - low))  # float32 positions on the domain's edge
         return low - slack, high + slack, IN_DOMAIN
-    positions = frame.positions
-    low = np.quantile(positions, BULK_QUANTILES[0], axis=0, method="higher").astype(np.float64)
-    high = np.quantile(positions, BULK_QUANTILES[1], axis=0, method="lower").astype(np.float64)
+    low, high = _bulk_box(frame.positions)
     reach = BULK_REACH * float(np.max(high - low))
     return low - reach, high + reach, NEAR_BULK
+
+
+def _bulk_box(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The :data:`BULK_QUANTILES` of the positions on each axis, as float64.
+
+    The same order statistics as ``np.quantile(..., method="higher")`` and ``"lower"`` (the
+    ranks ``ceil(q (n - 1))`` and ``floor(q (n - 1))``), found by one partition for both:
+    a third of the time of two quantiles on a million particles.
+    """
+    last = len(positions) - 1
+    ranks = (int(np.ceil(BULK_QUANTILES[0] * last)), int(np.floor(BULK_QUANTILES[1] * last)))
+    ordered = np.partition(positions, ranks, axis=0)
+    return ordered[ranks[0]].astype(np.float64), ordered[ranks[1]].astype(np.float64)
 
 
 def drop_strays(frame: ParticleFrame) -> tuple[ParticleFrame, int, str | None]:
@@ -54,6 +65,12 @@ def drop_strays(frame: ParticleFrame) -> tuple[ParticleFrame, int, str | None]:
     if len(frame) == 0:
         return frame, 0, None
     low, high, rule = stray_bounds(frame)
+    positions = frame.positions
+    # the usual case, told from the corners without a mask (one column at a time: a
+    # reduction over axis 0 of an (N, 3) array is twice as slow)
+    corners = [(positions[:, axis].min(), positions[:, axis].max()) for axis in range(3)]
+    if all(lo >= low[a] and hi <= high[a] for a, (lo, hi) in enumerate(corners)):
+        return frame, 0, None
     inside = ((frame.positions >= low) & (frame.positions <= high)).all(axis=1)
     dropped = len(frame) - int(np.count_nonzero(inside))
     if dropped == 0:

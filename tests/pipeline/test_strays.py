@@ -42,3 +42,32 @@ def test_a_nan_position_is_an_error_not_a_stray():
     positions[4] = np.nan
     with pytest.raises(InputError, match="1 particle positions are NaN or infinite"):
         drop_strays(ParticleFrame(positions, source="f.npz"))
+
+
+def test_the_bulk_box_is_numpys_higher_and_lower_quantiles_for_every_count():
+    from sph2vdb.pipeline.strays import BULK_QUANTILES, _bulk_box
+
+    rng = np.random.default_rng(3)
+    for n in [*range(1, 260), 1001, 12_345]:
+        positions = rng.standard_normal((n, 3)).astype(np.float32)
+        positions[rng.integers(0, n, 3)] = positions[0]  # ties
+        low, high = _bulk_box(positions)
+        for q, method, got in (
+            (BULK_QUANTILES[0], "higher", low),
+            (BULK_QUANTILES[1], "lower", high),
+        ):
+            expected = np.quantile(positions, q, axis=0, method=method).astype(np.float64)
+            np.testing.assert_array_equal(got, expected, err_msg=f"{n} particles, q = {q}")
+
+
+def test_a_stray_on_any_side_of_any_axis_is_found():
+    from sph2vdb.frame import ParticleFrame
+
+    bulk = np.random.default_rng(2).uniform(0, 1, (500, 3)).astype(np.float32)
+    for axis in range(3):
+        for side in (-1, 1):
+            positions = bulk.copy()
+            positions[123, axis] = 0.5 + side * 12.0
+            kept, dropped, rule = drop_strays(ParticleFrame(positions))
+            assert dropped == 1 and rule == NEAR_BULK, (axis, side)
+            np.testing.assert_array_equal(kept.positions, np.delete(positions, 123, axis=0))
