@@ -36,7 +36,11 @@ Usage::
 
     python benchmarks/bench_convert.py [--sizes 100k,1M,4M] [--quick] [--no-peers] [--repeat N]
         [--tools sph2vdb,sph2vdb-convert,blender-sdf] [--frames 3]
-        [--baseline DIR]   # also the sph2vdb row with checkout DIR's package, as a before/after
+        [--baseline DIR]   # also the sph2vdb rows with checkout DIR's package, as a before/after
+
+With ``sph2vdb-convert`` and ``sph2vdb`` both run, the whole process's time over the
+in-process frame's is also given per round (issue 10 asks it within 10 % of 1); with
+``--baseline`` the same for the baseline's rows.
 """
 
 from __future__ import annotations
@@ -133,6 +137,7 @@ def run_sph2vdb(path: str, out: str, velocity_voxel: float = 2 * VOXEL) -> dict:
     )
     write_vdb(out, list(grids.values()), {"frame": 0})
 
+    c0 = time.process_time()
     t0 = time.perf_counter()
     frame = read_particles(path)
     t1 = time.perf_counter()
@@ -145,13 +150,17 @@ def run_sph2vdb(path: str, out: str, velocity_voxel: float = 2 * VOXEL) -> dict:
         velocity_voxel_size=velocity_voxel,
     )
     t2 = time.perf_counter()
+    c2 = time.process_time()
     particles = len(frame)
     del frame  # a frame loop has no use for the particles once splatted
     active = {name: _active_voxels(g) for name, g in grids.items()}
     t3 = time.perf_counter()
+    c3 = time.process_time()
     write_vdb(out, list(grids.values()), {"frame": 0}, release=True)
     t4 = time.perf_counter()
+    c4 = time.process_time()
     return {
+        "cpu": (c2 - c0) + (c4 - c3),  # process CPU seconds of the timed steps (all threads)
         "read": t1 - t0,
         "splat": t2 - t1,
         "write": t4 - t3,
@@ -274,7 +283,7 @@ def parse_size(text: str) -> int:
     return int(float(text[:-1] if text[-1] in "km" else text) * scale)
 
 
-def run_convert(path: str, out: str, frames: int) -> dict:
+def run_convert(path: str, out: str, frames: int, env: dict | None = None) -> dict:
     """``sph2vdb convert`` of ``frames`` links to ``path`` in a fresh process, per frame."""
     folder = out + ".in"
     os.makedirs(folder, exist_ok=True)
@@ -285,7 +294,7 @@ def run_convert(path: str, out: str, frames: int) -> dict:
     cmd = [sys.executable, "-m", "sph2vdb.cli", "convert", folder, "-o", out, "--dp", str(DP),
            "--overwrite"]  # fmt: skip
     t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, env=env)
     _, status, usage = os.wait4(proc.pid, 0)  # this child's own rusage, not all children's
     elapsed = time.perf_counter() - t0
     proc.returncode = os.waitstatus_to_exitcode(status)
@@ -293,18 +302,20 @@ def run_convert(path: str, out: str, frames: int) -> dict:
     proc.stderr.close()
     if proc.returncode:
         return {"error": " / ".join(err.strip().splitlines()[-3:]) or f"exit {proc.returncode}"}
-    return {"whole": elapsed / frames, "rss_mb": usage.ru_maxrss / 1024.0}
+    cpu = usage.ru_utime + usage.ru_stime  # the command's own and its waited-for helpers'
+    return {"whole": elapsed / frames, "cpu": cpu / frames, "rss_mb": usage.ru_maxrss / 1024.0}
 
 
-BASELINE = "sph2vdb@baseline"
+BASELINE = "@baseline"  # the suffix of a row run with another checkout's package
 
 
 def run_child(tool: str, path: str, out: str, frames: int = 3, baseline: str | None = None) -> dict:
-    if tool == "sph2vdb-convert":
-        return run_convert(path, out, frames)
     env = None
-    if tool == BASELINE:  # the sph2vdb row with another checkout's package, for a before/after
-        tool, env = "sph2vdb", dict(os.environ, PYTHONPATH=os.path.abspath(baseline))
+    if tool.endswith(BASELINE):  # a row with another checkout's package, for a before/after
+        tool = tool.removesuffix(BASELINE)
+        env = dict(os.environ, PYTHONPATH=os.path.abspath(baseline))
+    if tool == "sph2vdb-convert":
+        return run_convert(path, out, frames, env)
     cmd = [sys.executable, os.path.abspath(__file__), "--child", tool, path, out]
     done = subprocess.run(cmd, capture_output=True, text=True, check=False, env=env)
     for line in done.stdout.splitlines():
@@ -373,6 +384,33 @@ def ratios(runs: dict[str, list[dict]], tools) -> list[str]:
     return lines
 
 
+def whole_over_frame(runs: dict[str, list[dict]]) -> list[str]:
+    """The whole process's time a frame over the in-process frame's, per round."""
+    lines = []
+    for suffix in ("", BASELINE):
+        whole, frame = runs.get("sph2vdb-convert" + suffix), runs.get("sph2vdb" + suffix)
+        if not whole or not frame:
+            continue
+        per_round = [
+            _total(a) / _total(b)
+            for a, b in zip(whole, frame, strict=False)
+            if "error" not in a and "error" not in b
+        ]
+        pair = f"sph2vdb-convert{suffix} / sph2vdb{suffix}"
+        if per_round:
+            rounds = ", ".join(f"{x:.2f}" for x in per_round)
+            lines.append(f"{pair}: {_spread(per_round)} (rounds: {rounds})")
+        cpu = [
+            a["cpu"] / b["cpu"]
+            for a, b in zip(whole, frame, strict=False)
+            if "cpu" in a and "cpu" in b
+        ]
+        if cpu:
+            rounds = ", ".join(f"{x:.2f}" for x in cpu)
+            lines.append(f"{pair}, CPU seconds a frame: {_spread(cpu)} (rounds: {rounds})")
+    return lines
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--sizes", default="100k,1M,4M", help="comma-separated particle counts")
@@ -384,7 +422,7 @@ def main(argv=None) -> int:
     parser.add_argument(
         "--baseline",
         metavar="DIR",
-        help=f"also run the sph2vdb row as {BASELINE!r} with the package of checkout DIR",
+        help=f"also run the sph2vdb rows (as NAME{BASELINE}) with the package of checkout DIR",
     )
     parser.add_argument("--child", nargs=3, metavar=("TOOL", "FILE", "OUT"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
@@ -395,11 +433,15 @@ def main(argv=None) -> int:
     tools = OURS if args.no_peers else OURS + PEERS
     if args.tools:
         tools = tuple(t for t in args.tools.split(",") if t)
-        unknown = sorted(set(tools) - set(OURS + PEERS + (BASELINE,)))
+        unknown = sorted(set(tools) - set(OURS + PEERS + tuple(t + BASELINE for t in OURS)))
         if unknown:
             parser.error(f"unknown tools {unknown}; choose from {list(OURS + PEERS)}")
-    if args.baseline and BASELINE not in tools:
-        tools = (BASELINE,) + tools
+    if args.baseline:  # before each of our rows, the same with the baseline's package
+        tools = tuple(
+            dict.fromkeys(
+                t for tool in tools for t in ((tool + BASELINE, tool) if tool in OURS else (tool,))
+            )
+        )
     repeat = max(args.repeat, 1)
     print(
         f"dp = {DP} m, voxel = {VOXEL} m, h = dp; {os.cpu_count()} cores; seconds per frame; "
@@ -417,13 +459,14 @@ def main(argv=None) -> int:
             for round_ in range(repeat):  # interleaved, so load spells hit every tool
                 for tool in tools:
                     out = os.path.join(
-                        tmp, f"{tool}_{n}" + ("" if tool == "sph2vdb-convert" else ".vdb")
+                        tmp, f"{tool}_{n}" + ("" if tool.startswith("sph2vdb-convert") else ".vdb")
                     )
                     load = os.getloadavg()[0]
                     result = run_child(tool, path, out, args.frames, args.baseline)
                     runs[tool].append(result)
+                    cpu = f" (CPU {result['cpu']:.2f} s)" if "cpu" in result else ""
                     log.append(f"{particles:,} {tool} round {round_ + 1}: "
-                               f"{_total(result):.2f} s, load {load:.1f}")  # fmt: skip
+                               f"{_total(result):.2f} s{cpu}, load {load:.1f}")  # fmt: skip
             print(
                 "| tool | particles | read s | splat s | write s | total s | particles/s "
                 "| peak RSS MB | active voxels | file MB |"
@@ -431,7 +474,7 @@ def main(argv=None) -> int:
             print("|---|---|---|---|---|---|---|---|---|---|")
             for tool in tools:
                 print(row(tool, particles, runs[tool]), flush=True)
-            for line in ratios(runs, tools):
+            for line in ratios(runs, tools) + whole_over_frame(runs):
                 print(line)
             print()
             os.remove(path)
