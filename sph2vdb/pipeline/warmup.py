@@ -3,15 +3,17 @@
 Numba compiles a kernel on its first call and one kernel at a time (its
 compiler holds a process-wide lock), so on an empty cache the first frame
 waited for every kernel in turn on one core.  :func:`prepare` splits that work
-between this process and three helper processes: they compile the gather (the
-largest kernel), the level set's solver and its denoising filter on made-up
-tiles of the same types while this process splats a few hundred particles of
-the real first frame (it compiles the binning, then loads the gather and the
-level set from what the helpers cached).  Four processes on two cores: the
-parts take unequal times, and the system shares the cores among them as they
-go.  The VDB writer has one small kernel left, compiled by the first write.
-Every process saves to Numba's on-disk cache, which every later process, pool
-worker or Dask worker that sees the same cache folder loads instead of compiling.
+between this process and two helper processes: they compile the gather (the
+largest kernel) and the level set's denoising filter on made-up data of the
+same types, while this process splats a few hundred particles of the real
+first frame.  It compiles the binning, then, while it would wait for the
+gather's helper, the level set's solver on made-up tiles; then it loads the
+gather and the filter from what the helpers cached.  Three processes, not one
+a part: each process pays its start-up (about 1.5 CPU s), and on two cores a
+fourth only shared them further.  The last helper also compiles the cut at
+the walls and the VDB writer's kernel.  Every process saves to Numba's on-disk cache,
+which every later process, pool worker or Dask worker that sees the same cache
+folder loads instead of compiling.
 
 The foam's first steps get two helpers (:func:`foam_kernels`): they compile the
 kernels that emit and move the diffuse particles while this process compiles
@@ -192,7 +194,7 @@ def prepare(settings: ConvertSettings, splat, frame=None) -> bool:
                 return False
             helpers = {part: _start_helper(settings, part) for part in _parts(settings)}
             try:
-                with _steps_after(helpers):
+                with _steps_after(helpers, lambda: _compile_part("levelset", settings)):
                     _compile_splat(settings, splat, frame)
             finally:
                 ok = all([h is not None and h.wait() == 0 for h in helpers.values()])
@@ -206,33 +208,50 @@ def prepare(settings: ConvertSettings, splat, frame=None) -> bool:
 
 
 def _parts(settings: ConvertSettings) -> list[str]:
-    """What the helper processes compile: the gather, the level set's solver, its filter."""
-    return ["gather", "levelset"] + (["bandfilter"] if settings.surface_denoise else [])
+    """What the helper processes compile: the gather, and the level set's denoising filter.
+
+    The level set's solver is compiled by the converter itself (see :func:`_steps_after`).
+    The last of them also compiles what comes after the band (:func:`_compile_last_steps`).
+    """
+    return ["gather"] + (["bandfilter"] if settings.surface_denoise else [])
 
 
 @contextlib.contextmanager
-def _steps_after(helpers: dict):
+def _steps_after(helpers: dict, meanwhile=lambda: None):
     """While splatting the sample, its gather and level set wait for their helpers.
 
     Numba looks in its on-disk cache when a kernel is first called: a step started
     before its helper has saved the kernels would compile them a second time, on the
     core the helpers need.  The waits go in front of the gather
     (``gather.before_gather``) and the level set's band (``levelset.before_band``):
-    the binning, before both, compiles here meanwhile.
+    the binning, before both, compiles here meanwhile.  The gather's wait first runs
+    ``meanwhile()`` once (the level set's solver on made-up tiles), so that this
+    process compiles instead of idling; that call's own band waits for nothing.
     """
     from ..splat.gather import before_gather
     from ..splat.levelset import before_band
 
-    def waiting_for(*parts):
-        def wait():
-            for part in parts:
-                if helpers.get(part) is not None:
-                    helpers[part].wait()
+    ran = []  # "running", then "done": meanwhile() runs once
 
-        return wait
+    def wait(part):
+        if helpers.get(part) is not None:
+            helpers[part].wait()
 
-    with before_gather.held(waiting_for("gather")):
-        with before_band.held(waiting_for("levelset", "bandfilter")):
+    def gather_step():
+        if not ran:
+            ran.append("running")
+            try:
+                meanwhile()
+            finally:
+                ran[0] = "done"
+        wait("gather")
+
+    def band_step():
+        if ran != ["running"]:
+            wait("bandfilter")
+
+    with before_gather.held(gather_step):
+        with before_band.held(band_step):
             yield
 
 
@@ -298,8 +317,8 @@ def _block_neighbours(coords: np.ndarray) -> np.ndarray:
 
 
 def _compile_part(part: str, settings: ConvertSettings) -> None:
-    """Gather one empty tile (``"gather"``), redistance (``"levelset"``) or denoise
-    (``"bandfilter"``) made-up tiles of a sphere."""
+    """Gather one empty tile (``"gather"``), redistance (``"levelset"``, in the converter) or
+    denoise (``"bandfilter"``, in a helper) made-up tiles of a sphere."""
     from ..splat import _surface, bandfilter, compile_gather, levelset
     from ..splat.grids import TILE
 
@@ -324,16 +343,24 @@ def _compile_part(part: str, settings: ConvertSettings) -> None:
         phi, table, (coords * TILE)[keep], settings.voxel_size, settings.half_width, cap, 0.5,
         settings.smoothing,
     )  # fmt: skip
-    if settings.walls != "off":  # the cut at the walls: its kernel compiles here too
-        _compile_wall_cut(coords * TILE, settings.voxel_size, cap)
 
 
-def _compile_wall_cut(origins, voxel_size: float, cap: float) -> None:
-    """Cut made-up tiles at an open box's walls (:func:`sph2vdb.splat.walls.clip_values`)."""
+def _compile_last_steps(settings: ConvertSettings) -> None:
+    """The kernels a frame needs after its band: the cut at the walls, and the VDB writer's.
+
+    The last helper compiles them (see :func:`_parts`): the converter's band waits for it.
+    """
     from ..splat import walls
+    from ..splat.grids import TILE
+    from ..vdb import leaves
 
-    tank = walls.convex_wall(*walls.box((0, 0, 0), (16 * voxel_size,) * 3), container=True)
-    walls.clip_values((tank,), origins, voxel_size, cap, cap * voxel_size)
+    if settings.walls != "off":  # made-up tiles cut at an open box's walls
+        cap = float(settings.half_width)
+        voxel = settings.voxel_size
+        origins = _sphere_tiles()[1] * TILE
+        tank = walls.convex_wall(*walls.box((0, 0, 0), (16 * voxel,) * 3), container=True)
+        walls.clip_values((tank,), origins, voxel, cap, cap * voxel)
+    leaves.compile_kernel()
 
 
 def main(argv: list[str]) -> None:
@@ -343,4 +370,7 @@ def main(argv: list[str]) -> None:
 
         PARTS[argv[0]]()
         return
-    _compile_part(argv[0], ConvertSettings.from_dict(json.loads(argv[1])))
+    settings = ConvertSettings.from_dict(json.loads(argv[1]))
+    _compile_part(argv[0], settings)
+    if argv[0] == _parts(settings)[-1]:
+        _compile_last_steps(settings)

@@ -301,6 +301,17 @@ def leaf_buffers(values, tiles, scan: TileScan, start, half: bool, e0: int, e1: 
     return out
 
 
+def compile_kernel() -> None:
+    """Compile (or load) :func:`_interleave` for the writer's argument types, on made-up leaves.
+
+    The first run's warm-up (:mod:`sph2vdb.pipeline.warmup`) calls this in a helper process, so
+    that the converter's first write loads the kernel instead of compiling it at the end.
+    """
+    start = np.array([0, 3], np.int64)
+    _interleave(np.empty(3, np.uint8), np.zeros((1, 2), np.uint8), np.array([2], np.int64),
+                np.zeros(1, np.uint8), start[0:2])  # fmt: skip
+
+
 @njit(cache=True, nogil=True)
 def _interleave(out, head, head_size, data, start):
     """Each leaf's head (its first ``head_size`` bytes of ``head``) then its values from ``data``.
