@@ -66,8 +66,10 @@ def _neighbour_table(unique_keys):
         - _OFFSET
     )
     steps = np.stack(np.meshgrid(*(np.arange(-1, 2),) * 3, indexing="ij"), -1).reshape(-1, 3)
-    around = coords[:, None, :] + steps[None] + _OFFSET  # (c, 27, 3), di slowest as before
-    keys = (around[..., 0] << (2 * _BITS)) | (around[..., 1] << _BITS) | around[..., 2]
+    # a neighbour's key is the cell's plus its packed step (di slowest): build_cell_list keeps
+    # every coordinate two cells inside its field, so no step carries into the next field
+    packed_steps = (steps[:, 0] << (2 * _BITS)) + (steps[:, 1] << _BITS) + steps[:, 2]
+    keys = unique_keys[:, None] + packed_steps[None, :]
     at = np.minimum(np.searchsorted(unique_keys, keys), max(c - 1, 0))
     found = unique_keys[at] == keys if c else np.zeros(keys.shape, bool)
     table = np.where(found, at, -1).astype(np.int64)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..boxes import bounds, inside
 from ..frame import ParticleFrame
 
 #: Without a case domain, particles farther than this many times the bulk's size from the
@@ -66,13 +67,11 @@ def drop_strays(frame: ParticleFrame) -> tuple[ParticleFrame, int, str | None]:
         return frame, 0, None
     low, high, rule = stray_bounds(frame)
     positions = frame.positions
-    # the usual case, told from the corners without a mask (one column at a time: a
-    # reduction over axis 0 of an (N, 3) array is twice as slow)
-    corners = [(positions[:, axis].min(), positions[:, axis].max()) for axis in range(3)]
-    if all(lo >= low[a] and hi <= high[a] for a, (lo, hi) in enumerate(corners)):
+    lo, hi = bounds(positions)  # the usual case, told from the corners without a mask
+    if (lo >= low).all() and (hi <= high).all():
         return frame, 0, None
-    inside = ((frame.positions >= low) & (frame.positions <= high)).all(axis=1)
-    dropped = len(frame) - int(np.count_nonzero(inside))
+    kept = inside(positions, low, high)
+    dropped = len(frame) - int(np.count_nonzero(kept))
     if dropped == 0:
         return frame, 0, None
-    return frame.select(inside), dropped, rule
+    return frame.select(kept), dropped, rule

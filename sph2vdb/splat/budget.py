@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..boxes import bounds
 from .grids import TILE
 
 _VOXELS = TILE**3
@@ -109,7 +110,8 @@ def box_tiles(positions: np.ndarray, voxel_size: float, reach: float) -> float:
     """How many tiles the particles' bounding box holds, grown by ``reach`` voxels: a bound."""
     scale = 1.0 / (voxel_size * TILE)
     ring = max(1, math.ceil(reach / TILE))
-    extent = (positions.max(axis=0).astype(np.float64) - positions.min(axis=0)) * scale
+    lo, hi = bounds(positions, np.float64)
+    extent = (hi - lo) * scale
     return float(np.prod(extent + 2 * ring + 1))
 
 

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ...boxes import bounds, inside
 from ...errors import InputError
 from ...frame import ParticleFrame
 from ...io.spacing import particle_volumes
@@ -324,7 +325,7 @@ class FoamGenerator:
         if self.case.domain is not None:
             lo, hi = self.case.domain
             return np.asarray(lo), np.asarray(hi)
-        lo, hi = positions.min(axis=0).astype(np.float64), positions.max(axis=0).astype(np.float64)
+        lo, hi = bounds(positions, np.float64)
         if state.bounds is not None:
             lo = np.minimum(lo, state.bounds[0])
             hi = np.maximum(hi, state.bounds[1])
@@ -434,7 +435,7 @@ class FoamGenerator:
                 if case.domain is not None:
                     # A domain the user chose limits where foam is born too, not only where
                     # it lives (such a particle would be written before its first move).
-                    counts = np.where(_inside(fluid_at, lo, hi), counts, 0)
+                    counts = np.where(inside(fluid_at, lo, hi), counts, 0)
                 counts, hit_cap = _cap(counts, s.max_particles - pool.alive)
                 capped |= hit_cap
                 born = emit(
@@ -575,11 +576,6 @@ class FoamGenerator:
             maxima=list(meta["maxima"]),
             bounds=None if bounds is None else (np.asarray(bounds[0]), np.asarray(bounds[1])),
         )
-
-
-def _inside(positions: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Which ``positions`` lie in the box ``[lo, hi]``."""
-    return np.all((positions >= lo) & (positions <= hi), axis=1)
 
 
 def _lookup(keys: np.ndarray, values: np.ndarray, wanted: np.ndarray, seed: int) -> np.ndarray:

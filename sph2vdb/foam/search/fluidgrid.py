@@ -63,11 +63,16 @@ def cell_index(f, n):
 def _extent(pos, vel, back):
     """Box around ``pos - b vel`` for every ``b`` in ``[0, back]`` (the ends suffice).
 
-    NumPy, in float64: run once a frame, it is not worth a compiled kernel's compile.
+    NumPy, in float64 and a column at a time (see :mod:`sph2vdb.boxes`): run once a frame,
+    it is not worth a compiled kernel's compile.
     """
-    x = pos.astype(np.float64)
-    y = x - back * vel.astype(np.float64)
-    return np.minimum(x.min(axis=0), y.min(axis=0)), np.maximum(x.max(axis=0), y.max(axis=0))
+    lo, hi = np.empty(3), np.empty(3)
+    for axis in range(3):
+        x = pos[:, axis].astype(np.float64)
+        y = x - back * vel[:, axis].astype(np.float64)
+        lo[axis] = min(x.min(), y.min())
+        hi[axis] = max(x.max(), y.max())
+    return lo, hi
 
 
 # The counting sorts run as serial GIL-free kernels, one call per part on the threads
