@@ -9,11 +9,12 @@ same types, while this process splats a few hundred particles of the real
 first frame.  It compiles the binning, then, while it would wait for the
 gather's helper, the level set's solver on made-up tiles; then it loads the
 gather and the filter from what the helpers cached.  Three processes, not one
-a part: each process pays its start-up (about 1.5 CPU s), and on two cores a
-fourth only shared them further.  The last helper also compiles the cut at
-the walls and the VDB writer's kernel.  Every process saves to Numba's on-disk cache,
-which every later process, pool worker or Dask worker that sees the same cache
-folder loads instead of compiling.
+a part: on two cores a fourth only shared them further.  The last helper also
+compiles the cut at the walls and the VDB writer's kernel.  The helpers are
+forked where that is safe, so they start compiling with this process's imports
+done.  Every process saves to Numba's on-disk cache, which every later
+process, pool worker or Dask worker that sees the same cache folder loads
+instead of compiling.
 
 The foam's first steps get two helpers (:func:`foam_kernels`): they compile the
 kernels that emit and move the diffuse particles while this process compiles
@@ -256,18 +257,79 @@ def _steps_after(helpers: dict, meanwhile=lambda: None):
 
 
 def _start_helper(settings: ConvertSettings | None, part: str):
-    """A helper process compiling one part of the kernels (see :func:`_parts`), or None."""
+    """A helper process compiling one part of the kernels (see :func:`_parts`), or None.
+
+    Forked where that is safe (see :func:`_can_fork`): the child has this process's imports
+    already, which a new interpreter spends about a CPU second on, and starts compiling at once.
+    """
+    argv = [part, json.dumps(settings and settings.to_dict())]
+    if _can_fork():
+        return _fork_helper(argv)
     root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH")) if p)
     env["NUMBA_NUM_THREADS"] = "1"
     # -c, not -m: running a module of an imported package as __main__ warns on stderr
     code = "import sys; from sph2vdb.pipeline import warmup; warmup.main(sys.argv[1:])"
-    argv = [sys.executable, "-c", code, part, json.dumps(settings and settings.to_dict())]
     try:
-        return subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stdin=subprocess.DEVNULL)
+        return subprocess.Popen(
+            [sys.executable, "-c", code, *argv],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stdin=subprocess.DEVNULL,
+        )
     except OSError:
         return None
+
+
+def _can_fork() -> bool:
+    """Whether a forked child may compile: POSIX, one thread here, Numba's thread pool not started.
+
+    A fork copies only the calling thread, so another thread's locks (a Dask worker's, a
+    thread pool's) could stay held in the child forever; an OpenMP pool started before the
+    fork can hang the child's.  Otherwise the helpers are new interpreters.
+    """
+    import threading
+
+    from numba.np.ufunc import parallel
+
+    return hasattr(os, "fork") and threading.active_count() == 1 and not parallel._is_initialized
+
+
+class _ForkedHelper:
+    """A forked helper's process, with the :meth:`subprocess.Popen.wait` the warm-up uses."""
+
+    def __init__(self, pid: int):
+        self.pid = pid
+        self.returncode = None
+
+    def wait(self) -> int:
+        if self.returncode is None:
+            _, status = os.waitpid(self.pid, 0)
+            self.returncode = os.waitstatus_to_exitcode(status)
+        return self.returncode
+
+
+def _fork_helper(argv: list[str]) -> _ForkedHelper | None:
+    """Fork a child that runs :func:`main` on ``argv`` and leaves without this process's exit
+    handlers (they belong to the parent: its output, its temporary files)."""
+    try:
+        pid = os.fork()
+    except OSError:
+        return None
+    if pid:
+        return _ForkedHelper(pid)
+    status = 1
+    try:
+        quiet = os.open(os.devnull, os.O_RDWR)
+        os.dup2(quiet, 0)
+        os.dup2(quiet, 1)
+        main(argv)
+        status = 0
+    except BaseException:  # noqa: BLE001 (a failed compile is the parent's fallback, not a crash)
+        pass
+    finally:
+        os._exit(status)
 
 
 def _sample_frame(settings: ConvertSettings, frame):

@@ -28,6 +28,30 @@ def test_helpers_by_settings():
     assert warmup._parts(ConvertSettings(surface_denoise=0.0)) == ["gather"]
 
 
+def test_helpers_are_forked_only_from_a_single_thread(monkeypatch):
+    """A fork copies only its own thread: with another one alive, the helpers are new
+    interpreters, and a forked helper reports its exit status as a process's would."""
+    import threading
+
+    from numba.np.ufunc import parallel
+
+    monkeypatch.setattr(parallel, "_is_initialized", False)
+    if threading.active_count() == 1:
+        assert warmup._can_fork()
+    release = threading.Event()
+    other = threading.Thread(target=release.wait)
+    other.start()
+    try:
+        assert not warmup._can_fork()
+    finally:
+        release.set()
+        other.join()
+    monkeypatch.setattr(parallel, "_is_initialized", True)  # Numba's thread pool is running
+    assert not warmup._can_fork()
+    failing = warmup._fork_helper(["no-such-part", "null"])
+    assert failing.wait() == 1 and failing.wait() == 1
+
+
 def test_the_binning_compiles_while_the_helpers_do_and_each_step_waits_for_its_own(monkeypatch):
     """A real splat under the warm-up: the binning runs at once; then the level set's own
     compile on made-up tiles, whose band waits for nothing; the gather after its helper, the
