@@ -64,8 +64,9 @@ def _shape(kind, q):
     return np.maximum(1 - q / 2, 0) ** 4 * (2 * q + 1)
 
 
-def direct_sums(lookup, particles, splatting, with_phi: bool):
-    """Per tile of the level set (or of the fog): the voxels' sums over every particle."""
+def direct_sums(lookup, particles, splatting):
+    """Per tile: its voxels' weight sums, weighted averages of the values, offsets from the
+    weighted mean position and distances to the nearest particle, over every particle."""
     u = particles.u.astype(np.float64)
     mass = np.broadcast_to(particles.volume.astype(np.float64), len(u)) * splatting.norm
     columns = [particles.velocity] if len(particles.velocity) else []
@@ -87,13 +88,14 @@ def direct_sums(lookup, particles, splatting, with_phi: bool):
 
 
 def check_against_direct_sums(args, with_phi: bool):
+    """The gather's outputs (``args``, as it was called) against :func:`direct_sums`."""
     lookup, particles, splatting, outputs = args
     density, phi, vel_out, attr_out = outputs
     n_vel = particles.velocity.shape[1] if len(particles.velocity) else 0
     stride = splatting.stride
     scale = max(1.0, float(np.abs(particles.velocity).max(initial=0)))
     checked = left_out = 0
-    for t, s, average, offset, nearest in direct_sums(lookup, particles, splatting, with_phi):
+    for t, s, average, offset, nearest in direct_sums(lookup, particles, splatting):
         if t < len(density):
             np.testing.assert_allclose(density[t].ravel(), s, rtol=1e-5, atol=2e-6)
             if n_vel:
