@@ -3,7 +3,7 @@
 Stages follow the data: particle file -> frame (``io``) -> grids (``splat``) -> ``.vdb``
 (``vdb``) -> foam and bodies -> whole sequences (``pipeline``) -> Blender (``blender``) ->
 the command line (``cli``).  The modules at the package root (errors, the frame, the output
-folder's contract, cell lists) sit under every stage.
+folder's contract, cell lists, point boxes) sit under every stage.
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ CONTRACT = PACKAGE / "output_layout.py"
 
 # The order of the stages; a module may import from its own stage or an earlier one.
 STAGES = [
-    ("sph2vdb.errors", "sph2vdb.frame", "sph2vdb.neighbours", "sph2vdb.output_layout",
-     "sph2vdb.version"),
+    ("sph2vdb.boxes", "sph2vdb.errors", "sph2vdb.frame", "sph2vdb.neighbours",
+     "sph2vdb.output_layout", "sph2vdb.version"),
     ("sph2vdb.io",),
     ("sph2vdb.splat",),
     ("sph2vdb.vdb",),
@@ -118,8 +118,8 @@ def test_no_import_cycle():
 
 def test_the_root_holds_only_the_shared_model():
     root = sorted(p.name for p in PACKAGE.glob("*.py"))
-    assert root == ["__init__.py", "__main__.py", "errors.py", "frame.py", "neighbours.py",
-                    "output_layout.py", "version.py"]  # fmt: skip
+    assert root == ["__init__.py", "__main__.py", "boxes.py", "errors.py", "frame.py",
+                    "neighbours.py", "output_layout.py", "version.py"]  # fmt: skip
 
 
 def test_the_contract_is_standard_library_only():
