@@ -379,9 +379,14 @@ def ratios(runs: dict[str, list[dict]], tools) -> list[str]:
             _total(a) / _total(b) for a, b in pairs if "error" not in a and "error" not in b
         ]
         if per_round:
-            rounds = ", ".join(f"{x:.2f}" for x in per_round)
-            lines.append(f"{tool} / {YARDSTICK}: {_spread(per_round)} (rounds: {rounds})")
+            lines.append(_per_round_line(f"{tool} / {YARDSTICK}", per_round))
     return lines
+
+
+def _per_round_line(label: str, per_round: list[float]) -> str:
+    """``label: median (min–max) (rounds: a, b, c)``."""
+    rounds = ", ".join(f"{x:.2f}" for x in per_round)
+    return f"{label}: {_spread(per_round)} (rounds: {rounds})"
 
 
 def whole_over_frame(runs: dict[str, list[dict]]) -> list[str]:
@@ -398,16 +403,14 @@ def whole_over_frame(runs: dict[str, list[dict]]) -> list[str]:
         ]
         pair = f"sph2vdb-convert{suffix} / sph2vdb{suffix}"
         if per_round:
-            rounds = ", ".join(f"{x:.2f}" for x in per_round)
-            lines.append(f"{pair}: {_spread(per_round)} (rounds: {rounds})")
+            lines.append(_per_round_line(pair, per_round))
         cpu = [
             a["cpu"] / b["cpu"]
             for a, b in zip(whole, frame, strict=False)
             if "cpu" in a and "cpu" in b
         ]
         if cpu:
-            rounds = ", ".join(f"{x:.2f}" for x in cpu)
-            lines.append(f"{pair}, CPU seconds a frame: {_spread(cpu)} (rounds: {rounds})")
+            lines.append(_per_round_line(f"{pair}, CPU seconds a frame", cpu))
     return lines
 
 

@@ -307,9 +307,8 @@ def compile_kernel() -> None:
     The first run's warm-up (:mod:`sph2vdb.pipeline.warmup`) calls this in a helper process, so
     that the converter's first write loads the kernel instead of compiling it at the end.
     """
-    start = np.array([0, 3], np.int64)
     _interleave(np.empty(3, np.uint8), np.zeros((1, 2), np.uint8), np.array([2], np.int64),
-                np.zeros(1, np.uint8), start[0:2])  # fmt: skip
+                np.zeros(1, np.uint8), np.array([0, 3], np.int64))  # fmt: skip
 
 
 @njit(cache=True, nogil=True)
